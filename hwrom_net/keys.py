@@ -1,0 +1,115 @@
+"""Every Zenoh key expression of a society, built in one place.
+
+All keys live under ``hwrom/<society>/`` so that several societies can share one
+Zenoh network. ``docs/protocol.md`` documents this table; keep the two in step.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+_IDENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def check_ident(value: str, what: str) -> str:
+    """Return ``value`` if it is safe inside a key expression, else raise ValueError."""
+    if not _IDENT.match(value):
+        raise ValueError(f"{what} {value!r} must match {_IDENT.pattern}")
+    return value
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one society."""
+
+    society: str = "default"
+
+    def __post_init__(self) -> None:
+        check_ident(self.society, "society")
+
+    @property
+    def root(self) -> str:
+        return f"hwrom/{self.society}"
+
+    # --- membership -----------------------------------------------------------
+    def alive(self, robot: str) -> str:
+        """Liveliness token of a robot."""
+        return f"{self.root}/alive/{check_ident(robot, 'robot id')}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.root}/alive/*"
+
+    # --- protocol ------------------------------------------------------------
+    @property
+    def bcast(self) -> str:
+        """Protocol messages for every robot: calls for proposals, hello, elections, status."""
+        return f"{self.root}/bcast"
+
+    def inbox(self, participant: str) -> str:
+        """Protocol messages addressed to one robot or client."""
+        return f"{self.root}/inbox/{check_ident(participant, 'participant id')}"
+
+    @property
+    def submit(self) -> str:
+        """Task submissions from clients, answered on the client's inbox."""
+        return f"{self.root}/tasks/submit"
+
+    def events(self, source: str) -> str:
+        """Structured run events of one process."""
+        return f"{self.root}/events/{check_ident(source, 'event source')}"
+
+    @property
+    def events_all(self) -> str:
+        return f"{self.root}/events/*"
+
+    def org(self, robot: str) -> str:
+        """Queryable: the robot's own organisation node."""
+        return f"{self.root}/org/{check_ident(robot, 'robot id')}"
+
+    @property
+    def org_all(self) -> str:
+        return f"{self.root}/org/*"
+
+    # --- world ---------------------------------------------------------------
+    def sense(self, robot: str) -> str:
+        return f"{self.root}/world/sense/{check_ident(robot, 'robot id')}"
+
+    def cmd(self, robot: str) -> str:
+        return f"{self.root}/world/cmd/{check_ident(robot, 'robot id')}"
+
+    @property
+    def cmd_all(self) -> str:
+        return f"{self.root}/world/cmd/*"
+
+    def body(self, robot: str) -> str:
+        return f"{self.root}/world/body/{check_ident(robot, 'robot id')}"
+
+    @property
+    def body_all(self) -> str:
+        return f"{self.root}/world/body/*"
+
+    def fault(self, robot: str) -> str:
+        return f"{self.root}/world/fault/{check_ident(robot, 'robot id')}"
+
+    @property
+    def fault_all(self) -> str:
+        return f"{self.root}/world/fault/*"
+
+    @property
+    def snapshot(self) -> str:
+        return f"{self.root}/world/snapshot"
+
+    @property
+    def world_events(self) -> str:
+        return f"{self.root}/world/events"
+
+    @property
+    def world_alive(self) -> str:
+        """Liveliness token of the world server."""
+        return f"{self.root}/world/alive"
+
+    @staticmethod
+    def last_segment(key: str) -> str:
+        return key.rsplit("/", 1)[-1]

@@ -1,0 +1,274 @@
+"""Zenoh transport: the only module in the product that imports zenoh.
+
+Zenoh invokes callbacks on its own threads. Here every callback only puts an
+:class:`Incoming` item on one :class:`queue.Queue`; the process's single loop
+owns all state and does all the zenoh calls (puts, replies).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import signal
+import socket
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Literal, NamedTuple
+
+import zenoh
+
+log = logging.getLogger(__name__)
+
+Mode = Literal["client", "peer", "router"]
+
+
+class Incoming(NamedTuple):
+    """One item for the owner loop. ``tag`` names the subscription that produced it."""
+
+    tag: str
+    key: str
+    payload: bytes | None = None
+    alive: bool | None = None  #: for liveliness items: PUT is True, DELETE is False
+    query: Any = None  #: for queryable items: reply with :meth:`Transport.reply`
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """How a process joins the Zenoh network.
+
+    ``config_file`` (a Zenoh JSON5 config, e.g. from ``--zenoh-config`` or
+    ``ZENOH_CONFIG``) is loaded first; the fields here are then applied on top
+    unless ``config_file`` is given and ``override`` is false.
+    """
+
+    mode: Mode = "client"
+    connect: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    listen: tuple[str, ...] = ()
+    lease_ms: int = 1000
+    config_file: str | None = None
+    override: bool = True
+    extra: tuple[tuple[str, str], ...] = field(default=())  #: (key, json5 value) pairs
+
+    @classmethod
+    def from_env(cls, **kw: Any) -> "NetConfig":
+        """Build from keyword arguments, taking ``config_file`` from ``ZENOH_CONFIG`` if unset."""
+        if kw.get("config_file") is None and os.environ.get("ZENOH_CONFIG"):
+            kw["config_file"] = os.environ["ZENOH_CONFIG"]
+        return cls(**kw)
+
+    def to_zenoh(self) -> zenoh.Config:
+        if self.config_file:
+            path = Path(self.config_file)
+            if not path.is_file():
+                raise FileNotFoundError(f"zenoh config file not found: {path}")
+            cfg = zenoh.Config.from_file(str(path))
+            if not self.override:
+                return cfg
+        else:
+            cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        if self.mode != "router":
+            cfg.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        elif self.mode == "client":
+            cfg.insert_json5("listen/endpoints", "[]")
+        cfg.insert_json5("transport/link/tx/lease", str(int(self.lease_ms)))
+        for key, value in self.extra:
+            cfg.insert_json5(key, value)
+        return cfg
+
+
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago on ``host``."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+class Publisher:
+    """A declared publisher; ``put`` never raises on a closed session (it logs)."""
+
+    def __init__(self, pub: Any) -> None:
+        self._pub = pub
+
+    def put(self, data: bytes) -> None:
+        try:
+            self._pub.put(data)
+        except zenoh.ZError as exc:  # session closing: nothing to deliver to
+            log.debug("put failed: %s", exc)
+
+
+class Transport:
+    """One Zenoh session of a process, feeding one queue.
+
+    Args:
+        net: how to connect.
+        inbox: the queue callbacks feed; a new one if omitted.
+    Raises:
+        zenoh.ZError: the session could not be opened.
+    """
+
+    def __init__(self, net: NetConfig, inbox: "queue.Queue[Incoming] | None" = None) -> None:
+        self.net = net
+        self.inbox: "queue.Queue[Incoming]" = inbox if inbox is not None else queue.Queue()
+        self._session = zenoh.open(net.to_zenoh())
+        self._entities: list[Any] = []
+        self._publishers: dict[str, Publisher] = {}
+        self._closed = False
+        self._lock = threading.Lock()
+
+    # --- receiving ------------------------------------------------------------
+    def subscribe(self, key: str, tag: str) -> None:
+        """Deliver every sample on ``key`` to the inbox as ``Incoming(tag, key, payload)``."""
+        put = self.inbox.put_nowait
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._entities.append(self._session.declare_subscriber(key, on_sample))
+
+    def watch_alive(self, key: str, tag: str) -> None:
+        """Deliver liveliness PUT/DELETE of tokens matching ``key``; existing tokens replay as PUT."""
+        put = self.inbox.put_nowait
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            put(Incoming(tag, str(sample.key_expr), alive=sample.kind == zenoh.SampleKind.PUT))
+
+        self._entities.append(self._session.liveliness().declare_subscriber(key, on_sample, history=True))
+
+    def queryable(self, key: str, tag: str) -> None:
+        """Deliver queries on ``key``; the loop answers with :meth:`reply` then :meth:`finish`."""
+        put = self.inbox.put_nowait
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else None
+            put(Incoming(tag, str(query.key_expr), payload, query=query))
+
+        self._entities.append(self._session.declare_queryable(key, on_query))
+
+    # --- sending ----------------------------------------------------------------
+    def publisher(self, key: str, *, express: bool = False, drop_when_congested: bool = False) -> Publisher:
+        """A publisher for ``key``, declared once and cached.
+
+        ``drop_when_congested`` suits high-rate streams (sensing, commands);
+        protocol messages keep the default, which blocks rather than drops.
+        """
+        pub = self._publishers.get(key)
+        if pub is None:
+            cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
+            pub = Publisher(self._session.declare_publisher(key, congestion_control=cc, express=express))
+            self._publishers[key] = pub
+        return pub
+
+    def put(self, key: str, data: bytes) -> None:
+        """Publish ``data`` on ``key`` (a publisher is declared on first use)."""
+        self.publisher(key).put(data)
+
+    def token(self, key: str) -> None:
+        """Declare a liveliness token held until the session closes."""
+        self._entities.append(self._session.liveliness().declare_token(key))
+
+    @staticmethod
+    def reply(query: Any, key: str, data: bytes) -> None:
+        try:
+            query.reply(key, data)
+        except zenoh.ZError as exc:
+            log.debug("reply failed: %s", exc)
+
+    @staticmethod
+    def finish(query: Any) -> None:
+        """End a query: the asker stops waiting for this replier."""
+        try:
+            query.drop()
+        except Exception as exc:  # already finalised
+            log.debug("query drop: %s", exc)
+
+    def get(self, selector: str, payload: bytes | None = None, timeout_s: float = 2.0) -> list[tuple[str, bytes]]:
+        """Query ``selector`` and block until every replier has answered or ``timeout_s`` passes.
+
+        Returns (key, payload) of each good reply; error replies are logged and skipped.
+        """
+        out: list[tuple[str, bytes]] = []
+        replies = self._session.get(
+            selector,
+            payload=payload,
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,
+            timeout=timeout_s,
+        )
+        for reply in replies:
+            if reply.ok is not None:
+                out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+            else:
+                log.debug("error reply: %s", reply.err.payload.to_string())
+        return out
+
+    def alive_now(self, key: str, timeout_s: float = 2.0) -> list[str]:
+        """Keys of the liveliness tokens matching ``key`` right now."""
+        found = []
+        for reply in self._session.liveliness().get(key, timeout=timeout_s):
+            if reply.ok is not None:
+                found.append(str(reply.ok.key_expr))
+        return found
+
+    # --- life -------------------------------------------------------------------
+    def close(self) -> None:
+        """Undeclare everything and close the session; safe to call twice."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception as exc:
+                log.debug("undeclare: %s", exc)
+        self._entities.clear()
+        try:
+            self._session.close()
+        except Exception as exc:
+            log.debug("close: %s", exc)
+
+    def __enter__(self) -> "Transport":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class EmbeddedRouter:
+    """A Zenoh session in router mode on loopback: a local run needs no zenohd."""
+
+    def __init__(self, port: int = 0, host: str = "127.0.0.1", lease_ms: int = 1000,
+                 config_file: str | None = None) -> None:
+        self.port = port or free_tcp_port(host)
+        self.endpoint = f"tcp/{host}:{self.port}"
+        net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file)
+        self._session = zenoh.open(net.to_zenoh())
+
+    def close(self) -> None:
+        try:
+            self._session.close()
+        except Exception as exc:
+            log.debug("router close: %s", exc)
+
+    def __enter__(self) -> "EmbeddedRouter":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def install_stop_handlers(on_stop: Callable[[], None]) -> None:
+    """Call ``on_stop`` on SIGTERM and SIGINT (from the main thread), so loops exit and close."""
+
+    def handler(signum: int, frame: object) -> None:
+        on_stop()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)

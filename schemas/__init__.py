@@ -1,0 +1,32 @@
+"""The HWROM wire contract: every message and record, as frozen pydantic models.
+
+Paper terms map to names here: the cooperative robot frame CR is
+:class:`CooperativeRobot`; goals T are :class:`Task`; relations C are
+:class:`Relation`; norms R are :class:`Norms`; the organisation node ROS is
+:class:`OrgNode` with its income EU.
+"""
+
+from ._base import PROTOCOL_VERSION, Frozen
+from .codec import Message, ProtocolMessage, RemoteInputError, WorldMessage, decode, encode
+from .messages import *  # noqa: F401,F403
+from .messages import __dict__ as _m
+from .robot import Capability, CooperativeRobot, Interface, Motion, Profile, Resource
+from .task import Norms, OrgNode, Relation, Task
+from .world import (
+    BodyRequest,
+    BodyState,
+    FaultInjection,
+    Neighbour,
+    Sensing,
+    Target,
+    VelocityCommand,
+    WorldEvent,
+    WorldSnapshot,
+)
+
+__all__ = [
+    "PROTOCOL_VERSION", "Frozen", "Message", "ProtocolMessage", "WorldMessage", "RemoteInputError",
+    "decode", "encode", "Capability", "CooperativeRobot", "Interface", "Motion", "Profile", "Resource",
+    "Norms", "OrgNode", "Relation", "Task", "BodyRequest", "BodyState", "FaultInjection", "Neighbour",
+    "Sensing", "Target", "VelocityCommand", "WorldEvent", "WorldSnapshot",
+] + [n for n, v in _m.items() if isinstance(v, type) and getattr(v, "__module__", "") == "schemas.messages"]

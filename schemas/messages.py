@@ -1,0 +1,202 @@
+"""Protocol messages between cooperative robots (contract net, society) and run events.
+
+Contract-net performatives follow FIPA: call for proposals, propose, refuse,
+accept (here ``award``), reject, then the contractor's confirm or decline, and
+its done or failure; the manager may cancel; a contractor may withdraw.
+
+Every protocol message carries the sender, a message id unique for that
+sender, the manager's (or leader's) ``term`` in its ``team`` scope, and the
+protocol version. A receiver that has seen a higher term for the scope drops
+the message as stale.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field
+
+from ._base import PROTOCOL_VERSION, FiniteFloat, Frozen, NonNegFloat, RobotId, TaskId
+from .robot import CooperativeRobot
+from .task import Norms, Relation, Task
+
+
+class _Protocol(Frozen):
+    v: int = PROTOCOL_VERSION
+    msg_id: str = Field(min_length=1, max_length=128)
+    sender: RobotId
+    term: int = Field(default=0, ge=0)
+    team: str = Field(default="society", min_length=1, max_length=128)
+
+
+# --- contract net -----------------------------------------------------------
+
+
+class Bid(Frozen):
+    task_id: TaskId
+    price: NonNegFloat  #: the bidder's estimated cost (s of work); least wins
+
+
+class CallForProposals(_Protocol):
+    """Broadcast: the manager offers ``items``; bidders answer within ``deadline_s`` seconds."""
+
+    kind: Literal["cfp"] = "cfp"
+    auction_id: str
+    items: tuple[Task, ...] = Field(min_length=1, max_length=256)
+    deadline_s: FiniteFloat = Field(gt=0)
+    round: int = Field(default=1, ge=1)
+    #: robots the manager waits for; empty: every alive robot
+    bidders: tuple[RobotId, ...] = ()
+
+
+class Propose(_Protocol):
+    kind: Literal["propose"] = "propose"
+    to: RobotId
+    auction_id: str
+    bids: tuple[Bid, ...] = Field(min_length=1)
+
+
+class Refuse(_Protocol):
+    kind: Literal["refuse"] = "refuse"
+    to: RobotId
+    auction_id: str
+    reason: str = ""
+
+
+class Award(_Protocol):
+    """Accept-proposal: the manager gives ``task`` to the receiver at ``price``."""
+
+    kind: Literal["award"] = "award"
+    to: RobotId
+    auction_id: str
+    task: Task
+    price: NonNegFloat
+    norms: Norms = Norms()
+    relations: tuple[Relation, ...] = ()
+
+
+class Reject(_Protocol):
+    """Reject-proposal: the receiver's bid in this auction lost."""
+
+    kind: Literal["reject"] = "reject"
+    to: RobotId
+    auction_id: str
+
+
+class Confirm(_Protocol):
+    kind: Literal["confirm"] = "confirm"
+    to: RobotId
+    auction_id: str
+    task_id: TaskId
+
+
+class Decline(_Protocol):
+    kind: Literal["decline"] = "decline"
+    to: RobotId
+    auction_id: str
+    task_id: TaskId
+    reason: str = ""
+
+
+class Done(_Protocol):
+    kind: Literal["done"] = "done"
+    to: RobotId
+    task_id: TaskId
+    result: dict[str, Any] = Field(default_factory=dict)
+
+
+class Failure(_Protocol):
+    kind: Literal["failure"] = "failure"
+    to: RobotId
+    task_id: TaskId
+    reason: str
+
+
+class Withdraw(_Protocol):
+    """The holder cannot or will not finish (breakdown, income or constraints changed)."""
+
+    kind: Literal["withdraw"] = "withdraw"
+    to: RobotId
+    task_id: TaskId
+    reason: str
+
+
+class Cancel(_Protocol):
+    kind: Literal["cancel"] = "cancel"
+    to: RobotId
+    task_id: TaskId
+    reason: str = ""
+
+
+# --- society ----------------------------------------------------------------
+
+
+class Hello(_Protocol):
+    """A robot's CR frame: broadcast once on joining, sent directly to each newcomer."""
+
+    kind: Literal["hello"] = "hello"
+    profile: CooperativeRobot
+    to: RobotId | None = None
+
+
+class Candidacy(_Protocol):
+    """Competitive bid to lead the society in ``term``: the highest score wins, ties to the lower id."""
+
+    kind: Literal["candidacy"] = "candidacy"
+    score: FiniteFloat
+
+
+class Elected(_Protocol):
+    """The sender leads ``team`` from ``term`` on."""
+
+    kind: Literal["elected"] = "elected"
+    score: FiniteFloat
+
+
+class TaskSubmit(_Protocol):
+    """A client submits a task to the society; repeated until accepted (idempotent by task id)."""
+
+    kind: Literal["submit"] = "submit"
+    task: Task
+
+
+class TaskAccepted(_Protocol):
+    kind: Literal["accepted"] = "accepted"
+    to: str
+    task_id: TaskId
+
+
+class TaskRejected(_Protocol):
+    kind: Literal["rejected"] = "rejected"
+    to: str
+    task_id: str
+    reason: str
+
+
+TaskState = Literal["accepted", "announced", "awarded", "confirmed", "done", "failed"]
+
+
+class TaskStatus(_Protocol):
+    """Broadcast by the task's manager whenever its state changes."""
+
+    kind: Literal["status"] = "status"
+    task_id: TaskId
+    state: TaskState
+    robot: RobotId | None = None
+    price: NonNegFloat | None = None
+    reason: str = ""
+
+
+# --- evidence ---------------------------------------------------------------
+
+
+class Event(Frozen):
+    """A structured event a process records for the run log (not a protocol message)."""
+
+    kind: Literal["event"] = "event"
+    v: int = PROTOCOL_VERSION
+    ts: float  #: wall-clock seconds since the epoch, for ordering across processes
+    robot: str
+    term: int = 0
+    name: str
+    data: dict[str, Any] = Field(default_factory=dict)
