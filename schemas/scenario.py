@@ -1,0 +1,79 @@
+"""Scenario files (TOML): the world, the robots and the tasks of one run."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, model_validator
+
+from ._base import IDENT_PATTERN, FiniteFloat, Frozen, PosFloat
+from .robot import Profile
+from .task import Norms, Task
+
+
+class Rect(Frozen):
+    """Axis-aligned static obstacle: centre and size, m."""
+
+    shape: Literal["rect"] = "rect"
+    x: FiniteFloat
+    y: FiniteFloat
+    w: PosFloat
+    h: PosFloat
+
+
+class Circle(Frozen):
+    shape: Literal["circle"] = "circle"
+    x: FiniteFloat
+    y: FiniteFloat
+    r: PosFloat
+
+
+class EvaderSpec(Frozen):
+    """An evader body with a fleeing policy (pursuit-evasion)."""
+
+    id: str = Field(pattern=IDENT_PATTERN)
+    x: FiniteFloat
+    y: FiniteFloat
+    max_speed: PosFloat = 1.5  #: m/s
+    radius: PosFloat = 0.3
+    flee_range: PosFloat = 6.0  #: m, pursuers closer than this are fled from
+
+
+class WorldSpec(Frozen):
+    """The arena is ``[0, width] x [0, height]`` metres, walled."""
+
+    width: PosFloat = 40.0
+    height: PosFloat = 30.0
+    physics_hz: PosFloat = Field(default=60.0, le=1000.0)
+    sensing_hz: PosFloat = Field(default=20.0, le=200.0)
+    snapshot_hz: PosFloat = Field(default=2.0, le=60.0)
+    rays: int = Field(default=8, ge=0, le=64)
+    obstacles: tuple[Rect | Circle, ...] = ()
+    evaders: tuple[EvaderSpec, ...] = ()
+    #: robots appear at seeded free positions inside this box (x0, y0, x1, y1); None: whole arena
+    spawn_area: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
+    capture_radius: PosFloat = 1.5  #: m, pursuers this close surround an evader
+    capture_count: int = Field(default=3, ge=1, le=16)
+
+
+class Scenario(Frozen):
+    """One run: ``hwrom up --scenario FILE`` validates this before starting any process."""
+
+    name: str = "scenario"
+    society: str = Field(default="default", pattern=IDENT_PATTERN)
+    seed: int = 0
+    timeout_s: PosFloat = 120.0
+    robots: int = Field(default=6, ge=1, le=1000)
+    profile: Profile = Profile()
+    world: WorldSpec = WorldSpec()
+    norms: Norms = Norms()
+    tasks: tuple[Task, ...] = ()
+
+    @model_validator(mode="after")
+    def _unique_task_ids(self) -> "Scenario":
+        seen: set[str] = set()
+        for t in self.tasks:
+            if t.id in seen:
+                raise ValueError(f"duplicate task id {t.id!r}")
+            seen.add(t.id)
+        return self
