@@ -56,6 +56,11 @@ class Keys:
         """Task submissions from clients, answered on the client's inbox."""
         return f"{self.root}/tasks/submit"
 
+    @property
+    def status(self) -> str:
+        """Task status changes, published by each task's manager for observers."""
+        return f"{self.root}/tasks/status"
+
     def events(self, source: str) -> str:
         """Structured run events of one process."""
         return f"{self.root}/events/{check_ident(source, 'event source')}"

@@ -45,8 +45,10 @@ class CallForProposals(_Protocol):
     items: tuple[Task, ...] = Field(min_length=1, max_length=256)
     deadline_s: FiniteFloat = Field(gt=0)
     round: int = Field(default=1, ge=1)
-    #: robots the manager waits for; empty: every alive robot
+    #: robots the manager waits for; a robot not named stays silent. Empty: every robot
     bidders: tuple[RobotId, ...] = ()
+    #: the bidding rules in force for this call
+    bid_while_busy: bool = False
 
 
 class Propose(_Protocol):
@@ -76,11 +78,15 @@ class Award(_Protocol):
 
 
 class Reject(_Protocol):
-    """Reject-proposal: the receiver's bid in this auction lost."""
+    """Reject-proposal, broadcast once when an auction closes.
+
+    Every bidder of ``auction_id`` not named in ``awarded`` has lost and its bids
+    are released; one broadcast instead of one message per loser.
+    """
 
     kind: Literal["reject"] = "reject"
-    to: RobotId
     auction_id: str
+    awarded: tuple[RobotId, ...] = ()
 
 
 class Confirm(_Protocol):
@@ -147,10 +153,11 @@ class Candidacy(_Protocol):
 
 
 class Elected(_Protocol):
-    """The sender leads ``team`` from ``term`` on."""
+    """The sender leads ``team`` from ``term`` on; sent to all, and directly to each newcomer."""
 
     kind: Literal["elected"] = "elected"
     score: FiniteFloat
+    to: RobotId | None = None
 
 
 class TaskSubmit(_Protocol):
@@ -173,7 +180,7 @@ class TaskRejected(_Protocol):
     reason: str
 
 
-TaskState = Literal["accepted", "announced", "awarded", "confirmed", "done", "failed"]
+TaskState = Literal["pending", "announced", "awarded", "confirmed", "done", "failed"]
 
 
 class TaskStatus(_Protocol):

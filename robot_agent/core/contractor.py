@@ -1,0 +1,218 @@
+"""The contractor role of contract net: bid, confirm or decline, do, report.
+
+Bidding rule (a norm): a robot holding a task does not bid for another unless
+the call says ``bid_while_busy``. A robot that was awarded a task after it
+committed elsewhere declines, and the manager awards the next best bid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from schemas import (
+    Award,
+    Bid,
+    CallForProposals,
+    Cancel,
+    Confirm,
+    CooperativeRobot,
+    Decline,
+    Done,
+    Failure,
+    Propose,
+    Refuse,
+    Reject,
+    Task,
+    Withdraw,
+)
+
+from ..kinds import BidContext, kind_of
+from .effects import Abort, Execute
+from .port import Port
+
+
+@dataclass
+class Held:
+    """A task this robot confirmed: who gave it, in which team and term."""
+
+    task: Task
+    manager: str
+    team: str
+    term: int
+    auction_id: str
+    price: float
+
+
+@dataclass
+class BodyState:
+    """What the robot knows of its own body, from sensing."""
+
+    pose: tuple[float, float] | None = None
+    battery: float = 1.0
+    actuator_ok: bool = True
+
+
+class Contractor:
+    def __init__(self, port: Port, profile: CooperativeRobot) -> None:
+        self.port = port
+        self.profile = profile
+        self.body = BodyState()
+        self.held: list[Held] = []  #: head is being executed
+        self.bids: dict[str, float] = {}  #: auction id -> time the bid expires
+        self.terms: dict[str, int] = {}  #: highest manager term seen per team
+        self.income = 0.0
+
+    # --- helpers ---------------------------------------------------------------
+    def _fresh(self, msg: CallForProposals | Award | Cancel | Reject) -> bool:
+        """Reject a manager message from an older term of its team; remember newer terms."""
+        seen = self.terms.get(msg.team, 0)
+        if msg.term < seen:
+            self.port.drop("stale", msg)
+            return False
+        self.terms[msg.team] = msg.term
+        return True
+
+    def _ctx(self) -> BidContext:
+        return BidContext(
+            profile=self.profile,
+            pose=self.body.pose,
+            battery=self.body.battery,
+            actuator_ok=self.body.actuator_ok,
+            commitments=tuple(h.task for h in self.held),
+        )
+
+    def _reply_header(self, msg: CallForProposals | Award) -> dict:
+        return dict(msg_id=self.port.new_id(), sender=self.port.me, term=msg.term, team=msg.team, to=msg.sender)
+
+    @property
+    def busy(self) -> bool:
+        return bool(self.held)
+
+    def holds(self, task_id: str) -> bool:
+        return any(h.task.id == task_id for h in self.held)
+
+    # --- manager messages --------------------------------------------------------
+    def on_cfp(self, msg: CallForProposals, now: float) -> None:
+        if msg.bidders and self.port.me not in msg.bidders:
+            return
+        if not self._fresh(msg):
+            return
+        head = self._reply_header(msg)
+        if self.busy and not msg.bid_while_busy:
+            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy"), "inbox", msg.sender)
+            return
+        ctx = self._ctx()
+        bids, reasons = [], []
+        for task in msg.items:
+            try:
+                kind = kind_of(task)
+                kind.params(task)
+            except (KeyError, ValueError) as exc:
+                reasons.append(str(exc))
+                continue
+            why = kind.can_do(ctx, task)
+            if why is not None:
+                reasons.append(why)
+                continue
+            bids.append(Bid(task_id=task.id, price=round(kind.price(ctx, task), 6)))
+        if not bids:
+            reason = "; ".join(sorted(set(reasons))) or "cannot"
+            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason=reason), "inbox", msg.sender)
+            return
+        self.bids[msg.auction_id] = now + msg.deadline_s * 4
+        self.port.send(Propose(**head, auction_id=msg.auction_id, bids=tuple(bids)), "inbox", msg.sender)
+        self.port.record("bid", msg.term, auction=msg.auction_id, bids={b.task_id: b.price for b in bids})
+
+    def on_reject(self, msg: Reject, now: float) -> None:
+        if self.port.me not in msg.awarded:
+            self.bids.pop(msg.auction_id, None)
+
+    def on_award(self, msg: Award, now: float) -> None:
+        if not self._fresh(msg):
+            return
+        head = self._reply_header(msg)
+        self.bids.pop(msg.auction_id, None)
+        if self.holds(msg.task.id):  # a duplicate award: confirm again, hold once
+            self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
+            return
+        if self.busy and not msg.norms.bid_while_busy:
+            self.port.send(
+                Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason="committed elsewhere"),
+                "inbox",
+                msg.sender,
+            )
+            self.port.record("declined", msg.term, task=msg.task.id, reason="committed elsewhere")
+            return
+        try:
+            why = kind_of(msg.task).can_do(self._ctx(), msg.task)
+        except KeyError as exc:
+            why = str(exc)
+        if why is not None:
+            self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)
+            return
+        self.held.append(Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price))
+        self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
+        self.port.record("confirmed", msg.term, task=msg.task.id, manager=msg.sender, price=msg.price)
+        if len(self.held) == 1:
+            self.port.execute(Execute(msg.task))
+
+    def on_cancel(self, msg: Cancel, now: float) -> None:
+        if not self._fresh(msg):
+            return
+        for i, h in enumerate(self.held):
+            if h.task.id == msg.task_id and h.manager == msg.sender:
+                self._release(i, f"cancelled: {msg.reason}")
+                return
+
+    # --- own execution -------------------------------------------------------------
+    def _release(self, index: int, abort_reason: str | None) -> Held:
+        h = self.held.pop(index)
+        if index == 0:
+            if abort_reason is not None:
+                self.port.execute(Abort(h.task.id, abort_reason))
+            if self.held:
+                self.port.execute(Execute(self.held[0].task))
+        return h
+
+    def finished(self, task_id: str, ok: bool, reason: str, result: dict, now: float) -> None:
+        """The body finished (or failed) the head task; report it to its manager."""
+        for i, h in enumerate(self.held):
+            if h.task.id == task_id:
+                break
+        else:
+            return
+        h = self._release(i, None)
+        head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
+        if ok:
+            self.income += h.price
+            self.port.send(Done(**head, task_id=task_id, result=result), "inbox", h.manager)
+            self.port.record("done", h.term, task=task_id, income=h.price)
+        else:
+            self.port.send(Failure(**head, task_id=task_id, reason=reason), "inbox", h.manager)
+            self.port.record("failed", h.term, task=task_id, reason=reason)
+
+    def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
+        """New sensing. A robot that broke down withdraws from everything it holds (step 7)."""
+        self.body = BodyState(pose, battery, actuator_ok)
+        if not self.held:
+            return
+        why = None if actuator_ok else "actuator fault"
+        if why is None and battery <= 0.05:
+            why = "battery low"
+        if why is not None:
+            self.withdraw_all(why, now)
+
+    def withdraw_all(self, reason: str, now: float) -> None:
+        while self.held:
+            h = self._release(0, f"withdrew: {reason}")
+            head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
+            self.port.send(Withdraw(**head, task_id=h.task.id, reason=reason), "inbox", h.manager)
+            self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
+
+    def handle_timer(self, now: float) -> None:
+        for auction_id, expiry in list(self.bids.items()):
+            if expiry <= now:
+                del self.bids[auction_id]
+
+    def next_timer(self) -> float | None:
+        return min(self.bids.values(), default=None)

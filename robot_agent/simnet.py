@@ -1,0 +1,265 @@
+"""An in-process simulated network with a manual clock, running the same sans-IO core.
+
+Seeded faults: each delivery may be dropped, duplicated or delayed (delays are
+drawn per delivery, so messages also arrive reordered); robots may crash and
+the network may be partitioned. Bodies are simulated kinematically: a robot
+doing a task with a goal arrives after its travel time. Fast enough for
+hundreds of robots and thousands of seeded schedules in tests.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import random
+from dataclasses import dataclass, field
+from typing import Callable
+
+from schemas import CooperativeRobot, Interface, Norms, Task, TaskSubmit, decode, encode
+
+from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
+from .kinds import kind_of
+
+
+@dataclass
+class Faults:
+    """Per-delivery probabilities and the delay range (s)."""
+
+    drop: float = 0.0
+    duplicate: float = 0.0
+    delay: tuple[float, float] = (0.0003, 0.0015)
+    detect_s: float = 0.005  #: liveliness DELETE seen this long after a crash
+
+
+@dataclass
+class SimRobot:
+    core: RobotCore
+    pose: tuple[float, float]
+    alive: bool = True
+    armed: float | None = None
+    executing: dict[str, int] = field(default_factory=dict)  #: task id -> execution token
+
+
+@dataclass
+class LogEntry:
+    t: float
+    robot: str
+    name: str
+    term: int
+    data: dict
+
+
+def make_profile(robot_id: str, society: str = "sim", **capability) -> CooperativeRobot:
+    from schemas import Capability
+
+    return CooperativeRobot(
+        id=robot_id,
+        capability=Capability(**capability) if capability else Capability(),
+        interface=Interface(key_prefix=f"hwrom/{society}/inbox/{robot_id}"),
+    )
+
+
+class SimNet:
+    """Drive many :class:`RobotCore` instances over a fake, seeded, hostile network."""
+
+    def __init__(self, seed: int = 0, faults: Faults | None = None, codec: bool = True,
+                 norms: Norms = Norms(), times: ElectionTimes = ElectionTimes()) -> None:
+        self.rng = random.Random(seed)
+        self.faults = faults or Faults()
+        self.codec = codec
+        self.norms = norms
+        self.times = times
+        self.now = 0.0
+        self.robots: dict[str, SimRobot] = {}
+        self.clients: dict[str, list] = {}
+        self.status: list = []  #: every TaskStatus published, in delivery order
+        self.log: list[LogEntry] = []
+        self.sent = 0
+        self.delivered = 0
+        self._queue: list[tuple[float, int, Callable[[], None]]] = []
+        self._seq = itertools.count()
+        self._exec_tokens = itertools.count(1)
+        self._partition: dict[str, int] | None = None
+
+    # --- scheduling ---------------------------------------------------------------
+    def at(self, t: float, fn: Callable[[], None]) -> None:
+        heapq.heappush(self._queue, (t, next(self._seq), fn))
+
+    def run_until(self, done: Callable[[], bool], max_time: float) -> bool:
+        """Process events in time order until ``done()`` or the clock passes ``max_time`` (s)."""
+        while self._queue:
+            if done():
+                return True
+            t, _, fn = self._queue[0]
+            if t > max_time:
+                break
+            heapq.heappop(self._queue)
+            self.now = max(self.now, t)
+            fn()
+        if done():
+            return True
+        self.now = max(self.now, max_time)
+        return False
+
+    def run_for(self, seconds: float) -> None:
+        end = self.now + seconds
+        self.run_until(lambda: False, end)
+        self.now = end
+
+    # --- robots -----------------------------------------------------------------------
+    def add_robot(self, robot_id: str, pose: tuple[float, float] = (0.0, 0.0), *,
+                  profile: CooperativeRobot | None = None, norms: Norms | None = None) -> SimRobot:
+        profile = profile or make_profile(robot_id)
+        r = SimRobot(RobotCore(profile, norms or self.norms, self.times), pose)
+        self.robots[robot_id] = r
+        r.core.update_body(pose, 1.0, True, self.now)
+        for other_id, other in self.robots.items():
+            if other_id != robot_id and other.alive:
+                self._membership(other_id, robot_id, True)
+                self._membership(robot_id, other_id, True)
+        r.core.start(self.now)
+        self._after(robot_id)
+        return r
+
+    def crash(self, robot_id: str) -> None:
+        r = self.robots[robot_id]
+        r.alive = False
+        r.executing.clear()
+        for other_id, other in self.robots.items():
+            if other.alive:
+                self._membership(other_id, robot_id, False, self.faults.detect_s)
+
+    def _reachable(self, a: str, b: str) -> bool:
+        p = self._partition
+        return p is None or p.get(a, -1) == p.get(b, -2) or a not in self.robots or b not in self.robots
+
+    def partition(self, *groups: set[str]) -> None:
+        """Cut the network into ``groups``; liveliness follows (each side sees the other leave)."""
+        self._partition = {r: i for i, g in enumerate(groups) for r in g}
+        for a in self.robots:
+            for b in self.robots:
+                if a != b and self.robots[a].alive and self.robots[b].alive and not self._reachable(a, b):
+                    self._membership(a, b, False, self.faults.detect_s)
+
+    def heal(self) -> None:
+        cut = [(a, b) for a in self.robots for b in self.robots if a != b and not self._reachable(a, b)]
+        self._partition = None
+        for a, b in cut:
+            if self.robots[a].alive and self.robots[b].alive:
+                self._membership(a, b, True, self.faults.detect_s)
+
+    def _membership(self, at: str, about: str, up: bool, delay: float = 0.0) -> None:
+        def fire() -> None:
+            r = self.robots[at]
+            if not r.alive:
+                return
+            (r.core.member_up if up else r.core.member_down)(about, self.now)
+            self._after(at)
+        self.at(self.now + delay, fire)
+
+    # --- clients ----------------------------------------------------------------------
+    def submit(self, task: Task, client: str = "client", retry_s: float = 0.5, tries: int = 20) -> None:
+        """Submit ``task`` like ``hwrom task submit``: repeated until a leader accepts or rejects it."""
+        inbox = self.clients.setdefault(client, [])
+        n = itertools.count()
+
+        def attempt() -> None:
+            if any(getattr(m, "task_id", None) == task.id and m.kind in ("accepted", "rejected") for m in inbox):
+                return
+            msg = TaskSubmit(msg_id=f"{client}:{task.id}:{next(n)}", sender=client, task=task)
+            for rid, r in self.robots.items():
+                if r.alive:
+                    self._deliver(client, rid, msg)
+            if next(n) < tries * 2:
+                self.at(self.now + retry_s, attempt)
+        self.at(self.now, attempt)
+
+    def task_state(self, task_id: str) -> str | None:
+        """The last state published for ``task_id``."""
+        for s in reversed(self.status):
+            if s.task_id == task_id:
+                return s.state
+        return None
+
+    def leaders(self) -> list[str]:
+        return sorted(rid for rid, r in self.robots.items() if r.alive and r.core.is_leader)
+
+    # --- effects ------------------------------------------------------------------------
+    def _after(self, robot_id: str) -> None:
+        """Carry out what the robot's core asked for, then re-arm its timer."""
+        r = self.robots[robot_id]
+        for eff in r.core.drain():
+            if isinstance(eff, Send):
+                self._send(robot_id, eff)
+            elif isinstance(eff, Execute):
+                self._execute(robot_id, eff.task)
+            elif isinstance(eff, Abort):
+                r.executing.pop(eff.task_id, None)
+            elif isinstance(eff, Record):
+                self.log.append(LogEntry(self.now, robot_id, eff.name, eff.term, eff.data))
+        t = r.core.next_timer()
+        if t is not None and (r.armed is None or t < r.armed):
+            r.armed = t
+            self.at(t, lambda: self._fire_timer(robot_id, t))
+
+    def _fire_timer(self, robot_id: str, t: float) -> None:
+        r = self.robots[robot_id]
+        if not r.alive or r.armed != t:
+            return
+        r.armed = None
+        r.core.handle_timer(self.now)
+        self._after(robot_id)
+
+    def _send(self, sender: str, eff: Send) -> None:
+        self.sent += 1
+        if eff.channel == "status":
+            self.status.append(eff.msg)
+            return
+        if eff.channel == "inbox":
+            assert eff.to is not None
+            self._deliver(sender, eff.to, eff.msg)
+            return
+        for rid, r in self.robots.items():
+            if rid != sender and r.alive:
+                self._deliver(sender, rid, eff.msg)
+
+    def _deliver(self, sender: str, to: str, msg) -> None:
+        f = self.faults
+        if not self._reachable(sender, to) or self.rng.random() < f.drop:
+            return
+        copies = 2 if self.rng.random() < f.duplicate else 1
+        payload = encode(msg) if self.codec else None
+        for _ in range(copies):
+            delay = self.rng.uniform(*f.delay)
+
+            def arrive(payload=payload, msg=msg) -> None:
+                m = decode(payload) if payload is not None else msg
+                if to in self.clients:
+                    self.clients[to].append(m)
+                    return
+                r = self.robots.get(to)
+                if r is None or not r.alive or not self._reachable(sender, to):
+                    return
+                self.delivered += 1
+                r.core.receive(m, self.now)
+                self._after(to)
+            self.at(self.now + delay, arrive)
+
+    def _execute(self, robot_id: str, task: Task) -> None:
+        r = self.robots[robot_id]
+        token = next(self._exec_tokens)
+        r.executing[task.id] = token
+        goal = kind_of(task).goal(task) or r.pose
+        speed = r.core.profile.capability.motion.max_speed
+        duration = math.dist(r.pose, goal) / speed + 0.01
+
+        def finish() -> None:
+            if not r.alive or r.executing.get(task.id) != token:
+                return
+            del r.executing[task.id]
+            r.pose = goal
+            r.core.update_body(goal, 1.0, True, self.now)
+            r.core.execution_finished(task.id, True, self.now, result={"x": goal[0], "y": goal[1]})
+            self._after(robot_id)
+        self.at(self.now + duration, finish)
