@@ -77,6 +77,14 @@ class Keys:
     def org_all(self) -> str:
         return f"{self.root}/org/*"
 
+    def stats(self, source: str) -> str:
+        """Queryable: a process's counters (messages by kind, dropped, malformed)."""
+        return f"{self.root}/stats/{check_ident(source, 'stats source')}"
+
+    @property
+    def stats_all(self) -> str:
+        return f"{self.root}/stats/*"
+
     # --- world ---------------------------------------------------------------
     def sense(self, robot: str) -> str:
         return f"{self.root}/world/sense/{check_ident(robot, 'robot id')}"

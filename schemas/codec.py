@@ -55,6 +55,9 @@ Message = Annotated[Union[ProtocolMessage, WorldMessage, Event], Field(discrimin
 
 _ADAPTER: TypeAdapter[Message] = TypeAdapter(Message)
 
+#: ``kind`` of every robot-to-robot protocol message (what may arrive on bcast, inbox and submit keys).
+PROTOCOL_KINDS = frozenset(m.model_fields["kind"].default for m in ProtocolMessage.__args__)
+
 #: Payloads larger than this are refused before parsing (bytes).
 MAX_PAYLOAD = 1 << 20
 

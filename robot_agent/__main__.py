@@ -1,0 +1,65 @@
+"""``python -m robot_agent --id r01 --connect tcp/127.0.0.1:7447``: one robot process."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import NetConfig
+from schemas import CooperativeRobot, Interface, Norms, Profile
+
+from .agent import AgentOptions, run_robot
+from .core import ElectionTimes
+
+
+def build_profile(robot_id: str, keys: Keys, profile_json: str | None) -> CooperativeRobot:
+    """The robot's CR frame from a :class:`schemas.Profile` JSON (or defaults).
+
+    Raises:
+        ValidationError: the JSON is not a valid profile.
+    """
+    prof = Profile.model_validate_json(profile_json) if profile_json else Profile()
+    return CooperativeRobot(id=robot_id, capability=prof.capability, resource=prof.resource,
+                            interface=Interface(key_prefix=keys.inbox(robot_id)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m robot_agent", description=__doc__)
+    p.add_argument("--id", required=True)
+    p.add_argument("--society", default="default")
+    p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint (repeatable)")
+    p.add_argument("--zenoh-config", default=None)
+    p.add_argument("--lease-ms", type=int, default=1000)
+    p.add_argument("--profile-json", default=None)
+    p.add_argument("--norms-json", default=None)
+    p.add_argument("--log-dir", type=Path, default=None)
+    p.add_argument("--fixed-pose", default=None, help="x,y: run without a world (tasks finish at once)")
+    p.add_argument("--election-grace-s", type=float, default=ElectionTimes.grace_s)
+    p.add_argument("-v", "--verbose", action="store_true")
+    a = p.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
+                        format=f"%(asctime)s {a.id} %(levelname)s %(name)s: %(message)s")
+    try:
+        keys = Keys(a.society)
+        profile = build_profile(a.id, keys, a.profile_json)
+        norms = Norms.model_validate_json(a.norms_json) if a.norms_json else Norms()
+        pose = tuple(float(v) for v in a.fixed_pose.split(",")) if a.fixed_pose else None
+        if pose is not None and len(pose) != 2:
+            raise ValueError("--fixed-pose takes x,y")
+    except (ValidationError, ValueError) as exc:
+        print(f"robot {a.id}: bad argument: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    net = NetConfig.from_env(connect=tuple(a.connect or ["tcp/127.0.0.1:7447"]), lease_ms=a.lease_ms,
+                             config_file=a.zenoh_config)
+    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose,
+                        times=ElectionTimes(grace_s=a.election_grace_s))
+    return run_robot(profile, net, keys, norms, opts, install_signals=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

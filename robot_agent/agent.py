@@ -1,0 +1,285 @@
+"""The robot process: drives one :class:`RobotCore` over Zenoh and one body through the world.
+
+One loop owns all state. Zenoh callbacks only enqueue (see ``hwrom_net.transport``);
+the loop decodes, feeds the core with ``time.monotonic()``, carries out the
+core's effects, and steers the body with the controller on every sensing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import Incoming, NetConfig, Transport
+from schemas import (
+    BodyRequest,
+    CooperativeRobot,
+    Norms,
+    RemoteInputError,
+    Sensing,
+    Task,
+    VelocityCommand,
+    decode,
+    encode,
+)
+from schemas.codec import PROTOCOL_KINDS
+
+from .control import Controller
+from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
+from .eventlog import EventLog
+from .kinds import kind_of
+
+log = logging.getLogger("hwrom.robot")
+
+_STOP = Incoming("stop", "")
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    """Process options. ``fixed_pose`` runs the robot without a world (benchmarks, protocol tests):
+    its body stays at that pose and every task it executes finishes at once."""
+
+    log_dir: Path | None = None
+    fixed_pose: tuple[float, float] | None = None
+    body_retry_s: float = 0.5
+    times: ElectionTimes = ElectionTimes()
+
+
+class RobotAgent:
+    def __init__(self, profile: CooperativeRobot, keys: Keys, norms: Norms, opts: AgentOptions) -> None:
+        self.profile = profile
+        self.me = profile.id
+        self.keys = keys
+        self.opts = opts
+        self.core = RobotCore(profile, norms, opts.times)
+        self.controller = Controller(profile.capability.motion)
+        self.events = EventLog(opts.log_dir, self.me)
+        self.counters: Counter[str] = Counter()
+        self.transport: Transport | None = None
+        self.task: Task | None = None
+        self.goal: tuple[float, float] | None = None
+        self.sensing: Sensing | None = None
+        self.radio_ok = True
+        self.cmd_seq = 0
+        self._warned: Counter[str] = Counter()
+
+    # --- set-up -----------------------------------------------------------------------
+    def open(self, net: NetConfig) -> None:
+        t = self.transport = Transport(net)
+        k = self.keys
+        t.subscribe(k.bcast, "proto")
+        t.subscribe(k.inbox(self.me), "proto")
+        t.subscribe(k.submit, "proto")
+        t.subscribe(k.sense(self.me), "sense")
+        t.queryable(k.org(self.me), "org")
+        t.queryable(k.stats(self.me), "stats")
+        t.watch_alive(k.alive_all, "alive")
+        t.token(k.alive(self.me))
+
+    def stop_soon(self) -> None:
+        """Thread- and signal-safe: make the loop exit."""
+        if self.transport is not None:
+            self.transport.inbox.put_nowait(_STOP)
+
+    # --- loop -------------------------------------------------------------------------
+    def run(self, stop: threading.Event | None = None) -> int:
+        assert self.transport is not None, "open() first"
+        inbox = self.transport.inbox
+        now = time.monotonic()
+        self.events.write("started", profile=json.loads(self.profile.model_dump_json()))
+        if self.opts.fixed_pose is not None:
+            self.core.update_body(self.opts.fixed_pose, 1.0, True, now)
+        self.core.start(now)
+        self._apply(now)
+        next_body_request = now
+        while stop is None or not stop.is_set():
+            now = time.monotonic()
+            if self.opts.fixed_pose is None and self.sensing is None and now >= next_body_request:
+                self._request_body()
+                next_body_request = now + self.opts.body_retry_s
+            deadline = self.core.next_timer()
+            if self.opts.fixed_pose is None and self.sensing is None:
+                deadline = min(deadline, next_body_request) if deadline is not None else next_body_request
+            timeout = 0.2 if deadline is None else min(0.2, max(0.0, deadline - now))
+            try:
+                item = inbox.get(timeout=timeout)
+            except queue.Empty:
+                item = None
+            now = time.monotonic()
+            if item is _STOP:
+                break
+            if item is not None:
+                self._handle(item, now)
+                # drain what else is already queued before looking at timers
+                while True:
+                    try:
+                        item = inbox.get_nowait()
+                    except queue.Empty:
+                        break
+                    if item is _STOP:
+                        return self._finish()
+                    self._handle(item, time.monotonic())
+            now = time.monotonic()
+            t = self.core.next_timer()
+            if t is not None and t <= now:
+                self.core.handle_timer(now)
+            self._apply(now)
+        return self._finish()
+
+    def _finish(self) -> int:
+        self._command(0.0, 0.0)
+        self.events.write("stopped", self.core.society.term, counters=dict(self.core.stats) | dict(self.counters))
+        self.events.close()
+        return 0
+
+    # --- inputs -----------------------------------------------------------------------
+    def _malformed(self, key: str, why: str) -> None:
+        self.counters["malformed"] += 1
+        self._warned[key] += 1
+        if self._warned[key] <= 3 or self._warned[key] % 100 == 0:
+            log.warning("%s: dropped malformed message on %s (%d so far): %s", self.me, key, self._warned[key], why)
+
+    def _handle(self, item: Incoming, now: float) -> None:
+        if item.tag == "alive":
+            robot = Keys.last_segment(item.key)
+            if item.alive:
+                self.core.member_up(robot, now)
+            else:
+                self.core.member_down(robot, now)
+        elif item.tag == "proto":
+            try:
+                msg = decode(item.payload or b"")
+            except RemoteInputError as exc:
+                self._malformed(item.key, str(exc))
+                return
+            if msg.kind not in PROTOCOL_KINDS:
+                self._malformed(item.key, f"a {msg.kind} message is not a protocol message")
+                return
+            if not self.radio_ok:
+                self.counters["radio_lost_in"] += 1
+                return
+            self.core.receive(msg, now)
+        elif item.tag == "sense":
+            try:
+                msg = decode(item.payload or b"")
+            except RemoteInputError as exc:
+                self._malformed(item.key, str(exc))
+                return
+            if not isinstance(msg, Sensing) or msg.robot != self.me:
+                self._malformed(item.key, "not sensing for this robot")
+                return
+            self._on_sensing(msg, now)
+        elif item.tag in ("org", "stats"):
+            self._answer(item)
+        self._apply(now)
+
+    def _answer(self, item: Incoming) -> None:
+        assert self.transport is not None
+        if item.tag == "org":
+            key, data = self.keys.org(self.me), encode_json(self.core.org_node().model_dump(mode="json"))
+        else:
+            key = self.keys.stats(self.me)
+            data = encode_json({"robot": self.me, "leader": self.core.society.leader, "term": self.core.society.term,
+                                "counters": dict(self.core.stats) | dict(self.counters)})
+        self.transport.reply(item.query, key, data)
+        self.transport.finish(item.query)
+
+    def _on_sensing(self, s: Sensing, now: float) -> None:
+        first = self.sensing is None
+        self.sensing = s
+        self.radio_ok = s.radio_ok
+        if first:
+            self.events.write("body", x=s.x, y=s.y)
+        self.core.update_body((s.x, s.y), s.battery, s.actuator_ok, now)
+        self._apply(now)
+        if self.goal is None:
+            return
+        cmd = self.controller.command(s, self.goal)
+        if cmd.arrived and self.task is not None:
+            task, self.task, self.goal = self.task, None, None
+            self._command(0.0, 0.0)
+            self.core.execution_finished(task.id, True, now, result={"x": s.x, "y": s.y})
+            self._apply(now)
+            return
+        self._command(cmd.vx, cmd.vy)
+
+    def _request_body(self) -> None:
+        assert self.transport is not None
+        c = self.profile.capability
+        req = BodyRequest(robot=self.me, motion=c.motion, sensing_range=c.sensing_range,
+                          radio_range=c.radio_range, battery=self.profile.resource.battery)
+        self.transport.put(self.keys.body(self.me), encode(req))
+
+    def _command(self, vx: float, vy: float) -> None:
+        if self.transport is None or self.opts.fixed_pose is not None:
+            return
+        self.cmd_seq += 1
+        msg = VelocityCommand(robot=self.me, seq=self.cmd_seq, vx=vx, vy=vy)
+        self.transport.publisher(self.keys.cmd(self.me), drop_when_congested=True).put(encode(msg))
+
+    # --- effects ----------------------------------------------------------------------
+    def _apply(self, now: float) -> None:
+        assert self.transport is not None
+        while effects := self.core.drain():
+            for eff in effects:
+                self._carry_out(eff, now)
+
+    def _carry_out(self, eff: Send | Execute | Abort | Record, now: float) -> None:
+        if isinstance(eff, Send):
+            if not self.radio_ok:
+                self.counters["radio_lost_out"] += 1
+                return
+            key = {"bcast": self.keys.bcast, "status": self.keys.status}.get(eff.channel)
+            if key is None:
+                key = self.keys.inbox(eff.to or "")
+            self.transport.put(key, encode(eff.msg))
+        elif isinstance(eff, Execute):
+            self._execute(eff.task, now)
+        elif isinstance(eff, Abort):
+            if self.task is not None and self.task.id == eff.task_id:
+                self.task, self.goal = None, None
+                self._command(0.0, 0.0)
+        elif isinstance(eff, Record):
+            self.events.write(eff.name, eff.term, **eff.data)
+
+    def _execute(self, task: Task, now: float) -> None:
+        if self.opts.fixed_pose is not None:  # no body: the work is done as soon as it starts
+            self.core.execution_finished(task.id, True, now, result={})
+            return
+        self.task = task
+        self.goal = kind_of(task).goal(task)
+        if self.goal is None:
+            self.task = None
+            self.core.execution_finished(task.id, False, now, reason=f"kind {task.kind} has no goal to drive to")
+
+
+def encode_json(obj: object) -> bytes:
+    return json.dumps(obj, separators=(",", ":")).encode()
+
+
+def run_robot(profile: CooperativeRobot, net: NetConfig, keys: Keys, norms: Norms = Norms(),
+              opts: AgentOptions = AgentOptions(), stop: threading.Event | None = None,
+              install_signals: bool = False) -> int:
+    """Run one robot until stopped (SIGTERM/SIGINT when ``install_signals``, or ``stop``).
+
+    The Zenoh session is closed on every exit path.
+    """
+    agent = RobotAgent(profile, keys, norms, opts)
+    try:
+        agent.open(net)
+        if install_signals:
+            from hwrom_net.transport import install_stop_handlers
+
+            install_stop_handlers(agent.stop_soon)
+        return agent.run(stop)
+    finally:
+        if agent.transport is not None:
+            agent.transport.close()
+        agent.events.close()
