@@ -178,7 +178,7 @@ class SimNet:
     def task_state(self, task_id: str) -> str | None:
         """The last state published for ``task_id``."""
         for s in reversed(self.status):
-            if s.task_id == task_id:
+            if getattr(s, "task_id", None) == task_id:
                 return s.state
         return None
 

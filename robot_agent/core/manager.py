@@ -123,6 +123,7 @@ class Manager:
         self.port = port
         self.team = team
         self.term = term
+        self.first_term = term  #: replies from any term since we took this team are ours
         self.norms = norms
         self.relations = relations
         self.goals: dict[str, Goal] = {}
@@ -158,7 +159,7 @@ class Manager:
         return dict(msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team, to=to)
 
     def _current(self, msg: Propose | Refuse | Confirm | Decline | Done | Failure | Withdraw) -> bool:
-        if msg.term != self.term or msg.team != self.team:
+        if msg.team != self.team or not self.first_term <= msg.term <= self.term:
             self.port.drop("stale", msg)
             return False
         return True

@@ -157,11 +157,10 @@ class RobotCore:
         team = Society.TEAM
         if new == self.me:
             m = self.managers.get(team)
-            if m is None or m.term != self.society.term:
-                m = Manager(self.port, team, self.society.term, self.norms)
-                if team in self.managers:  # re-elected in a new term: keep the goals
-                    m.goals = self.managers[team].goals
-                self.managers[team] = m
+            if m is None:
+                m = self.managers[team] = Manager(self.port, team, self.society.term, self.norms)
+            else:
+                m.term = self.society.term  # still leading, in a newer term
             m.members = set(self.alive)
             m.handle_timer(now)
         elif team in self.managers:

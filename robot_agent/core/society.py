@@ -97,6 +97,11 @@ class Society:
         self.port.send(Hello(**self._header(self.term), profile=self.profile))
         self.timer = now + self.times.grace_s
 
+    def _announce(self) -> None:
+        """Tell every robot, and every client watching task status, that we lead this term."""
+        self.port.send(Elected(**self._header(self.term), score=self.score))
+        self.port.send(Elected(**self._header(self.term), score=self.score), "status")
+
     def _campaign(self, term: int, now: float) -> None:
         self.role = Role.CANDIDATE
         self.term = term
@@ -113,7 +118,7 @@ class Society:
             best = max(self.candidates.items(), key=lambda kv: (kv[1], _neg(kv[0])))[0]
             if best == self.port.me:
                 self._set_leader(self.port.me, self.term, self.score, now)
-                self.port.send(Elected(**self._header(self.term), score=self.score))
+                self._announce()
             else:
                 self.role = Role.FOLLOWER
                 self.timer = now + self.times.patience_s  # wait for the better one to announce
@@ -135,20 +140,34 @@ class Society:
 
     # --- messages ------------------------------------------------------------------
     def on_hello(self, msg: Hello, now: float) -> None:
-        if msg.sender in self.members or msg.to == self.port.me or msg.to is None:
-            self.members[msg.sender] = msg.profile
+        self.members[msg.sender] = msg.profile
+        if msg.to is None:
+            # a robot announcing itself: its inbox is surely declared by now, so answer it there
+            self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile), "inbox", msg.sender)
+            if self.role is Role.LEADER:
+                self.port.send(Elected(**self._header(self.term, msg.sender), score=self.score), "inbox", msg.sender)
 
     def on_candidacy(self, msg: Candidacy, now: float) -> None:
-        if msg.term < self.term or (msg.term == self.term and self.leader is not None):
-            self.port.drop("stale", msg)
-            if self.role is Role.LEADER:  # tell the latecomer who leads
+        if self.role is Role.LEADER:
+            if msg.term > self.term:
+                # someone missed us: keep leading, in the newer term, so terms still only grow
+                self.term = msg.term
+                self.port.record("reasserted", self.term, because=msg.sender)
+                self._announce()
+                if self.on_change is not None:
+                    self.on_change(self.port.me, self.port.me, now)
+            else:
+                self.port.drop("stale", msg)
                 self.port.send(Elected(**self._header(self.term, msg.sender), score=self.score), "inbox", msg.sender)
             return
-        if msg.term > self.term:
+        if self.leader is not None and self.leader in self.members:
+            self.port.drop("leader_alive", msg)  # our leader is alive and will answer the candidate
+            return
+        if msg.term < self.term:
+            self.port.drop("stale", msg)
+            return
+        if msg.term > self.term or self.role is not Role.CANDIDATE:
             # a new election: answer it with our own candidacy if we could win it
-            if self.role is Role.LEADER:
-                self.port.record("stepped_down", self.term, because=msg.sender)
-            self.leader = None
             if _better((self.score, self.port.me), (msg.score, msg.sender)):
                 self._campaign(msg.term, now)
             else:
@@ -166,19 +185,16 @@ class Society:
         if msg.term == self.term and self.leader is not None and self.leader != msg.sender:
             if not _better((msg.score, msg.sender), (self.leader_score, self.leader)):
                 if self.role is Role.LEADER:  # two leaders in one term: the better one re-announces
-                    self.port.send(Elected(**self._header(self.term), score=self.score))
+                    self._announce()
                 return
         if self.role is Role.LEADER and msg.sender != self.port.me:
             self.port.record("stepped_down", self.term, because=msg.sender)
         self._set_leader(msg.sender, msg.term, msg.score, now)
 
     def member_up(self, robot: str, now: float) -> None:
-        if robot == self.port.me or robot in self.members:
-            return
-        self.members[robot] = None
-        self.port.send(Hello(**self._header(self.term, robot), profile=self.profile), "inbox", robot)
-        if self.role is Role.LEADER:
-            self.port.send(Elected(**self._header(self.term, robot), score=self.score), "inbox", robot)
+        # its profile arrives with its Hello; we answer that Hello, not the token, because a
+        # newcomer's token can be visible before its inbox subscription is routed
+        self.members.setdefault(robot, None)
 
     def member_down(self, robot: str, now: float) -> None:
         self.members.pop(robot, None)

@@ -1,0 +1,1 @@
+"""The `hwrom` command line and the orchestration of local runs."""

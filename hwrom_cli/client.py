@@ -1,0 +1,192 @@
+"""A client of a running society: submit tasks, follow their status, read the organisation."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import logging
+import queue
+import time
+from dataclasses import dataclass, field
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import Incoming, NetConfig, Transport
+from schemas import OrgNode, RemoteInputError, Task, TaskStatus, TaskSubmit, WorldEvent, WorldSnapshot, decode, encode
+
+log = logging.getLogger("hwrom.client")
+
+FINAL_STATES = {"done", "failed"}
+
+
+@dataclass
+class TaskTrack:
+    """What a client knows of one task it submitted. Times are seconds since the client started."""
+
+    task: Task
+    accepted: bool = False
+    rejected: str | None = None
+    state: str = "submitted"
+    robot: str | None = None
+    price: float | None = None
+    reason: str = ""
+    times: dict[str, float] = field(default_factory=dict)
+    last_submit: float = -1e9
+
+    @property
+    def final(self) -> bool:
+        return self.rejected is not None or self.state in FINAL_STATES
+
+
+class SocietyClient:
+    """Submits tasks (at least once, idempotent by task id) and tracks their status.
+
+    Submissions are repeated every ``resubmit_s`` until accepted, and again while
+    a task is unfinished and its manager's term changes, so a leader change
+    never silently loses a task.
+    """
+
+    def __init__(self, transport: Transport, keys: Keys, client_id: str, resubmit_s: float = 0.5) -> None:
+        self.t = transport
+        self.keys = keys
+        self.id = client_id
+        self.resubmit_s = resubmit_s
+        self.t0 = time.monotonic()
+        self.tracks: dict[str, TaskTrack] = {}
+        self.statuses: list[tuple[float, TaskStatus]] = []
+        self.world_events: list[WorldEvent] = []
+        self.snapshot: WorldSnapshot | None = None
+        self.leader: str | None = None
+        self.term = 0
+        self.malformed = 0
+        self._ids = itertools.count(1)
+        transport.subscribe(keys.inbox(client_id), "reply")
+        transport.subscribe(keys.status, "status")
+        transport.subscribe(keys.snapshot, "world")
+        transport.subscribe(keys.world_events, "world")
+
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
+    # --- waiting ------------------------------------------------------------------
+    def alive_robots(self) -> list[str]:
+        return sorted(Keys.last_segment(k) for k in self.t.alive_now(self.keys.alive_all))
+
+    def wait_for(self, predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
+        """Pump messages until ``predicate()`` holds or ``timeout_s`` passes."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if predicate():
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            self.pump(poll_s)
+
+    def world_up(self) -> bool:
+        return bool(self.t.alive_now(self.keys.world_alive, timeout_s=0.5))
+
+    # --- tasks ------------------------------------------------------------------------
+    def submit(self, task: Task) -> TaskTrack:
+        track = self.tracks.setdefault(task.id, TaskTrack(task))
+        self._send_submit(track)
+        return track
+
+    def _send_submit(self, track: TaskTrack) -> None:
+        msg = TaskSubmit(msg_id=f"{self.id}:{next(self._ids)}", sender=self.id, task=track.task)
+        self.t.put(self.keys.submit, encode(msg))
+        track.last_submit = self.elapsed()
+
+    def pump(self, timeout_s: float) -> None:
+        """Handle what arrives for up to ``timeout_s`` seconds; resubmit what needs it."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            try:
+                item = self.t.inbox.get(timeout=max(0.0, remaining))
+            except queue.Empty:
+                break
+            self._handle(item)
+            if remaining <= 0:
+                break
+        now = self.elapsed()
+        for track in self.tracks.values():
+            if not track.final and not track.accepted and now - track.last_submit >= self.resubmit_s:
+                self._send_submit(track)
+
+    def _handle(self, item: Incoming) -> None:
+        try:
+            msg = decode(item.payload or b"")
+        except RemoteInputError as exc:
+            self.malformed += 1
+            log.warning("dropped malformed message on %s: %s", item.key, exc)
+            return
+        now = self.elapsed()
+        if msg.kind == "snapshot":
+            self.snapshot = msg
+        elif msg.kind == "world_event":
+            self.world_events.append(msg)
+        elif msg.kind in ("accepted", "rejected"):
+            track = self.tracks.get(msg.task_id)
+            if track is None:
+                return
+            if msg.kind == "accepted":
+                track.accepted = True
+                track.times.setdefault("accepted", now)
+            else:
+                track.rejected = msg.reason
+        elif msg.kind == "elected":
+            if msg.term > self.term:
+                first = self.term == 0
+                self.leader, self.term = msg.sender, msg.term
+                if not first:
+                    self._leader_changed()
+        elif msg.kind == "status":
+            self.statuses.append((now, msg))
+            if msg.team == "society" and msg.term > self.term:
+                first = self.term == 0
+                self.leader, self.term = msg.sender, msg.term
+                if not first:
+                    self._leader_changed()
+            track = self.tracks.get(msg.task_id)
+            if track is None or track.final:
+                return
+            track.accepted = True
+            track.state, track.robot, track.price, track.reason = msg.state, msg.robot, msg.price, msg.reason
+            track.times.setdefault(msg.state, now)
+
+    def _leader_changed(self) -> None:
+        # a new leader does not know what the old one held: offer it everything unfinished again
+        for track in self.tracks.values():
+            if not track.final and track.accepted:
+                track.accepted = False
+
+    @property
+    def all_final(self) -> bool:
+        return all(t.final for t in self.tracks.values())
+
+    # --- queries ------------------------------------------------------------------------
+    def org_nodes(self, timeout_s: float = 2.0) -> list[OrgNode]:
+        nodes = []
+        for key, data in self.t.get(self.keys.org_all, timeout_s=timeout_s):
+            try:
+                nodes.append(OrgNode.model_validate_json(data))
+            except ValueError as exc:
+                log.warning("bad org node from %s: %s", key, exc)
+        return nodes
+
+    def stats(self, timeout_s: float = 2.0) -> dict[str, dict]:
+        out = {}
+        for key, data in self.t.get(self.keys.stats_all, timeout_s=timeout_s):
+            try:
+                out[Keys.last_segment(key)] = json.loads(data)
+            except ValueError:
+                log.warning("bad stats from %s", key)
+        return out
+
+
+def open_client(net: NetConfig, keys: Keys, client_id: str) -> tuple[Transport, SocietyClient]:
+    t = Transport(net)
+    try:
+        return t, SocietyClient(t, keys, client_id)
+    except Exception:
+        t.close()
+        raise

@@ -1,0 +1,107 @@
+"""``hwrom router``, ``hwrom world``, ``hwrom robot``: one component each, for separate terminals or hosts."""
+
+from __future__ import annotations
+
+import json
+import threading
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from pydantic import ValidationError
+
+from schemas import Norms, Profile
+
+from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for, setup_logging
+from .scenario import ScenarioError, load
+
+
+def router(
+    port: Annotated[int, typer.Option("--port", min=1, max=65535)] = 7447,
+    host: Annotated[str, typer.Option("--host", help="Address to listen on")] = "127.0.0.1",
+    lease_ms: LeaseMs = 1000,
+    zenoh_config: ZenohConfig = None,
+) -> None:
+    """Run a Zenoh router (our embedded one) until Ctrl-C: robots and the world connect to it."""
+    from hwrom_net.transport import EmbeddedRouter, install_stop_handlers
+
+    stop = threading.Event()
+    with EmbeddedRouter(port=port, host=host, lease_ms=lease_ms, config_file=zenoh_config) as r:
+        install_stop_handlers(stop.set)
+        err.print(f"router listening on {r.endpoint}; Ctrl-C stops it")
+        while not stop.wait(0.5):
+            pass
+
+
+def _read_json_or_file(value: str | None, what: str):
+    if value is None:
+        return None
+    p = Path(value)
+    text = p.read_text() if p.is_file() else value
+    if p.suffix == ".toml":
+        import tomllib
+
+        return json.dumps(tomllib.loads(text))
+    return text
+
+
+def world(
+    scenario: Annotated[str | None, typer.Option("--scenario", "-s", help="Take the world and seed from this scenario")] = None,
+    seed: Annotated[int | None, typer.Option("--seed")] = None,
+    society: Society = "default",
+    connect: Connect = DEFAULT_CONNECT,
+    lease_ms: LeaseMs = 1000,
+    zenoh_config: ZenohConfig = None,
+    log_dir: Annotated[Path | None, typer.Option("--log-dir")] = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run the world server (pymunk physics, sensing, faults) until Ctrl-C."""
+    from world_server.server import run_world
+    from schemas.scenario import WorldSpec
+
+    setup_logging(verbose)
+    spec, sc_seed = WorldSpec(), 0
+    if scenario is not None:
+        try:
+            sc = load(scenario)
+        except ScenarioError as exc:
+            fail(str(exc))
+        spec, sc_seed = sc.world, sc.seed
+    from hwrom_net.transport import install_stop_handlers
+
+    stop = threading.Event()
+    install_stop_handlers(stop.set)
+    raise typer.Exit(run_world(spec, seed if seed is not None else sc_seed, net_for(connect, lease_ms, zenoh_config),
+                               keys_for(society), stop=stop, log_dir=log_dir))
+
+
+def robot(
+    robot_id: Annotated[str, typer.Option("--id", help="Robot id, unique in the society")],
+    profile: Annotated[str | None, typer.Option("--profile", help="Profile: a TOML/JSON file or inline JSON")] = None,
+    norms: Annotated[str | None, typer.Option("--norms", help="Norms: a TOML/JSON file or inline JSON")] = None,
+    society: Society = "default",
+    connect: Connect = DEFAULT_CONNECT,
+    lease_ms: LeaseMs = 1000,
+    zenoh_config: ZenohConfig = None,
+    log_dir: Annotated[Path | None, typer.Option("--log-dir")] = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run one robot process until Ctrl-C."""
+    from robot_agent.__main__ import build_profile
+    from robot_agent.agent import AgentOptions, run_robot
+
+    setup_logging(verbose)
+    keys = keys_for(society)
+    try:
+        cr = build_profile(robot_id, keys, _read_json_or_file(profile, "profile"))
+        nm = Norms.model_validate_json(_read_json_or_file(norms, "norms") or "{}")
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        fail(f"field {'.'.join(str(p) for p in e['loc'])}: {e['msg']}")
+    except ValueError as exc:
+        fail(str(exc), 2)
+    raise typer.Exit(run_robot(cr, net_for(connect, lease_ms, zenoh_config), keys, nm,
+                               AgentOptions(log_dir=log_dir), install_signals=True))
+
+
+_ = Profile  # the --profile format

@@ -1,0 +1,35 @@
+"""``hwrom org``: the live organisation tree of a running society."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+import typer
+
+from .client import open_client
+from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for
+from .org import as_rich, assemble, levels
+
+
+def org(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the tree as JSON on stdout")] = False,
+    timeout_s: Annotated[float, typer.Option("--timeout-s", min=0.1)] = 2.0,
+    society: Society = "default",
+    connect: Connect = DEFAULT_CONNECT,
+    lease_ms: LeaseMs = 1000,
+    zenoh_config: ZenohConfig = None,
+) -> None:
+    """Ask every robot for its own organisation node and print the assembled tree."""
+    transport, client = open_client(net_for(connect, lease_ms, zenoh_config), keys_for(society), "cli-org")
+    try:
+        nodes = client.org_nodes(timeout_s)
+    finally:
+        transport.close()
+    tree = assemble(nodes)
+    if tree is None:
+        fail(f"no society leader answered ({len(nodes)} robots answered)", 1)
+    if as_json:
+        print(json.dumps({"levels": levels(tree), "robots": len(nodes), "tree": tree.model_dump(mode="json")}, indent=2))
+    else:
+        err.print(as_rich(tree))

@@ -1,0 +1,87 @@
+"""``hwrom up`` and ``hwrom demo``: a whole local run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.live import Live
+from rich.table import Table
+
+from .client import SocietyClient
+from .common import LeaseMs, ZenohConfig, err, fail, setup_logging
+from .org import as_rich
+from .run import RunOptions, run_scenario
+from .scenario import ScenarioError, load
+from schemas import OrgNode
+
+
+def _progress_table(client: SocietyClient, phase: str) -> Table:
+    tracks = list(client.tracks.values())
+    done = sum(t.state == "done" for t in tracks)
+    table = Table(title=f"{phase}: {done}/{len(tracks)} tasks done, leader {client.leader} term {client.term}, "
+                        f"{client.elapsed():.1f} s", title_justify="left")
+    for col in ("task", "kind", "state", "robot", "price"):
+        table.add_column(col)
+    for t in tracks:
+        colour = {"done": "green", "failed": "red"}.get(t.state, "yellow")
+        table.add_row(t.task.id, t.task.kind, f"[{colour}]{t.rejected and 'rejected' or t.state}[/]",
+                      t.robot or "-", f"{t.price:.2f}" if t.price is not None else "-")
+    return table
+
+
+def run_and_report(scenario: str, robots: int | None, seed: int | None, society: str | None, as_json: bool,
+                   runs_dir: Path, lease_ms: int, zenoh_config: str | None, verbose: bool) -> None:
+    setup_logging(verbose)
+    try:
+        sc = load(scenario, robots=robots, seed=seed, society=society)
+    except ScenarioError as exc:
+        fail(str(exc))
+    opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config)
+    err.print(f"[bold]hwrom up[/] scenario [cyan]{sc.name}[/]: {sc.robots} robots, {len(sc.tasks)} tasks, "
+              f"seed {sc.seed}, society {sc.society}")
+    with Live(console=err, refresh_per_second=4, transient=False) as live:
+        last = [0.0]
+
+        def progress(client: SocietyClient, phase: str) -> None:
+            if client.elapsed() - last[0] >= 0.25 or client.all_final:
+                last[0] = client.elapsed()
+                live.update(_progress_table(client, phase))
+
+        report = run_scenario(sc, opts, progress)
+    if report.get("organisation"):
+        err.print(as_rich(OrgNode.model_validate(report["organisation"])))
+    m = report["messages"]
+    err.print(f"{report['tasks_done']}/{report['tasks_total']} tasks done in {report['duration_s']:.1f} s; "
+              f"{m['sent_total']} messages, {m['malformed']} malformed; run dir {report['run_dir']}")
+    if as_json:
+        print(json.dumps(report, indent=2))
+    if report["result"] != "ok":
+        err.print(f"[red]failed:[/] {report['reason']}", highlight=False)
+        raise typer.Exit(1)
+    err.print("[green]every task done[/]")
+
+
+def up(
+    scenario: Annotated[str, typer.Option("--scenario", "-s", help="Scenario TOML file or built-in name")] = "visit",
+    robots: Annotated[int | None, typer.Option("--robots", "-n", min=1, max=1000, help="Robots (overrides the file)")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="World seed (overrides the file)")] = None,
+    society: Annotated[str | None, typer.Option("--society", help="Society name (overrides the file)")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print only the report on stdout")] = False,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run directories go")] = Path("runs"),
+    lease_ms: LeaseMs = 1000,
+    zenoh_config: ZenohConfig = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Start a router, the world and N robots; run the scenario's tasks; write runs/<time>/report.json."""
+    run_and_report(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, verbose)
+
+
+def demo(
+    as_json: Annotated[bool, typer.Option("--json", help="Print only the report on stdout")] = False,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir")] = Path("runs"),
+) -> None:
+    """The built-in demo scenario (what `make demo` runs)."""
+    run_and_report("visit", None, None, None, as_json, runs_dir, 1000, None, False)

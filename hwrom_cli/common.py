@@ -1,0 +1,47 @@
+"""Options and helpers shared by the command modules."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from typing import Annotated, NoReturn
+
+import typer
+from rich.console import Console
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import NetConfig
+
+#: Everything human-readable goes to stderr, so ``--json`` output on stdout stays clean.
+err = Console(stderr=True)
+
+Society = Annotated[str, typer.Option("--society", envvar="HWROM_SOCIETY", help="Society name (key prefix)")]
+Connect = Annotated[list[str], typer.Option("--connect", envvar="HWROM_CONNECT",
+                                            help="Zenoh endpoint of a router (repeatable)")]
+ZenohConfig = Annotated[str | None, typer.Option("--zenoh-config", envvar="ZENOH_CONFIG",
+                                                 help="Zenoh JSON5 config file; its settings are the base")]
+LeaseMs = Annotated[int, typer.Option("--lease-ms", min=100, max=600_000, envvar="HWROM_LEASE_MS",
+                                      help="Zenoh link lease (ms): how fast a frozen peer is noticed")]
+DEFAULT_CONNECT = ["tcp/127.0.0.1:7447"]
+
+
+def fail(message: str, code: int = 2) -> NoReturn:
+    """Print a one-line error and exit."""
+    err.print(f"[red]error:[/] {message}", highlight=False)
+    raise typer.Exit(code)
+
+
+def keys_for(society: str) -> Keys:
+    try:
+        return Keys(society)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--society") from None
+
+
+def net_for(connect: list[str], lease_ms: int, zenoh_config: str | None) -> NetConfig:
+    return NetConfig(connect=tuple(connect or DEFAULT_CONNECT), lease_ms=lease_ms, config_file=zenoh_config)
+
+
+def setup_logging(verbose: bool) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")

@@ -1,0 +1,59 @@
+"""The live organisation: assemble each robot's own node into one tree, and show it."""
+
+from __future__ import annotations
+
+from rich.markup import escape
+from rich.tree import Tree
+
+from schemas import OrgNode
+
+
+def assemble(nodes: list[OrgNode]) -> OrgNode | None:
+    """The organisation tree rooted at the society (level 0) node.
+
+    Each robot reports only its own node; a child that leads a team of its own
+    is replaced by that robot's fuller report, recursively.
+    """
+    by_leader: dict[str, OrgNode] = {}
+    root = None
+    for n in nodes:
+        if n.level == 0:
+            if root is None or n.term > root.term:
+                root = n
+        elif n.leader is not None:
+            by_leader[n.leader] = n
+    if root is None:
+        return None
+
+    def expand(node: OrgNode, depth: int) -> OrgNode:
+        if depth > 64:
+            return node
+        kids = []
+        for child in node.children:
+            full = by_leader.get(child.leader or "")
+            if full is not None and full.id_ros == child.id_ros and full.children:
+                child = full.model_copy(update={"level": node.level + 1, "position": child.position})
+            kids.append(expand(child, depth + 1))
+        return node.model_copy(update={"children": tuple(kids)})
+
+    return expand(root, 0)
+
+
+def levels(node: OrgNode | None) -> int:
+    return 0 if node is None else node.depth()
+
+
+def as_rich(node: OrgNode) -> Tree:
+    def label(n: OrgNode) -> str:
+        goals = ", ".join(n.goals[:6]) + (" ..." if len(n.goals) > 6 else "")
+        return (f"[bold]{escape(n.id_ros)}[/] level {n.level} leader [cyan]{escape(str(n.leader))}[/] "
+                f"term {n.term} income {n.income:.2f} goals {escape('[' + goals + ']')}")
+
+    tree = Tree(label(node))
+
+    def add(parent: Tree, n: OrgNode) -> None:
+        for c in n.children:
+            add(parent.add(label(c)), c)
+
+    add(tree, node)
+    return tree

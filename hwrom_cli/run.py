@@ -1,0 +1,204 @@
+"""A local run: embedded router, world server, N robot processes, tasks, and a report.
+
+Used by ``hwrom up`` and ``hwrom demo``; also by the real-process tests.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections import Counter
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
+from schemas import Profile
+from schemas.scenario import Scenario
+
+from .client import SocietyClient
+from .org import assemble, levels
+from .procs import ProcessGroup
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    runs_dir: Path = Path("runs")
+    lease_ms: int = 1000
+    zenoh_config: str | None = None
+    start_timeout_s: float = 60.0
+    with_world: bool = True  #: False: robots hold fixed poses and finish tasks at once
+
+
+class RunFailed(RuntimeError):
+    pass
+
+
+def new_run_dir(base: Path) -> Path:
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    d = base / stamp
+    d.mkdir(parents=True, exist_ok=False)
+    return d
+
+
+def robot_ids(n: int) -> list[str]:
+    width = max(2, len(str(n)))
+    return [f"r{i:0{width}d}" for i in range(1, n + 1)]
+
+
+def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions,
+               fixed_pose: tuple[float, float] | None = None, profile: Profile | None = None) -> list[str]:
+    args = ["robot_agent", "--id", robot_id, "--society", sc.society, "--connect", endpoint,
+            "--lease-ms", str(opts.lease_ms), "--log-dir", str(run_dir),
+            "--profile-json", (profile or sc.profile).model_dump_json(),
+            "--norms-json", sc.norms.model_dump_json()]
+    if opts.zenoh_config:
+        args += ["--zenoh-config", opts.zenoh_config]
+    if fixed_pose is not None:
+        args += ["--fixed-pose", f"{fixed_pose[0]},{fixed_pose[1]}"]
+    return args
+
+
+def world_args(sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions) -> list[str]:
+    args = ["world_server", "--connect", endpoint, "--society", sc.society, "--seed", str(sc.seed),
+            "--spec-json", sc.world.model_dump_json(), "--log-dir", str(run_dir), "--lease-ms", str(opts.lease_ms)]
+    return args
+
+
+def merge_events(run_dir: Path) -> list[dict]:
+    """Every process's events, ordered by wall-clock time, written to ``events.jsonl``."""
+    events = []
+    for f in sorted(run_dir.glob("*.events.jsonl")):
+        for line in f.read_text().splitlines():
+            try:
+                events.append(json.loads(line))
+            except ValueError:
+                continue  # a process killed mid-line
+    events.sort(key=lambda e: e.get("ts", 0.0))
+    with open(run_dir / "events.jsonl", "w") as fh:
+        for e in events:
+            fh.write(json.dumps(e, separators=(",", ":")) + "\n")
+    return events
+
+
+Progress = Callable[[SocietyClient, str], None]
+
+
+def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None) -> dict:
+    """Run ``sc`` to the end; returns the report (also written to ``<run dir>/report.json``).
+
+    The report's ``result`` is ``"ok"`` only when every task is done.
+    """
+    run_dir = new_run_dir(opts.runs_dir)
+    keys = Keys(sc.society)
+    started = datetime.now(timezone.utc)
+    t0 = time.monotonic()
+    ids = robot_ids(sc.robots)
+    result, reason = "failed", ""
+    org = None
+    stats: dict[str, dict] = {}
+    exit_codes: dict[str, int] = {}
+    client: SocietyClient | None = None
+    (run_dir / "scenario.json").write_text(sc.model_dump_json(indent=2))
+    with EmbeddedRouter(lease_ms=opts.lease_ms, config_file=None) as router:
+        net = NetConfig(connect=(router.endpoint,), lease_ms=opts.lease_ms, config_file=opts.zenoh_config)
+        transport = Transport(net)
+        try:
+            client = SocietyClient(transport, keys, "hwrom-up")
+            group = ProcessGroup(run_dir)
+            try:
+                if opts.with_world:
+                    group.spawn("world", world_args(sc, router.endpoint, run_dir, opts))
+                for i, rid in enumerate(ids):
+                    pose = None if opts.with_world else (float(i), 0.0)
+                    group.spawn(rid, robot_args(rid, sc, router.endpoint, run_dir, opts, pose))
+                say = progress or (lambda c, msg: None)
+                say(client, f"starting {len(ids)} robots")
+                up = client.wait_for(lambda: len(client.alive_robots()) >= len(ids) and
+                                     (not opts.with_world or client.world_up()) or bool(group.exited()),
+                                     opts.start_timeout_s, poll_s=0.2)
+                if group.exited():
+                    dead = ", ".join(f"{p.name} (exit {p.popen.returncode}, see {p.log_path})" for p in group.exited())
+                    raise RunFailed(f"process exited during start-up: {dead}")
+                if not up:
+                    raise RunFailed(f"only {len(client.alive_robots())} of {len(ids)} robots came up "
+                                    f"within {opts.start_timeout_s:.0f} s")
+                say(client, "submitting tasks")
+                for task in sc.tasks:
+                    client.submit(task)
+                deadline = time.monotonic() + sc.timeout_s
+                while not client.all_final and time.monotonic() < deadline:
+                    client.pump(0.1)
+                    say(client, "running")
+                tracks = client.tracks.values()
+                if not client.all_final:
+                    reason = f"timeout after {sc.timeout_s:.0f} s: " + ", ".join(
+                        f"{t.task.id} {t.state}" for t in tracks if not t.final)
+                elif all(t.state == "done" for t in tracks):
+                    result = "ok"
+                else:
+                    reason = "; ".join(f"{t.task.id}: {t.rejected or t.reason}" for t in tracks if t.state != "done")
+                org = assemble(client.org_nodes())
+                stats = client.stats()
+                client.pump(0.0)
+            except RunFailed as exc:
+                reason = str(exc)
+            finally:
+                exit_codes = group.stop_all()
+        finally:
+            transport.close()
+    events = merge_events(run_dir)
+    report = build_report(sc, run_dir, started, time.monotonic() - t0, result, reason, client, org, stats,
+                          events, exit_codes)
+    (run_dir / "report.json").write_text(json.dumps(report, indent=2))
+    return report
+
+
+def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: float, result: str, reason: str,
+                 client: SocietyClient | None, org, stats: dict[str, dict], events: list[dict],
+                 exit_codes: dict[str, int]) -> dict:
+    sent: Counter[str] = Counter()
+    dropped: Counter[str] = Counter()
+    malformed = 0
+    final_counters = {e["robot"]: e["data"].get("counters", {}) for e in events if e.get("name") == "stopped"}
+    for robot, counters in (final_counters or {r: s.get("counters", {}) for r, s in stats.items()}).items():
+        for k, v in counters.items():
+            if k.startswith("sent."):
+                sent[k[5:]] += v
+            elif k.startswith("dropped."):
+                dropped[k[8:]] += v
+            elif k == "malformed":
+                malformed += v
+    tasks = []
+    income: Counter[str] = Counter()
+    for track in (client.tracks.values() if client else []):
+        tasks.append({
+            "id": track.task.id, "kind": track.task.kind, "state": track.state if not track.rejected else "rejected",
+            "robot": track.robot, "price": track.price, "reason": track.rejected or track.reason,
+            "times_s": {k: round(v, 4) for k, v in track.times.items()},
+        })
+        if track.state == "done" and track.robot and track.price is not None:
+            income[track.robot] += track.price
+    world = None
+    if client is not None and client.snapshot is not None:
+        s = client.snapshot
+        world = {"t": s.t, "step": s.step, "commands_applied": s.commands_applied,
+                 "commands_rejected": s.commands_rejected, "malformed": s.malformed}
+    return {
+        "scenario": sc.name, "society": sc.society, "seed": sc.seed, "robots": sc.robots,
+        "run_dir": str(run_dir), "started_at": started.isoformat(), "duration_s": round(duration_s, 3),
+        "result": result, "reason": reason,
+        "leader": client.leader if client else None, "term": client.term if client else 0,
+        "tasks": tasks,
+        "tasks_done": sum(t["state"] == "done" for t in tasks), "tasks_total": len(tasks),
+        "messages": {"sent_by_kind": dict(sorted(sent.items())), "sent_total": sum(sent.values()),
+                     "dropped": dict(sorted(dropped.items())), "malformed": malformed},
+        "income": dict(sorted(income.items())),
+        "organisation": org.model_dump(mode="json") if org is not None else None,
+        "levels": levels(org),
+        "world": world,
+        "world_events": [e.model_dump(mode="json") for e in (client.world_events if client else [])],
+        "events": len(events), "exit_codes": exit_codes,
+    }
