@@ -45,11 +45,13 @@ class SocietyClient:
     never silently loses a task.
     """
 
-    def __init__(self, transport: Transport, keys: Keys, client_id: str, resubmit_s: float = 0.5) -> None:
+    def __init__(self, transport: Transport, keys: Keys, client_id: str, resubmit_s: float = 0.5,
+                 refresh_s: float = 2.0) -> None:
         self.t = transport
         self.keys = keys
         self.id = client_id
         self.resubmit_s = resubmit_s
+        self.refresh_s = refresh_s  #: an accepted, unfinished task is submitted again this often (idempotent)
         self.t0 = time.monotonic()
         self.tracks: dict[str, TaskTrack] = {}
         self.statuses: list[tuple[float, TaskStatus]] = []
@@ -109,7 +111,8 @@ class SocietyClient:
                 break
         now = self.elapsed()
         for track in self.tracks.values():
-            if not track.final and not track.accepted and now - track.last_submit >= self.resubmit_s:
+            every = self.refresh_s if track.accepted else self.resubmit_s
+            if not track.final and now - track.last_submit >= every:
                 self._send_submit(track)
 
     def _handle(self, item: Incoming) -> None:

@@ -132,6 +132,7 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
                 while not client.all_final and time.monotonic() < deadline:
                     client.pump(0.1)
                     say(client, "running")
+                say(client, "finished")
                 tracks = client.tracks.values()
                 if not client.all_final:
                     reason = f"timeout after {sc.timeout_s:.0f} s: " + ", ".join(

@@ -159,20 +159,25 @@ class SimNet:
         self.at(self.now + delay, fire)
 
     # --- clients ----------------------------------------------------------------------
-    def submit(self, task: Task, client: str = "client", retry_s: float = 0.5, tries: int = 20) -> None:
-        """Submit ``task`` like ``hwrom task submit``: repeated until a leader accepts or rejects it."""
+    def submit(self, task: Task, client: str = "client", retry_s: float = 0.5, refresh_s: float = 2.0,
+               tries: int = 1000) -> None:
+        """Submit ``task`` as ``hwrom``'s client does: every ``retry_s`` until accepted, then every
+        ``refresh_s`` until it is done or failed (idempotent; a new leader learns it this way)."""
         inbox = self.clients.setdefault(client, [])
         n = itertools.count()
 
         def attempt() -> None:
-            if any(getattr(m, "task_id", None) == task.id and m.kind in ("accepted", "rejected") for m in inbox):
+            if self.task_state(task.id) in ("done", "failed") or any(
+                    m.kind == "rejected" and m.task_id == task.id for m in inbox):
                 return
-            msg = TaskSubmit(msg_id=f"{client}:{task.id}:{next(n)}", sender=client, task=task)
+            i = next(n)
+            msg = TaskSubmit(msg_id=f"{client}:{task.id}:{i}", sender=client, task=task)
             for rid, r in self.robots.items():
                 if r.alive:
                     self._deliver(client, rid, msg)
-            if next(n) < tries * 2:
-                self.at(self.now + retry_s, attempt)
+            accepted = any(m.kind == "accepted" and m.task_id == task.id for m in inbox)
+            if i < tries:
+                self.at(self.now + (refresh_s if accepted else retry_s), attempt)
         self.at(self.now, attempt)
 
     def task_state(self, task_id: str) -> str | None:

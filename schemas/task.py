@@ -53,6 +53,8 @@ class Norms(Frozen):
     cfp_timeout_s: PosFloat = 0.5
     #: an award not confirmed within this time goes to the next best bid
     award_timeout_s: PosFloat = 0.5
+    #: a manager that heard nothing from a goal's holder for this long asks again (re-sends the award)
+    supervise_s: PosFloat = 2.0
     #: bid rounds tried for a goal before it is reported failed
     max_rounds: int = Field(default=4, ge=1, le=100)
     #: income multiplier applied when a round finds no taker
@@ -67,6 +69,7 @@ class Norms(Frozen):
             selection="least_reward",
             cfp_timeout_s=min(self.cfp_timeout_s, other.cfp_timeout_s),
             award_timeout_s=min(self.award_timeout_s, other.award_timeout_s),
+            supervise_s=min(self.supervise_s, other.supervise_s),
             max_rounds=min(self.max_rounds, other.max_rounds),
             reward_raise=min(self.reward_raise, other.reward_raise),
         )

@@ -7,6 +7,7 @@ committed elsewhere declines, and the manager awards the next best bid.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 from schemas import (
@@ -61,6 +62,8 @@ class Contractor:
         self.bids: dict[str, float] = {}  #: auction id -> time the bid expires
         self.terms: dict[str, int] = {}  #: highest manager term seen per team
         self.income = 0.0
+        #: reports (done / failure / withdraw) by (task id, auction id), re-sent when the manager asks again
+        self.reports: OrderedDict[tuple[str, str], Done | Failure | Withdraw] = OrderedDict()
 
     # --- helpers ---------------------------------------------------------------
     def _fresh(self, msg: CallForProposals | Award | Cancel | Reject) -> bool:
@@ -132,6 +135,10 @@ class Contractor:
             return
         head = self._reply_header(msg)
         self.bids.pop(msg.auction_id, None)
+        report = self.reports.get((msg.task.id, msg.auction_id))
+        if report is not None:  # our report was lost: say it again
+            self.port.send(report.model_copy(update={"msg_id": self.port.new_id()}), "inbox", msg.sender)
+            return
         if self.holds(msg.task.id):  # a duplicate award: confirm again, hold once
             self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
             return
@@ -185,11 +192,17 @@ class Contractor:
         head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
         if ok:
             self.income += h.price
-            self.port.send(Done(**head, task_id=task_id, result=result), "inbox", h.manager)
+            self._report(h, Done(**head, task_id=task_id, result=result))
             self.port.record("done", h.term, task=task_id, income=h.price)
         else:
-            self.port.send(Failure(**head, task_id=task_id, reason=reason), "inbox", h.manager)
+            self._report(h, Failure(**head, task_id=task_id, reason=reason))
             self.port.record("failed", h.term, task=task_id, reason=reason)
+
+    def _report(self, h: Held, msg: Done | Failure | Withdraw) -> None:
+        self.reports[(h.task.id, h.auction_id)] = msg
+        while len(self.reports) > 256:
+            self.reports.popitem(last=False)
+        self.port.send(msg, "inbox", h.manager)
 
     def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
         """New sensing. A robot that broke down withdraws from everything it holds (step 7)."""
@@ -206,7 +219,7 @@ class Contractor:
         while self.held:
             h = self._release(0, f"withdrew: {reason}")
             head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
-            self.port.send(Withdraw(**head, task_id=h.task.id, reason=reason), "inbox", h.manager)
+            self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
             self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
 
     def handle_timer(self, now: float) -> None:

@@ -87,6 +87,7 @@ class Goal:
     offers: list[tuple[float, str]] = field(default_factory=list)  #: (price, robot) of its last call
     reason: str = ""
     confirmed_at: float | None = None
+    last_heard: float = 0.0  #: when the holder last confirmed; supervision re-asks after norms.supervise_s
     finished_at: float | None = None
     result: dict = field(default_factory=dict)
 
@@ -183,6 +184,12 @@ class Manager:
         self.port.record("goal_accepted", self.term, task=task.id, team=self.team)
         self._maybe_announce(now)
         return True
+
+    def resend_status(self, task_id: str) -> None:
+        """A client asked again: tell it where the goal stands."""
+        goal = self.goals.get(task_id)
+        if goal is not None:
+            self._status(goal, goal.reason)
 
     def member_up(self, robot: str, now: float) -> None:
         if robot not in self.members:
@@ -326,9 +333,13 @@ class Manager:
         goal.holder, goal.price = robot, price
         goal.award_until = now + self.norms.award_timeout_s
         self._move(goal, S.AWARDED, now)
-        self.port.send(Award(**self._header(robot), auction_id=goal.auction_id or "", task=goal.task, price=price,
-                             norms=self.norms, relations=self.relations), "inbox", robot)
+        self._send_award(goal)
         self.port.record("awarded", self.term, task=goal.task.id, robot=robot, price=price)
+
+    def _send_award(self, goal: Goal) -> None:
+        assert goal.holder is not None and goal.price is not None
+        self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
+                             price=goal.price, norms=self.norms, relations=self.relations), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
@@ -344,7 +355,7 @@ class Manager:
         goal = self.goals.get(msg.task_id)
         if goal is None or goal.holder != msg.sender or goal.state is not S.AWARDED:
             if goal is not None and goal.state is S.CONFIRMED and goal.holder == msg.sender:
-                self.port.drop("duplicate", msg)
+                goal.last_heard = now  # the holder answered supervision: still on it
             else:
                 # confirmed too late: the goal went elsewhere, so release that robot
                 self.port.drop("late", msg)
@@ -352,13 +363,13 @@ class Manager:
                     self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task_id,
                                           reason="award withdrawn"), "inbox", msg.sender)
             return
-        goal.confirmed_at = now
+        goal.confirmed_at = goal.last_heard = now
         goal.award_until = None
         self._move(goal, S.CONFIRMED, now)
 
     def _on_decline(self, msg: Decline, now: float) -> None:
         goal = self.goals.get(msg.task_id)
-        if goal is None or goal.holder != msg.sender or goal.state is not S.AWARDED:
+        if goal is None or goal.holder != msg.sender or goal.state not in (S.AWARDED, S.CONFIRMED):
             self.port.drop("late", msg)
             return
         goal.declined.add(msg.sender)
@@ -408,6 +419,10 @@ class Manager:
                 if goal.holder:
                     goal.declined.add(goal.holder)
                 self._next_best(goal, now, f"award to {goal.holder} not confirmed in time")
+            if goal.state is S.CONFIRMED and now >= goal.last_heard + self.norms.supervise_s:
+                goal.last_heard = now
+                self._send_award(goal)  # idempotent: the holder confirms again, or re-sends its report
+                self.port.stats["supervision"] += 1
             if goal.state not in FINAL and goal.deadline_at is not None and now >= goal.deadline_at:
                 if goal.holder is not None:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
@@ -424,6 +439,8 @@ class Manager:
         for goal in self.goals.values():
             if goal.state is S.AWARDED and goal.award_until is not None:
                 times.append(goal.award_until)
+            if goal.state is S.CONFIRMED:
+                times.append(goal.last_heard + self.norms.supervise_s)
             if goal.state not in FINAL and goal.deadline_at is not None:
                 times.append(goal.deadline_at)
         return min(times, default=None)

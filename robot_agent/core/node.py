@@ -181,7 +181,8 @@ class RobotCore:
         except (KeyError, ValueError) as exc:
             self.port.send(TaskRejected(**head, task_id=msg.task.id, reason=str(exc)), "inbox", msg.sender)
             return
-        m.add_goal(msg.task, now)
+        if not m.add_goal(msg.task, now):
+            m.resend_status(msg.task.id)
         self.port.send(TaskAccepted(**head, task_id=msg.task.id), "inbox", msg.sender)
 
     # --- views --------------------------------------------------------------------------

@@ -34,6 +34,7 @@ class ElectionTimes:
     grace_s: float = 0.4  #: after start, time to hear hellos and an existing leader
     window_s: float = 0.25  #: time candidacies of one term are collected
     patience_s: float = 0.6  #: a follower waits this long for the best candidate's Elected
+    heartbeat_s: float = 1.0  #: a leader re-announces itself this often (two leaders of a term meet)
 
 
 def _better(a: tuple[float, str], b: tuple[float, str]) -> bool:
@@ -86,7 +87,7 @@ class Society:
         self.leader, self.term, self.leader_score = leader, term, score
         self.role = Role.LEADER if leader == self.port.me else Role.FOLLOWER
         self.candidates = {}
-        self.timer = None
+        self.timer = now + self.times.heartbeat_s if self.role is Role.LEADER else None
         if leader != old or leader == self.port.me:
             self.port.record("elected", term, leader=leader, score=score)
             if self.on_change is not None:
@@ -114,6 +115,10 @@ class Society:
         if self.timer is None or now < self.timer:
             return
         self.timer = None
+        if self.role is Role.LEADER:
+            self.port.send(Elected(**self._header(self.term), score=self.score))
+            self.timer = now + self.times.heartbeat_s
+            return
         if self.role is Role.CANDIDATE:
             best = max(self.candidates.items(), key=lambda kv: (kv[1], _neg(kv[0])))[0]
             if best == self.port.me:
