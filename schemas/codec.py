@@ -26,6 +26,7 @@ from .messages import (
     TaskRejected,
     TaskStatus,
     TaskSubmit,
+    Vote,
     Withdraw,
 )
 from .world import BodyRequest, FaultInjection, Sensing, VelocityCommand, WorldEvent, WorldSnapshot
@@ -44,6 +45,7 @@ ProtocolMessage = Union[
     Cancel,
     Hello,
     Candidacy,
+    Vote,
     Elected,
     TaskSubmit,
     TaskAccepted,

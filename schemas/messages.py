@@ -152,6 +152,13 @@ class Candidacy(_Protocol):
     score: FiniteFloat
 
 
+class Vote(_Protocol):
+    """A robot's one vote in ``term``: for the best candidate it heard within the voting window."""
+
+    kind: Literal["vote"] = "vote"
+    to: RobotId
+
+
 class Elected(_Protocol):
     """The sender leads ``team`` from ``term`` on; sent to all, and directly to each newcomer."""
 

@@ -54,6 +54,8 @@ class WorldSpec(Frozen):
     spawn_area: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
     capture_radius: PosFloat = 1.5  #: m, pursuers this close surround an evader
     capture_count: int = Field(default=3, ge=1, le=16)
+    #: each sensing lists at most this many neighbours, nearest first (bounds message size and cost)
+    max_neighbours: int = Field(default=16, ge=0, le=1000)
 
 
 class Scenario(Frozen):

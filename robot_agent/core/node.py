@@ -149,6 +149,9 @@ class RobotCore:
             self.society.on_candidacy(msg, now)
         elif kind == "elected":
             self.society.on_elected(msg, now)
+        elif kind == "vote":
+            if msg.to == self.me:
+                self.society.on_vote(msg, now)
         elif kind == "submit":
             self._on_submit(msg, now)
         # accepted / rejected / status are for clients and observers
@@ -158,9 +161,9 @@ class RobotCore:
         if new == self.me:
             m = self.managers.get(team)
             if m is None:
-                m = self.managers[team] = Manager(self.port, team, self.society.term, self.norms)
+                m = self.managers[team] = Manager(self.port, team, self.society.leader_term, self.norms)
             else:
-                m.term = self.society.term  # still leading, in a newer term
+                m.term = self.society.leader_term  # still leading, in a newer term
             m.members = set(self.alive)
             m.handle_timer(now)
         elif team in self.managers:
@@ -174,7 +177,7 @@ class RobotCore:
             self.port.stats["submit.not_leader"] += 1
             return
         m = self.managers[Society.TEAM]
-        head = dict(msg_id=self.port.new_id(), sender=self.me, term=self.society.term, team=Society.TEAM,
+        head = dict(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term, team=Society.TEAM,
                     to=msg.sender)
         try:
             kind_of(msg.task).params(msg.task)
@@ -196,13 +199,13 @@ class RobotCore:
                     holders.setdefault(g.holder, []).append(gid)
             children = tuple(
                 OrgNode(id_ros=f"robot-{r}", leader=r, level=1, position=i, goals=tuple(gs),
-                        income=society_mgr.income.get(r, 0.0), term=self.society.term)
+                        income=society_mgr.income.get(r, 0.0), term=self.society.leader_term)
                 for i, (r, gs) in enumerate(sorted(holders.items()))
             )
             return OrgNode(id_ros="society", leader=self.me, level=0, children=children,
                            goals=tuple(society_mgr.goals), norms=self.norms,
                            income=sum(g.task.reward for g in society_mgr.goals.values() if g.state.value == "done"),
-                           term=self.society.term)
+                           term=self.society.leader_term)
         return OrgNode(id_ros=f"robot-{self.me}", leader=self.me, level=1,
                        goals=tuple(h.task.id for h in self.contractor.held), norms=self.norms,
-                       income=self.contractor.income, term=self.society.term)
+                       income=self.contractor.income, term=self.society.leader_term)

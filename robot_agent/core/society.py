@@ -2,13 +2,20 @@
 
 Every robot knows the CR frame of the others from their ``Hello``. The leader
 is chosen by competitive bid on organisation, communication and technical
-ability: candidates broadcast a ``Candidacy`` for a new term, and after a
-window the best (highest score, ties to the lower id) announces ``Elected``.
-A robot campaigns only if it knows no better live candidate, so a healthy
-society usually elects with one candidacy and one announcement.
+ability (:meth:`CooperativeRobot.leadership_score`):
 
-Terms only grow. A message of an older term is stale; a leader that hears a
-higher term steps down (a resumed zombie leader learns it this way).
+1. A robot that knows no live leader, and no better live robot, broadcasts a
+   ``Candidacy`` for a new term (others wait a little longer before they do).
+2. Each robot that hears candidacies for a term waits one voting window, then
+   casts its single ``Vote`` of that term for the best candidate it heard
+   (highest score, ties to the lower id).
+3. A candidate with votes from a majority of the live robots it knows leads the
+   term and announces ``Elected``; as leader it re-announces every heartbeat.
+
+One vote per robot per term means at most one leader per term while the
+robots agree on who is alive (a partition can elect one leader per side).
+Terms only grow. A follower with a live leader does not vote, so a confused
+newcomer cannot depose a working leader: the leader answers it directly.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-from schemas import Candidacy, CooperativeRobot, Elected, Hello
+from schemas import Candidacy, CooperativeRobot, Elected, Hello, Vote
 
 from .port import Port
 
@@ -32,18 +39,14 @@ class ElectionTimes:
     """Seconds."""
 
     grace_s: float = 0.4  #: after start, time to hear hellos and an existing leader
-    window_s: float = 0.25  #: time candidacies of one term are collected
-    patience_s: float = 0.6  #: a follower waits this long for the best candidate's Elected
-    heartbeat_s: float = 1.0  #: a leader re-announces itself this often (two leaders of a term meet)
+    window_s: float = 0.2  #: a voter waits this long for candidacies of a term before it votes
+    patience_s: float = 0.6  #: an election not won in window + patience is tried again
+    heartbeat_s: float = 1.0  #: a leader re-announces itself this often
 
 
-def _better(a: tuple[float, str], b: tuple[float, str]) -> bool:
-    """Is candidate ``a`` (score, id) better than ``b``? Higher score, then lower id."""
-    return (a[0], _neg(a[1])) > (b[0], _neg(b[1]))
-
-
-def _neg(robot_id: str) -> tuple[int, ...]:
-    return tuple(-ord(c) for c in robot_id) + (1,)
+def _rank(score: float, robot_id: str) -> tuple[float, tuple[int, ...]]:
+    """Sort key of a candidate: higher is better; ties go to the lower id."""
+    return (score, tuple(-ord(c) for c in robot_id) + (1,))
 
 
 class Society:
@@ -51,97 +54,135 @@ class Society:
 
     def __init__(self, port: Port, profile: CooperativeRobot, times: ElectionTimes = ElectionTimes()) -> None:
         self.port = port
+        self.me = port.me
         self.profile = profile
         self.times = times
         self.score = round(profile.leadership_score(), 9)
-        self.members: dict[str, CooperativeRobot | None] = {port.me: profile}  #: alive robots
+        self.members: dict[str, CooperativeRobot | None] = {self.me: profile}  #: live robots
         self.role = Role.FOLLOWER
-        self.term = 0
+        self.term = 0  #: the highest term seen
         self.leader: str | None = None
+        self.leader_term = 0  #: the term the current leader was elected in
         self.leader_score = 0.0
-        self.candidates: dict[str, float] = {}  #: of the term being elected
+        self.candidates: dict[str, float] = {}  #: heard for ``self.term``
+        self.votes: set[str] = set()  #: received for ``self.term`` while a candidate
+        self.voted: dict[int, str] = {}  #: term -> the candidate we voted for
+        self.vote_at: float | None = None
         self.timer: float | None = None
-        self.on_change = None  #: set by the node: called with (old_leader, new_leader)
+        self._waited = False
+        self.on_change = None  #: set by the node: called with (old_leader, new_leader, now)
 
     # --- helpers -----------------------------------------------------------------
     def _header(self, term: int, to: str | None = None) -> dict:
-        d = dict(msg_id=self.port.new_id(), sender=self.port.me, term=term, team=self.TEAM)
+        d = dict(msg_id=self.port.new_id(), sender=self.me, term=term, team=self.TEAM)
         if to is not None:
             d["to"] = to
         return d
 
-    def _score_of(self, robot: str) -> float | None:
-        prof = self.members.get(robot)
-        return round(prof.leadership_score(), 9) if prof is not None else None
-
     def _best_known(self) -> str:
-        best = (self.score, self.port.me)
-        for robot in self.members:
-            s = self._score_of(robot)
-            if s is not None and _better((s, robot), best):
-                best = (s, robot)
-        return best[1]
+        best = self.me
+        for robot, prof in self.members.items():
+            if prof is not None and _rank(round(prof.leadership_score(), 9), robot) > _rank(
+                    round(self.members[best].leadership_score(), 9), best):  # type: ignore[union-attr]
+                best = robot
+        return best
 
-    def _set_leader(self, leader: str | None, term: int, score: float, now: float) -> None:
+    def majority(self) -> int:
+        return len(self.members) // 2 + 1
+
+    def _leader_alive(self) -> bool:
+        return self.leader is not None and self.leader in self.members
+
+    def _set_leader(self, leader: str, term: int, score: float, now: float) -> None:
         old = self.leader
-        self.leader, self.term, self.leader_score = leader, term, score
-        self.role = Role.LEADER if leader == self.port.me else Role.FOLLOWER
-        self.candidates = {}
+        if self.role is Role.LEADER and leader != self.me:
+            self.port.record("stepped_down", self.term, because=leader)
+        self.leader, self.leader_term, self.leader_score = leader, term, score
+        self.term = max(self.term, term)
+        self.role = Role.LEADER if leader == self.me else Role.FOLLOWER
+        self.vote_at = None
+        self._waited = False
         self.timer = now + self.times.heartbeat_s if self.role is Role.LEADER else None
-        if leader != old or leader == self.port.me:
+        if leader != old:
             self.port.record("elected", term, leader=leader, score=score)
             if self.on_change is not None:
                 self.on_change(old, leader, now)
+
+    def _announce(self, to: str | None = None) -> None:
+        """Tell every robot (or one), and the clients watching task status, that we lead."""
+        if to is not None:
+            self.port.send(Elected(**self._header(self.leader_term, to), score=self.score), "inbox", to)
+            return
+        self.port.send(Elected(**self._header(self.leader_term), score=self.score))
+        self.port.send(Elected(**self._header(self.leader_term), score=self.score), "status")
 
     # --- life --------------------------------------------------------------------
     def start(self, now: float) -> None:
         self.port.send(Hello(**self._header(self.term), profile=self.profile))
         self.timer = now + self.times.grace_s
 
-    def _announce(self) -> None:
-        """Tell every robot, and every client watching task status, that we lead this term."""
-        self.port.send(Elected(**self._header(self.term), score=self.score))
-        self.port.send(Elected(**self._header(self.term), score=self.score), "status")
-
     def _campaign(self, term: int, now: float) -> None:
         self.role = Role.CANDIDATE
         self.term = term
-        self.candidates = {self.port.me: self.score}
+        self.candidates = {self.me: self.score}
+        self.votes = set()
         self.port.send(Candidacy(**self._header(term), score=self.score))
         self.port.record("candidacy", term, score=self.score)
-        self.timer = now + self.times.window_s
+        self.vote_at = now + self.times.window_s
+        self.timer = now + self.times.window_s + self.times.patience_s
+
+    def _join_election(self, term: int, now: float) -> None:
+        """Candidacies for a new term arrived: vote after the window."""
+        self.term = term
+        self.role = Role.FOLLOWER
+        self.candidates = {}
+        self.votes = set()
+        self.vote_at = now + self.times.window_s
+        self.timer = now + self.times.window_s + self.times.patience_s
+
+    def _cast_vote(self, now: float) -> None:
+        self.vote_at = None
+        if self.term in self.voted or not self.candidates:
+            return
+        best = max(self.candidates.items(), key=lambda kv: _rank(kv[1], kv[0]))[0]
+        self.voted[self.term] = best
+        for old in [t for t in self.voted if t < self.term - 8]:
+            del self.voted[old]
+        if best == self.me:
+            self._count_vote(self.me, now)
+        else:
+            self.port.send(Vote(**self._header(self.term, best)), "inbox", best)
+
+    def _count_vote(self, voter: str, now: float) -> None:
+        self.votes.add(voter)
+        if self.role is Role.CANDIDATE and len(self.votes & set(self.members)) >= self.majority():
+            self._set_leader(self.me, self.term, self.score, now)
+            self._announce()
 
     def handle_timer(self, now: float) -> None:
+        if self.vote_at is not None and now >= self.vote_at:
+            self._cast_vote(now)
         if self.timer is None or now < self.timer:
             return
         self.timer = None
         if self.role is Role.LEADER:
-            self.port.send(Elected(**self._header(self.term), score=self.score))
+            self.port.send(Elected(**self._header(self.leader_term), score=self.score))
             self.timer = now + self.times.heartbeat_s
             return
-        if self.role is Role.CANDIDATE:
-            best = max(self.candidates.items(), key=lambda kv: (kv[1], _neg(kv[0])))[0]
-            if best == self.port.me:
-                self._set_leader(self.port.me, self.term, self.score, now)
-                self._announce()
-            else:
-                self.role = Role.FOLLOWER
-                self.timer = now + self.times.patience_s  # wait for the better one to announce
+        if self._leader_alive():
             return
-        if self.leader is None:
-            # no leader known: campaign if nobody better is alive, or if we waited long enough already
-            waited = self.role is Role.FOLLOWER and self.term > 0
-            if self._best_known() == self.port.me or waited or self._patience_spent:
-                self._patience_spent = False
-                self._campaign(self.term + 1, now)
-            else:
-                self._patience_spent = True
-                self.timer = now + self.times.patience_s
-
-    _patience_spent = False
+        # no leader: campaign if nobody better is alive, or once we have waited a patience already
+        if self._best_known() == self.me or self._waited:
+            self._waited = False
+            self._campaign(self.term + 1, now)
+        else:
+            self._waited = True
+            self.role = Role.FOLLOWER
+            self.timer = now + self.times.patience_s
 
     def next_timer(self) -> float | None:
-        return self.timer
+        times = [t for t in (self.timer, self.vote_at) if t is not None]
+        return min(times, default=None)
 
     # --- messages ------------------------------------------------------------------
     def on_hello(self, msg: Hello, now: float) -> None:
@@ -150,51 +191,49 @@ class Society:
             # a robot announcing itself: its inbox is surely declared by now, so answer it there
             self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile), "inbox", msg.sender)
             if self.role is Role.LEADER:
-                self.port.send(Elected(**self._header(self.term, msg.sender), score=self.score), "inbox", msg.sender)
+                self._announce(msg.sender)
 
     def on_candidacy(self, msg: Candidacy, now: float) -> None:
         if self.role is Role.LEADER:
-            if msg.term > self.term:
-                # someone missed us: keep leading, in the newer term, so terms still only grow
-                self.term = msg.term
-                self.port.record("reasserted", self.term, because=msg.sender)
-                self._announce()
-                if self.on_change is not None:
-                    self.on_change(self.port.me, self.port.me, now)
-            else:
-                self.port.drop("stale", msg)
-                self.port.send(Elected(**self._header(self.term, msg.sender), score=self.score), "inbox", msg.sender)
+            self.port.drop("leader_alive", msg)
+            self._announce(msg.sender)  # someone missed us: tell it directly who leads
             return
-        if self.leader is not None and self.leader in self.members:
-            self.port.drop("leader_alive", msg)  # our leader is alive and will answer the candidate
+        if self._leader_alive():
+            self.port.drop("leader_alive", msg)  # our leader is alive and answers the candidate
             return
         if msg.term < self.term:
             self.port.drop("stale", msg)
             return
-        if msg.term > self.term or self.role is not Role.CANDIDATE:
-            # a new election: answer it with our own candidacy if we could win it
-            if _better((self.score, self.port.me), (msg.score, msg.sender)):
-                self._campaign(msg.term, now)
+        if msg.term > self.term:
+            if _rank(self.score, self.me) > _rank(msg.score, msg.sender):
+                self._campaign(msg.term, now)  # we could win this one: stand too
             else:
-                self.term, self.role = msg.term, Role.FOLLOWER
-                self.candidates = {}
-                self.timer = now + self.times.window_s + self.times.patience_s
+                self._join_election(msg.term, now)
+        elif self.vote_at is None and self.term not in self.voted:
+            self.vote_at = now + self.times.window_s
         self.candidates[msg.sender] = msg.score
 
-    def on_elected(self, msg: Elected, now: float) -> None:
-        if msg.term < self.term:
+    def on_vote(self, msg: Vote, now: float) -> None:
+        if msg.term != self.term or self.role is not Role.CANDIDATE:
             self.port.drop("stale", msg)
-            if self.role is Role.LEADER:
-                self.port.send(Elected(**self._header(self.term, msg.sender), score=self.score), "inbox", msg.sender)
             return
-        if msg.term == self.term and self.leader is not None and self.leader != msg.sender:
-            if not _better((msg.score, msg.sender), (self.leader_score, self.leader)):
-                if self.role is Role.LEADER:  # two leaders in one term: the better one re-announces
-                    self._announce()
-                return
-        if self.role is Role.LEADER and msg.sender != self.port.me:
-            self.port.record("stepped_down", self.term, because=msg.sender)
-        self._set_leader(msg.sender, msg.term, msg.score, now)
+        self._count_vote(msg.sender, now)
+
+    def on_elected(self, msg: Elected, now: float) -> None:
+        if msg.sender == self.leader and msg.term == self.leader_term:
+            return  # heartbeat
+        newer = msg.term > self.leader_term if self.leader is not None else True
+        if self.role is Role.LEADER:
+            if msg.term > self.leader_term:
+                self._set_leader(msg.sender, msg.term, msg.score, now)
+            else:
+                self.port.drop("stale", msg)
+                self._announce(msg.sender)  # an older leader resumed: tell it
+            return
+        if msg.term >= self.term or (newer and not self._leader_alive()):
+            self._set_leader(msg.sender, msg.term, msg.score, now)
+        else:
+            self.port.drop("stale", msg)
 
     def member_up(self, robot: str, now: float) -> None:
         # its profile arrives with its Hello; we answer that Hello, not the token, because a
@@ -206,12 +245,14 @@ class Society:
         self.candidates.pop(robot, None)
         if robot == self.leader:
             self.port.record("leader_lost", self.term, leader=robot)
-            old = self.leader
-            self.leader = None
+            old, self.leader = self.leader, None
             self.role = Role.FOLLOWER
             if self.on_change is not None:
                 self.on_change(old, None, now)
-            if self._best_known() == self.port.me:
+            if self._best_known() == self.me:
                 self._campaign(self.term + 1, now)
             else:
+                self._waited = False
                 self.timer = now + self.times.patience_s
+        elif self.role is Role.CANDIDATE and self.votes:
+            self._count_vote(next(iter(self.votes)), now)  # a smaller society may make our votes a majority

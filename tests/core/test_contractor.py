@@ -1,0 +1,141 @@
+"""The contractor role alone: bid or refuse, confirm or decline, report, withdraw."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from robot_agent.core.contractor import Contractor
+from robot_agent.core.port import Port
+from robot_agent.simnet import make_profile
+from schemas import Award, CallForProposals, Cancel, Norms, Task
+
+from .helpers import clear, executes, sends
+
+_n = itertools.count()
+
+
+def task(i: int, kind: str = "visit", **params) -> Task:
+    return Task(id=f"t{i}", kind=kind, params=params or {"x": 3.0, "y": 4.0})
+
+
+def cfp(*tasks: Task, term: int = 1, bidders=(), bid_while_busy=False) -> CallForProposals:
+    return CallForProposals(msg_id=f"m:{next(_n)}", sender="m", term=term, team="society", auction_id=f"a{next(_n)}",
+                            items=tasks, deadline_s=0.5, bidders=bidders, bid_while_busy=bid_while_busy)
+
+
+def award(t: Task, auction: str = "a1", term: int = 1, price: float = 5.0) -> Award:
+    return Award(msg_id=f"m:{next(_n)}", sender="m", term=term, team="society", to="c", auction_id=auction,
+                 task=t, price=price, norms=Norms())
+
+
+def contractor(skills=frozenset({"visit"}), pose=(0.0, 0.0)) -> tuple[Contractor, Port]:
+    port = Port("c")
+    c = Contractor(port, make_profile("c", skills=skills))
+    if pose is not None:
+        c.update_body(pose, 1.0, True, 0.0)
+    return c, port
+
+
+def reply_kind(port: Port) -> str:
+    (s,) = sends(port)
+    assert s.channel == "inbox" and s.to == "m"
+    return s.msg.kind
+
+
+# state of the contractor x what arrives -> what it answers
+CASES = [
+    ("idle", "cfp", "propose"),
+    ("busy", "cfp", "refuse"),
+    ("busy", "cfp_busy_ok", "propose"),
+    ("no_pose", "cfp", "refuse"),
+    ("no_skill", "cfp", "refuse"),
+    ("broken", "cfp", "refuse"),
+    ("idle", "award", "confirm"),
+    ("busy", "award", "decline"),
+    ("broken", "award", "decline"),
+    ("idle", "cfp_unknown_kind", "refuse"),
+    ("idle", "cfp_bad_params", "refuse"),
+]
+
+
+@pytest.mark.parametrize("state,incoming,expected", CASES)
+def test_reply_table(state, incoming, expected):
+    c, port = contractor(skills=frozenset() if state == "no_skill" else frozenset({"visit"}),
+                         pose=None if state == "no_pose" else (0.0, 0.0))
+    if state == "busy":
+        c.on_award(award(task(0)), 0.0)
+    if state == "broken":
+        c.update_body((0.0, 0.0), 1.0, False, 0.0)
+    clear(port)
+    msg = {
+        "cfp": lambda: cfp(task(1)),
+        "cfp_busy_ok": lambda: cfp(task(1), bid_while_busy=True),
+        "cfp_unknown_kind": lambda: cfp(task(1, kind="fly")),
+        "cfp_bad_params": lambda: cfp(Task(id="t1", kind="visit", params={"x": 1.0})),
+        "award": lambda: award(task(1)),
+    }[incoming]()
+    (c.on_cfp if msg.kind == "cfp" else c.on_award)(msg, 0.1)
+    assert reply_kind(port) == expected
+
+
+def test_bid_price_is_travel_time_and_grows_with_commitments():
+    c, port = contractor(pose=(0.0, 0.0))
+    c.on_cfp(cfp(task(1, x=3.0, y=4.0)), 0.0)
+    free_price = sends(port)[0].msg.bids[0].price
+    assert free_price > 5.0 / 1.0  # 5 m at 1 m/s, plus the time to speed up and slow down
+    c.on_award(award(task(0, x=-10.0, y=0.0)), 0.0)
+    clear(port)
+    c.on_cfp(cfp(task(1, x=3.0, y=4.0), bid_while_busy=True), 0.0)
+    assert sends(port)[0].msg.bids[0].price > free_price + 10.0
+
+
+def test_not_named_bidders_stay_silent_and_stale_terms_are_dropped():
+    c, port = contractor()
+    c.on_cfp(cfp(task(1), bidders=("x", "y")), 0.0)
+    assert not sends(port)
+    c.on_cfp(cfp(task(1), term=5), 0.0)
+    clear(port)
+    c.on_cfp(cfp(task(2), term=4), 0.0)
+    assert not sends(port) and port.stats["dropped.stale"] == 1
+
+
+def test_confirmed_task_is_executed_and_its_done_reported_once_but_repeatable():
+    c, port = contractor()
+    t = task(1)
+    c.on_award(award(t, "a9"), 0.0)
+    assert executes(port) == ["t1"]
+    clear(port)
+    c.finished("t1", True, "", {"x": 3.0}, 1.0)
+    assert reply_kind(port) == "done" and c.income == 5.0
+    clear(port)
+    c.on_award(award(t, "a9"), 2.0)  # the manager did not hear the done: it asks again
+    assert reply_kind(port) == "done"
+    clear(port)
+    c.on_award(award(t, "a9"), 2.0)
+    assert c.income == 5.0  # paid once
+
+
+def test_duplicate_award_confirms_again_but_holds_once():
+    c, port = contractor()
+    c.on_award(award(task(1)), 0.0)
+    c.on_award(award(task(1)), 0.1)
+    assert [s.msg.kind for s in sends(port)] == ["confirm", "confirm"] and len(c.held) == 1
+
+
+def test_breakdown_withdraws_everything_held():
+    c, port = contractor()
+    c.on_award(award(task(1)), 0.0)
+    clear(port)
+    c.update_body((0.0, 0.0), 0.01, True, 1.0)
+    assert reply_kind(port) == "withdraw" and not c.held
+    assert "battery" in sends(port)[0].msg.reason
+
+
+def test_cancel_from_the_manager_stops_the_work():
+    c, port = contractor()
+    c.on_award(award(task(1)), 0.0)
+    clear(port)
+    c.on_cancel(Cancel(msg_id="m:x", sender="m", term=1, team="society", to="c", task_id="t1", reason="deadline"), 1.0)
+    assert not c.held and any(getattr(e, "task_id", None) == "t1" for e in port.effects)

@@ -1,0 +1,262 @@
+"""The manager role alone: the state table, and scripted exchanges with hand-made replies."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot_agent.core.manager import _TRANSITIONS, Goal, GoalState, Manager, ProtocolError
+from robot_agent.core.port import Port
+from schemas import Bid, Confirm, Decline, Done, Failure, Norms, Propose, Refuse, Task, Withdraw
+
+from .helpers import clear, records, sends, sent
+
+NORMS = Norms(cfp_timeout_s=0.5, award_timeout_s=0.5, max_rounds=3, supervise_s=2.0)
+
+
+def visit(i: int, **kw) -> Task:
+    return Task(id=f"t{i}", kind="visit", params={"x": float(i), "y": 0.0}, **kw)
+
+
+def manager(members=("m", "a", "b", "c"), norms=NORMS, term=1) -> tuple[Manager, Port]:
+    port = Port("m")
+    m = Manager(port, "society", term, norms)
+    m.members = set(members)
+    return m, port
+
+
+def head(sender: str, term: int = 1, n=itertools.count()) -> dict:
+    return dict(msg_id=f"{sender}:{next(n)}", sender=sender, term=term, team="society", to="m")
+
+
+def propose(sender: str, auction: str, prices: dict[str, float], term: int = 1) -> Propose:
+    return Propose(**head(sender, term), auction_id=auction, bids=tuple(Bid(task_id=t, price=p) for t, p in prices.items()))
+
+
+def refuse(sender: str, auction: str, reason: str = "busy") -> Refuse:
+    return Refuse(**head(sender), auction_id=auction, reason=reason)
+
+
+# --- the state table --------------------------------------------------------------
+
+ALL = list(GoalState)
+
+
+@pytest.mark.parametrize("old,new", [(a, b) for a in ALL for b in ALL])
+def test_every_transition_follows_the_table(old, new):
+    m, _ = manager()
+    goal = Goal(task=visit(1), accepted_at=0.0, deadline_at=None, state=old)
+    if new in _TRANSITIONS[old]:
+        m._move(goal, new, 0.0)
+        assert goal.state is new
+    else:
+        with pytest.raises(ProtocolError):
+            m._move(goal, new, 0.0)
+        assert goal.state is old  # an illegal event leaves the state unchanged
+
+
+def test_final_states_have_no_way_out():
+    assert _TRANSITIONS[GoalState.DONE] == set() and _TRANSITIONS[GoalState.FAILED] == set()
+
+
+# --- scripted exchanges -----------------------------------------------------------
+
+
+def test_call_goes_to_free_members_and_closes_when_all_answered():
+    m, port = manager()
+    m.add_goal(visit(1), 0.0)
+    (cfp,) = sent(port, "cfp")
+    assert set(cfp.bidders) == {"m", "a", "b", "c"} and cfp.term == 1
+    aid = cfp.auction_id
+    clear(port)
+    for r, p in [("m", 5.0), ("a", 3.0), ("b", 4.0)]:
+        m.on_message(propose(r, aid, {"t1": p}), 0.1)
+    assert m.auction is not None and not sent(port, "award")  # c has not answered yet
+    m.on_message(refuse("c", aid), 0.2)
+    (award,) = sends(port, "award")
+    assert award.to == "a" and award.msg.price == 3.0  # least reward wins
+    assert m.goals["t1"].state is GoalState.AWARDED
+    (reject,) = sent(port, "reject")
+    assert reject.awarded == ("a",)
+
+
+def test_call_closes_at_its_deadline_without_the_missing_bidder():
+    m, port = manager()
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("b", aid, {"t1": 9.0}), 0.1)
+    assert m.next_timer() == pytest.approx(0.5)
+    m.handle_timer(0.5)
+    assert sends(port, "award")[0].to == "b"
+    assert records(port, "auction_closed")[0]["missing"] == 3
+
+
+def test_decline_goes_to_the_next_best_bid():
+    m, port = manager()
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    for r, p in [("m", 5.0), ("a", 3.0), ("b", 4.0), ("c", 6.0)]:
+        m.on_message(propose(r, aid, {"t1": p}), 0.1)
+    clear(port)
+    m.on_message(Decline(**head("a"), auction_id=aid, task_id="t1", reason="committed elsewhere"), 0.2)
+    assert sends(port, "award")[0].to == "b"
+    clear(port)
+    m.handle_timer(0.2 + NORMS.award_timeout_s)  # b never confirms
+    assert m.goals["t1"].holder == "m"
+    assert [x.kind for x in port.local] == ["award"]  # the manager's own bid: delivered locally
+    m.on_message(Confirm(**head("m"), auction_id=aid, task_id="t1"), 0.9)
+    assert m.goals["t1"].state is GoalState.CONFIRMED
+
+
+def test_late_stale_and_duplicate_replies_are_counted_and_ignored():
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"t1": 1.0}, term=0), 0.1)  # an older term
+    assert port.stats["dropped.stale"] == 1
+    m.on_message(propose("a", aid, {"t1": 1.0}), 0.1)
+    m.on_message(propose("m", aid, {"t1": 2.0}), 0.1)
+    m.on_message(propose("a", aid, {"t1": 0.5}), 0.2)  # after the close
+    assert port.stats["dropped.late"] == 1
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.3)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.3)  # duplicate: no change
+    assert m.goals["t1"].state is GoalState.CONFIRMED and m.goals["t1"].holder == "a"
+
+
+def test_done_pays_the_holder_its_price():
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"t1": 1.5}), 0.1)
+    m.on_message(refuse("m", aid), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.2)
+    m.on_message(Done(**head("a"), task_id="t1"), 3.0)
+    assert m.goals["t1"].state is GoalState.DONE and m.income == {"a": 1.5}
+    assert [s.state for s in sent(port, "status")][-1] == "done"
+
+
+def test_busy_members_are_not_called_and_a_freed_robot_triggers_the_next_call():
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"t1": 1.0}), 0.1)
+    m.on_message(refuse("m", aid, "cannot"), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.2)
+    clear(port)
+    m.add_goal(visit(2), 0.3)
+    (cfp,) = sent(port, "cfp")
+    assert cfp.bidders == ("m",)  # a holds t1 and may not bid (bidding norm)
+
+
+def test_no_taker_raises_the_income_then_fails_with_a_reason():
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1, reward=2.0), 0.0)
+    now = 0.0
+    for rnd in range(NORMS.max_rounds):
+        (cfp,) = sent(port, "cfp")
+        assert cfp.items[0].reward == pytest.approx(2.0 * NORMS.reward_raise ** rnd)
+        clear(port)
+        m.on_message(refuse("a", cfp.auction_id, "lacks skill visit"), now)
+        m.on_message(refuse("m", cfp.auction_id, "lacks skill visit"), now)
+        now += NORMS.cfp_timeout_s
+        m.handle_timer(now)
+    goal = m.goals["t1"]
+    assert goal.state is GoalState.FAILED and "lacks skill visit" in goal.reason
+    assert goal.rounds == NORMS.max_rounds
+
+
+def test_holder_lost_puts_the_goal_back_up_for_auction():
+    m, port = manager(members=("m", "a", "b"))
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    for r, p in [("m", 5.0), ("a", 1.0), ("b", 2.0)]:
+        m.on_message(propose(r, aid, {"t1": p}), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.2)
+    clear(port)
+    m.member_down("a", 1.0)
+    (cfp,) = sent(port, "cfp")
+    assert set(cfp.bidders) == {"m", "b"} and m.goals["t1"].state is GoalState.ANNOUNCED
+
+
+def test_withdraw_and_failure_reauction():
+    m, port = manager(members=("m", "a", "b"))
+    m.add_goal(visit(1), 0.0)
+    for sender, msg_cls in [("a", Withdraw), ("b", Failure)]:
+        aid = sent(port, "cfp")[-1].auction_id
+        for r, p in [("m", 9.0), ("a", 1.0), ("b", 2.0)]:
+            m.on_message(propose(r, aid, {"t1": p}), 0.1)
+        holder = m.goals["t1"].holder
+        m.on_message(Confirm(**head(holder), auction_id=aid, task_id="t1"), 0.2)
+        clear(port)
+        m.on_message(msg_cls(**head(holder), task_id="t1", reason="broke"), 0.3)
+        assert m.goals["t1"].state is GoalState.ANNOUNCED
+        assert holder in m.goals["t1"].reason
+
+
+def test_supervision_re_sends_the_award_to_a_silent_holder():
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"t1": 1.0}), 0.1)
+    m.on_message(refuse("m", aid), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.2)
+    clear(port)
+    assert m.next_timer() == pytest.approx(0.2 + NORMS.supervise_s)
+    m.handle_timer(0.2 + NORMS.supervise_s)
+    (award,) = sends(port, "award")
+    assert award.to == "a" and award.msg.auction_id == aid
+
+
+def test_deadline_fails_the_goal_and_cancels_the_holder():
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1, deadline_s=5.0), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"t1": 1.0}), 0.1)
+    m.on_message(refuse("m", aid), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="t1"), 0.2)
+    clear(port)
+    m.handle_timer(5.0)
+    assert m.goals["t1"].state is GoalState.FAILED and m.goals["t1"].reason == "deadline passed"
+    assert sends(port, "cancel")[0].to == "a"
+
+
+def test_add_goal_is_idempotent():
+    m, port = manager()
+    assert m.add_goal(visit(1), 0.0)
+    assert not m.add_goal(visit(1), 1.0)
+    assert len(m.goals) == 1 and len(sent(port, "cfp")) == 1
+
+
+# --- joint selection ----------------------------------------------------------------
+
+
+def brute_force_min(cost: np.ndarray) -> float:
+    """Least total cost over every way of matching robots to goals one to one."""
+    robots, items = cost.shape
+    if robots >= items:
+        return min(sum(cost[p[j], j] for j in range(items)) for p in itertools.permutations(range(robots), items))
+    return min(sum(cost[i, p[i]] for i in range(robots)) for p in itertools.permutations(range(items), robots))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 4), st.integers(1, 4), st.data())
+def test_joint_award_equals_the_optimal_assignment(n_robots, n_items, data):
+    prices = data.draw(st.lists(st.lists(st.integers(1, 50), min_size=n_items, max_size=n_items),
+                                min_size=n_robots, max_size=n_robots))
+    robots = [f"r{i}" for i in range(n_robots)]
+    m, port = manager(members=robots)
+    for j in range(n_items):
+        m.goals[f"t{j}"] = Goal(task=visit(j), accepted_at=0.0, deadline_at=None)
+    m._maybe_announce(0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    for i, r in enumerate(robots):
+        m.on_message(propose(r, aid, {f"t{j}": float(prices[i][j]) for j in range(n_items)}), 0.1)
+    awards = sends(port, "award")
+    assert len(awards) == min(n_robots, n_items)
+    assert len({a.to for a in awards}) == len(awards)  # each robot wins at most one goal per call
+    total = sum(a.msg.price for a in awards)
+    assert total == pytest.approx(brute_force_min(np.array(prices, dtype=float)))
