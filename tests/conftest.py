@@ -38,13 +38,17 @@ class Spawner:
         self.log_dir = log_dir
         self.procs: list[tuple[str, subprocess.Popen]] = []
 
-    def spawn(self, name: str, *args: str) -> subprocess.Popen:
+    def spawn(self, name: str, *args: str, stdout: Path | None = None) -> subprocess.Popen:
+        """Start ``python -m args``; stderr (and stdout unless ``stdout`` names a file) to ``<name>.log``."""
         log = open(self.log_dir / f"{name}.log", "ab")
+        out = open(stdout, "wb") if stdout is not None else log
         try:
-            p = subprocess.Popen([sys.executable, "-m", *args], stdout=log, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL, env={**os.environ})
+            # a session of its own, so that teardown also stops whatever the child started
+            p = subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=log,
+                                 stdin=subprocess.DEVNULL, env={**os.environ}, start_new_session=True)
         finally:
             log.close()
+            out.close()
         self.procs.append((name, p))
         return p
 
@@ -53,14 +57,21 @@ class Spawner:
 
     def stop_all(self) -> None:
         for _, p in self.procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
+            _signal_group(p, signal.SIGTERM)
         for _, p in self.procs:
             try:
-                p.wait(5)
+                p.wait(10)
             except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+                pass
+            _signal_group(p, signal.SIGKILL)  # the child and anything it left behind
+            p.wait()
+
+
+def _signal_group(p: subprocess.Popen, sig: int) -> None:
+    try:
+        os.killpg(p.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
 
 
 @pytest.fixture

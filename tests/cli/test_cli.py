@@ -1,0 +1,63 @@
+"""CLI input checking in-process: a bad scenario or argument gets a one-line error and starts nothing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from hwrom_cli.main import app
+from hwrom_cli.scenario import ScenarioError, builtin_names, load
+
+runner = CliRunner()
+
+BAD = [
+    ("robots = 0\n", "field robots"),
+    ('robots = "many"\n', "field robots"),
+    ("[world]\nwidth = -1\n", "field world.width"),
+    ("[world]\nrays = 1000\n", "field world.rays"),
+    ('[[tasks]]\nid = "a"\nkind = "visit"\nparams = { x = 1 }\n', "field tasks.0.params.y"),
+    ('[[tasks]]\nid = "a"\nkind = "jump"\n', "field tasks.0.kind"),
+    ('[[tasks]]\nid = "a/b"\nkind = "visit"\n', "field tasks.0.id"),
+    ('[[tasks]]\nid = "a"\nkind = "visit"\nparams = { x = 1, y = 1 }\n[[tasks]]\nid = "a"\nkind = "visit"\n'
+     'params = { x = 1, y = 1 }\n', "duplicate task id"),
+    ("surprise = 1\n", "field surprise"),
+    ("robots = [\n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("text,needle", BAD)
+def test_bad_scenario_is_refused_with_the_field_named(tmp_path: Path, text: str, needle: str):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    runs = tmp_path / "runs"
+    r = runner.invoke(app, ["up", "--scenario", str(f), "--runs-dir", str(runs)])
+    assert r.exit_code == 2
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in r.output, r.output
+    assert not runs.exists()  # no run directory, so no process was started
+
+
+def test_missing_scenario_names_the_built_ins(tmp_path: Path):
+    r = runner.invoke(app, ["up", "--scenario", str(tmp_path / "nope.toml")])
+    assert r.exit_code == 2 and "visit" in r.output
+
+
+def test_bad_numbers_are_refused_by_the_option_parser():
+    assert runner.invoke(app, ["up", "--robots", "0"]).exit_code == 2
+    assert runner.invoke(app, ["bench", "auction", "--robots", "10,x"]).exit_code == 2
+
+
+def test_builtin_scenarios_load():
+    assert "visit" in builtin_names()
+    for name in builtin_names():
+        sc = load(name)
+        assert sc.tasks, name
+
+
+def test_overrides_replace_file_values():
+    sc = load("visit", robots=3, seed=99)
+    assert sc.robots == 3 and sc.seed == 99
+    with pytest.raises(ScenarioError, match="field robots"):
+        load("visit", robots=-1)
