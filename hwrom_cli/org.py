@@ -11,17 +11,18 @@ from schemas import OrgNode
 def assemble(nodes: list[OrgNode]) -> OrgNode | None:
     """The organisation tree rooted at the society (level 0) node.
 
-    Each robot reports only its own node; a child that leads a team of its own
-    is replaced by that robot's fuller report, recursively.
+    Each robot reports only its own nodes, naming the holders of its team's
+    goals as placeholders; each placeholder is replaced by the holder's own
+    report, recursively.
     """
-    by_leader: dict[str, OrgNode] = {}
+    reports: dict[tuple[str, str | None], OrgNode] = {}
     root = None
     for n in nodes:
         if n.level == 0:
             if root is None or n.term > root.term:
                 root = n
-        elif n.leader is not None:
-            by_leader[n.leader] = n
+        else:
+            reports[(n.id_ros, n.leader)] = n
     if root is None:
         return None
 
@@ -30,9 +31,9 @@ def assemble(nodes: list[OrgNode]) -> OrgNode | None:
             return node
         kids = []
         for child in node.children:
-            full = by_leader.get(child.leader or "")
-            if full is not None and full.id_ros == child.id_ros and full.children:
-                child = full.model_copy(update={"level": node.level + 1, "position": child.position})
+            full = reports.get((child.id_ros, child.leader))
+            if full is not None and full.level == node.level + 1:
+                child = full.model_copy(update={"position": child.position})
             kids.append(expand(child, depth + 1))
         return node.model_copy(update={"children": tuple(kids)})
 

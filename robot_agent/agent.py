@@ -64,7 +64,7 @@ class RobotAgent:
         self.counters: Counter[str] = Counter()
         self.transport: Transport | None = None
         self.task: Task | None = None
-        self.goal: tuple[float, float] | None = None
+        self.route: list[tuple[float, float]] = []  #: waypoints of the task being done, next first
         self.sensing: Sensing | None = None
         self.radio_ok = True
         self.cmd_seq = 0
@@ -199,15 +199,18 @@ class RobotAgent:
             self.events.write("body", x=s.x, y=s.y)
         self.core.update_body((s.x, s.y), s.battery, s.actuator_ok, now)
         self._apply(now)
-        if self.goal is None:
+        if self.task is None or not self.route:
             return
-        cmd = self.controller.command(s, self.goal)
-        if cmd.arrived and self.task is not None:
-            task, self.task, self.goal = self.task, None, None
-            self._command(0.0, 0.0)
-            self.core.execution_finished(task.id, True, now, result={"x": s.x, "y": s.y})
-            self._apply(now)
-            return
+        cmd = self.controller.command(s, self.route[0])
+        if cmd.arrived:
+            self.route.pop(0)
+            if not self.route:
+                task, self.task = self.task, None
+                self._command(0.0, 0.0)
+                self.core.execution_finished(task.id, True, now, result={"x": s.x, "y": s.y})
+                self._apply(now)
+                return
+            cmd = self.controller.command(s, self.route[0])
         self._command(cmd.vx, cmd.vy)
 
     def _request_body(self) -> None:
@@ -244,7 +247,7 @@ class RobotAgent:
             self._execute(eff.task, now)
         elif isinstance(eff, Abort):
             if self.task is not None and self.task.id == eff.task_id:
-                self.task, self.goal = None, None
+                self.task, self.route = None, []
                 self._command(0.0, 0.0)
         elif isinstance(eff, Record):
             self.events.write(eff.name, eff.term, **eff.data)
@@ -254,10 +257,11 @@ class RobotAgent:
             self.core.execution_finished(task.id, True, now, result={})
             return
         self.task = task
-        self.goal = kind_of(task).goal(task)
-        if self.goal is None:
+        self.route = list(kind_of(task).waypoints(task))
+        self.controller.reset()
+        if not self.route:
             self.task = None
-            self.core.execution_finished(task.id, False, now, reason=f"kind {task.kind} has no goal to drive to")
+            self.core.execution_finished(task.id, False, now, reason=f"kind {task.kind} has no route to drive")
 
 
 def encode_json(obj: object) -> bytes:

@@ -1,19 +1,29 @@
-"""Task kinds: what a kind of task needs, what it costs a robot, where it takes the robot.
+"""Task kinds: what a task needs, what it costs a robot, how it is done alone or decomposed.
 
-A kind is a plug-in: subclass :class:`TaskKind`, give it a ``name`` and a
-pydantic ``Params`` model, and :func:`register` it. The protocol core only
-calls the methods here; it knows no kind by name.
+A kind is a plug-in: subclass :class:`TaskKind`, give it a ``name``, a
+``skill`` and a pydantic ``Params`` model, and :func:`register` it. The
+protocol core only calls the methods here; it knows no kind by name.
+
+The paper's step 3 lives in :meth:`TaskKind.plan`: ``None`` means the robot
+does the task alone; a :class:`Plan` is the decomposition tactic's subtasks
+(each with its organisation income), their relations C and the team's norms.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from schemas import CooperativeRobot, Task
+from schemas import CooperativeRobot, Norms, Relation, Task
+
+from .cost import route_time, travel_time
+
+#: seconds a leader's bid grows per missing unit of organisation ability (0..1)
+ORGANISE_PENALTY_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -25,6 +35,15 @@ class BidContext:
     battery: float = 1.0
     actuator_ok: bool = True
     commitments: tuple[Task, ...] = field(default=())
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A decomposition: the team's goals T, relations C and local norms R."""
+
+    subtasks: tuple[Task, ...]
+    relations: tuple[Relation, ...] = ()
+    norms: Norms | None = None
 
 
 class KindParams(BaseModel):
@@ -42,17 +61,18 @@ class TaskKind:
         """The task's params, validated.
 
         Raises:
-            ValueError: with the offending field named.
+            ValueError: with the offending field named (``<kind> task <id>: params.<field>: <why>``).
         """
         try:
             return self.Params.model_validate(task.params)
         except ValidationError as exc:
             err = exc.errors()[0]
-            where = ".".join(str(p) for p in err["loc"]) or "params"
-            raise ValueError(f"{task.kind} task {task.id}: params.{where}: {err['msg']}") from None
+            where = ".".join(str(p) for p in err["loc"])
+            where = f"params.{where}" if where else "params"
+            raise ValueError(f"{task.kind} task {task.id}: {where}: {err['msg']}") from None
 
     def can_do(self, ctx: BidContext, task: Task) -> str | None:
-        """None if this robot can do ``task`` alone, else the reason it cannot."""
+        """None if this robot can take ``task`` (alone or as its organiser), else the reason it cannot."""
         if self.skill not in ctx.profile.capability.skills:
             return f"lacks skill {self.skill}"
         if not ctx.actuator_ok:
@@ -61,15 +81,43 @@ class TaskKind:
             return "battery low"
         if ctx.pose is None:
             return "no pose yet"
+        if self.plan(task, ctx.profile) is not None and ctx.profile.capability.organisation <= 0.0:
+            return "cannot organise"
         return None
+
+    def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan | None:
+        """Step 3: None if ``profile``'s robot does ``task`` alone, else its decomposition.
+
+        ``attempt`` counts re-decompositions after a failed team (step 9).
+        """
+        return None
+
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
+        """The places (m) a robot doing ``task`` alone drives through, in order."""
+        return []
+
+    def anchor(self, task: Task) -> tuple[float, float] | None:
+        """Where the task is (m): used to cost the trip to it and what comes after."""
+        wps = self.waypoints(task)
+        return wps[0] if wps else None
 
     def price(self, ctx: BidContext, task: Task) -> float:
-        """Estimated cost in seconds of work for this robot to do ``task`` after its commitments."""
-        raise NotImplementedError
+        """Estimated cost (s) to this robot, after its commitments: least reward wins.
 
-    def goal(self, task: Task) -> tuple[float, float] | None:
-        """Where the task takes the robot (m), for costing the commitments after it."""
-        return None
+        Alone: the route through its commitments, then to and through the task's
+        waypoints. As organiser: the trip to the task plus a penalty that falls
+        with the robot's organisation ability (the best organiser wins).
+        """
+        assert ctx.pose is not None
+        motion = ctx.profile.capability.motion
+        route = [p for held in ctx.commitments for p in kind_of(held).waypoints(held)]
+        busy_s = route_time(ctx.pose, route, motion) if route else 0.0
+        here = route[-1] if route else ctx.pose
+        anchor = self.anchor(task) or here
+        if self.plan(task, ctx.profile) is not None:
+            return busy_s + travel_time(here, anchor, motion) + ORGANISE_PENALTY_S * (
+                1.0 - ctx.profile.capability.organisation)
+        return busy_s + route_time(here, self.waypoints(task) or [anchor], motion)
 
 
 class VisitParams(KindParams):
@@ -85,29 +133,77 @@ class Visit(TaskKind):
     skill = "visit"
     Params = VisitParams
 
-    def goal(self, task: Task) -> tuple[float, float]:
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
         p = self.params(task)
-        return (p.x, p.y)
-
-    def price(self, ctx: BidContext, task: Task) -> float:
-        assert ctx.pose is not None
-        motion = ctx.profile.capability.motion
-        here = ctx.pose
-        busy_s = 0.0
-        for held in ctx.commitments:  # the route through what it already holds
-            nxt = kind_of(held).goal(held) or here
-            busy_s += travel_s(here, nxt, motion.max_speed, motion.max_accel)
-            here = nxt
-        return busy_s + travel_s(here, self.goal(task), motion.max_speed, motion.max_accel)
+        return [(p.x, p.y)]
 
 
-def travel_s(a: tuple[float, float], b: tuple[float, float], v_max: float, a_max: float) -> float:
-    """Time (s) to go from ``a`` to ``b`` from rest to rest with speed and acceleration limits."""
-    d = math.dist(a, b)
-    d_ramp = v_max * v_max / a_max  # distance spent speeding up plus slowing down
-    if d >= d_ramp:
-        return d / v_max + v_max / a_max
-    return 2.0 * math.sqrt(d / a_max)
+class SweepParams(KindParams):
+    """Cover the rectangle [x0, x1] x [y0, y1] (m) with lanes ``lane_m`` apart."""
+
+    x0: float = Field(allow_inf_nan=False)
+    y0: float = Field(allow_inf_nan=False)
+    x1: float = Field(allow_inf_nan=False)
+    y1: float = Field(allow_inf_nan=False)
+    lane_m: float = Field(default=2.0, gt=0.1, allow_inf_nan=False)
+    #: an area up to this (m^2) is swept by one robot; a larger one is split
+    max_area_alone: float = Field(default=64.0, gt=0, allow_inf_nan=False)
+    #: parts per split: 2 (halves along the longer side) or 4 (quadrants)
+    split: int = Field(default=4, ge=2, le=4)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "SweepParams":
+        if self.x1 <= self.x0 or self.y1 <= self.y0:
+            raise ValueError("needs x0 < x1 and y0 < y1")
+        if self.split == 3:
+            raise ValueError("split must be 2 or 4")
+        return self
+
+
+class Sweep(TaskKind):
+    """Cover an area; a large one is split recursively, so big areas form deep organisations."""
+
+    name = "sweep"
+    skill = "sweep"
+    Params = SweepParams
+
+    def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan | None:
+        p = self.params(task)
+        if (p.x1 - p.x0) * (p.y1 - p.y0) <= p.max_area_alone:
+            return None
+        xm, ym = (p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2
+        if p.split == 4:
+            rects = [(p.x0, p.y0, xm, ym), (xm, p.y0, p.x1, ym), (p.x0, ym, xm, p.y1), (xm, ym, p.x1, p.y1)]
+        elif p.x1 - p.x0 >= p.y1 - p.y0:
+            rects = [(p.x0, p.y0, xm, p.y1), (xm, p.y0, p.x1, p.y1)]
+        else:
+            rects = [(p.x0, p.y0, p.x1, ym), (p.x0, ym, p.x1, p.y1)]
+        share = task.reward / len(rects)  # income by complexity: equal areas, equal shares
+        subtasks = tuple(
+            Task(id=f"{task.id}.{i}", kind=self.name, reward=round(share, 6), parent=task.id, level=task.level + 1,
+                 deadline_s=task.deadline_s,
+                 params={**task.params, "x0": r[0], "y0": r[1], "x1": r[2], "y1": r[3]})
+            for i, r in enumerate(rects, 1)
+        )
+        relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
+        return Plan(subtasks, relations)
+
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
+        """A lawnmower path: lanes along x, ``lane_m`` apart, half a lane in from the edges."""
+        p = self.params(task)
+        lanes = max(1, math.ceil((p.y1 - p.y0) / p.lane_m))
+        step = (p.y1 - p.y0) / lanes
+        inset = min(step / 2, (p.x1 - p.x0) / 2)
+        pts = []
+        for i in range(lanes):
+            y = p.y0 + step * (i + 0.5)
+            ends = [(p.x0 + inset, y), (p.x1 - inset, y)]
+            pts += ends if i % 2 == 0 else ends[::-1]
+        return pts
+
+    def anchor(self, task: Task) -> tuple[float, float]:
+        p = self.params(task)
+        return ((p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2)
 
 
 _REGISTRY: dict[str, TaskKind] = {}
@@ -136,3 +232,4 @@ def known_kinds() -> list[str]:
 
 
 register(Visit())
+register(Sweep())

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import math
 import random
 from dataclasses import dataclass, field
 from typing import Callable
@@ -19,6 +18,7 @@ from typing import Callable
 from schemas import CooperativeRobot, Interface, Norms, Task, TaskSubmit, decode, encode
 
 from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
+from .cost import route_time
 from .kinds import kind_of
 
 
@@ -255,16 +255,15 @@ class SimNet:
         r = self.robots[robot_id]
         token = next(self._exec_tokens)
         r.executing[task.id] = token
-        goal = kind_of(task).goal(task) or r.pose
-        speed = r.core.profile.capability.motion.max_speed
-        duration = math.dist(r.pose, goal) / speed + 0.01
+        route = kind_of(task).waypoints(task) or [r.pose]
+        duration = route_time(r.pose, route, r.core.profile.capability.motion) + 0.01
 
         def finish() -> None:
             if not r.alive or r.executing.get(task.id) != token:
                 return
             del r.executing[task.id]
-            r.pose = goal
-            r.core.update_body(goal, 1.0, True, self.now)
-            r.core.execution_finished(task.id, True, self.now, result={"x": goal[0], "y": goal[1]})
+            r.pose = route[-1]
+            r.core.update_body(r.pose, 1.0, True, self.now)
+            r.core.execution_finished(task.id, True, self.now, result={"x": r.pose[0], "y": r.pose[1]})
             self._after(robot_id)
         self.at(self.now + duration, finish)

@@ -26,7 +26,7 @@ class Capability(Frozen):
     motion: Motion = Motion()
     sensing_range: PosFloat = 6.0  #: m, targets and range rays
     radio_range: PosFloat = 15.0  #: m, neighbours reported in sensing
-    skills: frozenset[str] = frozenset({"visit"})
+    skills: frozenset[str] = frozenset({"visit", "sweep", "capture", "push"})
     organisation: Fraction = 0.5  #: ability to lead and decompose
     communication: Fraction = 0.5
     technical: Fraction = 0.5

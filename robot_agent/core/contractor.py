@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from typing import Callable
+
 from schemas import (
     Award,
     Bid,
@@ -20,9 +22,11 @@ from schemas import (
     Decline,
     Done,
     Failure,
+    Norms,
     Propose,
     Refuse,
     Reject,
+    Relation,
     Task,
     Withdraw,
 )
@@ -42,6 +46,9 @@ class Held:
     term: int
     auction_id: str
     price: float
+    norms: Norms = Norms()
+    relations: tuple[Relation, ...] = ()
+    leading: bool = False  #: decomposed: this robot leads a team for it instead of doing it
 
 
 @dataclass
@@ -54,11 +61,21 @@ class BodyState:
 
 
 class Contractor:
-    def __init__(self, port: Port, profile: CooperativeRobot) -> None:
+    """Args:
+        start: called when a confirmed task should begin; returns True if the robot leads a
+            team for it (decomposed) rather than doing it with its body. Default: do it.
+        stop: called when a started task ends early (cancel, withdraw).
+    """
+
+    def __init__(self, port: Port, profile: CooperativeRobot,
+                 start: Callable[[Held, float], bool] | None = None,
+                 stop: Callable[[Held, str, float], None] | None = None) -> None:
         self.port = port
         self.profile = profile
         self.body = BodyState()
-        self.held: list[Held] = []  #: head is being executed
+        self.start = start or self._start_body
+        self.stop = stop or self._stop_body
+        self.held: list[Held] = []  #: the first held task that is not led is being executed
         self.bids: dict[str, float] = {}  #: auction id -> time the bid expires
         self.terms: dict[str, int] = {}  #: highest manager term seen per team
         self.income = 0.0
@@ -81,7 +98,7 @@ class Contractor:
             pose=self.body.pose,
             battery=self.body.battery,
             actuator_ok=self.body.actuator_ok,
-            commitments=tuple(h.task for h in self.held),
+            commitments=tuple(h.task for h in self.held if not h.leading),
         )
 
     def _reply_header(self, msg: CallForProposals | Award) -> dict:
@@ -90,6 +107,24 @@ class Contractor:
     @property
     def busy(self) -> bool:
         return bool(self.held)
+
+    def busy_for(self, team: str) -> bool:
+        """Busy, for the bidding rule: holding body work, or leading a team other than ``team``.
+
+        A team leader may still take one goal of its own team (it also does work).
+        """
+        if any(not h.leading for h in self.held):
+            return True
+        return any(h.task.id != team for h in self.held)
+
+    def _executing(self) -> Held | None:
+        return next((h for h in self.held if not h.leading), None)
+
+    def _start_body(self, h: Held, now: float) -> bool:
+        return False
+
+    def _stop_body(self, h: Held, reason: str, now: float) -> None:
+        pass
 
     def holds(self, task_id: str) -> bool:
         return any(h.task.id == task_id for h in self.held)
@@ -101,7 +136,7 @@ class Contractor:
         if not self._fresh(msg):
             return
         head = self._reply_header(msg)
-        if self.busy and not msg.bid_while_busy:
+        if self.busy_for(msg.team) and not msg.bid_while_busy:
             self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy"), "inbox", msg.sender)
             return
         ctx = self._ctx()
@@ -142,7 +177,7 @@ class Contractor:
         if self.holds(msg.task.id):  # a duplicate award: confirm again, hold once
             self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
             return
-        if self.busy and not msg.norms.bid_while_busy:
+        if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
             self.port.send(
                 Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason="committed elsewhere"),
                 "inbox",
@@ -157,10 +192,12 @@ class Contractor:
         if why is not None:
             self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)
             return
-        self.held.append(Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price))
+        h = Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price, msg.norms, msg.relations)
+        self.held.append(h)
         self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
         self.port.record("confirmed", msg.term, task=msg.task.id, manager=msg.sender, price=msg.price)
-        if len(self.held) == 1:
+        h.leading = self.start(h, now)
+        if not h.leading and self._executing() is h:
             self.port.execute(Execute(msg.task))
 
     def on_cancel(self, msg: Cancel, now: float) -> None:
@@ -168,17 +205,29 @@ class Contractor:
             return
         for i, h in enumerate(self.held):
             if h.task.id == msg.task_id and h.manager == msg.sender:
-                self._release(i, f"cancelled: {msg.reason}")
+                self._release(i, f"cancelled: {msg.reason}", now)
                 return
 
+    def manager_lost(self, robot: str, now: float) -> None:
+        """The manager of some held tasks is gone: those contracts are void (its successor re-auctions)."""
+        for i in reversed(range(len(self.held))):
+            if self.held[i].manager == robot:
+                h = self._release(i, f"manager {robot} lost", now)
+                self.port.record("orphaned", h.term, task=h.task.id, manager=robot)
+
     # --- own execution -------------------------------------------------------------
-    def _release(self, index: int, abort_reason: str | None) -> Held:
+    def _release(self, index: int, abort_reason: str | None, now: float) -> Held:
+        was_executing = self._executing() is self.held[index]
         h = self.held.pop(index)
-        if index == 0:
-            if abort_reason is not None:
+        if abort_reason is not None:
+            if h.leading:
+                self.stop(h, abort_reason, now)
+            elif was_executing:
                 self.port.execute(Abort(h.task.id, abort_reason))
-            if self.held:
-                self.port.execute(Execute(self.held[0].task))
+        if was_executing:
+            nxt = self._executing()
+            if nxt is not None:
+                self.port.execute(Execute(nxt.task))
         return h
 
     def finished(self, task_id: str, ok: bool, reason: str, result: dict, now: float) -> None:
@@ -188,7 +237,7 @@ class Contractor:
                 break
         else:
             return
-        h = self._release(i, None)
+        h = self._release(i, None, now)
         head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
         if ok:
             self.income += h.price
@@ -217,7 +266,7 @@ class Contractor:
 
     def withdraw_all(self, reason: str, now: float) -> None:
         while self.held:
-            h = self._release(0, f"withdrew: {reason}")
+            h = self._release(0, f"withdrew: {reason}", now)
             head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
             self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
             self.port.record("withdrew", h.term, task=h.task.id, reason=reason)

@@ -185,6 +185,16 @@ class Manager:
         self._maybe_announce(now)
         return True
 
+    def cancel_all(self, reason: str, now: float) -> None:
+        """The team is dissolved: release every holder and fail what is unfinished."""
+        for goal in self.goals.values():
+            if goal.holder is not None and goal.state in (S.AWARDED, S.CONFIRMED):
+                self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id, reason=reason),
+                               "inbox", goal.holder)
+            if goal.state not in FINAL:
+                self._move(goal, S.FAILED, now, reason)
+        self.auction = None
+
     def resend_status(self, task_id: str) -> None:
         """A client asked again: tell it where the goal stands."""
         goal = self.goals.get(task_id)

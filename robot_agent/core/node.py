@@ -8,6 +8,7 @@ re-arms one timer from :meth:`next_timer`. No I/O, no clock reads, no threads.
 from __future__ import annotations
 
 from collections import OrderedDict
+from dataclasses import dataclass
 
 from schemas import (
     CooperativeRobot,
@@ -19,16 +20,25 @@ from schemas import (
     TaskSubmit,
 )
 
-from ..kinds import kind_of
-from .contractor import Contractor
+from ..kinds import Plan, kind_of
+from .contractor import Contractor, Held
 from .effects import Effect
-from .manager import FINAL, Manager
+from .manager import FINAL, GoalState, Manager
 from .port import Port
 from .society import ElectionTimes, Role, Society
 
 _CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}
 _MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw"}
 _DEDUP_WINDOW = 4096
+
+
+@dataclass
+class Team:
+    """A team this robot leads: the task it decomposed and the plan."""
+
+    held: Held
+    plan: Plan
+    reported: bool = False
 
 
 class RobotCore:
@@ -47,8 +57,9 @@ class RobotCore:
         self.port = Port(self.me)
         self.society = Society(self.port, profile, times)
         self.society.on_change = self._leader_changed
-        self.contractor = Contractor(self.port, profile)
+        self.contractor = Contractor(self.port, profile, start=self._start_task, stop=self._stop_team)
         self.managers: dict[str, Manager] = {}
+        self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
         self.alive: set[str] = {self.me}
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
 
@@ -96,7 +107,8 @@ class RobotCore:
         self.alive.discard(robot)
         self.port.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
-        for m in self.managers.values():
+        self.contractor.manager_lost(robot, now)
+        for m in list(self.managers.values()):
             m.member_down(robot, now)
         self._pump(now)
 
@@ -126,10 +138,61 @@ class RobotCore:
 
     # --- routing ----------------------------------------------------------------------
     def _pump(self, now: float) -> None:
-        """Handle the messages we sent to ourselves (the leader bids on its own calls)."""
-        while self.port.local:
-            msg = self.port.local.pop(0)
-            self._dispatch(msg, now)
+        """Handle the messages we sent to ourselves (the leader bids on its own calls), then
+        close the teams whose goals are all final."""
+        while True:
+            while self.port.local:
+                msg = self.port.local.pop(0)
+                self._dispatch(msg, now)
+            if not self._close_teams(now):
+                break
+
+    # --- formation (the paper's steps 3, 4, 8 and 9) -------------------------------------
+    def _start_task(self, held: Held, now: float) -> bool:
+        """A confirmed task: do it alone, or decompose it and lead a team (True)."""
+        kind = kind_of(held.task)
+        plan = kind.plan(held.task, self.profile)
+        if plan is None:
+            return False
+        team_id = held.task.id
+        norms = held.norms.combine(plan.norms) if plan.norms is not None else held.norms
+        m = Manager(self.port, team_id, 1, norms, plan.relations)
+        m.members = set(self.alive)
+        self.managers[team_id] = m
+        self.teams[team_id] = Team(held, plan)
+        self.port.record("team_formed", 1, team=team_id, level=held.task.level + 1,
+                         goals=[t.id for t in plan.subtasks], parent=held.manager)
+        for sub in plan.subtasks:
+            m.add_goal(sub, now)
+        return True
+
+    def _stop_team(self, held: Held, reason: str, now: float) -> None:
+        """The team's task ended early: release every member."""
+        team = self.teams.pop(held.task.id, None)
+        m = self.managers.pop(held.task.id, None)
+        if team is None or m is None:
+            return
+        m.cancel_all(reason, now)
+        self.port.record("team_dissolved", m.term, team=held.task.id, reason=reason)
+
+    def _close_teams(self, now: float) -> bool:
+        """Report each finished team to the level above; True if anything was reported."""
+        closed = False
+        for team_id, team in list(self.teams.items()):
+            m = self.managers.get(team_id)
+            if m is None or team.reported or not m.goals or not m.all_final:
+                continue
+            failed = {g.task.id: g.reason for g in m.goals.values() if g.state is GoalState.FAILED}
+            team.reported = True
+            closed = True
+            if failed:
+                self.port.record("team_failed", m.term, team=team_id, failed=failed)
+                why = "; ".join(f"{k}: {v}" for k, v in sorted(failed.items()))
+                self.contractor.finished(team_id, False, f"subtasks failed ({why})", {}, now)
+            else:
+                self.port.record("team_done", m.term, team=team_id, income=sum(m.income.values()))
+                self.contractor.finished(team_id, True, "", {"subtasks": len(m.goals)}, now)
+        return closed
 
     def _dispatch(self, msg: ProtocolMessage, now: float) -> None:
         kind = msg.kind
@@ -189,23 +252,37 @@ class RobotCore:
         self.port.send(TaskAccepted(**head, task_id=msg.task.id), "inbox", msg.sender)
 
     # --- views --------------------------------------------------------------------------
-    def org_node(self) -> OrgNode:
-        """This robot's own node in the organisation (ROS)."""
+    def _children(self, m: Manager, level: int) -> tuple[OrgNode, ...]:
+        """Placeholder nodes for the holders of a manager's goals; each holder reports its own fully."""
+        nodes = []
+        for i, (gid, g) in enumerate(m.goals.items()):
+            if g.holder is None:
+                continue
+            nodes.append(OrgNode(id_ros=f"ros-{gid}", leader=g.holder, level=level, position=i, goals=(gid,),
+                                 income=m.income.get(g.holder, 0.0) if g.state is GoalState.DONE else 0.0))
+        return tuple(nodes)
+
+    def org_nodes(self) -> list[OrgNode]:
+        """This robot's own nodes in the organisation (ROS): the society node if it leads the
+        society, and one node per task it holds (with its team's members if it decomposed it)."""
+        out = []
         society_mgr = self.managers.get(Society.TEAM)
-        if society_mgr is not None:
-            holders: dict[str, list[str]] = {}
-            for gid, g in society_mgr.goals.items():
-                if g.holder is not None:
-                    holders.setdefault(g.holder, []).append(gid)
-            children = tuple(
-                OrgNode(id_ros=f"robot-{r}", leader=r, level=1, position=i, goals=tuple(gs),
-                        income=society_mgr.income.get(r, 0.0), term=self.society.leader_term)
-                for i, (r, gs) in enumerate(sorted(holders.items()))
-            )
-            return OrgNode(id_ros="society", leader=self.me, level=0, children=children,
-                           goals=tuple(society_mgr.goals), norms=self.norms,
-                           income=sum(g.task.reward for g in society_mgr.goals.values() if g.state.value == "done"),
-                           term=self.society.leader_term)
-        return OrgNode(id_ros=f"robot-{self.me}", leader=self.me, level=1,
-                       goals=tuple(h.task.id for h in self.contractor.held), norms=self.norms,
-                       income=self.contractor.income, term=self.society.leader_term)
+        if society_mgr is not None and self.is_leader:
+            out.append(OrgNode(
+                id_ros="society", leader=self.me, level=0, children=self._children(society_mgr, 1),
+                goals=tuple(society_mgr.goals), norms=self.norms, term=self.society.leader_term,
+                income=sum(g.task.reward for g in society_mgr.goals.values() if g.state is GoalState.DONE)))
+        for h in self.contractor.held + [t.held for t in self.teams.values() if t.held not in self.contractor.held]:
+            level = h.task.level + 1
+            team = self.teams.get(h.task.id) if h.leading or h.task.id in self.teams else None
+            m = self.managers.get(h.task.id) if team is not None else None
+            out.append(OrgNode(
+                id_ros=f"ros-{h.task.id}", leader=self.me, level=level,
+                children=self._children(m, level + 1) if m is not None else (),
+                goals=tuple(m.goals) if m is not None else (h.task.id,),
+                relations=m.relations if m is not None else (), norms=m.norms if m is not None else h.norms,
+                income=h.price, term=m.term if m is not None else h.term))
+        if not out:
+            out.append(OrgNode(id_ros=f"robot-{self.me}", leader=self.me, level=1, norms=self.norms,
+                               income=self.contractor.income, term=self.society.leader_term))
+        return out
