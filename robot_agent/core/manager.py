@@ -228,13 +228,13 @@ class Manager:
     def _maybe_announce(self, now: float) -> None:
         if self.auction is not None or (self.retry_at is not None and now < self.retry_at):
             return
-        pending = [g for g in self.goals.values() if g.state is S.PENDING]
+        pending = [g for g in self.goals.values() if g.state is S.PENDING and self._ready(g)]
         if not pending:
             return
         bidders = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
         if not bidders:
             return  # everyone is busy or nobody is here: a freed or new robot triggers the next call
-        pending.sort(key=lambda g: g.accepted_at)
+        pending.sort(key=lambda g: (-self._priority(g), g.accepted_at))
         items = tuple(g.task for g in pending[:256])
         auction = Auction(
             id=self.port.new_id(), items=tuple(t.id for t in items), bidders=set(bidders),
@@ -251,6 +251,38 @@ class Manager:
             bidders=tuple(sorted(bidders)), bid_while_busy=self.norms.bid_while_busy,
         ))
         self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders))
+
+    # --- relations C -------------------------------------------------------------------
+    def _ready(self, goal: Goal) -> bool:
+        """May ``goal`` be announced now? A sequence successor waits for its predecessor to be
+        done; two goals sharing a resource are never out at the same time."""
+        active = (S.ANNOUNCED, S.AWARDED, S.CONFIRMED)
+        for rel in self.relations:
+            if rel.kind == "sequence" and rel.b == goal.task.id:
+                pred = self.goals.get(rel.a)
+                if pred is not None and pred.state is not S.DONE:
+                    return False
+            elif rel.kind == "resource" and goal.task.id in (rel.a, rel.b):
+                other = self.goals.get(rel.b if rel.a == goal.task.id else rel.a)
+                if other is not None and other.state in active:
+                    return False
+        return True
+
+    def _priority(self, goal: Goal) -> int:
+        """How many goals this one has priority over: announced first when calls are cut short."""
+        return sum(1 for rel in self.relations if rel.kind == "priority" and rel.a == goal.task.id)
+
+    def _parallel_siblings(self, task_id: str) -> set[str]:
+        return {rel.b if rel.a == task_id else rel.a for rel in self.relations
+                if rel.kind == "parallel" and task_id in (rel.a, rel.b)}
+
+    def _forbidden(self, robot: str, task_id: str) -> bool:
+        """Structure norm: a robot holding a goal never also takes one parallel to it."""
+        if not self.norms.parallel_distinct_robots:
+            return False
+        sibs = self._parallel_siblings(task_id)
+        return any(g.holder == robot and g.state in (S.AWARDED, S.CONFIRMED, S.DONE)
+                   for gid, g in self.goals.items() if gid in sibs)
 
     def _answer(self, robot: str, auction_id: str, now: float):
         a = self.auction
@@ -297,7 +329,7 @@ class Manager:
             cost = np.full((len(robots), len(items)), _NO_BID)
             for ri, r in enumerate(robots):
                 for ii, item in enumerate(items):
-                    if item in a.bids[r]:
+                    if item in a.bids[r] and not self._forbidden(r, item):
                         cost[ri, ii] = a.bids[r][item]
             rows, cols = linear_sum_assignment(cost)
             for ri, ii in zip(rows, cols):
@@ -355,7 +387,8 @@ class Manager:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
         busy = self.busy_members()
         for price, robot in goal.offers:
-            if robot not in goal.declined and robot not in busy and robot in self.members:
+            if (robot not in goal.declined and robot not in busy and robot in self.members
+                    and not self._forbidden(robot, goal.task.id)):
                 self._award(goal, robot, price, now)
                 return
         self._move(goal, S.PENDING, now, why)
