@@ -58,7 +58,9 @@ class Society:
         self.profile = profile
         self.times = times
         self.score = round(profile.leadership_score(), 9)
-        self.members: dict[str, CooperativeRobot | None] = {self.me: profile}  #: live robots
+        #: the live robots (liveliness is the authority) and the CR frames heard from them
+        self.members: set[str] = {self.me}
+        self.profiles: dict[str, CooperativeRobot] = {self.me: profile}
         self.role = Role.FOLLOWER
         self.term = 0  #: the highest term seen
         self.leader: str | None = None
@@ -80,12 +82,9 @@ class Society:
         return d
 
     def _best_known(self) -> str:
-        best = self.me
-        for robot, prof in self.members.items():
-            if prof is not None and _rank(round(prof.leadership_score(), 9), robot) > _rank(
-                    round(self.members[best].leadership_score(), 9), best):  # type: ignore[union-attr]
-                best = robot
-        return best
+        """The best live candidate we know the frame of (maybe ourselves)."""
+        live = [(round(self.profiles[r].leadership_score(), 9), r) for r in self.members if r in self.profiles]
+        return max(live, key=lambda sr: _rank(*sr))[1]
 
     def majority(self) -> int:
         return len(self.members) // 2 + 1
@@ -186,7 +185,7 @@ class Society:
 
     # --- messages ------------------------------------------------------------------
     def on_hello(self, msg: Hello, now: float) -> None:
-        self.members[msg.sender] = msg.profile
+        self.profiles[msg.sender] = msg.profile
         if msg.to is None:
             # a robot announcing itself: its inbox is surely declared by now, so answer it there
             self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile), "inbox", msg.sender)
@@ -238,10 +237,11 @@ class Society:
     def member_up(self, robot: str, now: float) -> None:
         # its profile arrives with its Hello; we answer that Hello, not the token, because a
         # newcomer's token can be visible before its inbox subscription is routed
-        self.members.setdefault(robot, None)
+        self.members.add(robot)
 
     def member_down(self, robot: str, now: float) -> None:
-        self.members.pop(robot, None)
+        self.members.discard(robot)
+        self.profiles.pop(robot, None)
         self.candidates.pop(robot, None)
         if robot == self.leader:
             self.port.record("leader_lost", self.term, leader=robot)
