@@ -56,6 +56,7 @@ class TaskKind:
     name: ClassVar[str]
     skill: ClassVar[str]  #: a robot needs this skill in its Capability
     Params: ClassVar[type[KindParams]] = KindParams
+    tracks_target: ClassVar[bool] = False  #: done when the world says so, not on reaching waypoints
 
     def params(self, task: Task) -> KindParams:
         """The task's params, validated.
@@ -206,6 +207,70 @@ class Sweep(TaskKind):
         return ((p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2)
 
 
+class CaptureParams(KindParams):
+    """Capture evader ``target``, last seen at (``x``, ``y``) m, with ``pursuers`` robots around it."""
+
+    target: str = Field(min_length=1, max_length=64)
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    pursuers: int = Field(default=3, ge=1, le=16)
+    ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)  #: radius of the encirclement ring
+
+
+class Capture(TaskKind):
+    """Pursuit-evasion: an evader faster than any pursuer is caught only by a ring of them.
+
+    Always decomposed: ``pursuers`` encirclement slots at equal angles, all parallel
+    (the structure norm sends each to a different robot).
+    """
+
+    name = "capture"
+    skill = "capture"
+    Params = CaptureParams
+
+    def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan:
+        p = self.params(task)
+        share = task.reward / p.pursuers
+        subtasks = tuple(
+            Task(id=f"{task.id}.{i}", kind="encircle", reward=round(share, 6), parent=task.id,
+                 level=task.level + 1, deadline_s=task.deadline_s,
+                 params={"target": p.target, "x": p.x, "y": p.y, "ring_m": p.ring_m,
+                         "angle": round(2 * math.pi * i / p.pursuers, 9)})
+            for i in range(p.pursuers)
+        )
+        relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
+        return Plan(subtasks, relations)
+
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
+        p = self.params(task)
+        return [(p.x, p.y)]
+
+
+class EncircleParams(KindParams):
+    target: str = Field(min_length=1, max_length=64)
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    angle: float = Field(allow_inf_nan=False)  #: rad, the slot's bearing from the target
+    ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)
+
+
+class Encircle(TaskKind):
+    """Hold one slot of the ring around a moving target until the world declares it captured."""
+
+    name = "encircle"
+    skill = "capture"
+    Params = EncircleParams
+    tracks_target = True  #: the driver steers to the target's live position, not to fixed waypoints
+
+    def slot(self, task: Task, target_xy: tuple[float, float]) -> tuple[float, float]:
+        p = self.params(task)
+        return (target_xy[0] + p.ring_m * math.cos(p.angle), target_xy[1] + p.ring_m * math.sin(p.angle))
+
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
+        p = self.params(task)
+        return [self.slot(task, (p.x, p.y))]
+
+
 _REGISTRY: dict[str, TaskKind] = {}
 
 
@@ -233,3 +298,5 @@ def known_kinds() -> list[str]:
 
 register(Visit())
 register(Sweep())
+register(Capture())
+register(Encircle())

@@ -180,6 +180,15 @@ class SimNet:
                 self.at(self.now + (refresh_s if accepted else retry_s), attempt)
         self.at(self.now, attempt)
 
+    def sight(self, robot_id: str, target: str, x: float, y: float, delay: float = 0.0) -> None:
+        """``robot_id``'s sensing sees evader ``target`` at (x, y) after ``delay`` seconds."""
+        def fire() -> None:
+            r = self.robots[robot_id]
+            if r.alive:
+                r.core.target_seen(target, "evader", x, y, 0.0, 0.0, self.now)
+                self._after(robot_id)
+        self.at(self.now + delay, fire)
+
     def task_state(self, task_id: str) -> str | None:
         """The last state published for ``task_id``."""
         for s in reversed(self.status):

@@ -28,6 +28,8 @@ from .messages import (
     TaskSubmit,
     Vote,
     Withdraw,
+    Claim,
+    Sighting,
 )
 from .world import BodyRequest, FaultInjection, Sensing, VelocityCommand, WorldEvent, WorldSnapshot
 
@@ -47,6 +49,8 @@ ProtocolMessage = Union[
     Candidacy,
     Vote,
     Elected,
+    Claim,
+    Sighting,
     TaskSubmit,
     TaskAccepted,
     TaskRejected,

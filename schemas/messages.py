@@ -167,6 +167,29 @@ class Elected(_Protocol):
     to: RobotId | None = None
 
 
+class Claim(_Protocol):
+    """The first finder of a target organises the task it raises (the paper's rule).
+
+    Broadcast when a robot first senses an unclaimed target; of two claims for
+    the same task the lower robot id wins. The society leader adopts the claimed
+    task as a goal held by the finder.
+    """
+
+    kind: Literal["claim"] = "claim"
+    task: Task
+
+
+class Sighting(_Protocol):
+    """Where a robot working on a target saw it (m, m/s), for team-mates that cannot see it."""
+
+    kind: Literal["sighting"] = "sighting"
+    target: str = Field(min_length=1, max_length=64)
+    x: FiniteFloat
+    y: FiniteFloat
+    vx: FiniteFloat = 0.0
+    vy: FiniteFloat = 0.0
+
+
 class TaskSubmit(_Protocol):
     """A client submits a task to the society; repeated until accepted (idempotent by task id)."""
 

@@ -208,6 +208,19 @@ class Contractor:
                 self._release(i, f"cancelled: {msg.reason}", now)
                 return
 
+    def adopt(self, h: Held, now: float) -> None:
+        """Hold a task nobody awarded: one this robot found and organises itself."""
+        if self.holds(h.task.id):
+            return
+        self.held.append(h)
+        h.leading = self.start(h, now)
+        if not h.leading and self._executing() is h:
+            self.port.execute(Execute(h.task))
+
+    def release(self, index: int, reason: str, now: float) -> Held:
+        """Give up ``held[index]`` without a report (its organiser changed)."""
+        return self._release(index, reason, now)
+
     def manager_lost(self, robot: str, now: float) -> None:
         """The manager of some held tasks is gone: those contracts are void (its successor re-auctions)."""
         for i in reversed(range(len(self.held))):

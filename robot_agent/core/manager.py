@@ -56,7 +56,7 @@ class GoalState(enum.Enum):
 
 S = GoalState
 _TRANSITIONS: dict[GoalState, set[GoalState]] = {
-    S.PENDING: {S.ANNOUNCED, S.FAILED},
+    S.PENDING: {S.ANNOUNCED, S.CONFIRMED, S.FAILED},  # -> confirmed: adopted from its finder
     S.ANNOUNCED: {S.AWARDED, S.PENDING, S.FAILED},
     S.AWARDED: {S.CONFIRMED, S.AWARDED, S.PENDING, S.FAILED},
     S.CONFIRMED: {S.DONE, S.PENDING, S.FAILED},
@@ -173,7 +173,7 @@ class Manager:
         return all(g.state in FINAL for g in self.goals.values())
 
     # --- inputs ----------------------------------------------------------------------
-    def add_goal(self, task: Task, now: float) -> bool:
+    def add_goal(self, task: Task, now: float, announce: bool = True) -> bool:
         """Take responsibility for ``task``; False if it was already known (idempotent)."""
         if task.id in self.goals:
             return False
@@ -182,7 +182,8 @@ class Manager:
         self.goals[task.id] = goal
         self._status(goal)
         self.port.record("goal_accepted", self.term, task=task.id, team=self.team)
-        self._maybe_announce(now)
+        if announce:
+            self._maybe_announce(now)
         return True
 
     def cancel_all(self, reason: str, now: float) -> None:
@@ -194,6 +195,25 @@ class Manager:
             if goal.state not in FINAL:
                 self._move(goal, S.FAILED, now, reason)
         self.auction = None
+
+    def adopt(self, task: Task, holder: str, now: float) -> None:
+        """A goal a robot found and organises itself (the first finder's rule): held without a call.
+
+        A claim from a lower robot id for the same goal takes it over.
+        """
+        goal = self.goals.get(task.id)
+        if goal is None:
+            self.add_goal(task, now, announce=False)
+            goal = self.goals[task.id]
+        elif goal.state in FINAL or (goal.holder is not None and goal.holder <= holder):
+            return
+        elif goal.state is not S.PENDING:
+            self._move(goal, S.PENDING, now, f"claimed by {holder}")
+        goal.holder, goal.price = holder, 0.0
+        goal.auction_id = f"claim:{task.id}"
+        goal.confirmed_at = goal.last_heard = now
+        self._move(goal, S.CONFIRMED, now, f"found and organised by {holder}")
+        self.port.record("adopted", self.term, task=task.id, holder=holder)
 
     def resend_status(self, task_id: str) -> None:
         """A client asked again: tell it where the goal stands."""

@@ -11,10 +11,13 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 from schemas import (
+    Claim,
     CooperativeRobot,
     Norms,
     OrgNode,
     ProtocolMessage,
+    Sighting,
+    Task,
     TaskAccepted,
     TaskRejected,
     TaskSubmit,
@@ -27,9 +30,21 @@ from .manager import FINAL, GoalState, Manager
 from .port import Port
 from .society import ElectionTimes, Role, Society
 
-_CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}
+_CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}  # "claim", "sighting": the node
 _MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw"}
 _DEDUP_WINDOW = 4096
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """How a robot raises tasks for what it finds itself (evaders)."""
+
+    pursuers: int = 3  #: ring size of a capture: the world's capture count
+    ring_m: float = 1.0  #: m, inside the world's capture radius
+    claim_window_s: float = 0.2  #: a lower id's claim within this window wins
+    share_every_s: float = 0.25  #: a robot working on a target shares its sightings this often
+    capture_reward: float = 10.0
+    capture_deadline_s: float | None = None
 
 
 @dataclass
@@ -50,7 +65,8 @@ class RobotCore:
         times: election timing.
     """
 
-    def __init__(self, profile: CooperativeRobot, norms: Norms = Norms(), times: ElectionTimes = ElectionTimes()) -> None:
+    def __init__(self, profile: CooperativeRobot, norms: Norms = Norms(), times: ElectionTimes = ElectionTimes(),
+                 discovery: Discovery | None = None) -> None:
         self.profile = profile
         self.me = profile.id
         self.norms = norms
@@ -62,6 +78,12 @@ class RobotCore:
         self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
         self.alive: set[str] = {self.me}
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
+        self.discovery = discovery or Discovery()
+        self.sightings: dict[str, tuple[float, float, float, float, float]] = {}  #: target -> x, y, vx, vy, t
+        self.claims: dict[str, str] = {}  #: target -> the robot that organises it
+        self.captured: set[str] = set()
+        self._claiming: dict[str, tuple[Task, float]] = {}  #: our claims still in their window
+        self._shared_at: dict[str, float] = {}
 
     @property
     def stats(self):
@@ -108,6 +130,10 @@ class RobotCore:
         self.port.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
         self.contractor.manager_lost(robot, now)
+        for target, who in list(self.claims.items()):
+            # the finder is gone, or our own claim lost its manager: the next sighting claims again
+            if who == robot or (who == self.me and target not in self._claiming and not self._works_on(target)):
+                del self.claims[target]
         for m in list(self.managers.values()):
             m.member_down(robot, now)
         self._pump(now)
@@ -121,6 +147,7 @@ class RobotCore:
         self._pump(now)
 
     def handle_timer(self, now: float) -> None:
+        self._claims_due(now)
         self.society.handle_timer(now)
         self.contractor.handle_timer(now)
         for m in list(self.managers.values()):
@@ -133,6 +160,7 @@ class RobotCore:
 
     def next_timer(self) -> float | None:
         times = [self.society.next_timer(), self.contractor.next_timer()]
+        times += [until for _, until in self._claiming.values()]
         times += [m.next_timer() for m in self.managers.values()]
         return min((t for t in times if t is not None), default=None)
 
@@ -146,6 +174,67 @@ class RobotCore:
                 self._dispatch(msg, now)
             if not self._close_teams(now):
                 break
+
+    # --- discovered tasks: the first finder organises --------------------------------------
+    def target_seen(self, target: str, kind: str, x: float, y: float, vx: float, vy: float, now: float) -> None:
+        """Our own sensing saw ``target``: share it with the team, and claim it if nobody has."""
+        self.sightings[target] = (x, y, vx, vy, now)
+        if kind != "evader" or target in self.captured:
+            return
+        if self._works_on(target) and now - self._shared_at.get(target, -1e9) >= self.discovery.share_every_s:
+            self._shared_at[target] = now
+            self.port.send(Sighting(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term,
+                                    target=target, x=x, y=y, vx=vx, vy=vy))
+        if target in self.claims or target in self._claiming:
+            return
+        d = self.discovery
+        task = Task(id=f"capture-{target}", kind="capture", reward=d.capture_reward, deadline_s=d.capture_deadline_s,
+                    params={"target": target, "x": round(x, 3), "y": round(y, 3), "pursuers": d.pursuers,
+                            "ring_m": d.ring_m})
+        self._claiming[target] = (task, now + d.claim_window_s)
+        self.claims[target] = self.me
+        self.port.send(Claim(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term, task=task))
+        self.port.record("claim", self.society.leader_term, target=target, task=task.id)
+        self._pump(now)
+
+    def world_event(self, name: str, subject: str, now: float) -> None:
+        if name == "capture":
+            self.captured.add(subject)
+            self._claiming.pop(subject, None)
+
+    def _works_on(self, target: str) -> bool:
+        return any(h.task.params.get("target") == target for h in self.contractor.held)
+
+    def _on_claim(self, msg: Claim, now: float) -> None:
+        target = str(msg.task.params.get("target", ""))
+        if not target or target in self.captured:
+            return
+        holder = self.claims.get(target)
+        if holder is None or msg.sender < holder:
+            self.claims[target] = msg.sender
+            if holder == self.me:  # a lower id found it too: it organises, we yield
+                self._claiming.pop(target, None)
+                for i, h in enumerate(self.contractor.held):
+                    if h.task.id == msg.task.id:
+                        self.contractor.release(i, f"claimed by {msg.sender}", now)
+                        break
+                self.port.record("claim_yielded", self.society.leader_term, target=target, to=msg.sender)
+        if self.is_leader:
+            self.managers[Society.TEAM].adopt(msg.task, self.claims[target], now)
+
+    def _claims_due(self, now: float) -> None:
+        for target, (task, until) in list(self._claiming.items()):
+            if now < until:
+                continue
+            del self._claiming[target]
+            if self.claims.get(target) != self.me or target in self.captured:
+                continue
+            manager = self.society.leader if self.society.leader is not None else self.me
+            held = Held(task, manager, Society.TEAM, self.society.leader_term, f"claim:{task.id}", 0.0, self.norms)
+            self.port.record("organising", held.term, task=task.id, target=target)
+            self.contractor.adopt(held, now)
+            if self.is_leader:
+                self.managers[Society.TEAM].adopt(task, self.me, now)
 
     # --- formation (the paper's steps 3, 4, 8 and 9) -------------------------------------
     def _start_task(self, held: Held, now: float) -> bool:
@@ -217,6 +306,12 @@ class RobotCore:
                 self.society.on_vote(msg, now)
         elif kind == "submit":
             self._on_submit(msg, now)
+        elif kind == "claim":
+            self._on_claim(msg, now)
+        elif kind == "sighting":
+            prev = self.sightings.get(msg.target)
+            if prev is None or prev[4] < now:
+                self.sightings[msg.target] = (msg.x, msg.y, msg.vx, msg.vy, now)
         # accepted / rejected / status are for clients and observers
 
     def _leader_changed(self, old: str | None, new: str | None, now: float) -> None:

@@ -137,3 +137,27 @@ def test_failed_rounds_raise_income_then_escalate_to_the_level_above():
     assert adjusted and all(e.data["reward"] > 1.0 for e in adjusted)  # step 9: income raised
     failed_teams = [e for e in net.log if e.name == "team_failed"]
     assert len(failed_teams) == norms.max_rounds  # each leader reported up; the society gave up after its rounds
+
+
+def test_the_first_finder_organises_and_simultaneous_finders_settle_on_the_lower_id():
+    net = society(6, seed=7)
+    net.sight("r04", "e1", 10.0, 10.0)
+    net.sight("r02", "e1", 10.0, 10.0)  # the same instant: r02 has the lower id
+    assert net.run_until(lambda: net.task_state("capture-e1") == "done", 300)
+    organisers = {e.robot for e in net.log if e.name == "organising"}
+    assert organisers == {"r02"}
+    assert any(e.robot == "r04" and e.name == "claim_yielded" for e in net.log)
+    slots = {e.data["task"]: e.robot for e in net.log if e.name == "confirmed" and e.data["task"].startswith("capture-e1.")}
+    assert len(slots) == 3 and len(set(slots.values())) == 3  # parallel slots, distinct robots
+    leader = net.leaders()[0]
+    goal = net.robots[leader].core.managers["society"].goals["capture-e1"]
+    assert goal.holder == "r02"
+
+
+def test_several_evaders_give_concurrent_teams():
+    net = society(9, seed=8)
+    for i, finder in enumerate(["r01", "r04", "r07"]):
+        net.sight(finder, f"e{i}", 5.0 * i, 5.0)
+    assert net.run_until(lambda: all(net.task_state(f"capture-e{i}") == "done" for i in range(3)), 600)
+    teams = {e.data["team"]: e.robot for e in net.log if e.name == "team_formed"}
+    assert teams == {"capture-e0": "r01", "capture-e1": "r04", "capture-e2": "r07"}

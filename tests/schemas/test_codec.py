@@ -31,6 +31,8 @@ SAMPLES = [
     s.Candidacy(**HEAD, score=0.5),
     s.Vote(**HEAD, to="r2"),
     s.Elected(**HEAD, score=0.5),
+    s.Claim(**HEAD, task=TASK),
+    s.Sighting(**HEAD, target="e1", x=1.0, y=2.0),
     s.TaskSubmit(**HEAD, task=TASK),
     s.TaskAccepted(**HEAD, to="cli", task_id="t1"),
     s.TaskRejected(**HEAD, to="cli", task_id="t1", reason="unknown kind"),
