@@ -53,7 +53,8 @@ class SocietyClient:
         self.resubmit_s = resubmit_s
         self.refresh_s = refresh_s  #: an accepted, unfinished task is submitted again this often (idempotent)
         self.t0 = time.monotonic()
-        self.tracks: dict[str, TaskTrack] = {}
+        self.tracks: dict[str, TaskTrack] = {}  #: submitted by this client
+        self.discovered: dict[str, TaskTrack] = {}  #: raised by the robots themselves
         self.statuses: list[tuple[float, TaskStatus]] = []
         self.world_events: list[WorldEvent] = []
         self.snapshot: WorldSnapshot | None = None
@@ -150,6 +151,10 @@ class SocietyClient:
                 if not first:
                     self._leader_changed()
             track = self.tracks.get(msg.task_id)
+            if track is None and msg.team == "society" and msg.task_kind:
+                # a task the robots raised themselves (an evader found): follow it too
+                track = self.discovered.setdefault(msg.task_id, TaskTrack(
+                    Task(id=msg.task_id, kind=msg.task_kind), accepted=True))
             if track is None or track.final:
                 return
             track.accepted = True
@@ -164,7 +169,10 @@ class SocietyClient:
 
     @property
     def all_final(self) -> bool:
-        return all(t.final for t in self.tracks.values())
+        return all(t.final for t in self.tracks.values()) and all(t.final for t in self.discovered.values())
+
+    def captured(self) -> set[str]:
+        return {e.subject for e in self.world_events if e.name == "capture"}
 
     # --- queries ------------------------------------------------------------------------
     def org_nodes(self, timeout_s: float = 2.0) -> list[OrgNode]:

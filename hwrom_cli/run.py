@@ -58,6 +58,11 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
         args += ["--zenoh-config", opts.zenoh_config]
     if fixed_pose is not None:
         args += ["--fixed-pose", f"{fixed_pose[0]},{fixed_pose[1]}"]
+    w = sc.world
+    args += ["--capture-pursuers", str(w.capture_count), "--capture-ring-m", str(round(0.6 * w.capture_radius, 3))]
+    if sc.idle == "wander":
+        margin = 1.0
+        args += ["--wander", f"{margin},{margin},{w.width - margin},{w.height - margin}"]
     return args
 
 
@@ -84,6 +89,17 @@ def merge_events(run_dir: Path) -> list[dict]:
 
 
 Progress = Callable[[SocietyClient, str], None]
+ORG_EVERY_S = 1.0  #: how often a run samples the organisation tree for its history
+
+
+def _record_org(client: SocietyClient, history: list[dict]) -> None:
+    """Append the organisation tree to ``history`` if it changed since the last sample."""
+    tree = assemble(client.org_nodes(timeout_s=0.5))
+    if tree is None:
+        return
+    dumped = tree.model_dump(mode="json")
+    if not history or history[-1]["tree"] != dumped:
+        history.append({"t": round(client.elapsed(), 3), "levels": levels(tree), "tree": dumped})
 
 
 def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None) -> dict:
@@ -101,6 +117,7 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
     stats: dict[str, dict] = {}
     exit_codes: dict[str, int] = {}
     client: SocietyClient | None = None
+    org_history: list[dict] = []
     (run_dir / "scenario.json").write_text(sc.model_dump_json(indent=2))
     with EmbeddedRouter(lease_ms=opts.lease_ms, config_file=None) as router:
         net = NetConfig(connect=(router.endpoint,), lease_ms=opts.lease_ms, config_file=opts.zenoh_config)
@@ -128,19 +145,30 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
                 say(client, "submitting tasks")
                 for task in sc.tasks:
                     client.submit(task)
+                evaders = {e.id for e in sc.world.evaders}
                 deadline = time.monotonic() + sc.timeout_s
-                while not client.all_final and time.monotonic() < deadline:
+
+                def finished() -> bool:
+                    return client.all_final and evaders <= client.captured()
+
+                last_org = 0.0
+                while not finished() and time.monotonic() < deadline:
                     client.pump(0.1)
                     say(client, "running")
+                    if time.monotonic() - last_org >= ORG_EVERY_S:
+                        last_org = time.monotonic()
+                        _record_org(client, org_history)
                 say(client, "finished")
-                tracks = client.tracks.values()
-                if not client.all_final:
+                tracks = list(client.tracks.values()) + list(client.discovered.values())
+                if not finished():
+                    missing = sorted(evaders - client.captured())
                     reason = f"timeout after {sc.timeout_s:.0f} s: " + ", ".join(
-                        f"{t.task.id} {t.state}" for t in tracks if not t.final)
+                        [f"{t.task.id} {t.state}" for t in tracks if not t.final] + [f"{e} not captured" for e in missing])
                 elif all(t.state == "done" for t in tracks):
                     result = "ok"
                 else:
                     reason = "; ".join(f"{t.task.id}: {t.rejected or t.reason}" for t in tracks if t.state != "done")
+                _record_org(client, org_history)
                 org = assemble(client.org_nodes())
                 stats = client.stats()
                 client.pump(0.0)
@@ -153,6 +181,7 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
     events = merge_events(run_dir)
     report = build_report(sc, run_dir, started, time.monotonic() - t0, result, reason, client, org, stats,
                           events, exit_codes)
+    report["organisation_history"] = org_history
     (run_dir / "report.json").write_text(json.dumps(report, indent=2))
     return report
 
@@ -174,7 +203,7 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
                 malformed += v
     tasks = []
     income: Counter[str] = Counter()
-    for track in (client.tracks.values() if client else []):
+    for track in (list(client.tracks.values()) + list(client.discovered.values()) if client else []):
         tasks.append({
             "id": track.task.id, "kind": track.task.kind, "state": track.state if not track.rejected else "rejected",
             "robot": track.robot, "price": track.price, "reason": track.rejected or track.reason,
@@ -201,5 +230,6 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
         "levels": levels(org),
         "world": world,
         "world_events": [e.model_dump(mode="json") for e in (client.world_events if client else [])],
+        "captured": sorted(client.captured()) if client else [],
         "events": len(events), "exit_codes": exit_codes,
     }

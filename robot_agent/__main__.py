@@ -15,6 +15,7 @@ from schemas import CooperativeRobot, Interface, Norms, Profile
 
 from .agent import AgentOptions, run_robot
 from .core import ElectionTimes
+from .core.node import Discovery
 
 
 def build_profile(robot_id: str, keys: Keys, profile_json: str | None) -> CooperativeRobot:
@@ -40,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--log-dir", type=Path, default=None)
     p.add_argument("--fixed-pose", default=None, help="x,y: run without a world (tasks finish at once)")
     p.add_argument("--election-grace-s", type=float, default=ElectionTimes.grace_s)
+    p.add_argument("--capture-pursuers", type=int, default=Discovery.pursuers, help="ring size of a capture")
+    p.add_argument("--capture-ring-m", type=float, default=Discovery.ring_m, help="ring radius, m")
+    p.add_argument("--wander", default=None, help="x0,y0,x1,y1: idle robots roam this box")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
@@ -51,13 +55,18 @@ def main(argv: list[str] | None = None) -> int:
         pose = tuple(float(v) for v in a.fixed_pose.split(",")) if a.fixed_pose else None
         if pose is not None and len(pose) != 2:
             raise ValueError("--fixed-pose takes x,y")
+        wander = tuple(float(v) for v in a.wander.split(",")) if a.wander else None
+        if wander is not None and len(wander) != 4:
+            raise ValueError("--wander takes x0,y0,x1,y1")
+        if not 1 <= a.capture_pursuers <= 16 or not a.capture_ring_m > 0:
+            raise ValueError("--capture-pursuers takes 1..16 and --capture-ring-m a positive number")
     except (ValidationError, ValueError) as exc:
         print(f"robot {a.id}: bad argument: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     net = NetConfig.from_env(connect=tuple(a.connect or ["tcp/127.0.0.1:7447"]), lease_ms=a.lease_ms,
                              config_file=a.zenoh_config)
-    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose,
-                        times=ElectionTimes(grace_s=a.election_grace_s))
+    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=ElectionTimes(grace_s=a.election_grace_s),
+                        discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m), wander=wander)
     return run_robot(profile, net, keys, norms, opts, install_signals=True)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import queue
+import random
 import threading
 import time
 from collections import Counter
@@ -31,14 +32,16 @@ from schemas import (
 )
 from schemas.codec import PROTOCOL_KINDS
 
-from .control import Controller
+from .control import Controller, Reason
 from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
+from .core.node import Discovery
 from .eventlog import EventLog
 from .kinds import kind_of
 
 log = logging.getLogger("hwrom.robot")
 
 _STOP = Incoming("stop", "")
+TRACK_LOOKAHEAD_S = 0.5  #: aim where a tracked target will be this much later
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,9 @@ class AgentOptions:
     fixed_pose: tuple[float, float] | None = None
     body_retry_s: float = 0.5
     times: ElectionTimes = ElectionTimes()
+    discovery: Discovery = Discovery()
+    #: idle robots roam to seeded random points in this box (x0, y0, x1, y1), to find things
+    wander: tuple[float, float, float, float] | None = None
 
 
 class RobotAgent:
@@ -58,7 +64,7 @@ class RobotAgent:
         self.me = profile.id
         self.keys = keys
         self.opts = opts
-        self.core = RobotCore(profile, norms, opts.times)
+        self.core = RobotCore(profile, norms, opts.times, opts.discovery)
         self.controller = Controller(profile.capability.motion)
         self.events = EventLog(opts.log_dir, self.me)
         self.counters: Counter[str] = Counter()
@@ -69,6 +75,8 @@ class RobotAgent:
         self.radio_ok = True
         self.cmd_seq = 0
         self._warned: Counter[str] = Counter()
+        self._rng = random.Random(profile.id)
+        self._roam_to: tuple[float, float] | None = None
 
     # --- set-up -----------------------------------------------------------------------
     def open(self, net: NetConfig) -> None:
@@ -78,6 +86,7 @@ class RobotAgent:
         t.subscribe(k.inbox(self.me), "proto")
         t.subscribe(k.submit, "proto")
         t.subscribe(k.sense(self.me), "sense")
+        t.subscribe(k.world_events, "world")
         t.queryable(k.org(self.me), "org")
         t.queryable(k.stats(self.me), "stats")
         t.watch_alive(k.alive_all, "alive")
@@ -176,6 +185,16 @@ class RobotAgent:
                 self._malformed(item.key, "not sensing for this robot")
                 return
             self._on_sensing(msg, now)
+        elif item.tag == "world":
+            try:
+                ev = decode(item.payload or b"")
+            except RemoteInputError as exc:
+                self._malformed(item.key, str(exc))
+                return
+            if ev.kind != "world_event":
+                self._malformed(item.key, f"a {ev.kind} message is not a world event")
+                return
+            self._on_world_event(ev.name, ev.subject, now)
         elif item.tag in ("org", "stats"):
             self._answer(item)
         self._apply(now)
@@ -183,7 +202,11 @@ class RobotAgent:
     def _answer(self, item: Incoming) -> None:
         assert self.transport is not None
         if item.tag == "org":
-            key, data = self.keys.org(self.me), encode_json(self.core.org_node().model_dump(mode="json"))
+            key = self.keys.org(self.me)
+            for node in self.core.org_nodes():
+                self.transport.reply(item.query, key, encode_json(node.model_dump(mode="json")))
+            self.transport.finish(item.query)
+            return
         else:
             key = self.keys.stats(self.me)
             data = encode_json({"robot": self.me, "leader": self.core.society.leader, "term": self.core.society.term,
@@ -198,8 +221,14 @@ class RobotAgent:
         if first:
             self.events.write("body", x=s.x, y=s.y)
         self.core.update_body((s.x, s.y), s.battery, s.actuator_ok, now)
+        for tg in s.targets:
+            self.core.target_seen(tg.id, tg.kind, tg.x, tg.y, tg.vx, tg.vy, now)
         self._apply(now)
+        if self.task is not None and kind_of(self.task).tracks_target:
+            self._track(s)
+            return
         if self.task is None or not self.route:
+            self._roam(s)
             return
         cmd = self.controller.command(s, self.route[0])
         if cmd.arrived:
@@ -212,6 +241,43 @@ class RobotAgent:
                 return
             cmd = self.controller.command(s, self.route[0])
         self._command(cmd.vx, cmd.vy)
+
+    def _roam(self, s: Sensing) -> None:
+        """Idle: wander between seeded random points of the roaming box, or stand still."""
+        box = self.opts.wander
+        if box is None:
+            return
+        if self._roam_to is None:
+            self._roam_to = (self._rng.uniform(box[0], box[2]), self._rng.uniform(box[1], box[3]))
+        cmd = self.controller.command(s, self._roam_to)
+        if cmd.arrived or cmd.reason is Reason.BLOCKED:
+            self._roam_to = None
+        self._command(cmd.vx, cmd.vy)
+
+    def _track(self, s: Sensing) -> None:
+        """Hold a slot relative to a moving target: seen ourselves, else as team-mates saw it."""
+        assert self.task is not None
+        kind = kind_of(self.task)
+        target = str(self.task.params["target"])
+        seen = next((tg for tg in s.targets if tg.id == target), None)
+        if seen is not None:
+            x, y, vx, vy = seen.x, seen.y, seen.vx, seen.vy
+        elif target in self.core.sightings:
+            x, y, vx, vy, _ = self.core.sightings[target]
+        else:
+            x, y, vx, vy = float(self.task.params["x"]), float(self.task.params["y"]), 0.0, 0.0
+        lead = TRACK_LOOKAHEAD_S
+        goal = kind.slot(self.task, (x + vx * lead, y + vy * lead))
+        cmd = self.controller.command(s, goal)
+        self._command(cmd.vx, cmd.vy)
+
+    def _on_world_event(self, name: str, subject: str, now: float) -> None:
+        self.core.world_event(name, subject, now)
+        if name == "capture" and self.task is not None and self.task.params.get("target") == subject:
+            task, self.task = self.task, None
+            self._command(0.0, 0.0)
+            self.core.execution_finished(task.id, True, now, result={"captured": subject})
+        self._apply(now)
 
     def _request_body(self) -> None:
         assert self.transport is not None

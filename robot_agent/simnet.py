@@ -126,6 +126,7 @@ class SimNet:
         r = self.robots[robot_id]
         r.alive = False
         r.executing.clear()
+        self.log.append(LogEntry(self.now, robot_id, "crashed", r.core.society.term, {}))
         for other_id, other in self.robots.items():
             if other.alive:
                 self._membership(other_id, robot_id, False, self.faults.detect_s)
@@ -195,6 +196,26 @@ class SimNet:
             if getattr(s, "task_id", None) == task_id:
                 return s.state
         return None
+
+    def leader_overlaps(self) -> list[tuple[int, str, str]]:
+        """(term, a, b) for every two robots that led the same term while both were alive.
+
+        A robot leads from its ``elected`` event until it crashes or steps down. (Robots
+        that never heard of a term, because everyone who knew it died, may reuse its
+        number once its leader is gone; that is not an overlap.)
+        """
+        spans: dict[int, list[tuple[float, float, str]]] = {}
+        for i, e in enumerate(self.log):
+            if e.name == "elected" and e.data.get("leader") == e.robot:
+                end = next((x.t for x in self.log[i + 1:] if x.robot == e.robot and
+                            x.name in ("crashed", "stepped_down")), float("inf"))
+                spans.setdefault(e.term, []).append((e.t, end, e.robot))
+        out = []
+        for term, ss in spans.items():
+            for (a0, a1, ra), (b0, b1, rb) in itertools.combinations(ss, 2):
+                if ra != rb and a0 < b1 and b0 < a1:
+                    out.append((term, ra, rb))
+        return out
 
     def leaders(self) -> list[str]:
         return sorted(rid for rid, r in self.robots.items() if r.alive and r.core.is_leader)

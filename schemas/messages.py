@@ -170,13 +170,17 @@ class Elected(_Protocol):
 class Claim(_Protocol):
     """The first finder of a target organises the task it raises (the paper's rule).
 
-    Broadcast when a robot first senses an unclaimed target; of two claims for
-    the same task the lower robot id wins. The society leader adopts the claimed
-    task as a goal held by the finder.
+    Broadcast when a robot first senses an unclaimed target; of two claims made
+    within one claim window the lower robot id wins. The winner broadcasts again
+    with ``organising`` set, and answers any later claim directly with that. The
+    society leader adopts the organised task as a goal held by the finder.
     """
 
     kind: Literal["claim"] = "claim"
     task: Task
+    #: false while the claim window is open; true once the sender organises the task, and then
+    #: final: a later claim for the same target yields to it, whatever its id
+    organising: bool = False
 
 
 class Sighting(_Protocol):
@@ -219,6 +223,7 @@ class TaskStatus(_Protocol):
     kind: Literal["status"] = "status"
     task_id: TaskId
     state: TaskState
+    task_kind: str = ""
     robot: RobotId | None = None
     price: NonNegFloat | None = None
     reason: str = ""

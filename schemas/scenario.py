@@ -54,8 +54,9 @@ class WorldSpec(Frozen):
     spawn_area: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
     capture_radius: PosFloat = 1.5  #: m, pursuers this close surround an evader
     capture_count: int = Field(default=3, ge=1, le=16)
-    #: each sensing lists at most this many neighbours, nearest first (bounds message size and cost)
-    max_neighbours: int = Field(default=16, ge=0, le=1000)
+    #: each sensing lists at most this many neighbours, nearest first: bounds message size and the
+    #: world's cost (serialising one neighbour costs about a fifth of a whole neighbour-less Sensing)
+    max_neighbours: int = Field(default=8, ge=0, le=1000)
 
 
 class Scenario(Frozen):
@@ -70,9 +71,13 @@ class Scenario(Frozen):
     world: WorldSpec = WorldSpec()
     norms: Norms = Norms()
     tasks: tuple[Task, ...] = ()
+    #: what a robot with nothing to do does: stand still, or roam the arena (to find evaders)
+    idle: Literal["hold", "wander"] = "hold"
 
     @model_validator(mode="after")
     def _unique_task_ids(self) -> "Scenario":
+        if not self.tasks and not self.world.evaders:
+            raise ValueError("a scenario needs tasks or evaders: nothing would ever finish")
         seen: set[str] = set()
         for t in self.tasks:
             if t.id in seen:

@@ -174,9 +174,12 @@ class Contractor:
         if report is not None:  # our report was lost: say it again
             self.port.send(report.model_copy(update={"msg_id": self.port.new_id()}), "inbox", msg.sender)
             return
-        if self.holds(msg.task.id):  # a duplicate award: confirm again, hold once
-            self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
-            return
+        for h in self.held:
+            if h.task.id == msg.task.id:  # a repeated award: confirm again, hold once
+                if h.manager != msg.sender:  # the goal has a new manager (a new organiser): follow it
+                    h.manager, h.team, h.term, h.auction_id = msg.sender, msg.team, msg.term, msg.auction_id
+                self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
+                return
         if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
             self.port.send(
                 Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason="committed elsewhere"),

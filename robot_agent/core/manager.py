@@ -151,7 +151,7 @@ class Manager:
     def _status(self, goal: Goal, reason: str = "") -> None:
         self.port.send(
             TaskStatus(msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
-                       task_id=goal.task.id, state=goal.state.value,
+                       task_id=goal.task.id, state=goal.state.value, task_kind=goal.task.kind,
                        robot=goal.holder, price=goal.price, reason=reason),
             "status",
         )

@@ -193,7 +193,7 @@ class RobotCore:
                             "ring_m": d.ring_m})
         self._claiming[target] = (task, now + d.claim_window_s)
         self.claims[target] = self.me
-        self.port.send(Claim(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term, task=task))
+        self.port.send(self._claim_msg(task, False))
         self.port.record("claim", self.society.leader_term, target=target, task=task.id)
         self._pump(now)
 
@@ -205,22 +205,38 @@ class RobotCore:
     def _works_on(self, target: str) -> bool:
         return any(h.task.params.get("target") == target for h in self.contractor.held)
 
+    def _organising(self, target: str) -> bool:
+        return self.claims.get(target) == self.me and target not in self._claiming
+
+    def _claim_msg(self, task: Task, organising: bool) -> Claim:
+        return Claim(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term, task=task,
+                     organising=organising)
+
     def _on_claim(self, msg: Claim, now: float) -> None:
         target = str(msg.task.params.get("target", ""))
         if not target or target in self.captured:
             return
+        if msg.sender == self.me:  # our own broadcast, delivered locally
+            if self.is_leader and msg.organising:
+                self.managers[Society.TEAM].adopt(msg.task, self.me, now)
+            return
         holder = self.claims.get(target)
-        if holder is None or msg.sender < holder:
+        if self._organising(target) and not (msg.organising and msg.sender < self.me):
+            # the first finder keeps it: tell the late claimer who organises
+            mine = next((h.task for h in self.contractor.held if h.task.id == msg.task.id), msg.task)
+            self.port.send(self._claim_msg(mine, True), "inbox", msg.sender)
+            return
+        if holder is None or msg.organising or msg.sender < holder:
             self.claims[target] = msg.sender
-            if holder == self.me:  # a lower id found it too: it organises, we yield
+            if holder == self.me:  # someone else organises it: yield
                 self._claiming.pop(target, None)
                 for i, h in enumerate(self.contractor.held):
                     if h.task.id == msg.task.id:
-                        self.contractor.release(i, f"claimed by {msg.sender}", now)
+                        self.contractor.release(i, f"organised by {msg.sender}", now)
                         break
                 self.port.record("claim_yielded", self.society.leader_term, target=target, to=msg.sender)
-        if self.is_leader:
-            self.managers[Society.TEAM].adopt(msg.task, self.claims[target], now)
+        if self.is_leader and msg.organising and self.claims[target] == msg.sender:
+            self.managers[Society.TEAM].adopt(msg.task, msg.sender, now)
 
     def _claims_due(self, now: float) -> None:
         for target, (task, until) in list(self._claiming.items()):
@@ -233,8 +249,7 @@ class RobotCore:
             held = Held(task, manager, Society.TEAM, self.society.leader_term, f"claim:{task.id}", 0.0, self.norms)
             self.port.record("organising", held.term, task=task.id, target=target)
             self.contractor.adopt(held, now)
-            if self.is_leader:
-                self.managers[Society.TEAM].adopt(task, self.me, now)
+            self.port.send(self._claim_msg(task, True))  # the leader (maybe us) adopts it from this
 
     # --- formation (the paper's steps 3, 4, 8 and 9) -------------------------------------
     def _start_task(self, held: Held, now: float) -> bool:

@@ -186,6 +186,8 @@ class Society:
     # --- messages ------------------------------------------------------------------
     def on_hello(self, msg: Hello, now: float) -> None:
         self.profiles[msg.sender] = msg.profile
+        if msg.term > self.term and self.role is Role.FOLLOWER:
+            self.term = msg.term  # learn how far terms have gone, so a new election goes beyond
         if msg.to is None:
             # a robot announcing itself: its inbox is surely declared by now, so answer it there
             self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile), "inbox", msg.sender)

@@ -67,6 +67,7 @@ def test_hostile_network_loses_nothing(seed):
     assert net.run_until(lambda: all_final(net, ts), 900), [net.task_state(t.id) for t in ts]
     assert all(net.task_state(t.id) == "done" for t in ts)
     assert all(len(v) == 1 for v in leader_terms(net).values()), leader_terms(net)
+    assert net.leader_overlaps() == []
     dropped = sum(v for r in net.robots.values() for k, v in r.core.stats.items() if k.startswith("dropped."))
     if faults.duplicate:
         assert dropped > 0  # duplicates were seen and counted

@@ -1,6 +1,6 @@
 """Hypothesis drives the whole core through random schedules of joins, crashes, tasks and time.
 
-Invariants, checked after every step: at most one leader per term; terms only
+Invariants, checked after every step: at most one live leader per term; terms only
 grow at every robot; no goal held by two live robots once settled. At the end
 every submitted task is done.
 """
@@ -51,11 +51,7 @@ class Society(RuleBasedStateMachine):
 
     @invariant()
     def one_leader_per_term(self):
-        per: dict[int, set[str]] = {}
-        for e in self.net.log:
-            if e.name == "elected" and e.data.get("leader") == e.robot:
-                per.setdefault(e.term, set()).add(e.robot)
-        assert all(len(v) == 1 for v in per.values()), per
+        assert self.net.leader_overlaps() == []
 
     @invariant()
     def terms_only_grow(self):

@@ -1,0 +1,123 @@
+"""Cost model behind a contractor's bid: how long a robot needs, in seconds.
+
+Pure functions of positions (m) and the body's :class:`~schemas.Motion`. A
+trip is costed from rest to rest with a trapezoidal speed profile: accelerate
+at ``max_accel``, cruise at ``max_speed``, brake at ``max_accel``; a trip too
+short to reach cruise speed is a triangle. This time is zero for zero
+distance, grows with distance, and is subadditive (a detour through a third
+point never costs less), so route times obey the triangle inequality.
+
+Obstacles are unknown to a bidder beyond its rays, so they enter only as an
+``inflation`` factor (>= 1) on the distance; :func:`clutter_inflation` derives
+one from the latest range rays.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable, Sequence
+
+from schemas import Motion
+
+Point = tuple[float, float]
+
+
+def _point(p: Sequence[float], what: str) -> Point:
+    try:
+        x, y = float(p[0]), float(p[1])
+    except (TypeError, ValueError, IndexError):
+        raise ValueError(f"{what} must be two numbers, got {p!r}") from None
+    if len(p) != 2 or not (math.isfinite(x) and math.isfinite(y)):
+        raise ValueError(f"{what} must be two finite numbers, got {p!r}")
+    return x, y
+
+
+def _factor(inflation: float) -> float:
+    if not (math.isfinite(inflation) and inflation >= 1.0):
+        raise ValueError(f"inflation must be finite and >= 1, got {inflation!r}")
+    return float(inflation)
+
+
+def profile_time(distance: float, motion: Motion) -> float:
+    """Seconds to cover ``distance`` (m) from rest to rest under the motion limits.
+
+    Raises:
+        ValueError: ``distance`` is negative or not finite.
+    """
+    if not (math.isfinite(distance) and distance >= 0.0):
+        raise ValueError(f"distance must be finite and >= 0, got {distance!r}")
+    v, a = motion.max_speed, motion.max_accel
+    ramp = v * v / a  # distance spent speeding up plus slowing down
+    if distance >= ramp:
+        return distance / v + v / a
+    return 2.0 * math.sqrt(distance / a)
+
+
+def travel_time(from_xy: Sequence[float], to_xy: Sequence[float], motion: Motion,
+                inflation: float = 1.0) -> float:
+    """Seconds to go from ``from_xy`` to ``to_xy`` (m), rest to rest.
+
+    ``inflation`` (>= 1) stretches the straight-line distance for expected detours.
+
+    Raises:
+        ValueError: a point is not two finite numbers, or ``inflation`` < 1.
+    """
+    a, b = _point(from_xy, "from_xy"), _point(to_xy, "to_xy")
+    return profile_time(math.dist(a, b) * _factor(inflation), motion)
+
+
+def route_time(start_xy: Sequence[float], waypoints: Iterable[Sequence[float]], motion: Motion,
+               inflation: float = 1.0, dwell_s: float = 0.0) -> float:
+    """Seconds to visit ``waypoints`` in order from ``start_xy``, stopping ``dwell_s`` at each.
+
+    This is the time a robot still needs for its current commitments.
+
+    Raises:
+        ValueError: a point is bad, ``inflation`` < 1, or ``dwell_s`` is negative or not finite.
+    """
+    if not (math.isfinite(dwell_s) and dwell_s >= 0.0):
+        raise ValueError(f"dwell_s must be finite and >= 0, got {dwell_s!r}")
+    here = _point(start_xy, "start_xy")
+    total = 0.0
+    for i, wp in enumerate(waypoints):
+        nxt = _point(wp, f"waypoints[{i}]")
+        total += travel_time(here, nxt, motion, inflation) + dwell_s
+        here = nxt
+    return total
+
+
+def bid_price(pose_xy: Sequence[float], commitments_end_xy: Sequence[float] | None, commitments_s: float,
+              task_xy: Sequence[float], motion: Motion, inflation: float = 1.0) -> float:
+    """A contractor's price for a task at ``task_xy``, in seconds: least wins.
+
+    The time to finish current commitments (``commitments_s``, e.g. from
+    :func:`route_time`) plus the trip from where they end
+    (``commitments_end_xy``; None: the robot is free, so from ``pose_xy``) to the task.
+
+    Raises:
+        ValueError: a point is bad, ``commitments_s`` is negative or not finite, or ``inflation`` < 1.
+    """
+    _point(pose_xy, "pose_xy")
+    if not (math.isfinite(commitments_s) and commitments_s >= 0.0):
+        raise ValueError(f"commitments_s must be finite and >= 0, got {commitments_s!r}")
+    start = pose_xy if commitments_end_xy is None else commitments_end_xy
+    return float(commitments_s) + travel_time(start, task_xy, motion, inflation)
+
+
+def clutter_inflation(rays: Sequence[float], ray_max: float, weight: float = 0.5) -> float:
+    """A detour factor in ``[1, 1 + weight]`` from range rays: 1 in open space.
+
+    The mean closeness of the ray hits (``1 - d / ray_max``) scales ``weight``.
+    No rays (or ``ray_max`` 0) means nothing is known: 1.
+
+    Raises:
+        ValueError: ``weight`` is negative or not finite.
+    """
+    if not (math.isfinite(weight) and weight >= 0.0):
+        raise ValueError(f"weight must be finite and >= 0, got {weight!r}")
+    if not rays or not (ray_max > 0):
+        return 1.0
+    closeness = [min(max(1.0 - d / ray_max, 0.0), 1.0) for d in rays if math.isfinite(d)]
+    if not closeness:
+        return 1.0
+    return 1.0 + weight * sum(closeness) / len(closeness)
