@@ -1,0 +1,173 @@
+"""Batched sensing against straightforward references."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from schemas.codec import encode
+from schemas.scenario import Circle, EvaderSpec, Rect, WorldSpec
+from schemas.world import BodyRequest, Neighbour, Sensing
+from world_server import World, sensing as S
+
+from .world_helpers import free_discs, pymunk_rays, random_geometry
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("n_rays", [8, 13])
+def test_rays_match_pymunk_on_random_worlds(seed: int, n_rays: int) -> None:
+    rng = np.random.default_rng(seed)
+    g = random_geometry(rng)
+    discs = free_discs(rng, g, 25)
+    rows = np.arange(len(discs))
+    ranges = rng.uniform(2.0, 12.0, len(discs))
+    got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(n_rays), g, discs, rows)
+    want = pymunk_rays(g, discs, rows, ranges, n_rays)
+    np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
+    assert (got < ranges[:, None] - 1e-3).mean() > 0.2  # the worlds are not trivially empty
+
+
+def test_rays_match_pymunk_in_a_crowd_via_the_tree_path() -> None:
+    # Enough robots that candidate pairs come from the k-d tree, not the dense matrix.
+    rng = np.random.default_rng(7)
+    g = random_geometry(rng, width=40, height=40, n_rects=10, n_circles=10)
+    discs = free_discs(rng, g, 260)
+    assert len(discs) * (len(discs) + len(g.circles)) > S._DENSE_PAIRS_MAX
+    rows = np.arange(len(discs))
+    ranges = np.full(len(discs), 6.0)
+    got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(8), g, discs, rows)
+    want = pymunk_rays(g, discs, rows, ranges, 8)
+    np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
+
+
+def test_rays_of_a_subset_of_robots_still_see_every_body() -> None:
+    rng = np.random.default_rng(3)
+    g = random_geometry(rng)
+    discs = free_discs(rng, g, 30)
+    rows = np.array([3, 17, 29])
+    ranges = np.full(3, 8.0)
+    got = S.cast_rays(discs[rows, :2], ranges, S.ray_directions(8), g, discs, rows)
+    np.testing.assert_allclose(got, pymunk_rays(g, discs, rows, ranges, 8), atol=1e-6, rtol=0)
+
+
+def test_ray_starting_inside_another_body_is_blocked_at_zero() -> None:
+    g = S.StaticGeometry.build(10, 10, [], [])
+    discs = np.array([[5.0, 5.0, 0.3], [5.2, 5.0, 0.3]])  # overlapping discs
+    got = S.cast_rays(discs[:1, :2], np.array([4.0]), S.ray_directions(8), g, discs, np.array([0]))
+    assert np.all(got == 0.0)
+
+
+def test_rays_are_capped_at_range_and_hit_walls_exactly() -> None:
+    g = S.StaticGeometry.build(10, 8, [], [])
+    got = S.cast_rays(np.array([[2.0, 3.0]]), np.array([100.0]), S.ray_directions(4), g, np.zeros((0, 3)),
+                      np.array([-1]))
+    np.testing.assert_allclose(got[0], [8.0, 5.0, 2.0, 3.0], atol=1e-9)
+    capped = S.cast_rays(np.array([[2.0, 3.0]]), np.array([2.5]), S.ray_directions(4), g, np.zeros((0, 3)),
+                         np.array([-1]))
+    np.testing.assert_allclose(capped[0], [2.5, 2.5, 2.0, 2.5], atol=1e-9)
+
+
+def _brute_neighbours(pos: np.ndarray, radio: np.ndarray, audible: np.ndarray, i: int) -> list[tuple[float, int]]:
+    out = []
+    for j in range(len(pos)):
+        d = math.dist(pos[i], pos[j])
+        if j != i and audible[j] and d <= radio[i]:
+            out.append((d, j))
+    return sorted(out)
+
+
+@pytest.mark.parametrize("n", [40, 400])  # dense path and tree path
+def test_neighbours_are_exactly_the_robots_in_radio_range(n: int) -> None:
+    rng = np.random.default_rng(n)
+    pos = rng.uniform(0, 60, (n, 2))
+    radio = rng.uniform(3, 15, n)
+    audible = rng.random(n) > 0.1
+    rows = np.arange(n)
+    indptr, idx = S.radio_neighbours(pos, radio, rows, audible, limit=n)
+    for i in range(n):
+        got = idx[indptr[i]:indptr[i + 1]].tolist()
+        want = [j for _, j in _brute_neighbours(pos, radio, audible, i)]
+        assert got == want  # same robots, nearest first
+
+
+@pytest.mark.parametrize("n", [40, 400])
+def test_neighbour_limit_keeps_the_nearest(n: int) -> None:
+    rng = np.random.default_rng(n + 1)
+    pos = rng.uniform(0, 30, (n, 2))
+    radio = np.full(n, 12.0)
+    audible = np.ones(n, dtype=bool)
+    deaf = np.zeros(n, dtype=bool)
+    deaf[5] = True
+    indptr, idx = S.radio_neighbours(pos, radio, np.arange(n), audible, limit=6, deaf=deaf)
+    for i in range(n):
+        want = [j for _, j in _brute_neighbours(pos, radio, audible, i)][:0 if i == 5 else 6]
+        assert idx[indptr[i]:indptr[i + 1]].tolist() == want
+
+
+def test_in_range_matches_brute_force() -> None:
+    rng = np.random.default_rng(9)
+    obs = rng.uniform(0, 20, (50, 2))
+    reach = rng.uniform(1, 8, 50)
+    tg = rng.uniform(0, 20, (7, 2))
+    got = S.in_range(obs, reach, tg)
+    for i in range(50):
+        assert got[i] == [j for j in range(7) if math.dist(obs[i], tg[j]) <= reach[i]]
+
+
+def _busy_world(seed: int = 5) -> World:
+    spec = WorldSpec(width=20, height=15, rays=8, max_neighbours=4,
+                     obstacles=(Rect(x=6, y=6, w=2, h=1), Circle(x=14, y=9, r=1.0)),
+                     evaders=(EvaderSpec(id="e1", x=10, y=7.5, flee_range=3.0),))
+    w = World(spec, seed)
+    for i in range(12):
+        w.add_robot(BodyRequest(robot=f"r{i}", sensing_range=5.0 + i % 3, radio_range=6.0))
+    rng = np.random.default_rng(seed)
+    for _ in range(30):
+        for rid in w.robot_ids:
+            w.set_command(rid, *rng.uniform(-1, 1, 2))
+        w.step()
+    return w
+
+
+def test_trusted_sensing_equals_validated_sensing() -> None:
+    # The fast path skips pydantic validation; it must build exactly what validation builds.
+    a, b = _busy_world(), _busy_world()
+    fast, slow = a.sense(), b.sense(validate=True)
+    assert fast == slow
+    assert [encode(s) for s in fast] == [encode(s) for s in slow]
+    assert all(type(s) is Sensing for s in fast)
+    assert any(s.neighbours for s in fast) and any(s.targets for s in fast)
+    assert all(type(n) is Neighbour for s in fast for n in s.neighbours)
+    assert all(s.model_fields_set == slow[0].model_fields_set for s in fast)
+    # They behave as ordinary models: copies with updates, equality.
+    moved = fast[0].model_copy(update={"x": 1.5})
+    assert moved.x == 1.5 and fast[0].x == slow[0].x and fast[1].model_fields_set == slow[1].model_fields_set
+
+
+def test_world_sense_rays_match_pymunk_including_robots_and_evaders() -> None:
+    w = _busy_world()
+    snap = w.snapshot()
+    discs = np.array([(b.x, b.y, b.radius) for b in snap.bodies])
+    rows = np.arange(len(w.robot_ids))
+    sensed = w.sense()
+    ranges = np.array([s.ray_max for s in sensed])
+    want = pymunk_rays(w.geometry, discs, rows, ranges, 8)
+    np.testing.assert_allclose(np.array([s.rays for s in sensed]), want, atol=1e-6, rtol=0)
+
+
+def test_world_sense_reports_neighbours_targets_and_pose() -> None:
+    w = _busy_world()
+    snap = {b.id: b for b in w.snapshot().bodies}
+    for s in w.sense():
+        me = snap[s.robot]
+        assert (s.x, s.y, s.vx, s.vy) == (me.x, me.y, me.vx, me.vy)
+        dists = [math.dist((me.x, me.y), (n.x, n.y)) for n in s.neighbours]
+        assert dists == sorted(dists) and all(d <= 6.0 for d in dists) and len(dists) <= 4
+        in_radio = [b for b in snap.values() if b.kind == "robot" and b.id != s.robot
+                    and math.dist((me.x, me.y), (b.x, b.y)) <= 6.0]
+        assert len(s.neighbours) == min(4, len(in_radio))
+        want = [b.id for b in snap.values() if b.kind == "evader" and math.dist((me.x, me.y), (b.x, b.y)) <= s.ray_max]
+        assert [t.id for t in s.targets] == want
+        assert all(t.kind == "evader" for t in s.targets)

@@ -1,0 +1,59 @@
+"""``python -m world_server``: run the world server as its own process.
+
+Example::
+
+    python -m world_server --connect tcp/127.0.0.1:7447 --society demo --seed 1 \\
+        --spec-json '{"width": 20, "height": 20}' --log-dir runs/x
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import NetConfig, install_stop_handlers
+from schemas.scenario import WorldSpec
+
+from .server import run_world
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m world_server", description=__doc__.splitlines()[0])
+    p.add_argument("--connect", action="append", default=None,
+                   help="Zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447)")
+    p.add_argument("--mode", choices=("client", "peer"), default="client")
+    p.add_argument("--society", default="default")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--spec-json", default=None, help="WorldSpec as JSON (default: WorldSpec())")
+    p.add_argument("--log-dir", type=Path, default=None, help="write world.events.jsonl here")
+    p.add_argument("--lease-ms", type=int, default=1000, help="Zenoh link lease, ms")
+    p.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 config file (or ZENOH_CONFIG)")
+    p.add_argument("--log-level", default="INFO")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        spec = WorldSpec.model_validate_json(args.spec_json) if args.spec_json else WorldSpec()
+        keys = Keys(args.society)
+    except (ValidationError, ValueError) as exc:
+        print(f"world_server: bad arguments: {exc}", file=sys.stderr)
+        return 2
+    net = NetConfig.from_env(mode=args.mode, connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
+                             lease_ms=args.lease_ms, config_file=args.zenoh_config)
+    stop = threading.Event()
+    install_stop_handlers(stop.set)
+    return run_world(spec, args.seed, net, keys, stop=stop, log_dir=args.log_dir)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

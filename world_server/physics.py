@@ -1,0 +1,633 @@
+"""The simulated world: a fixed-step pymunk space of robot discs, evaders and obstacles.
+
+The only module of the product that imports pymunk. :class:`World` is sans-IO
+in the aioquic sense: it reads no clock and does no networking. The driver
+(:mod:`world_server.server`) feeds it commands, requests and faults between
+steps and calls :meth:`World.step` at ``physics_hz``.
+
+Units: metres, seconds, m/s, m/s^2; battery is a fraction of full charge.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pymunk
+import pymunk.batch as pb
+
+from schemas.scenario import Circle, Rect, WorldSpec
+from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot
+
+from . import sensing as S
+
+ROBOT_MASS = 1.0  #: kg; every body has mass 1 so contacts are symmetric
+EVADER_ACCEL = 4.0  #: m/s^2, acceleration limit of evaders
+MAX_COMMAND = 1e3  #: m/s; commands faster than this are rejected whatever the robot
+COMMAND_SPEED_FACTOR = 2.0  #: commands faster than this x max_speed are rejected
+BATTERY_DRAIN_PER_M = 5e-4  #: charge fraction used per metre travelled (2 km on a full battery)
+SENSOR_NOISE_STD = 0.5  #: m, noise std-dev of a sensor fault without a value
+MAX_ROBOTS = 5000  #: body requests beyond this are rejected (a flood must not grow the world forever)
+SPAWN_MARGIN = 0.05  #: m of clearance between a new robot and anything else
+_SPAWN_BATCH = 8  #: candidates tried per round; small, as the first one is nearly always free
+_SPAWN_ROUNDS = 512
+_COLLISION_SLOP = 0.005  #: m; pymunk's default 0.1 lets discs overlap visibly
+FLEE_DIRECTIONS = 32  #: candidate headings an evader scores each step
+FLEE_LOOKAHEAD = 3.0  #: m of free space along a heading that counts as fully open
+FLEE_W_AWAY, FLEE_W_OPEN, FLEE_W_DANGER, FLEE_W_KEEP = 1.0, 1.2, 1.5, 0.3  #: flee score weights
+CAPTURE_GAP = math.pi  #: rad; a capture needs the evader enclosed with no wider gap
+
+
+_FLEE_DIRS = np.stack([np.cos(np.arange(FLEE_DIRECTIONS) * 2 * np.pi / FLEE_DIRECTIONS),
+                       np.sin(np.arange(FLEE_DIRECTIONS) * 2 * np.pi / FLEE_DIRECTIONS)], axis=1)
+
+
+class BodyRejected(ValueError):
+    """A body request the world cannot honour (bad ranges, no free space, world full)."""
+
+
+@dataclass
+class Counters:
+    """What the world accepted and refused; published in every snapshot."""
+
+    commands_applied: int = 0
+    commands_rejected: int = 0
+    malformed: int = 0  #: incremented by the driver for undecodable input
+
+
+class _Robots:
+    """Struct of arrays, one row per robot body, in order of arrival."""
+
+    def __init__(self) -> None:
+        self.ids: list[str] = []
+        self.index: dict[str, int] = {}
+        self.bodies: list[pymunk.Body] = []
+        f = lambda: np.zeros(0)  # noqa: E731
+        self.radius, self.max_speed, self.max_accel = f(), f(), f()
+        self.sense_range, self.radio_range, self.battery = f(), f(), f()
+        self.sensor_std = f()
+        self.pos, self.vel, self.cmd = np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2))
+        b = lambda: np.zeros(0, dtype=bool)  # noqa: E731
+        self.actuator_fault, self.sensor_fault, self.radio_fault, self.absent = b(), b(), b(), b()
+        self.seq = np.zeros(0, dtype=np.int64)
+        self.max_speed_l: list[float] = []  #: mirror of max_speed: command checks run per message
+        self.body_ids: list[int] = []  #: pymunk's Body.id of each row (the property is slow)
+
+    _ROW_ARRAYS = ("radius", "max_speed", "max_accel", "sense_range", "radio_range", "battery",
+                   "sensor_std", "pos", "vel", "cmd", "actuator_fault", "sensor_fault",
+                   "radio_fault", "absent", "seq")
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def append(self, rid: str, body: pymunk.Body, req: BodyRequest, xy: tuple[float, float]) -> None:
+        m = req.motion
+        row = dict(radius=m.radius, max_speed=m.max_speed, max_accel=m.max_accel,
+                   sense_range=req.sensing_range, radio_range=req.radio_range, battery=req.battery,
+                   sensor_std=0.0, pos=xy, vel=(0.0, 0.0), cmd=(0.0, 0.0), actuator_fault=False,
+                   sensor_fault=False, radio_fault=False, absent=False, seq=0)
+        for name in self._ROW_ARRAYS:
+            arr = getattr(self, name)
+            setattr(self, name, np.concatenate([arr, np.asarray([row[name]], dtype=arr.dtype)]))
+        self.index[rid] = len(self.ids)
+        self.ids.append(rid)
+        self.bodies.append(body)
+        self.body_ids.append(body.id)
+        self.max_speed_l.append(float(m.max_speed))
+
+    def delete(self, i: int) -> None:
+        for name in self._ROW_ARRAYS:
+            setattr(self, name, np.delete(getattr(self, name), i, axis=0))
+        del self.ids[i]
+        del self.bodies[i]
+        del self.body_ids[i]
+        del self.max_speed_l[i]
+        self.index = {rid: k for k, rid in enumerate(self.ids)}
+
+
+class _Evaders:
+    def __init__(self) -> None:
+        self.ids: list[str] = []
+        self.bodies: list[pymunk.Body] = []
+        self.body_ids: list[int] = []
+        self.radius, self.max_speed, self.flee_range = np.zeros(0), np.zeros(0), np.zeros(0)
+        self.pos, self.vel = np.zeros((0, 2)), np.zeros((0, 2))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+class World:
+    """A walled arena with static obstacles, robot discs and evaders, stepped at a fixed ``dt``.
+
+    Robots are holonomic discs: each step their velocity moves towards the
+    commanded one by at most ``max_accel * dt`` and never exceeds ``max_speed``.
+
+    Args:
+        spec: arena, rates, obstacles, evaders.
+        seed: seeds spawn positions and sensor noise; same seed and same calls
+            give byte-identical snapshots.
+    """
+
+    def __init__(self, spec: WorldSpec, seed: int = 0) -> None:
+        self.spec = spec
+        self.seed = seed
+        self.dt = 1.0 / spec.physics_hz  #: s per step
+        self.steps = 0
+        self.counters = Counters()
+        spawn_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
+        self._spawn_rng = np.random.default_rng(spawn_seq)
+        self._noise_rng = np.random.default_rng(noise_seq)
+        self._space = pymunk.Space()
+        self._space.gravity = (0.0, 0.0)
+        self._space.collision_slop = _COLLISION_SLOP
+        self._robots = _Robots()
+        self._evaders = _Evaders()
+        self._dirs = S.ray_directions(spec.rays)
+        rects, circles = self._add_static(spec)
+        self.geometry = S.StaticGeometry.build(spec.width, spec.height, rects, circles)
+        for e in spec.evaders:
+            self._add_evader(e.id, e.x, e.y, e.radius, e.max_speed, e.flee_range)
+        self._order_stale = True
+
+    # --- building -------------------------------------------------------------
+    def _add_static(self, spec: WorldSpec) -> tuple[list, list]:
+        sb = self._space.static_body
+        w, h = spec.width, spec.height
+        corners = [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)]
+        shapes: list[pymunk.Shape] = [pymunk.Segment(sb, corners[i], corners[(i + 1) % 4], 0.0) for i in range(4)]
+        rects: list[tuple[float, float, float, float]] = []
+        circles: list[tuple[float, float, float]] = []
+        for ob in spec.obstacles:
+            if isinstance(ob, Rect):
+                x0, y0, x1, y1 = ob.x - ob.w / 2, ob.y - ob.h / 2, ob.x + ob.w / 2, ob.y + ob.h / 2
+                rects.append((x0, y0, x1, y1))
+                shapes.append(pymunk.Poly(sb, [(x0, y0), (x1, y0), (x1, y1), (x0, y1)], radius=0.0))
+            elif isinstance(ob, Circle):
+                circles.append((ob.x, ob.y, ob.r))
+                shapes.append(pymunk.Circle(sb, ob.r, (ob.x, ob.y)))
+        for s in shapes:
+            s.elasticity, s.friction = 0.0, 0.0
+        self._space.add(*shapes)
+        return rects, circles
+
+    def _new_body(self, x: float, y: float, radius: float) -> pymunk.Body:
+        # Infinite moment: discs never spin, so world-frame rays stay world-frame.
+        body = pymunk.Body(ROBOT_MASS, math.inf)
+        body.position = (x, y)
+        shape = pymunk.Circle(body, radius)
+        shape.elasticity, shape.friction = 0.0, 0.0
+        self._space.add(body, shape)
+        return body
+
+    def _add_evader(self, eid: str, x: float, y: float, radius: float, max_speed: float, flee: float) -> None:
+        ev = self._evaders
+        ev.ids.append(eid)
+        ev.bodies.append(self._new_body(x, y, radius))
+        ev.body_ids.append(ev.bodies[-1].id)
+        ev.radius = np.append(ev.radius, radius)
+        ev.max_speed = np.append(ev.max_speed, max_speed)
+        ev.flee_range = np.append(ev.flee_range, flee)
+        ev.pos = np.vstack([ev.pos, [[x, y]]])
+        ev.vel = np.vstack([ev.vel, [[0.0, 0.0]]])
+
+    def _reindex(self) -> None:
+        """Map pymunk's native body order to our rows: robots first, then evaders.
+
+        pymunk's batch API reads and writes bodies in its own order, which
+        changes whenever a body is added or removed, and includes the static
+        body (row -1 here: written as zero velocity, never read).
+        """
+        row = {bid: i for i, bid in enumerate(self._robots.body_ids + self._evaders.body_ids)}
+        buf = pb.Buffer()
+        pb.get_space_bodies(self._space, pb.BodyFields.BODY_ID, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).tolist()
+        native = np.asarray([row.get(i, -1) for i in ids], dtype=np.intp)
+        self._native_rows = np.flatnonzero(native >= 0)  # positions in native order holding our bodies
+        self._native = native[self._native_rows]  # our row at each of those positions
+        self._native_len = len(native)
+
+    # --- robots -----------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """World time, s: steps taken times ``dt`` (no accumulated rounding)."""
+        return self.steps * self.dt
+
+    @property
+    def robot_ids(self) -> list[str]:
+        return list(self._robots.ids)
+
+    @property
+    def evader_ids(self) -> list[str]:
+        return list(self._evaders.ids)
+
+    def present_robot_ids(self) -> list[str]:
+        """Robots with a body whose process has not been seen gone."""
+        rb = self._robots
+        return [rb.ids[i] for i in np.flatnonzero(~rb.absent).tolist()]
+
+    def has_robot(self, robot_id: str) -> bool:
+        return robot_id in self._robots.index
+
+    def add_robot(self, req: BodyRequest) -> tuple[float, float]:
+        """Give ``req.robot`` a body at a seeded free position; idempotent.
+
+        A repeated request for an existing robot returns its current position,
+        marks it present again and changes nothing else (the first request
+        defines the body).
+
+        Returns:
+            The body's position, m.
+        Raises:
+            BodyRejected: negative ranges, no free position, or the world is full.
+        """
+        rb = self._robots
+        i = rb.index.get(req.robot)
+        if i is not None:
+            rb.absent[i] = False
+            return float(rb.pos[i, 0]), float(rb.pos[i, 1])
+        if req.sensing_range < 0 or req.radio_range < 0:
+            raise BodyRejected(f"negative sensing or radio range for {req.robot}")
+        if len(rb) >= MAX_ROBOTS:
+            raise BodyRejected(f"world full ({MAX_ROBOTS} robots)")
+        x, y = self._free_position(req.motion.radius)
+        body = self._new_body(x, y, req.motion.radius)
+        rb.append(req.robot, body, req, (x, y))
+        self._order_stale = True  # re-read pymunk's body order once, before the next step
+        return x, y
+
+    def _free_position(self, radius: float) -> tuple[float, float]:
+        spec = self.spec
+        x0, y0, x1, y1 = spec.spawn_area or (0.0, 0.0, spec.width, spec.height)
+        pad = radius + SPAWN_MARGIN
+        lo = np.array([max(x0, 0.0) + pad, max(y0, 0.0) + pad])
+        hi = np.array([min(x1, spec.width) - pad, min(y1, spec.height) - pad])
+        if np.any(lo > hi):
+            raise BodyRejected(f"spawn area too small for a disc of radius {radius} m")
+        others = self._all_discs()
+        g = self.geometry
+        for _ in range(_SPAWN_ROUNDS):
+            cand = lo + (hi - lo) * self._spawn_rng.random((_SPAWN_BATCH, 2))
+            ok = np.ones(len(cand), dtype=bool)
+            if len(others):
+                d = np.hypot(cand[:, None, 0] - others[None, :, 0], cand[:, None, 1] - others[None, :, 1])
+                ok &= np.all(d >= others[None, :, 2] + pad, axis=1)
+            if len(g.circles):
+                d = np.hypot(cand[:, None, 0] - g.circles[None, :, 0], cand[:, None, 1] - g.circles[None, :, 1])
+                ok &= np.all(d >= g.circles[None, :, 2] + pad, axis=1)
+            if len(g.rects):
+                r = g.rects[None]
+                gx = np.maximum(np.maximum(r[..., 0] - cand[:, None, 0], 0.0), cand[:, None, 0] - r[..., 2])
+                gy = np.maximum(np.maximum(r[..., 1] - cand[:, None, 1], 0.0), cand[:, None, 1] - r[..., 3])
+                ok &= np.all(np.hypot(gx, gy) >= pad, axis=1)
+            free = np.flatnonzero(ok)
+            if len(free):
+                return float(cand[free[0], 0]), float(cand[free[0], 1])
+        raise BodyRejected("no free position in the spawn area")
+
+    def _all_discs(self) -> np.ndarray:
+        """``(M, 3)`` rows ``x, y, r`` of every moving disc: robots, then evaders."""
+        rb, ev = self._robots, self._evaders
+        return np.concatenate([np.column_stack([rb.pos, rb.radius]), np.column_stack([ev.pos, ev.radius])])
+
+    def remove_robot(self, robot_id: str) -> bool:
+        """Take the robot's body out of the world entirely; False if it had none."""
+        i = self._robots.index.get(robot_id)
+        if i is None:
+            return False
+        body = self._robots.bodies[i]
+        self._space.remove(body, *body.shapes)
+        self._robots.delete(i)
+        self._order_stale = True
+        return True
+
+    def set_present(self, robot_id: str, present: bool) -> bool:
+        """Mark a robot's process as alive or gone; False if it has no body.
+
+        A gone robot's command is zeroed: its body brakes and stays as an
+        obstacle, silent on the radio and not counted for captures, until its
+        process is seen again or it asks for its body again.
+        """
+        i = self._robots.index.get(robot_id)
+        if i is None:
+            return False
+        self._robots.absent[i] = not present
+        if not present:
+            self._robots.cmd[i] = 0.0
+        return True
+
+    def set_command(self, robot_id: str, vx: float, vy: float) -> str | None:
+        """Set the robot's target velocity (m/s, world frame) from the next step on.
+
+        Returns:
+            None when accepted, else why it was rejected; a rejected command is
+            never applied and the previous one stays in force.
+        """
+        rb = self._robots
+        i = rb.index.get(robot_id)
+        reason = None
+        if i is None:
+            reason = "unknown robot"
+        elif not (math.isfinite(vx) and math.isfinite(vy)):
+            reason = "non-finite velocity"
+        else:
+            speed = math.hypot(vx, vy)
+            limit = min(MAX_COMMAND, COMMAND_SPEED_FACTOR * rb.max_speed_l[i])
+            if speed > limit:
+                reason = (f"speed {speed:.3g} m/s above {limit:.3g} "
+                          f"({COMMAND_SPEED_FACTOR:g} x max_speed, at most {MAX_COMMAND:g})")
+        if reason is not None:
+            self.counters.commands_rejected += 1
+            return reason
+        cmd = rb.cmd[i]
+        cmd[0], cmd[1] = vx, vy
+        self.counters.commands_applied += 1
+        return None
+
+    def apply_fault(self, fault: FaultInjection) -> str | None:
+        """Turn a fault on or off; returns None when applied, else why not.
+
+        * actuator: commands are ignored and the body brakes to a stop;
+        * sensor: ``sensor_ok`` false, gaussian noise (std ``value`` m, default
+          0.5) on the reported pose and rays;
+        * battery: active sets the level to ``value`` (default 0), inactive to
+          ``value`` (default 1: recharged); at 0 the actuator stops;
+        * radio: ``radio_ok`` false, no neighbours, and others do not hear it.
+        """
+        rb = self._robots
+        i = rb.index.get(fault.robot)
+        if i is None:
+            return "unknown robot"
+        on = fault.active
+        if fault.fault == "actuator":
+            rb.actuator_fault[i] = on
+        elif fault.fault == "sensor":
+            std = SENSOR_NOISE_STD if fault.value is None else fault.value
+            if std < 0:
+                return "negative noise std-dev"
+            rb.sensor_fault[i] = on
+            rb.sensor_std[i] = std if on else 0.0
+        elif fault.fault == "battery":
+            level = fault.value if fault.value is not None else (0.0 if on else 1.0)
+            rb.battery[i] = min(max(level, 0.0), 1.0)
+        elif fault.fault == "radio":
+            rb.radio_fault[i] = on
+        return None
+
+    # --- stepping ---------------------------------------------------------------
+    def step(self) -> list[WorldEvent]:
+        """Advance the world by ``dt``; returns what happened (captures)."""
+        rb, ev, dt = self._robots, self._evaders, self.dt
+        if self._order_stale:
+            self._reindex()
+            self._order_stale = False
+        vel = np.concatenate([self._robot_velocities(), self._evader_velocities()])
+        if len(vel):
+            native = np.zeros((self._native_len, 2))
+            native[self._native_rows] = vel[self._native]
+            buf = pb.Buffer()
+            buf.set_float_buf(native.reshape(-1))
+            pb.set_space_bodies(self._space, pb.BodyFields.VELOCITY, buf)
+        self._space.step(dt)
+        self.steps += 1
+        if len(vel):
+            self._read_state()
+        speed = np.hypot(rb.vel[:, 0], rb.vel[:, 1])
+        rb.battery = np.maximum(rb.battery - BATTERY_DRAIN_PER_M * speed * dt, 0.0)
+        return self._captures() if len(ev) else []
+
+    def _robot_velocities(self) -> np.ndarray:
+        """The control law: move towards the target velocity within the accel and speed limits."""
+        rb, dt = self._robots, self.dt
+        if len(rb) == 0:
+            return np.zeros((0, 2))
+        works = ~rb.actuator_fault & (rb.battery > 0.0) & ~rb.absent
+        target = np.where(works[:, None], rb.cmd, 0.0)
+        return _limit(rb.vel, target, rb.max_speed, rb.max_accel * dt)
+
+    def _evader_velocities(self) -> np.ndarray:
+        ev, rb = self._evaders, self._robots
+        if len(ev) == 0:
+            return np.zeros((0, 2))
+        pursuers = rb.pos[~rb.absent]
+        rows = np.arange(len(rb), len(rb) + len(ev))
+        target = flee_velocity(ev.pos, ev.radius, ev.max_speed, ev.flee_range, ev.vel, pursuers,
+                               self._all_discs(), rows, self.geometry)
+        return _limit(ev.vel, target, ev.max_speed, np.full(len(ev), EVADER_ACCEL * self.dt))
+
+    def _read_state(self) -> None:
+        buf = pb.Buffer()
+        pb.get_space_bodies(self._space, pb.BodyFields.POSITION | pb.BodyFields.VELOCITY, buf)
+        native = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
+        state = np.empty((len(self._native), 4))
+        state[self._native] = native[self._native_rows]
+        n = len(self._robots)
+        self._robots.pos, self._robots.vel = state[:n, 0:2].copy(), state[:n, 2:4].copy()
+        self._evaders.pos, self._evaders.vel = state[n:, 0:2].copy(), state[n:, 2:4].copy()
+
+    def _captures(self) -> list[WorldEvent]:
+        rb, ev = self._robots, self._evaders
+        present = np.flatnonzero(~rb.absent)
+        events = []
+        for k in reversed(range(len(ev))):
+            caught = capture_check(ev.pos[k], float(ev.radius[k]), rb.pos[present], self.spec.capture_radius,
+                                   self.spec.capture_count, self.geometry)
+            if caught is None:
+                continue
+            robots = tuple(sorted(rb.ids[present[j]] for j in caught))
+            events.append(WorldEvent(t=self.t, name="capture", subject=ev.ids[k], robots=robots,
+                                     detail={"x": float(ev.pos[k, 0]), "y": float(ev.pos[k, 1])}))
+            self._remove_evader(k)
+        return events[::-1]
+
+    def _remove_evader(self, k: int) -> None:
+        """A captured evader leaves the arena: no longer a target, a body or a snapshot entry."""
+        ev = self._evaders
+        body = ev.bodies[k]
+        self._space.remove(body, *body.shapes)
+        del ev.ids[k]
+        del ev.bodies[k]
+        del ev.body_ids[k]
+        for name in ("radius", "max_speed", "flee_range", "pos", "vel"):
+            setattr(ev, name, np.delete(getattr(ev, name), k, axis=0))
+        self._order_stale = True
+
+    # --- observing ---------------------------------------------------------------
+    def sense(self, robot_ids: list[str] | None = None, *, validate: bool = False) -> list[Sensing]:
+        """Sensing for the given robots (all robots with a body if None), in the order given.
+
+        Advances each robot's sensing ``seq`` and draws sensor-fault noise.
+        ``validate`` builds every message through pydantic validation; by
+        default messages are built from arrays checked finite in bulk (same
+        values, see :func:`world_server.sensing.trusted`).
+
+        Raises:
+            KeyError: a robot id without a body.
+        """
+        rb, ev = self._robots, self._evaders
+        rows = np.arange(len(rb)) if robot_ids is None else np.asarray([rb.index[r] for r in robot_ids], dtype=np.intp)
+        discs = self._all_discs()
+        rays = S.cast_rays(rb.pos[rows], rb.sense_range[rows], self._dirs, self.geometry, discs, rows)
+        audible = ~rb.radio_fault & ~rb.absent
+        # A robot with a radio fault hears nobody (limit 0 for its row).
+        heard = S.radio_neighbours(rb.pos, rb.radio_range, rows, audible, self.spec.max_neighbours,
+                                   deaf=rb.radio_fault[rows])
+        seen = S.in_range(rb.pos[rows], rb.sense_range[rows], ev.pos)
+        rb.seq[rows] += 1
+        pose = rb.pos[rows].copy()
+        noisy = np.flatnonzero(rb.sensor_fault[rows])
+        if len(noisy):
+            std = rb.sensor_std[rows[noisy]][:, None]
+            noise = self._noise_rng.normal(0.0, 1.0, size=(len(noisy), 2 + rays.shape[1])) * std
+            pose[noisy] += noise[:, :2]
+            rays[noisy] = np.clip(rays[noisy] + noise[:, 2:], 0.0, rb.sense_range[rows[noisy]][:, None])
+        return S.build_sensing(
+            t=self.t, rows=rows, ids=rb.ids, seq=rb.seq, pose=pose, vel=rb.vel, battery=rb.battery,
+            actuator_ok=~rb.actuator_fault & (rb.battery > 0.0), sensor_ok=~rb.sensor_fault,
+            radio_ok=~rb.radio_fault, rays=rays, ray_max=rb.sense_range, neighbours=heard,
+            all_pos=rb.pos, targets=seen, target_ids=ev.ids, target_pos=ev.pos, target_vel=ev.vel,
+            validate=validate)
+
+    def snapshot(self) -> WorldSnapshot:
+        """Every body and the counters, at the current step."""
+        rb, ev = self._robots, self._evaders
+        bodies = [BodyState(id=rid, kind="robot", x=p[0], y=p[1], vx=v[0], vy=v[1], radius=r)
+                  for rid, p, v, r in zip(rb.ids, rb.pos.tolist(), rb.vel.tolist(), rb.radius.tolist())]
+        bodies += [BodyState(id=eid, kind="evader", x=p[0], y=p[1], vx=v[0], vy=v[1], radius=r)
+                   for eid, p, v, r in zip(ev.ids, ev.pos.tolist(), ev.vel.tolist(), ev.radius.tolist())]
+        c = self.counters
+        return WorldSnapshot(step=self.steps, t=self.t, bodies=tuple(bodies), commands_applied=c.commands_applied,
+                             commands_rejected=c.commands_rejected, malformed=c.malformed)
+
+    def battery(self, robot_id: str) -> float:
+        """Charge of a robot's battery, fraction."""
+        return float(self._robots.battery[self._robots.index[robot_id]])
+
+
+def _limit(vel: np.ndarray, target: np.ndarray, max_speed: np.ndarray, max_dv: np.ndarray) -> np.ndarray:
+    """Velocities ``(N, 2)`` moved towards ``target`` by at most ``max_dv`` and capped at ``max_speed``."""
+    tn = np.hypot(target[:, 0], target[:, 1])
+    target = target * np.minimum(1.0, max_speed / np.maximum(tn, 1e-300))[:, None]
+    dv = target - vel
+    dn = np.hypot(dv[:, 0], dv[:, 1])
+    out = vel + dv * np.minimum(1.0, max_dv / np.maximum(dn, 1e-300))[:, None]
+    # Contacts can push a body faster than it may drive; never command more.
+    on = np.hypot(out[:, 0], out[:, 1])
+    return out * np.minimum(1.0, max_speed / np.maximum(on, 1e-300))[:, None]
+
+
+# --- evaders: fleeing and capture (pure numpy, no pymunk) ------------------------
+
+def _surfaces(p: np.ndarray, radius: float, g: S.StaticGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Clearance (m, disc edge to surface) and unit normals pointing away from every wall and obstacle."""
+    x, y = float(p[0]), float(p[1])
+    gaps = [x - radius, g.width - x - radius, y - radius, g.height - y - radius]
+    normals = [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]
+    if len(g.rects):
+        q = np.column_stack([np.clip(x, g.rects[:, 0], g.rects[:, 2]), np.clip(y, g.rects[:, 1], g.rects[:, 3])])
+        d = np.array([x, y]) - q
+        n = np.hypot(d[:, 0], d[:, 1])
+        gaps += (n - radius).tolist()
+        normals += (d / np.maximum(n, 1e-12)[:, None]).tolist()
+    if len(g.circles):
+        d = np.array([x, y]) - g.circles[:, :2]
+        n = np.hypot(d[:, 0], d[:, 1])
+        gaps += (n - g.circles[:, 2] - radius).tolist()
+        normals += (d / np.maximum(n, 1e-12)[:, None]).tolist()
+    return np.asarray(gaps), np.asarray(normals).reshape(-1, 2)
+
+
+def flee_velocity(pos: np.ndarray, radius: np.ndarray, max_speed: np.ndarray, flee_range: np.ndarray,
+                  heading: np.ndarray, pursuers: np.ndarray, discs: np.ndarray, self_rows: np.ndarray,
+                  geometry: S.StaticGeometry) -> np.ndarray:
+    """Target velocities ``(E, 2)`` of evaders, m/s.
+
+    With no pursuer closer than ``flee_range`` an evader stops. Otherwise it
+    runs at full speed along the best of ``FLEE_DIRECTIONS`` evenly spaced
+    headings, scored by
+
+    * ``(FLEE_W_AWAY x alignment with the escape direction + FLEE_W_OPEN)``
+      times the free fraction along the heading: the escape direction points
+      away from the pursuers in range (each weighted by ``1/d - 1/flee_range``);
+      the free distance (walls, obstacles and other bodies, cast like range
+      rays, as a fraction of ``FLEE_LOOKAHEAD``) is what makes an evader slide
+      along a wall and leave a corner before it is trapped, instead of
+      pressing into it;
+    * minus ``FLEE_W_DANGER`` x how directly the heading runs at a pursuer in
+      range, more for near ones;
+    * ``FLEE_W_KEEP`` x alignment with the current velocity, so it does not dither.
+
+    Args:
+        heading: ``(E, 2)`` current velocities, m/s.
+        pursuers: ``(P, 2)`` robot centres, m.
+        discs: ``(M, 3)`` every moving disc, for the free distances; ``self_rows``
+            are the evaders' own rows in it.
+    """
+    out = np.zeros((len(pos), 2))
+    if len(pos) == 0 or len(pursuers) == 0:
+        return out
+    d = pos[:, None, :] - pursuers[None, :, :]  # (E, P, 2): pursuer -> evader
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    near = dist < flee_range[:, None]
+    fleeing = near.any(axis=1)
+    if not fleeing.any():
+        return out
+    weight = np.where(near, 1.0 / dist - 1.0 / flee_range[:, None], 0.0)
+    unit = d / dist[..., None]
+    away = (unit * weight[..., None]).sum(axis=1)
+    away /= np.maximum(np.hypot(away[:, 0], away[:, 1]), 1e-12)[:, None]
+    dirs = _FLEE_DIRS
+    free = S.cast_rays(pos, np.full(len(pos), FLEE_LOOKAHEAD), dirs, geometry, discs, self_rows)
+    free = np.clip(free - radius[:, None], 0.0, None) / FLEE_LOOKAHEAD  # (E, D) in [0, 1]
+    toward = -(unit @ dirs.T)  # (E, P, D): cosine between heading and the way to each pursuer
+    closeness = np.where(near, 1.0 - dist / flee_range[:, None], 0.0)
+    danger = (np.clip(toward, 0.0, None) * closeness[..., None]).max(axis=1)
+    speed = np.hypot(heading[:, 0], heading[:, 1])
+    keep = (heading @ dirs.T) / np.maximum(speed, 1e-9)[:, None]
+    # Fleeing towards a wall gains nothing: the away term counts only as far as there is room.
+    score = (FLEE_W_AWAY * (away @ dirs.T) + FLEE_W_OPEN) * free - FLEE_W_DANGER * danger + FLEE_W_KEEP * keep
+    best = dirs[np.argmax(score, axis=1)]
+    out[fleeing] = best[fleeing] * max_speed[fleeing, None]
+    return out
+
+
+def _largest_gap(start: list[float], width: list[float]) -> float:
+    """Largest angle (rad) of the circle not covered by the arcs ``[start, start + width]``."""
+    arcs = sorted((s % (2 * math.pi), w) for s, w in zip(start, width))
+    first = arcs[0][0]
+    covered_to = first + arcs[0][1]
+    gap = 0.0
+    for s, w in arcs[1:]:
+        gap = max(gap, s - covered_to)
+        covered_to = max(covered_to, s + w)
+    return max(gap, first + 2 * math.pi - covered_to, 0.0)
+
+
+def capture_check(evader: np.ndarray, radius: float, robots: np.ndarray, capture_radius: float,
+                  capture_count: int, geometry: S.StaticGeometry) -> list[int] | None:
+    """Indices of the robots capturing the evader, or None if it is free.
+
+    Captured when at least ``capture_count`` robots are within ``capture_radius``
+    (centre to centre, m) and, for a count of 3 or more, they enclose it: seen
+    from the evader, the robots' bearings plus the arcs of the capture circle
+    cut off by walls and obstacles leave no gap of 180 degrees or more (a wall
+    blocks escape as well as a robot does, so a cornered evader can be taken).
+    """
+    d = robots - evader
+    dist = np.hypot(d[:, 0], d[:, 1]) if len(robots) else np.zeros(0)
+    close = np.flatnonzero(dist <= capture_radius)
+    if len(close) < capture_count:
+        return None
+    if capture_count >= 3:
+        start = np.arctan2(d[close, 1], d[close, 0]).tolist()
+        width = [0.0] * len(close)
+        gaps, normals = _surfaces(evader, radius, geometry)
+        for g, n in zip(gaps + radius, normals):  # centre-to-surface distance
+            if g < capture_radius:
+                half = math.acos(max(g, 0.0) / capture_radius)
+                start.append(math.atan2(-n[1], -n[0]) - half)
+                width.append(2 * half)
+        if _largest_gap(start, width) >= CAPTURE_GAP:
+            return None
+    return close.tolist()

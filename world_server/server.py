@@ -1,0 +1,290 @@
+"""The world process driver: Zenoh in, fixed-step physics, Zenoh out.
+
+One loop owns the :class:`~world_server.physics.World`. Zenoh callbacks only
+enqueue (see :mod:`hwrom_net.transport`); each step the loop drains the inbox,
+steps the physics once, then publishes what is due. It never waits on I/O in
+the middle of a step. Every payload from the network is decoded inside a
+``try``: bad input is counted in the snapshot, logged (rate limited) and
+dropped; the process keeps running.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from hwrom_net.keys import Keys
+from hwrom_net.transport import Incoming, NetConfig, Publisher, Transport
+from schemas.codec import RemoteInputError, decode, encode
+from schemas.messages import Event
+from schemas.scenario import WorldSpec
+from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent
+
+from .physics import BodyRejected, World
+
+log = logging.getLogger(__name__)
+
+#: When the loop is this many steps late it stops catching up and drops the backlog.
+MAX_CATCHUP_STEPS = 4
+#: Inbox items handled before one step; the rest wait, so a flood cannot stall physics.
+MAX_INBOX_PER_STEP = 5000
+#: Seconds between two warnings of the same kind (the rest are counted and summarised).
+WARN_INTERVAL_S = 1.0
+SOURCE = "world"  #: the ``robot`` field of the world's run events
+
+
+class RateLimitedLog:
+    """Warnings at most once per ``interval_s`` per kind; suppressed ones are counted."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float = WARN_INTERVAL_S,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self._log, self._interval, self._clock = logger, interval_s, clock
+        self._last: dict[str, float] = {}
+        self._suppressed: dict[str, int] = {}
+
+    def warning(self, kind: str, msg: str, *args: Any) -> None:
+        now = self._clock()
+        last = self._last.get(kind)
+        if last is not None and now - last < self._interval:
+            self._suppressed[kind] = self._suppressed.get(kind, 0) + 1
+            return
+        self._last[kind] = now
+        extra = self._suppressed.pop(kind, 0)
+        self._log.warning(msg + (f" (+{extra} more suppressed)" if extra else ""), *args)
+
+
+class EventLog:
+    """Run events (:class:`schemas.messages.Event`) as JSON lines, and on the world's events key."""
+
+    def __init__(self, log_dir: Path | None, publish: Callable[[bytes], None] | None = None) -> None:
+        self._file = None
+        self._publish = publish
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            self._file = open(log_dir / "world.events.jsonl", "a", encoding="utf-8")
+
+    def emit(self, name: str, **data: Any) -> None:
+        raw = encode(Event(ts=time.time(), robot=SOURCE, name=name, data=data))
+        if self._file is not None:
+            self._file.write(raw.decode() + "\n")
+            self._file.flush()  # the harness may read the log while we run
+        if self._publish is not None:
+            self._publish(raw)
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+class WorldDriver:
+    """Moves messages between one Transport and one World; all state lives on the loop's thread."""
+
+    def __init__(self, world: World, transport: Transport, keys: Keys, events: EventLog) -> None:
+        self.world = world
+        self.transport = transport
+        self.keys = keys
+        self.events = events
+        self.warn = RateLimitedLog(log)
+        self.late_steps_dropped = 0
+        self._sense_pubs: dict[str, Publisher] = {}
+        self._handlers = {"cmd": self._on_cmd, "body": self._on_body, "fault": self._on_fault}
+
+    def declare(self) -> None:
+        t, k = self.transport, self.keys
+        t.subscribe(k.cmd_all, "cmd")
+        t.subscribe(k.body_all, "body")
+        t.subscribe(k.fault_all, "fault")
+        t.watch_alive(k.alive_all, "alive")
+        self._snapshot_pub = t.publisher(k.snapshot, drop_when_congested=True)
+        self._events_pub = t.publisher(k.world_events)
+        t.token(k.world_alive)
+
+    # --- input -------------------------------------------------------------------
+    def drain(self) -> int:
+        """Handle what is waiting in the inbox (at most ``MAX_INBOX_PER_STEP``); returns how many."""
+        n = 0
+        inbox = self.transport.inbox
+        while n < MAX_INBOX_PER_STEP:
+            try:
+                item = inbox.get_nowait()
+            except queue.Empty:
+                break
+            n += 1
+            self.handle(item)
+        return n
+
+    def handle(self, item: Incoming) -> None:
+        """Apply one inbox item; never raises on bad input."""
+        try:
+            if item.tag == "alive":
+                self._on_alive(item)
+                return
+            handler = self._handlers.get(item.tag)
+            if handler is None:
+                return
+            if item.payload is None:
+                raise RemoteInputError("sample without payload")
+            handler(item.key, decode(item.payload))
+        except RemoteInputError as exc:
+            self._malformed(item, str(exc))
+        except Exception as exc:  # a bug triggered by input must not kill the world
+            log.exception("error handling %s on %s", item.tag, item.key)
+            self._malformed(item, f"internal error: {exc!r}")
+
+    def _malformed(self, item: Incoming, why: str) -> None:
+        self.world.counters.malformed += 1
+        self.warn.warning("malformed-" + item.tag, "dropped malformed %s on %s: %s", item.tag, item.key, why)
+
+    def _expect(self, key: str, msg: Any, cls: type) -> Any:
+        """The message if it is a ``cls`` for the robot its key names, else RemoteInputError."""
+        if not isinstance(msg, cls):
+            raise RemoteInputError(f"expected {cls.__name__}, got kind {getattr(msg, 'kind', '?')!r}")
+        if msg.robot != Keys.last_segment(key):
+            raise RemoteInputError(f"robot {msg.robot!r} does not match key {key!r}")
+        return msg
+
+    def _on_cmd(self, key: str, msg: Any) -> None:
+        cmd: VelocityCommand = self._expect(key, msg, VelocityCommand)
+        reason = self.world.set_command(cmd.robot, cmd.vx, cmd.vy)
+        if reason is not None:
+            self.warn.warning("cmd-rejected", "rejected command for %s: %s", cmd.robot, reason)
+
+    def _on_body(self, key: str, msg: Any) -> None:
+        req: BodyRequest = self._expect(key, msg, BodyRequest)
+        known = self.world.has_robot(req.robot)
+        try:
+            x, y = self.world.add_robot(req)
+        except BodyRejected as exc:
+            self.warn.warning("body-rejected", "no body for %s: %s", req.robot, exc)
+            self.events.emit("body_rejected", subject=req.robot, reason=str(exc))
+            return
+        if not known:
+            log.info("robot %s joined at (%.2f, %.2f)", req.robot, x, y)
+            self.events.emit("robot_joined", subject=req.robot, x=x, y=y)
+
+    def _on_fault(self, key: str, msg: Any) -> None:
+        f: FaultInjection = self._expect(key, msg, FaultInjection)
+        reason = self.world.apply_fault(f)
+        if reason is not None:
+            self.warn.warning("fault-rejected", "fault %s on %s not applied: %s", f.fault, f.robot, reason)
+            return
+        detail: dict[str, float | str] = {"fault": f.fault, "active": float(f.active)}
+        if f.value is not None:
+            detail["value"] = f.value
+        log.info("fault %s %s on %s", f.fault, "on" if f.active else "off", f.robot)
+        self.events.emit("fault", subject=f.robot, fault=f.fault, active=f.active, value=f.value)
+        self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=f.robot, detail=detail))
+
+    def _on_alive(self, item: Incoming) -> None:
+        robot = Keys.last_segment(item.key)
+        if self.world.set_present(robot, bool(item.alive)) and not item.alive:
+            log.info("robot %s gone: command zeroed, body stays", robot)
+            self.events.emit("robot_gone", subject=robot)
+
+    # --- output ------------------------------------------------------------------
+    def after_step(self) -> None:
+        """Publish what is due after the step just taken: events, sensing, snapshot."""
+        w = self.world
+        if _due(w.steps, w.spec.sensing_hz, w.spec.physics_hz):
+            self.publish_sensing()
+        if _due(w.steps, w.spec.snapshot_hz, w.spec.physics_hz):
+            self._snapshot_pub.put(encode(w.snapshot()))
+
+    def publish_sensing(self) -> None:
+        ids = self.world.present_robot_ids()
+        for s in self.world.sense(ids):
+            pub = self._sense_pubs.get(s.robot)
+            if pub is None:
+                pub = self._sense_pubs[s.robot] = self.transport.publisher(
+                    self.keys.sense(s.robot), drop_when_congested=True)
+            pub.put(encode(s))
+
+    def publish_step_events(self, events: list[WorldEvent]) -> None:
+        for ev in events:
+            if ev.name == "capture":
+                log.info("evader %s captured by %s", ev.subject, ", ".join(ev.robots))
+                self.events.emit("capture", subject=ev.subject, robots=list(ev.robots), **ev.detail)
+            self._publish_event(ev)
+
+    def _publish_event(self, ev: WorldEvent) -> None:
+        self._events_pub.put(encode(ev))
+
+    # --- loop --------------------------------------------------------------------
+    def run(self, stop: threading.Event, clock: Callable[[], float] = time.monotonic) -> None:
+        """Step in real time until ``stop`` is set.
+
+        Late by up to ``MAX_CATCHUP_STEPS`` steps, the loop steps back to back
+        to catch up; later than that it drops the backlog (counted in
+        ``late_steps_dropped``) rather than run ever faster.
+        """
+        dt = self.world.dt
+        next_t = clock()
+        while not stop.is_set():
+            now = clock()
+            if now < next_t:
+                stop.wait(next_t - now)
+                continue
+            behind = int((now - next_t) / dt)
+            if behind > MAX_CATCHUP_STEPS:
+                self.late_steps_dropped += behind
+                self.warn.warning("late", "world loop %d steps late; dropping the backlog", behind)
+                next_t = now
+            self.drain()
+            self.publish_step_events(self.world.step())
+            self.after_step()
+            next_t += dt
+
+
+def _due(step: int, rate_hz: float, physics_hz: float) -> bool:
+    """Whether something at ``rate_hz`` is due after physics step ``step`` (at most once a step)."""
+    # Multiply before dividing: 3 * 20 / 60 is exactly 1, 3 * (20 / 60) need not be.
+    return int(step * rate_hz / physics_hz) != int((step - 1) * rate_hz / physics_hz)
+
+
+def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
+              stop: threading.Event | None = None, log_dir: Path | None = None) -> int:
+    """Run the world server until ``stop`` is set (SIGTERM/SIGINT set it when run as a program).
+
+    Returns:
+        0 after a clean stop, 1 if the loop died of an internal error (logged).
+        The Transport is closed on every path.
+    Raises:
+        zenoh.ZError (via Transport): the session could not be opened.
+    """
+    stop = stop if stop is not None else threading.Event()
+    world = World(spec, seed)
+    transport = Transport(net)
+    events: EventLog | None = None
+    driver: WorldDriver | None = None
+    code = 0
+    try:
+        events = EventLog(log_dir, publish=transport.publisher(keys.events(SOURCE)).put)
+        driver = WorldDriver(world, transport, keys, events)
+        driver.declare()
+        events.emit("started", seed=seed, spec=json.loads(spec.model_dump_json()))
+        log.info("world up for society %s: %.0f Hz physics, %.0f Hz sensing", keys.society,
+                 spec.physics_hz, spec.sensing_hz)
+        driver.run(stop)
+    except Exception:
+        log.exception("world loop failed")
+        code = 1
+    finally:
+        try:
+            if events is not None:
+                c = world.counters
+                try:
+                    events.emit("stopped", steps=world.steps, robots=len(world.robot_ids), code=code,
+                                commands_applied=c.commands_applied, commands_rejected=c.commands_rejected,
+                                malformed=c.malformed,
+                                late_steps_dropped=driver.late_steps_dropped if driver else 0)
+                finally:
+                    events.close()
+        finally:
+            transport.close()  # always: a zenoh session left open hangs the process at exit
+    return code
