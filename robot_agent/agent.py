@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import queue
 import random
 import threading
@@ -42,6 +43,7 @@ log = logging.getLogger("hwrom.robot")
 
 _STOP = Incoming("stop", "")
 TRACK_LOOKAHEAD_S = 0.5  #: aim where a tracked target will be this much later
+SIGHTING_FRESH_S = 1.5  #: a team-mate's sighting older than this sends us searching instead
 
 
 @dataclass(frozen=True)
@@ -255,20 +257,36 @@ class RobotAgent:
         self._command(cmd.vx, cmd.vy)
 
     def _track(self, s: Sensing) -> None:
-        """Hold a slot relative to a moving target: seen ourselves, else as team-mates saw it."""
+        """Hold a slot relative to a moving target: seen ourselves, else as others saw it lately,
+        else search around where it was last seen."""
         assert self.task is not None
         kind = kind_of(self.task)
         target = str(self.task.params["target"])
         seen = next((tg for tg in s.targets if tg.id == target), None)
+        heard = self.core.sightings.get(target)
         if seen is not None:
             x, y, vx, vy = seen.x, seen.y, seen.vx, seen.vy
-        elif target in self.core.sightings:
-            x, y, vx, vy, _ = self.core.sightings[target]
+        elif heard is not None and time.monotonic() - heard[4] <= SIGHTING_FRESH_S:
+            x, y, vx, vy = heard[:4]
         else:
-            x, y, vx, vy = float(self.task.params["x"]), float(self.task.params["y"]), 0.0, 0.0
-        lead = TRACK_LOOKAHEAD_S
-        goal = kind.slot(self.task, (x + vx * lead, y + vy * lead))
+            last = (heard[0], heard[1]) if heard is not None else (float(self.task.params["x"]),
+                                                                      float(self.task.params["y"]))
+            self._search(s, last)
+            return
+        self._roam_to = None
+        goal = kind.slot(self.task, (x + vx * TRACK_LOOKAHEAD_S, y + vy * TRACK_LOOKAHEAD_S))
         cmd = self.controller.command(s, goal)
+        self._command(cmd.vx, cmd.vy)
+
+    def _search(self, s: Sensing, around: tuple[float, float]) -> None:
+        """Nobody sees the target: visit seeded random points near where it was last seen."""
+        r = self.profile.capability.sensing_range
+        if self._roam_to is None or math.dist(self._roam_to, around) > 1.5 * r:
+            ang = self._rng.uniform(0, 2 * math.pi)
+            self._roam_to = (around[0] + 0.7 * r * math.cos(ang), around[1] + 0.7 * r * math.sin(ang))
+        cmd = self.controller.command(s, self._roam_to)
+        if cmd.arrived or cmd.reason is Reason.BLOCKED:
+            self._roam_to = None
         self._command(cmd.vx, cmd.vy)
 
     def _on_world_event(self, name: str, subject: str, now: float) -> None:

@@ -42,7 +42,7 @@ class Discovery:
     pursuers: int = 3  #: ring size of a capture: the world's capture count
     ring_m: float = 1.0  #: m, inside the world's capture radius
     claim_window_s: float = 0.2  #: a lower id's claim within this window wins
-    share_every_s: float = 0.25  #: a robot working on a target shares its sightings this often
+    share_every_s: float = 0.5  #: a robot that sees a claimed target shares where, this often
     capture_reward: float = 10.0
     capture_deadline_s: float | None = None
 
@@ -181,7 +181,7 @@ class RobotCore:
         self.sightings[target] = (x, y, vx, vy, now)
         if kind != "evader" or target in self.captured:
             return
-        if self._works_on(target) and now - self._shared_at.get(target, -1e9) >= self.discovery.share_every_s:
+        if target in self.claims and now - self._shared_at.get(target, -1e9) >= self.discovery.share_every_s:
             self._shared_at[target] = now
             self.port.send(Sighting(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term,
                                     target=target, x=x, y=y, vx=vx, vy=vy))
@@ -267,7 +267,8 @@ class RobotCore:
         self.port.record("team_formed", 1, team=team_id, level=held.task.level + 1,
                          goals=[t.id for t in plan.subtasks], parent=held.manager)
         for sub in plan.subtasks:
-            m.add_goal(sub, now)
+            m.add_goal(sub, now, announce=False)
+        m.handle_timer(now)  # one call for every goal of the new team
         return True
 
     def _stop_team(self, held: Held, reason: str, now: float) -> None:
@@ -331,6 +332,12 @@ class RobotCore:
 
     def _leader_changed(self, old: str | None, new: str | None, now: float) -> None:
         team = Society.TEAM
+        if new is not None:
+            # what we organise as finders now answers to the new leader, which adopts it from our claim
+            for h in self.contractor.held:
+                if h.auction_id.startswith("claim:"):
+                    h.manager, h.term = new, self.society.leader_term
+                    self.port.send(self._claim_msg(h.task, True), "inbox", new)
         if new == self.me:
             m = self.managers.get(team)
             if m is None:
