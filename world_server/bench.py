@@ -1,9 +1,10 @@
 """World server benchmark: real-time factor of physics + sensing, without network.
 
 Runs the work the world process does per simulated second (60 Hz physics,
-20 Hz sensing with 8 rays for every robot, each Sensing encoded to bytes with
-``schemas.codec.encode``, every robot's VelocityCommand decoded with
-``schemas.codec.decode`` and applied each sensing tick), against a scripted
+20 Hz sensing with 8 rays for every robot, each Sensing encoded to bytes by
+the driver's path :meth:`World.sense_encoded`, every robot's VelocityCommand
+decoded by the driver's path :func:`world_server.wire.decode_command` and
+applied each sensing tick), against a scripted
 command source: each robot drives to seeded random waypoints. The command
 source's own work (building and encoding the commands, what robot processes
 would do) is not timed; nor is the network.
@@ -22,11 +23,12 @@ from pathlib import Path
 
 import numpy as np
 
-from schemas.codec import decode, encode
+from schemas.codec import encode
 from schemas.scenario import Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, VelocityCommand
 
 from .physics import World
+from .wire import decode_command
 
 AREA_PER_ROBOT = 4.0  #: m^2, so density is the same at every robot count
 AREA_PER_OBSTACLE = 100.0  #: m^2
@@ -82,12 +84,12 @@ def bench_one(robots: int, sim_seconds: float = 5.0, seed: int = 0,
         timed("physics", world.step)
         if (step + 1) % every:
             continue
-        sensed, payloads = timed("sense", lambda: _sense_and_encode(world))
+        sensed = timed("sense", world.sense_encoded)  # what the driver publishes: rays to bytes
         ticks += 1
-        sent_bytes += sum(map(len, payloads))
-        neighbours += sum(len(s.neighbours) for s in sensed)
+        sent_bytes += sum(map(len, sensed.payloads))
+        neighbours += sensed.neighbours
         # Scripted robots (untimed): head for the waypoint, pick a new one on arrival.
-        pos = np.array([(s.x, s.y) for s in sensed])
+        pos = world.positions()  # no sensor faults here: the reported pose is the true one
         d = waypoints - pos
         dist = np.hypot(d[:, 0], d[:, 1])
         arrived = dist < 0.5
@@ -95,8 +97,8 @@ def bench_one(robots: int, sim_seconds: float = 5.0, seed: int = 0,
         vel = d / np.maximum(dist, 1e-9)[:, None]
         raw = [encode(VelocityCommand(robot=rid, seq=ticks, vx=v[0], vy=v[1])) for rid, v in zip(ids, vel.tolist())]
         # The world's side of a command: decode it, then check and apply it.
-        cmds = timed("decode", lambda: [decode(b) for b in raw])
-        timed("apply", lambda: [world.set_command(c.robot, c.vx, c.vy) for c in cmds])
+        cmds = timed("decode", lambda: [decode_command(b) for b in raw])
+        timed("apply", lambda: [world.set_command(r, vx, vy) for r, vx, vy in cmds])
     sim = steps * world.dt
     total, total_cpu = sum(wall.values()), sum(cpu.values())
     return {
@@ -115,11 +117,6 @@ def bench_one(robots: int, sim_seconds: float = 5.0, seed: int = 0,
         "arena_m": spec.width,
         "obstacles": len(spec.obstacles),
     }
-
-
-def _sense_and_encode(world: World) -> tuple[list, list[bytes]]:
-    sensed = world.sense()
-    return sensed, [encode(s) for s in sensed]
 
 
 def run_world_bench(robot_counts: list[int], sim_seconds: float = 5.0, seed: int = 0,

@@ -21,6 +21,7 @@ from schemas.scenario import Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot
 
 from . import sensing as S
+from . import wire as W
 
 ROBOT_MASS = 1.0  #: kg; every body has mass 1 so contacts are symmetric
 EVADER_ACCEL = 4.0  #: m/s^2, acceleration limit of evaders
@@ -465,6 +466,21 @@ class World:
         Raises:
             KeyError: a robot id without a body.
         """
+        return S.build_sensing(**self._sense_fields(robot_ids), validate=validate)
+
+    def sense_encoded(self, robot_ids: list[str] | None = None) -> W.EncodedSensing:
+        """What :meth:`sense` computes, as wire bytes (``codec.decode`` of each equals its model).
+
+        The driver's path: no model is built (see :mod:`world_server.wire`).
+        Advances ``seq`` and draws noise exactly as :meth:`sense` does.
+
+        Raises:
+            KeyError: a robot id without a body.
+            pydantic.ValidationError: a value is not finite (nothing is encoded).
+        """
+        return W.encode_sensing(**self._sense_fields(robot_ids))
+
+    def _sense_fields(self, robot_ids: list[str] | None) -> dict:
         rb, ev = self._robots, self._evaders
         rows = np.arange(len(rb)) if robot_ids is None else np.asarray([rb.index[r] for r in robot_ids], dtype=np.intp)
         discs = self._all_discs()
@@ -482,12 +498,15 @@ class World:
             noise = self._noise_rng.normal(0.0, 1.0, size=(len(noisy), 2 + rays.shape[1])) * std
             pose[noisy] += noise[:, :2]
             rays[noisy] = np.clip(rays[noisy] + noise[:, 2:], 0.0, rb.sense_range[rows[noisy]][:, None])
-        return S.build_sensing(
+        return dict(
             t=self.t, rows=rows, ids=rb.ids, seq=rb.seq, pose=pose, vel=rb.vel, battery=rb.battery,
             actuator_ok=~rb.actuator_fault & (rb.battery > 0.0), sensor_ok=~rb.sensor_fault,
             radio_ok=~rb.radio_fault, rays=rays, ray_max=rb.sense_range, neighbours=heard,
-            all_pos=rb.pos, targets=seen, target_ids=ev.ids, target_pos=ev.pos, target_vel=ev.vel,
-            validate=validate)
+            all_pos=rb.pos, targets=seen, target_ids=ev.ids, target_pos=ev.pos, target_vel=ev.vel)
+
+    def positions(self) -> np.ndarray:
+        """``(N, 2)`` true centres of the robots, m, in the order of :attr:`robot_ids` (a copy)."""
+        return self._robots.pos.copy()
 
     def snapshot(self) -> WorldSnapshot:
         """Every body and the counters, at the current step."""

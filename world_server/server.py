@@ -26,6 +26,7 @@ from schemas.scenario import WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent
 
 from .physics import BodyRejected, World
+from .wire import parse_command
 
 log = logging.getLogger(__name__)
 
@@ -130,6 +131,11 @@ class WorldDriver:
                 return
             if item.payload is None:
                 raise RemoteInputError("sample without payload")
+            if item.tag == "cmd":
+                fast = parse_command(item.payload)  # canonical commands skip pydantic, same outcome
+                if fast is not None:
+                    self._on_parsed_cmd(item.key, *fast)
+                    return
             handler(item.key, decode(item.payload))
         except RemoteInputError as exc:
             self._malformed(item, str(exc))
@@ -151,9 +157,15 @@ class WorldDriver:
 
     def _on_cmd(self, key: str, msg: Any) -> None:
         cmd: VelocityCommand = self._expect(key, msg, VelocityCommand)
-        reason = self.world.set_command(cmd.robot, cmd.vx, cmd.vy)
+        self._on_parsed_cmd(key, cmd.robot, cmd.vx, cmd.vy)
+
+    def _on_parsed_cmd(self, key: str, robot: str, vx: float, vy: float) -> None:
+        """A well-formed VelocityCommand (either decode path): check its key, then let the world judge it."""
+        if robot != Keys.last_segment(key):
+            raise RemoteInputError(f"robot {robot!r} does not match key {key!r}")
+        reason = self.world.set_command(robot, vx, vy)
         if reason is not None:
-            self.warn.warning("cmd-rejected", "rejected command for %s: %s", cmd.robot, reason)
+            self.warn.warning("cmd-rejected", "rejected command for %s: %s", robot, reason)
 
     def _on_body(self, key: str, msg: Any) -> None:
         req: BodyRequest = self._expect(key, msg, BodyRequest)
@@ -198,12 +210,12 @@ class WorldDriver:
 
     def publish_sensing(self) -> None:
         ids = self.world.present_robot_ids()
-        for s in self.world.sense(ids):
-            pub = self._sense_pubs.get(s.robot)
+        sensed = self.world.sense_encoded(ids)  # straight to bytes, see world_server.wire
+        for rid, payload in zip(sensed.robots, sensed.payloads):
+            pub = self._sense_pubs.get(rid)
             if pub is None:
-                pub = self._sense_pubs[s.robot] = self.transport.publisher(
-                    self.keys.sense(s.robot), drop_when_congested=True)
-            pub.put(encode(s))
+                pub = self._sense_pubs[rid] = self.transport.publisher(self.keys.sense(rid), drop_when_congested=True)
+            pub.put(payload)
 
     def publish_step_events(self, events: list[WorldEvent]) -> None:
         for ev in events:
