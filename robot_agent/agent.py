@@ -274,7 +274,12 @@ class RobotAgent:
             self._search(s, last)
             return
         self._roam_to = None
-        goal = kind.slot(self.task, (x + vx * TRACK_LOOKAHEAD_S, y + vy * TRACK_LOOKAHEAD_S))
+        p = kind.params(self.task)
+        # close in only once the ring has formed: enough robots (ourselves too) near the target
+        reach = p.far_m + 1.5
+        near = sum(1 for n in s.neighbours if math.dist((n.x, n.y), (x, y)) <= reach)
+        closed = math.dist((s.x, s.y), (x, y)) <= reach and near + 1 >= p.of
+        goal = kind.slot(self.task, (x + vx * TRACK_LOOKAHEAD_S, y + vy * TRACK_LOOKAHEAD_S), closed)
         cmd = self.controller.command(s, goal)
         self._command(cmd.vx, cmd.vy)
 

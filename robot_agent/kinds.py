@@ -214,7 +214,9 @@ class CaptureParams(KindParams):
     x: float = Field(allow_inf_nan=False)
     y: float = Field(allow_inf_nan=False)
     pursuers: int = Field(default=3, ge=1, le=16)
-    ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)  #: radius of the encirclement ring
+    ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)  #: radius of the closed ring, m
+    #: radius of the waiting ring, m: slots are held this far out until the ring is complete
+    far_m: float = Field(default=5.5, gt=0, allow_inf_nan=False)
 
 
 class Capture(TaskKind):
@@ -234,8 +236,8 @@ class Capture(TaskKind):
         subtasks = tuple(
             Task(id=f"{task.id}.{i}", kind="encircle", reward=round(share, 6), parent=task.id,
                  level=task.level + 1, deadline_s=task.deadline_s,
-                 params={"target": p.target, "x": p.x, "y": p.y, "ring_m": p.ring_m,
-                         "angle": round(2 * math.pi * i / p.pursuers, 9)})
+                 params={"target": p.target, "x": p.x, "y": p.y, "ring_m": p.ring_m, "far_m": p.far_m,
+                         "of": p.pursuers, "angle": round(2 * math.pi * i / p.pursuers, 9)})
             for i in range(p.pursuers)
         )
         relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
@@ -252,6 +254,8 @@ class EncircleParams(KindParams):
     y: float = Field(allow_inf_nan=False)
     angle: float = Field(allow_inf_nan=False)  #: rad, the slot's bearing from the target
     ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)
+    far_m: float = Field(default=5.5, gt=0, allow_inf_nan=False)
+    of: int = Field(default=3, ge=1, le=16)  #: slots in the ring
 
 
 class Encircle(TaskKind):
@@ -262,9 +266,11 @@ class Encircle(TaskKind):
     Params = EncircleParams
     tracks_target = True  #: the driver steers to the target's live position, not to fixed waypoints
 
-    def slot(self, task: Task, target_xy: tuple[float, float]) -> tuple[float, float]:
+    def slot(self, task: Task, target_xy: tuple[float, float], closed: bool = True) -> tuple[float, float]:
+        """The slot's point (m): on the closed ring, or on the waiting ring while it forms."""
         p = self.params(task)
-        return (target_xy[0] + p.ring_m * math.cos(p.angle), target_xy[1] + p.ring_m * math.sin(p.angle))
+        r = p.ring_m if closed else p.far_m
+        return (target_xy[0] + r * math.cos(p.angle), target_xy[1] + r * math.sin(p.angle))
 
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         p = self.params(task)
