@@ -83,5 +83,5 @@ def demo(
     as_json: Annotated[bool, typer.Option("--json", help="Print only the report on stdout")] = False,
     runs_dir: Annotated[Path, typer.Option("--runs-dir")] = Path("runs"),
 ) -> None:
-    """The built-in demo scenario (what `make demo` runs)."""
-    run_and_report("visit", None, None, None, as_json, runs_dir, 1000, None, False)
+    """The built-in demo: pursuit-evasion, 12 robots capture 3 evaders (what `make demo` runs)."""
+    run_and_report("pursuit", None, None, None, as_json, runs_dir, 1000, None, False)

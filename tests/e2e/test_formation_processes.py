@@ -1,0 +1,88 @@
+"""Issue 3 end to end: recursive formation and pursuit-evasion with real processes on loopback."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from hwrom_cli.client import SocietyClient
+from hwrom_cli.main import app
+from hwrom_cli.run import robot_args, robot_ids, world_args, RunOptions
+from hwrom_cli.scenario import load
+from hwrom_net.keys import Keys
+from hwrom_net.transport import NetConfig, Transport
+
+from ..conftest import wait_until
+
+pytestmark = pytest.mark.processes
+runner = CliRunner()
+
+PURSUIT = """
+name = "pursuit-small"
+society = "e2echase"
+seed = 4
+timeout_s = 150
+robots = 6
+idle = "wander"
+[profile.capability]
+sensing_range = 8.0
+[profile.capability.motion]
+max_speed = 1.2
+max_accel = 3.0
+[world]
+width = 18.0
+height = 12.0
+spawn_area = [1.0, 1.0, 5.0, 11.0]
+capture_radius = 2.0
+capture_count = 3
+evaders = [{ id = "ev", x = 14.0, y = 3.0, max_speed = 1.35, flee_range = 4.0 }]
+"""
+
+
+def test_sweep_with_20_robots_forms_three_levels_as_org_shows(spawner, router, tmp_path: Path):
+    sc = load("sweep")
+    opts = RunOptions(runs_dir=tmp_path)
+    spawner.spawn("world", *world_args(sc, router.endpoint, tmp_path, opts))
+    for rid in robot_ids(sc.robots):
+        spawner.spawn(rid, *robot_args(rid, sc, router.endpoint, tmp_path, opts))
+    common = ["--society", sc.society, "--connect", router.endpoint]
+    with Transport(NetConfig(connect=(router.endpoint,))) as t:
+        client = SocietyClient(t, Keys(sc.society), "e2e-sweep")
+        assert client.wait_for(lambda: len(client.alive_robots()) == sc.robots and client.world_up(), 90, poll_s=0.5)
+        track = client.submit(sc.tasks[0])
+        assert client.wait_for(lambda: track.state == "confirmed", 30), track
+        shown: dict = {}
+
+        def deep() -> bool:
+            r = runner.invoke(app, ["org", "--json", "--timeout-s", "1", *common])
+            if r.exit_code == 0:
+                shown.update(json.loads(r.stdout))
+            return shown.get("levels", 0) >= 3
+
+        assert wait_until(deep, 60, poll_s=1.0), shown
+    tree = shown["tree"]
+    assert tree["level"] == 0 and tree["goals"] == ["area"]
+    (area,) = tree["children"]
+    assert area["level"] == 1 and len(area["goals"]) == 4 and area["relations"]  # the four parts run in parallel
+    assert any(part["level"] == 2 and part["children"] for part in area["children"])  # a part led a team of its own
+
+
+def test_pursuit_captures_every_evader(spawner, tmp_path: Path):
+    scenario = tmp_path / "chase.toml"
+    scenario.write_text(PURSUIT)
+    out = tmp_path / "report.json"
+    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", str(scenario), "--json",
+                         "--runs-dir", str(tmp_path / "runs"), stdout=out)
+    assert wait_until(lambda: proc.poll() is not None, 240, poll_s=0.5), "hwrom up did not finish"
+    report = json.loads(out.read_text())
+    assert report["captured"] == ["ev"], (report["reason"], report["world_events"])
+    assert proc.returncode == 0 and report["result"] == "ok"
+    (task,) = report["tasks"]
+    assert task["id"] == "capture-ev" and task["state"] == "done"
+    history = report["organisation_history"]
+    assert any(h["levels"] >= 3 for h in history)  # society, the finder's team, its slots
+    (capture,) = report["world_events"]
+    assert len(capture["robots"]) >= 3
