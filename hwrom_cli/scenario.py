@@ -50,6 +50,8 @@ def load(ref: str | Path, **overrides: object) -> Scenario:
         where = ".".join(str(p) for p in err["loc"]) or "<file>"
         more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
         raise ScenarioError(f"{path}: field {where}: {err['msg']}{more}") from None
+    if not scenario.tasks and not scenario.world.evaders:
+        raise ScenarioError(f"{path}: field tasks: a scenario needs tasks or world.evaders, or nothing would finish")
     for i, task in enumerate(scenario.tasks):
         try:
             kind_of(task).params(task)

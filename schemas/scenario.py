@@ -76,8 +76,6 @@ class Scenario(Frozen):
 
     @model_validator(mode="after")
     def _unique_task_ids(self) -> "Scenario":
-        if not self.tasks and not self.world.evaders:
-            raise ValueError("a scenario needs tasks or evaders: nothing would ever finish")
         seen: set[str] = set()
         for t in self.tasks:
             if t.id in seen:

@@ -53,7 +53,7 @@ def test_builtin_scenarios_load():
     assert "visit" in builtin_names()
     for name in builtin_names():
         sc = load(name)
-        assert sc.tasks, name
+        assert sc.tasks or sc.world.evaders, name
 
 
 def test_overrides_replace_file_values():
@@ -61,3 +61,10 @@ def test_overrides_replace_file_values():
     assert sc.robots == 3 and sc.seed == 99
     with pytest.raises(ScenarioError, match="field robots"):
         load("visit", robots=-1)
+
+
+def test_a_scenario_with_nothing_to_do_is_refused(tmp_path: Path):
+    f = tmp_path / "empty.toml"
+    f.write_text("robots = 2\n")
+    with pytest.raises(ScenarioError, match="field tasks"):
+        load(f)
