@@ -123,6 +123,24 @@ class Keys:
         """Liveliness token of the world server."""
         return f"{self.root}/world/alive"
 
+    # --- benchmark floor (hwrom bench auction) ---------------------------------
+    @property
+    def floor_ping(self) -> str:
+        """The floor's call for proposals, pinger to every responder."""
+        return f"{self.root}/floor/ping"
+
+    def floor_pong(self, pinger: str) -> str:
+        """Each responder's proposal back to one pinger."""
+        return f"{self.root}/floor/pong/{check_ident(pinger, 'pinger id')}"
+
+    def floor_alive(self, responder: str) -> str:
+        """Liveliness of a floor responder, apart from robots' tokens."""
+        return f"{self.root}/floor/alive/{check_ident(responder, 'responder id')}"
+
+    @property
+    def floor_alive_all(self) -> str:
+        return f"{self.root}/floor/alive/*"
+
     @staticmethod
     def last_segment(key: str) -> str:
         return key.rsplit("/", 1)[-1]

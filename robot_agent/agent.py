@@ -365,12 +365,14 @@ def run_robot(profile: CooperativeRobot, net: NetConfig, keys: Keys, norms: Norm
     The Zenoh session is closed on every exit path.
     """
     agent = RobotAgent(profile, keys, norms, opts)
+    if install_signals:
+        from hwrom_net.transport import install_stop_handlers
+
+        # a signal handler only sets an Event: putting into a queue.Queue from one can deadlock
+        stop = stop or threading.Event()
+        install_stop_handlers(stop.set)
     try:
         agent.open(net)
-        if install_signals:
-            from hwrom_net.transport import install_stop_handlers
-
-            install_stop_handlers(agent.stop_soon)
         return agent.run(stop)
     finally:
         if agent.transport is not None:

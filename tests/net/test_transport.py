@@ -1,0 +1,202 @@
+"""The Zenoh transport over an embedded router on loopback (one process, real sessions).
+
+The ``router`` fixture (an EmbeddedRouter, closed at teardown) comes from tests/conftest.py.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Callable, Iterator
+
+import pytest
+
+from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport
+
+DEADLINE_S = 10.0
+
+
+@pytest.fixture
+def open_transport(router: EmbeddedRouter) -> Iterator[Callable[..., Transport]]:
+    """Open client transports to the router; every one is closed at the end."""
+    opened: list[Transport] = []
+
+    def make(net: NetConfig | None = None) -> Transport:
+        t = Transport(net or NetConfig(mode="client", connect=(router.endpoint,)))
+        opened.append(t)
+        return t
+
+    try:
+        yield make
+    finally:
+        for t in reversed(opened):
+            t.close()
+
+
+def next_matching(inbox: "queue.Queue[Incoming]", pred: Callable[[Incoming], bool],
+                  timeout_s: float = DEADLINE_S) -> Incoming:
+    """The first item in ``inbox`` that satisfies ``pred``; others are discarded."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError("no matching item before the deadline")
+        try:
+            item = inbox.get(timeout=left)
+        except queue.Empty:
+            continue
+        if pred(item):
+            return item
+
+
+def put_until_heard(sender: Transport, receiver: Transport, key: str, timeout_s: float = DEADLINE_S) -> None:
+    """Publish probes until the receiver's subscription is routed (declarations travel asynchronously)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        sender.put(key, b"probe")
+        try:
+            item = receiver.inbox.get(timeout=0.05)
+        except queue.Empty:
+            continue
+        if item.payload == b"probe":
+            return
+    raise AssertionError(f"nothing heard on {key}")
+
+
+def eventually(predicate: Callable[[], bool], timeout_s: float = DEADLINE_S) -> bool:
+    """Poll ``predicate`` (each call is itself a bounded network round trip) until true or the deadline."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)  # poll interval, not the wait itself
+    return predicate()
+
+
+def drain(inbox: "queue.Queue[Incoming]") -> None:
+    while True:
+        try:
+            inbox.get_nowait()
+        except queue.Empty:
+            return
+
+
+def test_pub_sub_delivers_into_the_inbox_with_the_subscription_tag(open_transport) -> None:
+    a, b = open_transport(), open_transport()
+    b.subscribe("hwrom/t/topic/one", "one")
+    b.subscribe("hwrom/t/topic/*", "any")
+    put_until_heard(a, b, "hwrom/t/topic/one")
+    a.put("hwrom/t/topic/one", b"first")  # wait for both tags' copies of it
+    next_matching(b.inbox, lambda i: i.payload == b"first" and i.tag == "any")
+    drain(b.inbox)
+
+    a.put("hwrom/t/topic/one", b"hello")
+    a.put("hwrom/t/topic/two", b"world")
+    got = set()
+    while len(got) < 3:
+        item = next_matching(b.inbox, lambda i: i.payload in (b"hello", b"world"))
+        got.add((item.tag, item.key, item.payload))
+    assert got == {("one", "hwrom/t/topic/one", b"hello"), ("any", "hwrom/t/topic/one", b"hello"),
+                   ("any", "hwrom/t/topic/two", b"world")}
+    assert item.alive is None and item.query is None
+
+
+def test_liveliness_put_then_delete_when_the_session_closes(open_transport) -> None:
+    watcher = open_transport()
+    early = open_transport()
+    early.token("hwrom/t/alive/early")
+    watcher.watch_alive("hwrom/t/alive/*", "alive")
+    # A token declared before the watch replays as PUT.
+    next_matching(watcher.inbox, lambda i: i.key == "hwrom/t/alive/early" and i.alive is True)
+
+    robot = open_transport()
+    robot.token("hwrom/t/alive/r1")
+    put = next_matching(watcher.inbox, lambda i: i.key == "hwrom/t/alive/r1")
+    assert (put.tag, put.alive) == ("alive", True)
+    # Asked from a session without a liveliness subscriber: on one that has one,
+    # zenoh 1.10.2's liveliness get now and then answers [] at once.
+    prober = open_transport()
+    assert eventually(lambda: "hwrom/t/alive/r1" in prober.alive_now("hwrom/t/alive/*"))
+
+    robot.close()
+    gone = next_matching(watcher.inbox, lambda i: i.key == "hwrom/t/alive/r1")
+    assert (gone.tag, gone.alive) == ("alive", False)
+    assert eventually(lambda: prober.alive_now("hwrom/t/alive/*") == ["hwrom/t/alive/early"])
+    robot.close()  # closing twice is harmless
+
+
+def test_queryable_is_answered_through_get(open_transport) -> None:
+    server, client = open_transport(), open_transport()
+    server.queryable("hwrom/t/org/r1", "org")
+    stop = threading.Event()
+    seen: list[Incoming] = []
+
+    def serve() -> None:  # the server's one loop: it owns the replies
+        while not stop.is_set():
+            try:
+                item = server.inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            seen.append(item)
+            # item.key is the asker's key expression (may be a wildcard): reply on our own key.
+            server.reply(item.query, "hwrom/t/org/r1", b"echo:" + (item.payload or b""))
+            server.finish(item.query)
+
+    loop = threading.Thread(target=serve, daemon=True)
+    loop.start()
+    try:
+        deadline = time.monotonic() + DEADLINE_S
+        replies: list[tuple[str, bytes]] = []
+        while not replies and time.monotonic() < deadline:  # until the queryable is routed
+            replies = client.get("hwrom/t/org/*", payload=b"hi", timeout_s=1.0)
+        assert replies == [("hwrom/t/org/r1", b"echo:hi")]
+        assert (seen[-1].tag, seen[-1].key, seen[-1].payload) == ("org", "hwrom/t/org/*", b"hi")
+    finally:
+        stop.set()
+        loop.join(timeout=5)
+    assert client.get("hwrom/t/nobody/*", timeout_s=0.5) == []
+
+
+USER_CONFIG = """\
+// a user's own Zenoh config (JSON5: comments and trailing commas are fine)
+{{
+  mode: "client",
+  connect: {{ endpoints: ["{endpoint}"] }},
+  listen: {{ endpoints: [] }},
+  scouting: {{ multicast: {{ enabled: false }} }},
+  transport: {{ link: {{ tx: {{ lease: 3210, }} }} }},
+}}
+"""
+
+
+def test_a_user_config_file_is_honoured(router: EmbeddedRouter, open_transport, tmp_path: Path) -> None:
+    path = tmp_path / "zenoh.json5"
+    path.write_text(USER_CONFIG.format(endpoint=router.endpoint))
+
+    own = NetConfig(config_file=str(path), override=False, connect=("tcp/127.0.0.1:1",))
+    assert own.to_zenoh().get_json("transport/link/tx/lease") == "3210"
+    # Fields are applied on top when override is on (the default).
+    assert NetConfig(config_file=str(path), lease_ms=700).to_zenoh().get_json("transport/link/tx/lease") == "700"
+
+    # The file's endpoint, not NetConfig's unreachable one, is what the session uses.
+    a, b = open_transport(own), open_transport()
+    b.subscribe("hwrom/t/cfg", "cfg")
+    put_until_heard(a, b, "hwrom/t/cfg")
+
+
+def test_zenoh_config_env_var_names_the_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "env.json5"
+    path.write_text(USER_CONFIG.format(endpoint="tcp/127.0.0.1:7447"))
+    monkeypatch.setenv("ZENOH_CONFIG", str(path))
+    assert NetConfig.from_env().config_file == str(path)
+    assert NetConfig.from_env(config_file="other.json5").config_file == "other.json5"
+
+
+def test_a_missing_config_file_raises_file_not_found(tmp_path: Path) -> None:
+    net = NetConfig(config_file=str(tmp_path / "missing.json5"))
+    with pytest.raises(FileNotFoundError):
+        net.to_zenoh()
+    with pytest.raises(FileNotFoundError):
+        Transport(net)
