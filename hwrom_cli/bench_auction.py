@@ -38,7 +38,8 @@ def _auction_samples(endpoint: str, n: int, rounds: int, warmup: int, log_dir: P
         client = SocietyClient(t, keys, "bench")
         for rid in ids:
             group.spawn(rid, robot_args(rid, sc, endpoint, log_dir, opts, (rng.uniform(0, 50), rng.uniform(0, 50))))
-        if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), 60, poll_s=0.2):
+        start_s = 30.0 + 1.0 * len(ids)  # spawning is CPU-bound: about 0.1 s of CPU per process, more under load
+        if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), start_s, poll_s=0.5):
             raise RuntimeError(f"only {len(client.alive_robots())} of {len(ids)} robots came up")
         for i in range(warmup + rounds):
             track = client.submit(Task(id=f"b{i}", kind="visit", params={"x": rng.uniform(0, 50), "y": rng.uniform(0, 50)}))
