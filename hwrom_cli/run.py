@@ -202,15 +202,14 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
             elif k == "malformed":
                 malformed += v
     tasks = []
-    income: Counter[str] = Counter()
+    income = {r: s.get("income", 0.0) for r, s in sorted(stats.items())}
+    paid = {team: v for s in stats.values() for team, v in s.get("paid", {}).items()}
     for track in (list(client.tracks.values()) + list(client.discovered.values()) if client else []):
         tasks.append({
             "id": track.task.id, "kind": track.task.kind, "state": track.state if not track.rejected else "rejected",
             "robot": track.robot, "price": track.price, "reason": track.rejected or track.reason,
             "times_s": {k: round(v, 4) for k, v in track.times.items()},
         })
-        if track.state == "done" and track.robot and track.price is not None:
-            income[track.robot] += track.price
     world = None
     if client is not None and client.snapshot is not None:
         s = client.snapshot
@@ -225,7 +224,8 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
         "tasks_done": sum(t["state"] == "done" for t in tasks), "tasks_total": len(tasks),
         "messages": {"sent_by_kind": dict(sorted(sent.items())), "sent_total": sum(sent.values()),
                      "dropped": dict(sorted(dropped.items())), "malformed": malformed},
-        "income": dict(sorted(income.items())),
+        "income": income,  #: EU each robot earned (its winning prices of work done)
+        "team_income": dict(sorted(paid.items())),  #: EU each team's manager paid its members
         "organisation": org.model_dump(mode="json") if org is not None else None,
         "levels": levels(org),
         "world": world,

@@ -212,7 +212,7 @@ class RobotAgent:
         else:
             key = self.keys.stats(self.me)
             data = encode_json({"robot": self.me, "leader": self.core.society.leader, "term": self.core.society.term,
-                                "counters": dict(self.core.stats) | dict(self.counters)})
+                                "counters": dict(self.core.stats) | dict(self.counters), **self.core.income()})
         self.transport.reply(item.query, key, data)
         self.transport.finish(item.query)
 

@@ -173,7 +173,9 @@ class Sweep(TaskKind):
         if (p.x1 - p.x0) * (p.y1 - p.y0) <= p.max_area_alone:
             return None
         xm, ym = (p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2
-        if p.split == 4:
+        split = p.split if attempt % 2 == 0 else 6 - p.split  # a re-decomposition merges (4 -> 2) or splits
+        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
+        if split == 4:
             rects = [(p.x0, p.y0, xm, ym), (xm, p.y0, p.x1, ym), (p.x0, ym, xm, p.y1), (xm, ym, p.x1, p.y1)]
         elif p.x1 - p.x0 >= p.y1 - p.y0:
             rects = [(p.x0, p.y0, xm, p.y1), (xm, p.y0, p.x1, p.y1)]
@@ -181,7 +183,7 @@ class Sweep(TaskKind):
             rects = [(p.x0, p.y0, p.x1, ym), (p.x0, ym, p.x1, p.y1)]
         share = task.reward / len(rects)  # income by complexity: equal areas, equal shares
         subtasks = tuple(
-            Task(id=f"{task.id}.{i}", kind=self.name, reward=round(share, 6), parent=task.id, level=task.level + 1,
+            Task(id=f"{prefix}{i}", kind=self.name, reward=round(share, 6), parent=task.id, level=task.level + 1,
                  deadline_s=task.deadline_s,
                  params={**task.params, "x0": r[0], "y0": r[1], "x1": r[2], "y1": r[3]})
             for i, r in enumerate(rects, 1)
@@ -233,8 +235,9 @@ class Capture(TaskKind):
     def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan:
         p = self.params(task)
         share = task.reward / p.pursuers
+        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"  # a retry, with fresh goals
         subtasks = tuple(
-            Task(id=f"{task.id}.{i}", kind="encircle", reward=round(share, 6), parent=task.id,
+            Task(id=f"{prefix}{i}", kind="encircle", reward=round(share, 6), parent=task.id,
                  level=task.level + 1, deadline_s=task.deadline_s,
                  params={"target": p.target, "x": p.x, "y": p.y, "ring_m": p.ring_m, "far_m": p.far_m,
                          "of": p.pursuers, "angle": round(2 * math.pi * i / p.pursuers, 9)})

@@ -33,6 +33,7 @@ from .society import ElectionTimes, Role, Society
 _CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}  # "claim", "sighting": the node
 _MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw"}
 _DEDUP_WINDOW = 4096
+MAX_REPLANS = 1  #: a failed team re-decomposes its task this many times before it reports failure up
 
 
 @dataclass(frozen=True)
@@ -54,6 +55,7 @@ class Team:
     held: Held
     plan: Plan
     reported: bool = False
+    attempt: int = 0  #: re-decompositions so far
 
 
 class RobotCore:
@@ -281,23 +283,41 @@ class RobotCore:
         self.port.record("team_dissolved", m.term, team=held.task.id, reason=reason)
 
     def _close_teams(self, now: float) -> bool:
-        """Report each finished team to the level above; True if anything was reported."""
-        closed = False
+        """Report each finished team to the level above; True if anything changed.
+
+        A team whose goals failed (after the manager's own rounds with raised income)
+        first re-decomposes the task, ``MAX_REPLANS`` times at most (step 9); then it
+        reports the failure up, and the level above adjusts in turn.
+        """
+        changed = False
         for team_id, team in list(self.teams.items()):
             m = self.managers.get(team_id)
-            if m is None or team.reported or not m.goals or not m.all_final:
+            goals = [m.goals[t.id] for t in team.plan.subtasks if t.id in m.goals] if m is not None else []
+            if m is None or team.reported or not goals or not all(g.state in FINAL for g in goals):
                 continue
-            failed = {g.task.id: g.reason for g in m.goals.values() if g.state is GoalState.FAILED}
+            failed = {g.task.id: g.reason for g in goals if g.state is GoalState.FAILED}
+            changed = True
+            if failed and team.attempt < MAX_REPLANS:
+                plan = kind_of(team.held.task).plan(team.held.task, self.profile, team.attempt + 1)
+                if plan is not None and not {t.id for t in plan.subtasks} & set(m.goals):
+                    team.attempt += 1
+                    team.plan = plan
+                    m.relations = plan.relations
+                    self.port.record("replanned", m.term, team=team_id, attempt=team.attempt,
+                                     goals=[t.id for t in plan.subtasks], failed=sorted(failed))
+                    for sub in plan.subtasks:
+                        m.add_goal(sub, now, announce=False)
+                    m.handle_timer(now)
+                    continue
             team.reported = True
-            closed = True
             if failed:
                 self.port.record("team_failed", m.term, team=team_id, failed=failed)
                 why = "; ".join(f"{k}: {v}" for k, v in sorted(failed.items()))
                 self.contractor.finished(team_id, False, f"subtasks failed ({why})", {}, now)
             else:
                 self.port.record("team_done", m.term, team=team_id, income=sum(m.income.values()))
-                self.contractor.finished(team_id, True, "", {"subtasks": len(m.goals)}, now)
-        return closed
+                self.contractor.finished(team_id, True, "", {"subtasks": len(goals)}, now)
+        return changed
 
     def _dispatch(self, msg: ProtocolMessage, now: float) -> None:
         kind = msg.kind
@@ -369,6 +389,12 @@ class RobotCore:
         self.port.send(TaskAccepted(**head, task_id=msg.task.id), "inbox", msg.sender)
 
     # --- views --------------------------------------------------------------------------
+    def income(self) -> dict:
+        """EU accounting: what this robot earned (the prices it was paid) and what each team
+        it manages paid out to its members."""
+        return {"income": round(self.contractor.income, 6),
+                "paid": {team: round(sum(m.income.values()), 6) for team, m in self.managers.items() if m.income}}
+
     def _children(self, m: Manager, level: int) -> tuple[OrgNode, ...]:
         """Placeholder nodes for the holders of a manager's goals; each holder reports its own fully."""
         nodes = []

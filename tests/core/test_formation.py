@@ -37,7 +37,8 @@ class Composite(TaskKind):
     parts = 2
 
     def plan(self, task, profile, attempt=0):
-        subs = tuple(Task(id=f"{task.id}.{i}", kind=self.sub_kind, params={"x": 1.0 * i, "y": 0.0},
+        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
+        subs = tuple(Task(id=f"{prefix}{i}", kind=self.sub_kind, params={"x": 1.0 * i, "y": 0.0},
                           parent=task.id, level=task.level + 1) for i in range(self.parts))
         rels = tuple(Relation(kind=self.relation, a=subs[i].id, b=subs[i + 1].id) for i in range(self.parts - 1))
         return Plan(subs, rels)
@@ -135,8 +136,10 @@ def test_failed_rounds_raise_income_then_escalate_to_the_level_above():
     assert "lacks skill dive" in final.reason
     adjusted = [e for e in net.log if e.name == "adjusted"]
     assert adjusted and all(e.data["reward"] > 1.0 for e in adjusted)  # step 9: income raised
+    replans = [e for e in net.log if e.name == "replanned"]
     failed_teams = [e for e in net.log if e.name == "team_failed"]
-    assert len(failed_teams) == norms.max_rounds  # each leader reported up; the society gave up after its rounds
+    # each leader re-decomposed once, then reported up; the society gave up after its rounds
+    assert len(replans) == len(failed_teams) == norms.max_rounds
 
 
 def test_the_first_finder_organises_and_simultaneous_finders_settle_on_the_lower_id():
