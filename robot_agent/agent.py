@@ -17,12 +17,14 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming, NetConfig, Transport
 from schemas import (
     BodyRequest,
     CooperativeRobot,
+    Message,
     Norms,
     RemoteInputError,
     Sensing,
@@ -157,6 +159,19 @@ class RobotAgent:
         if self._warned[key] <= 3 or self._warned[key] % 100 == 0:
             log.warning("%s: dropped malformed message on %s (%d so far): %s", self.me, key, self._warned[key], why)
 
+    def _decode(self, item: Incoming, wrong: Callable[[Message], str | None]):
+        """The item's message, or None after counting it malformed (bad bytes, or ``wrong`` says why)."""
+        try:
+            msg = decode(item.payload or b"")
+        except RemoteInputError as exc:
+            self._malformed(item.key, str(exc))
+            return None
+        why = wrong(msg)
+        if why is not None:
+            self._malformed(item.key, why)
+            return None
+        return msg
+
     def _handle(self, item: Incoming, now: float) -> None:
         if item.tag == "alive":
             robot = Keys.last_segment(item.key)
@@ -165,38 +180,24 @@ class RobotAgent:
             else:
                 self.core.member_down(robot, now)
         elif item.tag == "proto":
-            try:
-                msg = decode(item.payload or b"")
-            except RemoteInputError as exc:
-                self._malformed(item.key, str(exc))
-                return
-            if msg.kind not in PROTOCOL_KINDS:
-                self._malformed(item.key, f"a {msg.kind} message is not a protocol message")
+            msg = self._decode(item, lambda m: None if m.kind in PROTOCOL_KINDS else
+                               f"a {m.kind} message is not a protocol message")
+            if msg is None:
                 return
             if not self.radio_ok:
                 self.counters["radio_lost_in"] += 1
                 return
             self.core.receive(msg, now)
         elif item.tag == "sense":
-            try:
-                msg = decode(item.payload or b"")
-            except RemoteInputError as exc:
-                self._malformed(item.key, str(exc))
-                return
-            if not isinstance(msg, Sensing) or msg.robot != self.me:
-                self._malformed(item.key, "not sensing for this robot")
-                return
-            self._on_sensing(msg, now)
+            msg = self._decode(item, lambda m: None if isinstance(m, Sensing) and m.robot == self.me else
+                               "not sensing for this robot")
+            if msg is not None:
+                self._on_sensing(msg, now)
         elif item.tag == "world":
-            try:
-                ev = decode(item.payload or b"")
-            except RemoteInputError as exc:
-                self._malformed(item.key, str(exc))
-                return
-            if ev.kind != "world_event":
-                self._malformed(item.key, f"a {ev.kind} message is not a world event")
-                return
-            self._on_world_event(ev.name, ev.subject, now)
+            ev = self._decode(item, lambda m: None if m.kind == "world_event" else
+                              f"a {m.kind} message is not a world event")
+            if ev is not None:
+                self._on_world_event(ev.name, ev.subject, now)
         elif item.tag in ("org", "stats"):
             self._answer(item)
         self._apply(now)

@@ -45,6 +45,8 @@ import numpy as np
 
 from schemas import Motion, Sensing, VelocityCommand
 
+from .cost import finite_point
+
 #: (x, y, radius) in metres: a disc whose ray hits are not obstacles (a box being pushed).
 Ignore = tuple[float, float, float]
 
@@ -169,7 +171,7 @@ class Controller:
         Raises:
             ValueError: ``goal`` is not two finite numbers, or an ``ignore`` entry is bad.
         """
-        gx, gy = _finite_point(goal, "goal")
+        gx, gy = finite_point(goal, "goal")
         if self._goal is None or math.hypot(gx - self._goal[0], gy - self._goal[1]) > 1e-9:
             self._goal = (gx, gy)
             self._mode, self._side, self._best_dist, self._arrived = _Mode.DIRECT, 0, _INF, False
@@ -208,7 +210,7 @@ class Controller:
         ``ignore`` lists discs whose ray hits are not obstacles, e.g. a box the
         robot pushes. Raises ValueError if ``velocity`` is not finite.
         """
-        v_des = np.array(_finite_point(velocity, "velocity"))
+        v_des = np.array(finite_point(velocity, "velocity"))
         norm = float(np.hypot(*v_des))
         if norm > self.motion.max_speed:
             v_des *= self.motion.max_speed / norm
@@ -391,16 +393,6 @@ class Controller:
         pts = np.concatenate([old, fresh])
         reach = self.motion.max_speed * o.horizon_s + self._r_static + o.detour_clearance
         return pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
-
-
-def _finite_point(p: Sequence[float], what: str) -> tuple[float, float]:
-    try:
-        x, y = float(p[0]), float(p[1])
-    except (TypeError, ValueError, IndexError):
-        raise ValueError(f"{what} must be two numbers, got {p!r}") from None
-    if len(p) != 2 or not (math.isfinite(x) and math.isfinite(y)):
-        raise ValueError(f"{what} must be two finite numbers, got {p!r}")
-    return x, y
 
 
 def _ignore_disc(d: Sequence[float]) -> Ignore:

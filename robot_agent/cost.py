@@ -22,7 +22,12 @@ from schemas import Motion
 Point = tuple[float, float]
 
 
-def _point(p: Sequence[float], what: str) -> Point:
+def finite_point(p: Sequence[float], what: str) -> Point:
+    """``p`` as two finite floats.
+
+    Raises:
+        ValueError: naming ``what``.
+    """
     try:
         x, y = float(p[0]), float(p[1])
     except (TypeError, ValueError, IndexError):
@@ -62,7 +67,7 @@ def travel_time(from_xy: Sequence[float], to_xy: Sequence[float], motion: Motion
     Raises:
         ValueError: a point is not two finite numbers, or ``inflation`` < 1.
     """
-    a, b = _point(from_xy, "from_xy"), _point(to_xy, "to_xy")
+    a, b = finite_point(from_xy, "from_xy"), finite_point(to_xy, "to_xy")
     return profile_time(math.dist(a, b) * _factor(inflation), motion)
 
 
@@ -77,10 +82,10 @@ def route_time(start_xy: Sequence[float], waypoints: Iterable[Sequence[float]], 
     """
     if not (math.isfinite(dwell_s) and dwell_s >= 0.0):
         raise ValueError(f"dwell_s must be finite and >= 0, got {dwell_s!r}")
-    here = _point(start_xy, "start_xy")
+    here = finite_point(start_xy, "start_xy")
     total = 0.0
     for i, wp in enumerate(waypoints):
-        nxt = _point(wp, f"waypoints[{i}]")
+        nxt = finite_point(wp, f"waypoints[{i}]")
         total += travel_time(here, nxt, motion, inflation) + dwell_s
         here = nxt
     return total
@@ -97,7 +102,7 @@ def bid_price(pose_xy: Sequence[float], commitments_end_xy: Sequence[float] | No
     Raises:
         ValueError: a point is bad, ``commitments_s`` is negative or not finite, or ``inflation`` < 1.
     """
-    _point(pose_xy, "pose_xy")
+    finite_point(pose_xy, "pose_xy")
     if not (math.isfinite(commitments_s) and commitments_s >= 0.0):
         raise ValueError(f"commitments_s must be finite and >= 0, got {commitments_s!r}")
     start = pose_xy if commitments_end_xy is None else commitments_end_xy
