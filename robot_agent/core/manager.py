@@ -3,7 +3,7 @@
 One call for proposals offers every pending goal of the team at once; the
 selection rule (least reward) is applied jointly: the assignment of bidders to
 goals with the least total price, each bidder winning at most one goal per
-call (scipy's ``linear_sum_assignment`` over the bid matrix).
+call (scipy's ``linear_sum_assignment`` over the bid matrix, imported on first use).
 
 States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 
@@ -20,7 +20,6 @@ import logging
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from schemas import (
     Award,
@@ -106,6 +105,19 @@ class Auction:
 
 
 _NO_BID = 1e12
+
+
+def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the assignment with the least total cost (each row and column once).
+
+    scipy is imported on first use: it costs half a second of start-up, and only
+    managers of calls with several goals and bidders need it.
+    """
+    if cost.shape[1] == 1:  # one goal: the cheapest bid
+        return np.array([int(np.argmin(cost[:, 0]))]), np.array([0])
+    from scipy.optimize import linear_sum_assignment
+
+    return linear_sum_assignment(cost)
 
 
 class Manager:
@@ -351,7 +363,7 @@ class Manager:
                 for ii, item in enumerate(items):
                     if item in a.bids[r] and not self._forbidden(r, item):
                         cost[ri, ii] = a.bids[r][item]
-            rows, cols = linear_sum_assignment(cost)
+            rows, cols = _least_total(cost)
             for ri, ii in zip(rows, cols):
                 if cost[ri, ii] < _NO_BID:
                     winners[items[ii]] = (robots[ri], float(cost[ri, ii]))
