@@ -70,3 +70,75 @@ def world(
 
     result = run_world_bench(_counts(robots), sim_seconds=seconds)
     _emit("world", result, as_json, out, ["real_time_factor", "physics_ms_per_step", "sense_ms_per_tick"])
+
+
+@app.command()
+def formation(
+    robots: Annotated[str, typer.Option("--robots", help="Comma-separated robot process counts (<= 100)")] = "10,50,100",
+    sim_robots: Annotated[str, typer.Option("--sim-robots", help="Comma-separated simulated robot counts")] = "10,100,1000",
+    rounds: Annotated[int, typer.Option("--rounds", min=1, max=10_000, help="Timed rounds per process count")] = 20,
+    sim_rounds: Annotated[int, typer.Option("--sim-rounds", min=1, max=1000,
+                                            help="Rounds per simulated count (2 at >= 500 robots)")] = 5,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/formation.json)")] = None,
+) -> None:
+    """Formation latency of a 3-level organisation (submit -> every leaf confirmed): real robot
+    processes beside the Zenoh floor, and the same core on the simulated network."""
+    from .bench_formation import run_formation_bench
+
+    real = _counts(robots)
+    if any(n > 100 for n in real):
+        raise typer.BadParameter(f"{robots!r}: at most 100 robot processes", param_hint="--robots")
+    result = run_formation_bench(real, _counts(sim_robots), rounds=rounds, seed=seed, sim_rounds_n=sim_rounds)
+    _emit("formation", result, False, out, ["levels", "median_ms", "p99_ms", "rounds", "floor_median_ms",
+                                             "ratio_per_level"])
+    sim_table = Table(title="hwrom bench formation (simulated network, simulated ms)")
+    for c in ("robots", "levels", "median_ms", "p99_ms", "rounds", "messages_per_subtask", "declines_per_round"):
+        sim_table.add_column(c)
+    for n, row in result["sim"]["robots"].items():
+        sim_table.add_row(n, *(str(row.get(c)) for c in ("levels", "median_ms", "p99_ms", "rounds",
+                                                         "messages_per_subtask", "declines_per_round")))
+    err.print(sim_table)
+    c = result["check_50"]
+    err.print(f"{c['levels']}-level organisation of {c['robots']} processes: median {c['median_ms']} ms "
+              f"({'under' if c['under_100_ms'] else 'NOT under'} 100 ms)")
+    if as_json:
+        print(json.dumps(result, indent=2))
+
+
+@app.command()
+def quality(
+    instances: Annotated[int, typer.Option("--instances", min=1, max=10_000, help="Instances per class")] = 50,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/quality.json)")] = None,
+) -> None:
+    """Allocation quality: the core's awards against the optimal assignment (single level, whole
+    hierarchy) and a sequential single-item auction baseline; messages per subtask against N."""
+    from .bench_quality import run_quality_bench
+
+    result = run_quality_bench(instances=instances, seed=seed)
+    table = Table(title="hwrom bench quality (price / optimum)")
+    for c in ("class", "instances", "mean", "worst", "baseline mean", "baseline worst", "target"):
+        table.add_column(c)
+    for name, row in result["classes"].items():
+        b = row["baseline"]
+        table.add_row(name, str(row["instances"]), str(row["ratio_mean"]), str(row["ratio_worst"]),
+                      str(b["ratio_mean"]), str(b["ratio_worst"]), str(row["target"]))
+    err.print(table)
+    msg_table = Table(title="messages per allocated subtask during formation")
+    for c in ("robots", "messages_per_subtask", "target (N + 4)", "deliveries_per_subtask", "subtasks"):
+        msg_table.add_column(c)
+    for row in result["messages_per_subtask"]:
+        msg_table.add_row(str(row["robots"]), str(row["messages_per_subtask"]), str(row["target"]),
+                          str(row["deliveries_per_subtask"]), str(row["subtasks"]))
+    err.print(msg_table)
+    path = out or Path("bench-results") / "quality.json"
+    result = {"benchmark": "quality", "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
+              "python": platform.python_version(), **result}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(result, indent=2))
+    err.print(f"written {path}")
+    if as_json:
+        print(json.dumps(result, indent=2))

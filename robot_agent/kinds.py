@@ -170,7 +170,7 @@ class Sweep(TaskKind):
 
     def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan | None:
         p = self.params(task)
-        if (p.x1 - p.x0) * (p.y1 - p.y0) <= p.max_area_alone:
+        if (p.x1 - p.x0) * (p.y1 - p.y0) <= p.max_area_alone * (1 + 1e-9):  # halved floats round
             return None
         xm, ym = (p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2
         split = p.split if attempt % 2 == 0 else 6 - p.split  # a re-decomposition merges (4 -> 2) or splits

@@ -33,6 +33,7 @@ from schemas import (
 
 from ..kinds import BidContext, kind_of
 from .effects import Abort, Execute
+from .manager import COMMITTED_ELSEWHERE
 from .port import Port
 
 
@@ -182,11 +183,11 @@ class Contractor:
                 return
         if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
             self.port.send(
-                Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason="committed elsewhere"),
+                Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=COMMITTED_ELSEWHERE),
                 "inbox",
                 msg.sender,
             )
-            self.port.record("declined", msg.term, task=msg.task.id, reason="committed elsewhere")
+            self.port.record("declined", msg.term, task=msg.task.id, reason=COMMITTED_ELSEWHERE)
             return
         try:
             why = kind_of(msg.task).can_do(self._ctx(), msg.task)

@@ -105,6 +105,7 @@ class Auction:
 
 
 _NO_BID = 1e12
+COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 
 
 def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -449,6 +450,12 @@ class Manager:
             return
         goal.declined.add(msg.sender)
         self.port.record("declined", self.term, task=goal.task.id, robot=msg.sender, reason=msg.reason)
+        if msg.reason == COMMITTED_ELSEWHERE:
+            # it won in another team's call at the same time: the other bids of our call are as stale,
+            # so ask again rather than walk them (that walk cascades through committed robots)
+            self._move(goal, S.PENDING, now, f"declined by {msg.sender}: {msg.reason}")
+            self._maybe_announce(now)
+            return
         self._next_best(goal, now, f"declined by {msg.sender}: {msg.reason}")
 
     def _on_done(self, msg: Done, now: float) -> None:

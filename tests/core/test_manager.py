@@ -102,7 +102,7 @@ def test_decline_goes_to_the_next_best_bid():
     for r, p in [("m", 5.0), ("a", 3.0), ("b", 4.0), ("c", 6.0)]:
         m.on_message(propose(r, aid, {"t1": p}), 0.1)
     clear(port)
-    m.on_message(Decline(**head("a"), auction_id=aid, task_id="t1", reason="committed elsewhere"), 0.2)
+    m.on_message(Decline(**head("a"), auction_id=aid, task_id="t1", reason="battery low"), 0.2)
     assert sends(port, "award")[0].to == "b"
     clear(port)
     m.handle_timer(0.2 + NORMS.award_timeout_s)  # b never confirms
@@ -110,6 +110,19 @@ def test_decline_goes_to_the_next_best_bid():
     assert [x.kind for x in port.local] == ["award"]  # the manager's own bid: delivered locally
     m.on_message(Confirm(**head("m"), auction_id=aid, task_id="t1"), 0.9)
     assert m.goals["t1"].state is GoalState.CONFIRMED
+
+
+def test_committed_elsewhere_asks_again_instead_of_walking_stale_bids():
+    m, port = manager()
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    for r, p in [("m", 5.0), ("a", 3.0), ("b", 4.0), ("c", 6.0)]:
+        m.on_message(propose(r, aid, {"t1": p}), 0.1)
+    clear(port)
+    m.on_message(Decline(**head("a"), auction_id=aid, task_id="t1", reason="committed elsewhere"), 0.2)
+    assert not sends(port, "award")
+    (cfp,) = sent(port, "cfp")
+    assert cfp.auction_id != aid and m.goals["t1"].state is GoalState.ANNOUNCED
 
 
 def test_late_stale_and_duplicate_replies_are_counted_and_ignored():
