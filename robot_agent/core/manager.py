@@ -141,6 +141,7 @@ class Manager:
         self.norms = norms
         self.relations = relations
         self.goals: dict[str, Goal] = {}
+        self.active: dict[str, Goal] = {}  #: the goals not yet done or failed (what timers and calls look at)
         self.members: set[str] = set()  #: robots that may bid (self included)
         self.auction: Auction | None = None
         self.retry_at: float | None = None
@@ -158,6 +159,7 @@ class Manager:
             goal.holder, goal.price, goal.award_until = None, None, None
         if new in FINAL:
             goal.finished_at = now
+            self.active.pop(goal.task.id, None)
         if new is not S.ANNOUNCED:
             self._status(goal, reason)
 
@@ -179,11 +181,11 @@ class Manager:
         return True
 
     def busy_members(self) -> set[str]:
-        return {g.holder for g in self.goals.values() if g.holder and g.state in (S.AWARDED, S.CONFIRMED)}
+        return {g.holder for g in self.active.values() if g.holder and g.state in (S.AWARDED, S.CONFIRMED)}
 
     @property
     def all_final(self) -> bool:
-        return all(g.state in FINAL for g in self.goals.values())
+        return not self.active
 
     # --- inputs ----------------------------------------------------------------------
     def add_goal(self, task: Task, now: float, announce: bool = True) -> bool:
@@ -193,6 +195,7 @@ class Manager:
         deadline = now + task.deadline_s if task.deadline_s is not None else None
         goal = Goal(task=task, accepted_at=now, deadline_at=deadline)
         self.goals[task.id] = goal
+        self.active[task.id] = goal
         self._status(goal)
         self.port.record("goal_accepted", self.term, task=task.id, team=self.team)
         if announce:
@@ -201,7 +204,7 @@ class Manager:
 
     def cancel_all(self, reason: str, now: float) -> None:
         """The team is dissolved: release every holder and fail what is unfinished."""
-        for goal in self.goals.values():
+        for goal in list(self.active.values()):
             if goal.holder is not None and goal.state in (S.AWARDED, S.CONFIRMED):
                 self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id, reason=reason),
                                "inbox", goal.holder)
@@ -245,7 +248,7 @@ class Manager:
         if a is not None and robot in a.bidders:
             a.bidders.discard(robot)
             self._maybe_close(now)
-        for goal in self.goals.values():
+        for goal in list(self.active.values()):
             if goal.holder == robot and goal.state in (S.AWARDED, S.CONFIRMED):
                 self.port.record("orphaned", self.term, task=goal.task.id, holder=robot)
                 self._move(goal, S.PENDING, now, f"holder {robot} lost")
@@ -261,7 +264,7 @@ class Manager:
     def _maybe_announce(self, now: float) -> None:
         if self.auction is not None or (self.retry_at is not None and now < self.retry_at):
             return
-        pending = [g for g in self.goals.values() if g.state is S.PENDING and self._ready(g)]
+        pending = [g for g in self.active.values() if g.state is S.PENDING and self._ready(g)]
         if not pending:
             return
         bidders = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
@@ -315,7 +318,7 @@ class Manager:
             return False
         sibs = self._parallel_siblings(task_id)
         return any(g.holder == robot and g.state in (S.AWARDED, S.CONFIRMED, S.DONE)
-                   for gid, g in self.goals.items() if gid in sibs)
+                   for g in (self.goals.get(gid) for gid in sibs) if g is not None)
 
     def _answer(self, robot: str, auction_id: str, now: float):
         a = self.auction
@@ -496,7 +499,7 @@ class Manager:
         a = self.auction
         if a is not None and now >= a.deadline:
             self._close(a, now)
-        for goal in self.goals.values():
+        for goal in list(self.active.values()):
             if goal.state is S.AWARDED and goal.award_until is not None and now >= goal.award_until:
                 if goal.holder:
                     goal.declined.add(goal.holder)
@@ -518,7 +521,7 @@ class Manager:
         times = [self.auction.deadline] if self.auction is not None else []
         if self.retry_at is not None:
             times.append(self.retry_at)
-        for goal in self.goals.values():
+        for goal in self.active.values():
             if goal.state is S.AWARDED and goal.award_until is not None:
                 times.append(goal.award_until)
             if goal.state is S.CONFIRMED:

@@ -263,7 +263,7 @@ def test_joint_award_equals_the_optimal_assignment(n_robots, n_items, data):
     robots = [f"r{i}" for i in range(n_robots)]
     m, port = manager(members=robots)
     for j in range(n_items):
-        m.goals[f"t{j}"] = Goal(task=visit(j), accepted_at=0.0, deadline_at=None)
+        m.add_goal(visit(j), 0.0, announce=False)
     m._maybe_announce(0.0)
     aid = sent(port, "cfp")[0].auction_id
     for i, r in enumerate(robots):
