@@ -19,7 +19,7 @@ from schemas import OrgNode
 
 
 def _progress_table(client: SocietyClient, phase: str) -> Table:
-    tracks = list(client.tracks.values())
+    tracks = list(client.tracks.values()) + list(client.discovered.values())
     done = sum(t.state == "done" for t in tracks)
     table = Table(title=f"{phase}: {done}/{len(tracks)} tasks done, leader {client.leader} term {client.term}, "
                         f"{client.elapsed():.1f} s", title_justify="left")
@@ -40,7 +40,8 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
     except ScenarioError as exc:
         fail(str(exc))
     opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config)
-    err.print(f"[bold]hwrom up[/] scenario [cyan]{sc.name}[/]: {sc.robots} robots, {len(sc.tasks)} tasks, "
+    evaders = f", {len(sc.world.evaders)} evaders" if sc.world.evaders else ""
+    err.print(f"[bold]hwrom up[/] scenario [cyan]{sc.name}[/]: {sc.robots} robots, {len(sc.tasks)} tasks{evaders}, "
               f"seed {sc.seed}, society {sc.society}")
     with Live(console=err, refresh_per_second=4, transient=False) as live:
         last = [0.0]

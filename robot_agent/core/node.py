@@ -401,7 +401,7 @@ class RobotCore:
         for i, (gid, g) in enumerate(m.goals.items()):
             if g.holder is None:
                 continue
-            nodes.append(OrgNode(id_ros=f"ros-{gid}", leader=g.holder, level=level, position=i, goals=(gid,),
+            nodes.append(OrgNode(id_ros=f"ros-{gid}", leader=g.holder, level=level, position=i, goals=(gid,), term=m.term,
                                  income=m.income.get(g.holder, 0.0) if g.state is GoalState.DONE else 0.0))
         return tuple(nodes)
 
