@@ -60,7 +60,7 @@ def test_sweep_with_20_robots_forms_three_levels_as_org_shows(spawner, router, t
             r = runner.invoke(app, ["org", "--json", "--timeout-s", "1", *common])
             if r.exit_code == 0:
                 shown.update(json.loads(r.stdout))
-            return shown.get("levels", 0) >= 3
+            return shown.get("levels", 0) >= 4  # society, the sweep's team, its parts' teams, their leaves
 
         assert wait_until(deep, 60, poll_s=1.0), shown
     tree = shown["tree"]
