@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 from pydantic import ValidationError
 
-from schemas import Norms, Profile
+from schemas import Norms
 
 from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for, setup_logging
 from .scenario import ScenarioError, load
@@ -33,7 +33,8 @@ def router(
             pass
 
 
-def _read_json_or_file(value: str | None, what: str):
+def _read_json_or_file(value: str | None) -> str | None:
+    """Inline JSON, or the text of a JSON or TOML file (TOML turned into JSON)."""
     if value is None:
         return None
     p = Path(value)
@@ -93,8 +94,8 @@ def robot(
     setup_logging(verbose)
     keys = keys_for(society)
     try:
-        cr = build_profile(robot_id, keys, _read_json_or_file(profile, "profile"))
-        nm = Norms.model_validate_json(_read_json_or_file(norms, "norms") or "{}")
+        cr = build_profile(robot_id, keys, _read_json_or_file(profile))
+        nm = Norms.model_validate_json(_read_json_or_file(norms) or "{}")
     except ValidationError as exc:
         e = exc.errors()[0]
         fail(f"field {'.'.join(str(p) for p in e['loc'])}: {e['msg']}")
@@ -103,5 +104,3 @@ def robot(
     raise typer.Exit(run_robot(cr, net_for(connect, lease_ms, zenoh_config), keys, nm,
                                AgentOptions(log_dir=log_dir), install_signals=True))
 
-
-_ = Profile  # the --profile format

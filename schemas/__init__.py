@@ -8,8 +8,32 @@ Paper terms map to names here: the cooperative robot frame CR is
 
 from ._base import PROTOCOL_VERSION, Frozen
 from .codec import Message, ProtocolMessage, RemoteInputError, WorldMessage, decode, encode
-from .messages import *  # noqa: F401,F403
-from .messages import __dict__ as _m
+from .messages import (
+    Award,
+    Bid,
+    CallForProposals,
+    Cancel,
+    Candidacy,
+    Claim,
+    Confirm,
+    Decline,
+    Done,
+    Elected,
+    Event,
+    Failure,
+    Hello,
+    Propose,
+    Refuse,
+    Reject,
+    Sighting,
+    TaskAccepted,
+    TaskRejected,
+    TaskState,
+    TaskStatus,
+    TaskSubmit,
+    Vote,
+    Withdraw,
+)
 from .robot import Capability, CooperativeRobot, Interface, Motion, Profile, Resource
 from .task import Norms, OrgNode, Relation, Task
 from .world import (
@@ -29,4 +53,28 @@ __all__ = [
     "decode", "encode", "Capability", "CooperativeRobot", "Interface", "Motion", "Profile", "Resource",
     "Norms", "OrgNode", "Relation", "Task", "BodyRequest", "BodyState", "FaultInjection", "Neighbour",
     "Sensing", "Target", "VelocityCommand", "WorldEvent", "WorldSnapshot",
-] + [n for n, v in _m.items() if isinstance(v, type) and getattr(v, "__module__", "") == "schemas.messages"]
+    "Award",
+    "Bid",
+    "CallForProposals",
+    "Cancel",
+    "Candidacy",
+    "Claim",
+    "Confirm",
+    "Decline",
+    "Done",
+    "Elected",
+    "Event",
+    "Failure",
+    "Hello",
+    "Propose",
+    "Refuse",
+    "Reject",
+    "Sighting",
+    "TaskAccepted",
+    "TaskRejected",
+    "TaskState",
+    "TaskStatus",
+    "TaskSubmit",
+    "Vote",
+    "Withdraw",
+]

@@ -68,3 +68,12 @@ def test_a_scenario_with_nothing_to_do_is_refused(tmp_path: Path):
     f.write_text("robots = 2\n")
     with pytest.raises(ScenarioError, match="field tasks"):
         load(f)
+
+
+def test_robot_with_a_bad_profile_names_the_field_and_starts_nothing(tmp_path: Path):
+    r = runner.invoke(app, ["robot", "--id", "r1", "--profile", '{"capability": {"organisation": 2}}'])
+    assert r.exit_code == 2 and "capability.organisation" in r.output
+    f = tmp_path / "p.toml"
+    f.write_text("[capability.motion]\nmax_speed = -1\n")
+    r = runner.invoke(app, ["robot", "--id", "r1", "--profile", str(f)])
+    assert r.exit_code == 2 and "capability.motion.max_speed" in r.output
