@@ -225,13 +225,19 @@ class Society:
             return  # heartbeat
         newer = msg.term > self.leader_term if self.leader is not None else True
         if self.role is Role.LEADER:
-            if msg.term > self.leader_term:
+            if msg.term > self.leader_term or (
+                    msg.term == self.leader_term and _rank(msg.score, msg.sender) > _rank(self.score, self.me)):
+                # a newer term, or a better leader of the same term (robots that started apart each
+                # elected one before they heard of the other): step down
                 self._set_leader(msg.sender, msg.term, msg.score, now)
             else:
                 self.port.drop("stale", msg)
-                self._announce(msg.sender)  # an older leader resumed: tell it
+                self._announce(msg.sender)  # an older or worse leader: tell it
             return
-        if msg.term >= self.term or (newer and not self._leader_alive()):
+        same_term_better = (msg.term == self.leader_term and self.leader is not None and
+                            _rank(msg.score, msg.sender) > _rank(self.leader_score, self.leader))
+        if msg.term > self.term or (msg.term == self.term and (self.leader is None or same_term_better)) or (
+                newer and not self._leader_alive()):
             self._set_leader(msg.sender, msg.term, msg.score, now)
         else:
             self.port.drop("stale", msg)

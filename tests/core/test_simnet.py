@@ -152,3 +152,17 @@ def test_same_seed_same_history():
 
     assert history(11) == history(11)
     assert history(11) != history(12)
+
+
+def test_leaders_elected_apart_settle_on_the_better_one_when_they_meet():
+    net = SimNet(seed=9)
+    net.add_robot("r05")
+    net.add_robot("r02")
+    net.partition({"r05"}, {"r02"})  # they start apart: each elects itself in term 1
+    net.run_for(3.0)
+    assert sorted(net.leaders()) == ["r02", "r05"]
+    assert {r.core.society.leader_term for r in net.robots.values()} == {1}
+    net.heal()
+    net.run_for(3.0)
+    assert net.leaders() == ["r02"]  # same score: the lower id is the better candidate
+    assert net.robots["r05"].core.society.leader == "r02"
