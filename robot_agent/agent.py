@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from hwrom_net.eventlog import EventLog
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming, NetConfig, Transport
 from schemas import (
@@ -38,7 +39,6 @@ from schemas.codec import PROTOCOL_KINDS
 from .control import Controller, Reason
 from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
 from .core.node import Discovery
-from .eventlog import EventLog
 from .kinds import kind_of
 
 log = logging.getLogger("hwrom.robot")

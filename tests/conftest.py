@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -12,7 +13,7 @@ from typing import Callable, Iterator
 
 import pytest
 
-from hwrom_net.transport import EmbeddedRouter
+from hwrom_net.transport import EmbeddedRouter, Incoming
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
@@ -23,6 +24,26 @@ def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 
             return True
         time.sleep(poll_s)
     return predicate()
+
+
+def next_matching(inbox: "queue.Queue[Incoming]", pred: Callable[[Incoming], bool],
+                  timeout_s: float = 20.0) -> Incoming:
+    """The first item in ``inbox`` that satisfies ``pred``; others are discarded.
+
+    Raises:
+        AssertionError: none arrived within ``timeout_s``.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise AssertionError("no matching item before the deadline")
+        try:
+            item = inbox.get(timeout=left)
+        except queue.Empty:
+            continue
+        if pred(item):
+            return item
 
 
 @pytest.fixture

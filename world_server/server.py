@@ -18,10 +18,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
+from hwrom_net.eventlog import EventLog
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming, NetConfig, Publisher, Transport
 from schemas.codec import RemoteInputError, decode, encode
-from schemas.messages import Event
 from schemas.scenario import WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent
 
@@ -57,30 +57,6 @@ class RateLimitedLog:
         self._last[kind] = now
         extra = self._suppressed.pop(kind, 0)
         self._log.warning(msg + (f" (+{extra} more suppressed)" if extra else ""), *args)
-
-
-class EventLog:
-    """Run events (:class:`schemas.messages.Event`) as JSON lines, and on the world's events key."""
-
-    def __init__(self, log_dir: Path | None, publish: Callable[[bytes], None] | None = None) -> None:
-        self._file = None
-        self._publish = publish
-        if log_dir is not None:
-            log_dir.mkdir(parents=True, exist_ok=True)
-            self._file = open(log_dir / "world.events.jsonl", "a", encoding="utf-8")
-
-    def emit(self, name: str, **data: Any) -> None:
-        raw = encode(Event(ts=time.time(), robot=SOURCE, name=name, data=data))
-        if self._file is not None:
-            self._file.write(raw.decode() + "\n")
-            self._file.flush()  # the harness may read the log while we run
-        if self._publish is not None:
-            self._publish(raw)
-
-    def close(self) -> None:
-        if self._file is not None:
-            self._file.close()
-            self._file = None
 
 
 class WorldDriver:
@@ -174,11 +150,11 @@ class WorldDriver:
             x, y = self.world.add_robot(req)
         except BodyRejected as exc:
             self.warn.warning("body-rejected", "no body for %s: %s", req.robot, exc)
-            self.events.emit("body_rejected", subject=req.robot, reason=str(exc))
+            self.events.write("body_rejected", subject=req.robot, reason=str(exc))
             return
         if not known:
             log.info("robot %s joined at (%.2f, %.2f)", req.robot, x, y)
-            self.events.emit("robot_joined", subject=req.robot, x=x, y=y)
+            self.events.write("robot_joined", subject=req.robot, x=x, y=y)
 
     def _on_fault(self, key: str, msg: Any) -> None:
         f: FaultInjection = self._expect(key, msg, FaultInjection)
@@ -190,14 +166,14 @@ class WorldDriver:
         if f.value is not None:
             detail["value"] = f.value
         log.info("fault %s %s on %s", f.fault, "on" if f.active else "off", f.robot)
-        self.events.emit("fault", subject=f.robot, fault=f.fault, active=f.active, value=f.value)
+        self.events.write("fault", subject=f.robot, fault=f.fault, active=f.active, value=f.value)
         self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=f.robot, detail=detail))
 
     def _on_alive(self, item: Incoming) -> None:
         robot = Keys.last_segment(item.key)
         if self.world.set_present(robot, bool(item.alive)) and not item.alive:
             log.info("robot %s gone: command zeroed, body stays", robot)
-            self.events.emit("robot_gone", subject=robot)
+            self.events.write("robot_gone", subject=robot)
 
     # --- output ------------------------------------------------------------------
     def after_step(self) -> None:
@@ -221,7 +197,7 @@ class WorldDriver:
         for ev in events:
             if ev.name == "capture":
                 log.info("evader %s captured by %s", ev.subject, ", ".join(ev.robots))
-                self.events.emit("capture", subject=ev.subject, robots=list(ev.robots), **ev.detail)
+                self.events.write("capture", subject=ev.subject, robots=list(ev.robots), **ev.detail)
             self._publish_event(ev)
 
     def _publish_event(self, ev: WorldEvent) -> None:
@@ -276,10 +252,10 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
     driver: WorldDriver | None = None
     code = 0
     try:
-        events = EventLog(log_dir, publish=transport.publisher(keys.events(SOURCE)).put)
+        events = EventLog(log_dir, SOURCE, publish=transport.publisher(keys.events(SOURCE)).put, flush_each=True)
         driver = WorldDriver(world, transport, keys, events)
         driver.declare()
-        events.emit("started", seed=seed, spec=json.loads(spec.model_dump_json()))
+        events.write("started", seed=seed, spec=json.loads(spec.model_dump_json()))
         log.info("world up for society %s: %.0f Hz physics, %.0f Hz sensing", keys.society,
                  spec.physics_hz, spec.sensing_hz)
         driver.run(stop)
@@ -291,7 +267,7 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
             if events is not None:
                 c = world.counters
                 try:
-                    events.emit("stopped", steps=world.steps, robots=len(world.robot_ids), code=code,
+                    events.write("stopped", steps=world.steps, robots=len(world.robot_ids), code=code,
                                 commands_applied=c.commands_applied, commands_rejected=c.commands_rejected,
                                 malformed=c.malformed,
                                 late_steps_dropped=driver.late_steps_dropped if driver else 0)

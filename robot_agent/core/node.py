@@ -78,6 +78,8 @@ class RobotCore:
         self.contractor = Contractor(self.port, profile, start=self._start_task, stop=self._stop_team)
         self.managers: dict[str, Manager] = {}
         self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
+        #: those not yet reported up, checked after every input (a dict: ordered, so runs repeat)
+        self._open_teams: dict[str, None] = {}
         self.alive: set[str] = {self.me}
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
         self.discovery = discovery or Discovery()
@@ -266,6 +268,7 @@ class RobotCore:
         m.members = set(self.alive)
         self.managers[team_id] = m
         self.teams[team_id] = Team(held, plan)
+        self._open_teams[team_id] = None
         self.port.record("team_formed", 1, team=team_id, level=held.task.level + 1,
                          goals=[t.id for t in plan.subtasks], parent=held.manager)
         for sub in plan.subtasks:
@@ -276,6 +279,7 @@ class RobotCore:
     def _stop_team(self, held: Held, reason: str, now: float) -> None:
         """The team's task ended early: release every member."""
         team = self.teams.pop(held.task.id, None)
+        self._open_teams.pop(held.task.id, None)
         m = self.managers.pop(held.task.id, None)
         if team is None or m is None:
             return
@@ -290,7 +294,8 @@ class RobotCore:
         reports the failure up, and the level above adjusts in turn.
         """
         changed = False
-        for team_id, team in list(self.teams.items()):
+        for team_id in list(self._open_teams):
+            team = self.teams[team_id]
             m = self.managers.get(team_id)
             goals = [m.goals[t.id] for t in team.plan.subtasks if t.id in m.goals] if m is not None else []
             if m is None or team.reported or not goals or not all(g.state in FINAL for g in goals):
@@ -310,6 +315,7 @@ class RobotCore:
                     m.handle_timer(now)
                     continue
             team.reported = True
+            self._open_teams.pop(team_id, None)
             if failed:
                 self.port.record("team_failed", m.term, team=team_id, failed=failed)
                 why = "; ".join(f"{k}: {v}" for k, v in sorted(failed.items()))

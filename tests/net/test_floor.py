@@ -24,6 +24,8 @@ from hwrom_net.floor import (
     summarise,
 )
 from hwrom_net.keys import Keys
+
+from ..conftest import next_matching
 from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport
 from schemas import CallForProposals, Propose, Refuse, decode, encode
 
@@ -112,21 +114,6 @@ def test_measure_floor_samples_every_round_and_stops_every_responder(router: Emb
     assert all(gone(pid) for pid in pids), "a responder outlived measure_floor"
     stats = summarise(samples)
     assert stats["n"] == 20 and 0 < stats["median_ms"] <= stats["p99_ms"]
-
-
-def next_matching(inbox: "queue.Queue[Incoming]", pred: Callable[[Incoming], bool],
-                  timeout_s: float = DEADLINE_S) -> Incoming:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            raise AssertionError("no matching item before the deadline")
-        try:
-            item = inbox.get(timeout=left)
-        except queue.Empty:
-            continue
-        if pred(item):
-            return item
 
 
 def is_reply_to(auction_id: str) -> Callable[[Incoming], bool]:

@@ -15,6 +15,8 @@ import pytest
 
 from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport
 
+from ..conftest import next_matching
+
 DEADLINE_S = 10.0
 
 
@@ -33,22 +35,6 @@ def open_transport(router: EmbeddedRouter) -> Iterator[Callable[..., Transport]]
     finally:
         for t in reversed(opened):
             t.close()
-
-
-def next_matching(inbox: "queue.Queue[Incoming]", pred: Callable[[Incoming], bool],
-                  timeout_s: float = DEADLINE_S) -> Incoming:
-    """The first item in ``inbox`` that satisfies ``pred``; others are discarded."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            raise AssertionError("no matching item before the deadline")
-        try:
-            item = inbox.get(timeout=left)
-        except queue.Empty:
-            continue
-        if pred(item):
-            return item
 
 
 def put_until_heard(sender: Transport, receiver: Transport, key: str, timeout_s: float = DEADLINE_S) -> None:

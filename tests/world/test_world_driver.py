@@ -16,7 +16,8 @@ from schemas.codec import RemoteInputError, decode, encode
 from schemas.scenario import WorldSpec
 from schemas.world import BodyRequest, FaultInjection, Sensing, VelocityCommand, WorldEvent, WorldSnapshot
 from world_server import World
-from world_server.server import EventLog, WorldDriver
+from hwrom_net.eventlog import EventLog
+from world_server.server import WorldDriver
 
 K = Keys("t")
 
@@ -54,7 +55,7 @@ class FakeTransport:
 def rig(tmp_path: Path):
     world = World(WorldSpec(width=20, height=20, snapshot_hz=2.0, sensing_hz=20.0), 0)
     tr = FakeTransport()
-    events = EventLog(tmp_path)
+    events = EventLog(tmp_path, "world", flush_each=True)
     driver = WorldDriver(world, tr, K, events)  # type: ignore[arg-type]
     driver.declare()
     yield driver, tr, tmp_path

@@ -18,7 +18,8 @@ from schemas.scenario import EvaderSpec, WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand
 from world_server import World, sensing as S, wire as W
 from world_server.bench import bench_spec
-from world_server.server import EventLog, WorldDriver
+from hwrom_net.eventlog import EventLog
+from world_server.server import WorldDriver
 
 from .test_world_driver import FakeTransport
 
@@ -223,7 +224,7 @@ def _hostile_payloads() -> list[tuple[str, str, bytes | None]]:
 def _run_driver(tmp: Path, fast: bool, monkeypatch: pytest.MonkeyPatch) -> tuple:
     monkeypatch.setattr(server_mod, "parse_command", W.parse_command if fast else (lambda payload: None))
     world = World(WorldSpec(width=20, height=20), 0)
-    events = EventLog(tmp)
+    events = EventLog(tmp, "world", flush_each=True)
     driver = WorldDriver(world, FakeTransport(), K, events)  # type: ignore[arg-type]
     driver.declare()
     driver.handle(Incoming("body", K.body("r1"), encode(BodyRequest(robot="r1"))))
