@@ -39,6 +39,24 @@ class EvaderSpec(Frozen):
     flee_range: PosFloat = 6.0  #: m, pursuers closer than this are fled from
 
 
+class BoxSpec(Frozen):
+    """A heavy box on the floor (transport): axis-aligned, it slides but never turns.
+
+    Floor friction resists it with ``friction * mass * 9.81`` N, static and
+    sliding alike. A robot pushes with at most its mass (1 kg) times its
+    ``max_accel``: 2 N by default, so the default box (4.9 N) moves only when
+    three robots push together.
+    """
+
+    id: str = Field(pattern=IDENT_PATTERN)
+    x: FiniteFloat  #: centre, m
+    y: FiniteFloat
+    w: PosFloat = 2.0  #: size along x, m (three robots of 0.3 m radius fit along a 2 m face)
+    h: PosFloat = 2.0  #: size along y, m
+    mass: PosFloat = 5.0  #: kg
+    friction: PosFloat = Field(default=0.1, le=10.0)  #: floor friction coefficient
+
+
 class WorldSpec(Frozen):
     """The arena is ``[0, width] x [0, height]`` metres, walled."""
 
@@ -50,6 +68,7 @@ class WorldSpec(Frozen):
     rays: int = Field(default=8, ge=0, le=64)
     obstacles: tuple[Rect | Circle, ...] = ()
     evaders: tuple[EvaderSpec, ...] = ()
+    boxes: tuple[BoxSpec, ...] = Field(default=(), max_length=64)
     #: robots appear at seeded free positions inside this box (x0, y0, x1, y1); None: whole arena
     spawn_area: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
     capture_radius: PosFloat = 1.5  #: m, pursuers this close surround an evader
@@ -57,6 +76,18 @@ class WorldSpec(Frozen):
     #: each sensing lists at most this many neighbours, nearest first: bounds message size and the
     #: world's cost (serialising one neighbour costs about a fifth of a whole neighbour-less Sensing)
     max_neighbours: int = Field(default=8, ge=0, le=1000)
+
+    @model_validator(mode="after")
+    def _bodies_fit(self) -> "WorldSpec":
+        seen: set[str] = set()
+        for body in (*self.evaders, *self.boxes):
+            if body.id in seen:
+                raise ValueError(f"duplicate evader or box id {body.id!r}")
+            seen.add(body.id)
+        for b in self.boxes:
+            if not (b.w / 2 <= b.x <= self.width - b.w / 2 and b.h / 2 <= b.y <= self.height - b.h / 2):
+                raise ValueError(f"box {b.id!r} does not fit inside the {self.width:g} x {self.height:g} m arena")
+        return self
 
 
 class Scenario(Frozen):

@@ -84,6 +84,8 @@ class BodyRequest(Frozen):
     sensing_range: FiniteFloat = 6.0
     radio_range: FiniteFloat = 15.0
     battery: Fraction = 1.0
+    #: where the body should start (m); None: a seeded free place in the world's spawn area
+    at: tuple[FiniteFloat, FiniteFloat] | None = None
 
 
 class FaultInjection(Frozen):
@@ -105,7 +107,9 @@ class BodyState(Frozen):
     y: FiniteFloat
     vx: FiniteFloat = 0.0
     vy: FiniteFloat = 0.0
-    radius: FiniteFloat = 0.3
+    radius: FiniteFloat = 0.3  #: m; a box gives half its diagonal
+    w: FiniteFloat = 0.0  #: m, a box's size along x (0 for a disc)
+    h: FiniteFloat = 0.0  #: m, a box's size along y
 
 
 class WorldSnapshot(Frozen):

@@ -17,7 +17,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
-from schemas.scenario import Circle, Rect, WorldSpec
+from schemas.scenario import BoxSpec, Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot
 
 from . import sensing as S
@@ -38,6 +38,10 @@ FLEE_DIRECTIONS = 32  #: candidate headings an evader scores each step
 FLEE_LOOKAHEAD = 3.0  #: m of free space along a heading that counts as fully open
 FLEE_W_AWAY, FLEE_W_OPEN, FLEE_W_DANGER, FLEE_W_KEEP = 1.0, 1.2, 1.5, 0.3  #: flee score weights
 CAPTURE_GAP = math.pi  #: rad; a capture needs the evader enclosed with no wider gap
+GRAVITY = 9.81  #: m/s^2; only for floor friction (the arena is seen from above)
+#: m/s; a box slower than this after a step is held by static friction, and any
+#: creep from the contact solver's overlap correction is undone
+BOX_AT_REST = 1e-6
 
 
 _FLEE_DIRS = np.stack([np.cos(np.arange(FLEE_DIRECTIONS) * 2 * np.pi / FLEE_DIRECTIONS),
@@ -119,6 +123,24 @@ class _Evaders:
         return len(self.ids)
 
 
+class _Boxes:
+    """Heavy boxes: axis-aligned bodies that slide (never turn) against floor friction."""
+
+    def __init__(self) -> None:
+        self.ids: list[str] = []
+        self.bodies: list[pymunk.Body] = []
+        self.body_ids: list[int] = []
+        self.half = np.zeros((0, 2))  #: half sizes along x and y, m
+        self.pos, self.vel = np.zeros((0, 2)), np.zeros((0, 2))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def rects(self) -> np.ndarray:
+        """``(K, 4)`` current extents ``x0, y0, x1, y1``, m."""
+        return np.concatenate([self.pos - self.half, self.pos + self.half], axis=1)
+
+
 class World:
     """A walled arena with static obstacles, robot discs and evaders, stepped at a fixed ``dt``.
 
@@ -145,11 +167,14 @@ class World:
         self._space.collision_slop = _COLLISION_SLOP
         self._robots = _Robots()
         self._evaders = _Evaders()
+        self._boxes = _Boxes()
         self._dirs = S.ray_directions(spec.rays)
         rects, circles = self._add_static(spec)
         self.geometry = S.StaticGeometry.build(spec.width, spec.height, rects, circles)
         for e in spec.evaders:
             self._add_evader(e.id, e.x, e.y, e.radius, e.max_speed, e.flee_range)
+        for b in spec.boxes:
+            self._add_box(b)
         self._order_stale = True
 
     # --- building -------------------------------------------------------------
@@ -193,14 +218,45 @@ class World:
         ev.pos = np.vstack([ev.pos, [[x, y]]])
         ev.vel = np.vstack([ev.vel, [[0.0, 0.0]]])
 
+    def _add_box(self, b: BoxSpec) -> None:
+        """A box body, and its floor friction as a pivot joint to the static body.
+
+        The joint holds the box in place with at most ``friction * mass * g``
+        (and never corrects drift): Coulomb friction, static and sliding, the
+        way Chipmunk's top-down demos do it. The box's moment is infinite, so
+        pushes off its centre line do not turn it.
+        """
+        body = pymunk.Body(b.mass, math.inf)
+        body.position = (b.x, b.y)
+        shape = pymunk.Poly.create_box(body, (b.w, b.h), radius=0.0)
+        shape.elasticity, shape.friction = 0.0, 0.0
+        floor = pymunk.PivotJoint(self._space.static_body, body, (0.0, 0.0), (0.0, 0.0))
+        floor.max_bias = 0.0
+        floor.max_force = b.friction * b.mass * GRAVITY
+        self._space.add(body, shape, floor)
+        bx = self._boxes
+        bx.ids.append(b.id)
+        bx.bodies.append(body)
+        bx.body_ids.append(body.id)
+        bx.half = np.vstack([bx.half, [[b.w / 2, b.h / 2]]])
+        bx.pos = np.vstack([bx.pos, [[b.x, b.y]]])
+        bx.vel = np.vstack([bx.vel, [[0.0, 0.0]]])
+
+    def geometry_now(self) -> S.StaticGeometry:
+        """What blocks rays and spawns now: walls and obstacles, plus every box where it is."""
+        if not len(self._boxes):
+            return self.geometry
+        g = self.geometry
+        return S.StaticGeometry(g.width, g.height, np.concatenate([g.rects, self._boxes.rects()]), g.circles)
+
     def _reindex(self) -> None:
-        """Map pymunk's native body order to our rows: robots first, then evaders.
+        """Map pymunk's native body order to our rows: robots first, then evaders, then boxes.
 
         pymunk's batch API reads and writes bodies in its own order, which
         changes whenever a body is added or removed, and includes the static
         body (row -1 here: written as zero velocity, never read).
         """
-        row = {bid: i for i, bid in enumerate(self._robots.body_ids + self._evaders.body_ids)}
+        row = {bid: i for i, bid in enumerate(self._robots.body_ids + self._evaders.body_ids + self._boxes.body_ids)}
         buf = pb.Buffer()
         pb.get_space_bodies(self._space, pb.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).tolist()
@@ -223,6 +279,19 @@ class World:
     def evader_ids(self) -> list[str]:
         return list(self._evaders.ids)
 
+    @property
+    def box_ids(self) -> list[str]:
+        return list(self._boxes.ids)
+
+    def box_position(self, box_id: str) -> tuple[float, float]:
+        """Centre of a box, m.
+
+        Raises:
+            KeyError: no such box.
+        """
+        p = self._boxes.pos[self._boxes.ids.index(box_id)]
+        return float(p[0]), float(p[1])
+
     def present_robot_ids(self) -> list[str]:
         """Robots with a body whose process has not been seen gone."""
         rb = self._robots
@@ -232,7 +301,7 @@ class World:
         return robot_id in self._robots.index
 
     def add_robot(self, req: BodyRequest) -> tuple[float, float]:
-        """Give ``req.robot`` a body at a seeded free position; idempotent.
+        """Give ``req.robot`` a body at ``req.at``, or at a seeded free position; idempotent.
 
         A repeated request for an existing robot returns its current position,
         marks it present again and changes nothing else (the first request
@@ -241,7 +310,7 @@ class World:
         Returns:
             The body's position, m.
         Raises:
-            BodyRejected: negative ranges, no free position, or the world is full.
+            BodyRejected: negative ranges, no free position (or ``req.at`` is taken), or the world is full.
         """
         rb = self._robots
         i = rb.index.get(req.robot)
@@ -252,7 +321,12 @@ class World:
             raise BodyRejected(f"negative sensing or radio range for {req.robot}")
         if len(rb) >= MAX_ROBOTS:
             raise BodyRejected(f"world full ({MAX_ROBOTS} robots)")
-        x, y = self._free_position(req.motion.radius)
+        if req.at is None:
+            x, y = self._free_position(req.motion.radius)
+        elif self._free(np.array([req.at]), req.motion.radius + SPAWN_MARGIN)[0]:
+            x, y = req.at
+        else:
+            raise BodyRejected(f"{req.robot}: the requested place ({req.at[0]:g}, {req.at[1]:g}) is not free")
         body = self._new_body(x, y, req.motion.radius)
         rb.append(req.robot, body, req, (x, y))
         self._order_stale = True  # re-read pymunk's body order once, before the next step
@@ -266,26 +340,29 @@ class World:
         hi = np.array([min(x1, spec.width) - pad, min(y1, spec.height) - pad])
         if np.any(lo > hi):
             raise BodyRejected(f"spawn area too small for a disc of radius {radius} m")
-        others = self._all_discs()
-        g = self.geometry
         for _ in range(_SPAWN_ROUNDS):
             cand = lo + (hi - lo) * self._spawn_rng.random((_SPAWN_BATCH, 2))
-            ok = np.ones(len(cand), dtype=bool)
-            if len(others):
-                d = np.hypot(cand[:, None, 0] - others[None, :, 0], cand[:, None, 1] - others[None, :, 1])
-                ok &= np.all(d >= others[None, :, 2] + pad, axis=1)
-            if len(g.circles):
-                d = np.hypot(cand[:, None, 0] - g.circles[None, :, 0], cand[:, None, 1] - g.circles[None, :, 1])
-                ok &= np.all(d >= g.circles[None, :, 2] + pad, axis=1)
-            if len(g.rects):
-                r = g.rects[None]
-                gx = np.maximum(np.maximum(r[..., 0] - cand[:, None, 0], 0.0), cand[:, None, 0] - r[..., 2])
-                gy = np.maximum(np.maximum(r[..., 1] - cand[:, None, 1], 0.0), cand[:, None, 1] - r[..., 3])
-                ok &= np.all(np.hypot(gx, gy) >= pad, axis=1)
-            free = np.flatnonzero(ok)
+            free = np.flatnonzero(self._free(cand, pad))
             if len(free):
                 return float(cand[free[0], 0]), float(cand[free[0], 1])
         raise BodyRejected("no free position in the spawn area")
+
+    def _free(self, cand: np.ndarray, pad: float) -> np.ndarray:
+        """Mask of the points ``(K, 2)`` at least ``pad`` (m) from every body, obstacle and wall."""
+        spec, g, others = self.spec, self.geometry_now(), self._all_discs()
+        ok = np.all((cand >= pad) & (cand <= np.array([spec.width, spec.height]) - pad), axis=1)
+        if len(others):
+            d = np.hypot(cand[:, None, 0] - others[None, :, 0], cand[:, None, 1] - others[None, :, 1])
+            ok &= np.all(d >= others[None, :, 2] + pad, axis=1)
+        if len(g.circles):
+            d = np.hypot(cand[:, None, 0] - g.circles[None, :, 0], cand[:, None, 1] - g.circles[None, :, 1])
+            ok &= np.all(d >= g.circles[None, :, 2] + pad, axis=1)
+        if len(g.rects):
+            r = g.rects[None]
+            gx = np.maximum(np.maximum(r[..., 0] - cand[:, None, 0], 0.0), cand[:, None, 0] - r[..., 2])
+            gy = np.maximum(np.maximum(r[..., 1] - cand[:, None, 1], 0.0), cand[:, None, 1] - r[..., 3])
+            ok &= np.all(np.hypot(gx, gy) >= pad, axis=1)
+        return ok
 
     def _all_discs(self) -> np.ndarray:
         """``(M, 3)`` rows ``x, y, r`` of every moving disc: robots, then evaders."""
@@ -383,7 +460,8 @@ class World:
         if self._order_stale:
             self._reindex()
             self._order_stale = False
-        vel = np.concatenate([self._robot_velocities(), self._evader_velocities()])
+        bx = self._boxes
+        vel = np.concatenate([self._robot_velocities(), self._evader_velocities(), bx.vel])
         if len(vel):
             native = np.zeros((self._native_len, 2))
             native[self._native_rows] = vel[self._native]
@@ -393,10 +471,32 @@ class World:
         self._space.step(dt)
         self.steps += 1
         if len(vel):
+            before = bx.pos
             self._read_state()
+            if len(bx):
+                self._hold_resting_boxes(before)
         speed = np.hypot(rb.vel[:, 0], rb.vel[:, 1])
         rb.battery = np.maximum(rb.battery - BATTERY_DRAIN_PER_M * speed * dt, 0.0)
         return self._captures() if len(ev) else []
+
+    def _hold_resting_boxes(self, before: np.ndarray) -> None:
+        """Put a box that static friction held back where it was.
+
+        The contact solver pushes overlapping bodies apart with a position
+        correction that no joint resists, so a single robot pressing on a box
+        would creep it along by millimetres a second. A box at rest after the
+        step did not move for real: its position is restored.
+        """
+        bx = self._boxes
+        rest = np.flatnonzero(np.hypot(bx.vel[:, 0], bx.vel[:, 1]) < BOX_AT_REST)
+        for k in rest.tolist():
+            x, y = float(before[k, 0]), float(before[k, 1])
+            bx.bodies[k].position = (x, y)
+            bx.bodies[k].velocity = (0.0, 0.0)
+        if len(rest):
+            bx.pos = bx.pos.copy()
+            bx.pos[rest] = before[rest]
+            bx.vel[rest] = 0.0
 
     def _robot_velocities(self) -> np.ndarray:
         """The control law: move towards the target velocity within the accel and speed limits."""
@@ -414,7 +514,7 @@ class World:
         pursuers = rb.pos[~rb.absent]
         rows = np.arange(len(rb), len(rb) + len(ev))
         target = flee_velocity(ev.pos, ev.radius, ev.max_speed, ev.flee_range, ev.vel, pursuers,
-                               self._all_discs(), rows, self.geometry)
+                               self._all_discs(), rows, self.geometry_now())
         return _limit(ev.vel, target, ev.max_speed, np.full(len(ev), EVADER_ACCEL * self.dt))
 
     def _read_state(self) -> None:
@@ -423,9 +523,10 @@ class World:
         native = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
         state = np.empty((len(self._native), 4))
         state[self._native] = native[self._native_rows]
-        n = len(self._robots)
+        n, e = len(self._robots), len(self._robots) + len(self._evaders)
         self._robots.pos, self._robots.vel = state[:n, 0:2].copy(), state[:n, 2:4].copy()
-        self._evaders.pos, self._evaders.vel = state[n:, 0:2].copy(), state[n:, 2:4].copy()
+        self._evaders.pos, self._evaders.vel = state[n:e, 0:2].copy(), state[n:e, 2:4].copy()
+        self._boxes.pos, self._boxes.vel = state[e:, 0:2].copy(), state[e:, 2:4].copy()
 
     def _captures(self) -> list[WorldEvent]:
         rb, ev = self._robots, self._evaders
@@ -481,15 +582,18 @@ class World:
         return W.encode_sensing(**self._sense_fields(robot_ids))
 
     def _sense_fields(self, robot_ids: list[str] | None) -> dict:
-        rb, ev = self._robots, self._evaders
+        rb, ev, bx = self._robots, self._evaders, self._boxes
         rows = np.arange(len(rb)) if robot_ids is None else np.asarray([rb.index[r] for r in robot_ids], dtype=np.intp)
         discs = self._all_discs()
-        rays = S.cast_rays(rb.pos[rows], rb.sense_range[rows], self._dirs, self.geometry, discs, rows)
+        rays = S.cast_rays(rb.pos[rows], rb.sense_range[rows], self._dirs, self.geometry_now(), discs, rows)
         audible = ~rb.radio_fault & ~rb.absent
         # A robot with a radio fault hears nobody (limit 0 for its row).
         heard = S.radio_neighbours(rb.pos, rb.radio_range, rows, audible, self.spec.max_neighbours,
                                    deaf=rb.radio_fault[rows])
-        seen = S.in_range(rb.pos[rows], rb.sense_range[rows], ev.pos)
+        # Targets: evaders, then boxes (seen when their centre is in range).
+        target_pos = np.concatenate([ev.pos, bx.pos]) if len(bx) else ev.pos
+        target_vel = np.concatenate([ev.vel, bx.vel]) if len(bx) else ev.vel
+        seen = S.in_range(rb.pos[rows], rb.sense_range[rows], target_pos)
         rb.seq[rows] += 1
         pose = rb.pos[rows].copy()
         noisy = np.flatnonzero(rb.sensor_fault[rows])
@@ -502,7 +606,8 @@ class World:
             t=self.t, rows=rows, ids=rb.ids, seq=rb.seq, pose=pose, vel=rb.vel, battery=rb.battery,
             actuator_ok=~rb.actuator_fault & (rb.battery > 0.0), sensor_ok=~rb.sensor_fault,
             radio_ok=~rb.radio_fault, rays=rays, ray_max=rb.sense_range, neighbours=heard,
-            all_pos=rb.pos, targets=seen, target_ids=ev.ids, target_pos=ev.pos, target_vel=ev.vel)
+            all_pos=rb.pos, targets=seen, target_ids=ev.ids + bx.ids,
+            target_kinds=["evader"] * len(ev) + ["box"] * len(bx), target_pos=target_pos, target_vel=target_vel)
 
     def positions(self) -> np.ndarray:
         """``(N, 2)`` true centres of the robots, m, in the order of :attr:`robot_ids` (a copy)."""
@@ -515,6 +620,10 @@ class World:
                   for rid, p, v, r in zip(rb.ids, rb.pos.tolist(), rb.vel.tolist(), rb.radius.tolist())]
         bodies += [BodyState(id=eid, kind="evader", x=p[0], y=p[1], vx=v[0], vy=v[1], radius=r)
                    for eid, p, v, r in zip(ev.ids, ev.pos.tolist(), ev.vel.tolist(), ev.radius.tolist())]
+        bx = self._boxes
+        bodies += [BodyState(id=bid, kind="box", x=p[0], y=p[1], vx=v[0], vy=v[1], radius=math.hypot(*h),
+                             w=2 * h[0], h=2 * h[1])
+                   for bid, p, v, h in zip(bx.ids, bx.pos.tolist(), bx.vel.tolist(), bx.half.tolist())]
         c = self.counters
         return WorldSnapshot(step=self.steps, t=self.t, bodies=tuple(bodies), commands_applied=c.commands_applied,
                              commands_rejected=c.commands_rejected, malformed=c.malformed)

@@ -308,14 +308,15 @@ def build_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarray
                   radio_ok: np.ndarray, rays: np.ndarray, ray_max: np.ndarray,
                   neighbours: tuple[np.ndarray, np.ndarray], all_pos: np.ndarray, targets: list[list[int]],
                   target_ids: list[str], target_pos: np.ndarray, target_vel: np.ndarray,
-                  validate: bool = False) -> list[Sensing]:
+                  target_kinds: list[str] | None = None, validate: bool = False) -> list[Sensing]:
     """One :class:`Sensing` per row of ``rows``.
 
     Arrays indexed by robot row (``seq``, ``vel``, ``battery``, the ``*_ok``
     flags, ``ray_max``, ``all_pos``) cover every robot; ``pose`` and ``rays``
     cover only ``rows``, in order. ``neighbours`` is a CSR list ``(indptr,
     indices)`` over ``rows`` of the robot rows each one hears; ``targets[k]``
-    lists evader indices seen by ``rows[k]``. Neighbour and target entries
+    lists the target indices (into ``target_ids``) seen by ``rows[k]``;
+    ``target_kinds`` names each target's kind (all ``"evader"`` if None). Neighbour and target entries
     report true positions (a sensor fault perturbs only the robot's own pose
     and rays).
 
@@ -339,7 +340,8 @@ def build_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarray
     ptr = indptr.tolist()
     nbs = [tuple(heard_obj[a:b]) for a, b in zip(ptr, ptr[1:])]
     tg_pos, tg_vel = target_pos.tolist(), target_vel.tolist()
-    tg_obj = {j: make(Target, {"id": target_ids[j], "kind": "evader", "x": tg_pos[j][0], "y": tg_pos[j][1],
+    tg_kind = target_kinds or ["evader"] * len(target_ids)
+    tg_obj = {j: make(Target, {"id": target_ids[j], "kind": tg_kind[j], "x": tg_pos[j][0], "y": tg_pos[j][1],
                                "vx": tg_vel[j][0], "vy": tg_vel[j][1]})
               for j in sorted({j for js in targets for j in js})}
     tgs = [tuple(tg_obj[j] for j in seen) if seen else () for seen in targets]

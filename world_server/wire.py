@@ -41,7 +41,7 @@ _SENSING = (b'{"kind":"sensing","v":' + str(PROTOCOL_VERSION).encode() + b',"rob
             b'"y":%s,"theta":0.0,"vx":%s,"vy":%s,"battery":%s,"actuator_ok":%s,"sensor_ok":%s,"radio_ok":%s,'
             b'"neighbours":[%s],"targets":[%s],"rays":[%s],"ray_max":%s}')
 _NEIGHBOUR = b'{"id":%s,"x":%s,"y":%s,"vx":%s,"vy":%s}'
-_TARGET = b'{"id":%s,"kind":"evader","x":%s,"y":%s,"vx":%s,"vy":%s}'
+_TARGET = b'{"id":%s,"kind":%s,"x":%s,"y":%s,"vx":%s,"vy":%s}'
 _BOOL = (b"false", b"true")
 
 _quoted: dict[str, bytes] = {}  #: id -> its JSON string literal (ids repeat every tick)
@@ -82,7 +82,8 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
                    vel: np.ndarray, battery: np.ndarray, actuator_ok: np.ndarray, sensor_ok: np.ndarray,
                    radio_ok: np.ndarray, rays: np.ndarray, ray_max: np.ndarray,
                    neighbours: tuple[np.ndarray, np.ndarray], all_pos: np.ndarray, targets: list[list[int]],
-                   target_ids: list[str], target_pos: np.ndarray, target_vel: np.ndarray) -> EncodedSensing:
+                   target_ids: list[str], target_pos: np.ndarray, target_vel: np.ndarray,
+                   target_kinds: list[str] | None = None) -> EncodedSensing:
     """JSON bytes of one :class:`~schemas.world.Sensing` per row of ``rows``.
 
     Same arguments and meaning as :func:`world_server.sensing.build_sensing`;
@@ -105,7 +106,7 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
                                  actuator_ok=actuator_ok, sensor_ok=sensor_ok, radio_ok=radio_ok, rays=rays,
                                  ray_max=ray_max, neighbours=neighbours, all_pos=all_pos, targets=targets,
                                  target_ids=target_ids, target_pos=target_pos, target_vel=target_vel,
-                                 validate=True)
+                                 target_kinds=target_kinds, validate=True)
         return EncodedSensing(robots, [encode(s) for s in models], len(heard))
     # Neighbour entries: one JSON object per heard robot, shared by every listener this tick.
     heard_l = heard.tolist()
@@ -123,7 +124,8 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
     tg_s = [b""] * n
     if seen:
         f = _floats(np.column_stack([target_pos[seen], target_vel[seen]]))
-        tg_frag = {j: _TARGET % (_q(target_ids[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
+        kinds = target_kinds or ["evader"] * len(target_ids)
+        tg_frag = {j: _TARGET % (_q(target_ids[j]), _q(kinds[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
                    for k, j in enumerate(seen)}
         tg_s = [b",".join([tg_frag[j] for j in js]) if js else b"" for js in targets]
     # Per robot, in one row: t, x, y, vx, vy, battery, ray_max, rays...
