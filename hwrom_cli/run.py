@@ -214,7 +214,8 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
     if client is not None and client.snapshot is not None:
         s = client.snapshot
         world = {"t": s.t, "step": s.step, "commands_applied": s.commands_applied,
-                 "commands_rejected": s.commands_rejected, "malformed": s.malformed}
+                 "commands_rejected": s.commands_rejected, "malformed": s.malformed,
+                 "boxes": {b.id: {"x": round(b.x, 3), "y": round(b.y, 3)} for b in s.bodies if b.kind == "box"}}
     return {
         "scenario": sc.name, "society": sc.society, "seed": sc.seed, "robots": sc.robots,
         "run_dir": str(run_dir), "started_at": started.isoformat(), "duration_s": round(duration_s, 3),

@@ -52,12 +52,15 @@ def load(ref: str | Path, **overrides: object) -> Scenario:
         raise ScenarioError(f"{path}: field {where}: {err['msg']}{more}") from None
     if not scenario.tasks and not scenario.world.evaders:
         raise ScenarioError(f"{path}: field tasks: a scenario needs tasks or world.evaders, or nothing would finish")
+    tasks = []
     for i, task in enumerate(scenario.tasks):
         try:
+            task = kind_of(task).complete(task, scenario)
             kind_of(task).params(task)
+            tasks.append(task)
         except KeyError as exc:
             raise ScenarioError(f"{path}: field tasks.{i}.kind: {exc.args[0]}") from None
         except ValueError as exc:
             detail = str(exc).split(": ", 1)[-1]
             raise ScenarioError(f"{path}: field tasks.{i}.{detail}") from None
-    return scenario
+    return scenario.model_copy(update={"tasks": tuple(tasks)})

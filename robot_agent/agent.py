@@ -39,12 +39,11 @@ from schemas.codec import PROTOCOL_KINDS
 from .control import Controller, Reason
 from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
 from .core.node import Discovery
-from .kinds import kind_of
+from .kinds import Seen, kind_of
 
 log = logging.getLogger("hwrom.robot")
 
 _STOP = Incoming("stop", "")
-TRACK_LOOKAHEAD_S = 0.5  #: aim where a tracked target will be this much later
 SIGHTING_FRESH_S = 1.5  #: a team-mate's sighting older than this sends us searching instead
 
 
@@ -228,7 +227,8 @@ class RobotAgent:
             self.core.target_seen(tg.id, tg.kind, tg.x, tg.y, tg.vx, tg.vy, now)
         self._apply(now)
         if self.task is not None and kind_of(self.task).tracks_target:
-            self._track(s)
+            self._track(s, now)
+            self._apply(now)
             return
         if self.task is None or not self.route:
             self._roam(s)
@@ -257,31 +257,43 @@ class RobotAgent:
             self._roam_to = None
         self._command(cmd.vx, cmd.vy)
 
-    def _track(self, s: Sensing) -> None:
-        """Hold a slot relative to a moving target: seen ourselves, else as others saw it lately,
-        else search around where it was last seen."""
+    def _track(self, s: Sensing, now: float) -> None:
+        """Steer by the task's kind around its target: seen ourselves, else as others saw it lately;
+        a moving target not seen for a while is searched for around where it was last seen."""
         assert self.task is not None
         kind = kind_of(self.task)
-        target = str(self.task.params["target"])
+        target = kind.target(self.task)
         seen = next((tg for tg in s.targets if tg.id == target), None)
-        heard = self.core.sightings.get(target)
+        heard = self.core.sightings.get(target) if target is not None else None
         if seen is not None:
-            x, y, vx, vy = seen.x, seen.y, seen.vx, seen.vy
-        elif heard is not None and time.monotonic() - heard[4] <= SIGHTING_FRESH_S:
-            x, y, vx, vy = heard[:4]
+            where = Seen(seen.x, seen.y, seen.vx, seen.vy)
+        elif heard is not None and (not kind.target_moves or now - heard[4] <= SIGHTING_FRESH_S):
+            where = Seen(*heard[:4])
+        elif not kind.target_moves:  # never seen yet: it is where the task says
+            where = Seen(float(self.task.params["x"]), float(self.task.params["y"]))
         else:
             last = (heard[0], heard[1]) if heard is not None else (float(self.task.params["x"]),
                                                                       float(self.task.params["y"]))
             self._search(s, last)
             return
         self._roam_to = None
-        p = kind.params(self.task)
-        # close in only once the ring has formed: enough robots (ourselves too) near the target
-        reach = p.far_m + 1.5
-        near = sum(1 for n in s.neighbours if math.dist((n.x, n.y), (x, y)) <= reach)
-        closed = math.dist((s.x, s.y), (x, y)) <= reach and near + 1 >= p.of
-        goal = kind.slot(self.task, (x + vx * TRACK_LOOKAHEAD_S, y + vy * TRACK_LOOKAHEAD_S), closed)
-        cmd = self.controller.command(s, goal)
+        steer = kind.steer(self.task, s, where, self.profile)
+        if steer.done:
+            task, self.task = self.task, None
+            self._command(0.0, 0.0)
+            self.core.execution_finished(task.id, True, now, result={"target": target or "", "x": where.x,
+                                                                     "y": where.y})
+            return
+        if steer.velocity is not None and not steer.avoid:
+            vx, vy = steer.velocity
+            k = min(1.0, self.profile.capability.motion.max_speed / max(math.hypot(vx, vy), 1e-12))
+            self._command(vx * k, vy * k)
+            return
+        if steer.velocity is not None:
+            cmd = self.controller.follow(s, steer.velocity)
+        else:
+            assert steer.goal is not None, f"kind {kind.name} steered with neither a goal nor a velocity"
+            cmd = self.controller.command(s, steer.goal)
         self._command(cmd.vx, cmd.vy)
 
     def _search(self, s: Sensing, around: tuple[float, float]) -> None:

@@ -7,6 +7,12 @@ protocol core only calls the methods here; it knows no kind by name.
 The paper's step 3 lives in :meth:`TaskKind.plan`: ``None`` means the robot
 does the task alone; a :class:`Plan` is the decomposition tactic's subtasks
 (each with its organisation income), their relations C and the team's norms.
+
+A kind is also its own controller. Most kinds are done by driving through
+:meth:`TaskKind.waypoints`; a kind that ``tracks_target`` (a moving evader, a
+box being pushed) is steered each sensing by :meth:`TaskKind.steer`, which
+turns what the robot senses into a goal point or a velocity, and says when
+the task is done.
 """
 
 from __future__ import annotations
@@ -18,7 +24,9 @@ from typing import ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from schemas import CooperativeRobot, Norms, Relation, Task
+from schemas import CooperativeRobot, Motion, Norms, Relation, Sensing, Task
+from schemas.robot import BODY_MASS_KG
+from schemas.scenario import Scenario
 
 from .cost import route_time, travel_time
 
@@ -46,6 +54,32 @@ class Plan:
     norms: Norms | None = None
 
 
+@dataclass(frozen=True)
+class Seen:
+    """Where the task's target is, as the robot knows it now (m, m/s)."""
+
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+
+
+@dataclass(frozen=True)
+class Steer:
+    """What a tracking kind wants the body to do until the next sensing.
+
+    Exactly one of ``goal`` (drive there, avoiding robots and obstacles) and
+    ``velocity`` (m/s, world frame), unless ``done``.
+    """
+
+    goal: tuple[float, float] | None = None
+    velocity: tuple[float, float] | None = None
+    #: False: drive ``velocity`` as it is, into contact (pushing a box shoulder to shoulder);
+    #: True: the nearest velocity that avoids robots and obstacles
+    avoid: bool = True
+    done: bool = False  #: the task is finished: the robot reports it done
+
+
 class KindParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
@@ -56,7 +90,9 @@ class TaskKind:
     name: ClassVar[str]
     skill: ClassVar[str]  #: a robot needs this skill in its Capability
     Params: ClassVar[type[KindParams]] = KindParams
-    tracks_target: ClassVar[bool] = False  #: done when the world says so, not on reaching waypoints
+    tracks_target: ClassVar[bool] = False  #: steered by :meth:`steer` around a target, not along waypoints
+    #: a tracked target that moves by itself: unseen for long, it is searched for, not driven to
+    target_moves: ClassVar[bool] = True
 
     def params(self, task: Task) -> KindParams:
         """The task's params, validated.
@@ -93,9 +129,26 @@ class TaskKind:
         """
         return None
 
+    def complete(self, task: Task, scenario: Scenario) -> Task:
+        """``task`` with what ``scenario`` already says filled in (a box's place and size).
+
+        Raises:
+            ValueError: the task names something the world does not have, or asks for what its
+                robots cannot do (``<kind> task <id>: params.<field>: <why>``).
+        """
+        return task
+
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         """The places (m) a robot doing ``task`` alone drives through, in order."""
         return []
+
+    def target(self, task: Task) -> str | None:
+        """The id of the world body a tracking kind steers around."""
+        return None
+
+    def steer(self, task: Task, sensing: Sensing, target: Seen, profile: CooperativeRobot) -> Steer:
+        """Tracking kinds: what to do now, given the robot's sensing and where the target is."""
+        raise NotImplementedError(f"kind {self.name} does not track a target")
 
     def anchor(self, task: Task) -> tuple[float, float] | None:
         """Where the task is (m): used to cost the trip to it and what comes after."""
@@ -268,6 +321,24 @@ class Encircle(TaskKind):
     skill = "capture"
     Params = EncircleParams
     tracks_target = True  #: the driver steers to the target's live position, not to fixed waypoints
+    LOOKAHEAD_S: ClassVar[float] = 0.5  #: aim where the target will be this much later
+    JOIN_M: ClassVar[float] = 1.5  #: a robot this far outside the waiting ring counts as having joined it
+
+    def target(self, task: Task) -> str:
+        return str(self.params(task).target)
+
+    def steer(self, task: Task, sensing: Sensing, target: Seen, profile: CooperativeRobot) -> Steer:
+        """Wait on the far ring until ``of`` robots (ourselves too) are near the target, then close in.
+
+        Capture is the world's decision: the driver ends the task on its event, never here.
+        """
+        p = self.params(task)
+        here = (target.x, target.y)
+        reach = p.far_m + self.JOIN_M
+        near = sum(1 for n in sensing.neighbours if math.dist((n.x, n.y), here) <= reach)
+        closed = math.dist((sensing.x, sensing.y), here) <= reach and near + 1 >= p.of
+        ahead = (target.x + target.vx * self.LOOKAHEAD_S, target.y + target.vy * self.LOOKAHEAD_S)
+        return Steer(goal=self.slot(task, ahead, closed))
 
     def slot(self, task: Task, target_xy: tuple[float, float], closed: bool = True) -> tuple[float, float]:
         """The slot's point (m): on the closed ring, or on the waiting ring while it forms."""
@@ -278,6 +349,180 @@ class Encircle(TaskKind):
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         p = self.params(task)
         return [self.slot(task, (p.x, p.y))]
+
+
+class TransportParams(KindParams):
+    """Push box ``box`` (``w`` x ``h`` m, now centred at ``x``, ``y``) until its centre is within
+    ``tolerance_m`` of (``gx``, ``gy``), with ``pushers`` robots pushing together."""
+
+    box: str = Field(min_length=1, max_length=64)
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    gx: float = Field(allow_inf_nan=False)
+    gy: float = Field(allow_inf_nan=False)
+    w: float = Field(default=2.0, gt=0, allow_inf_nan=False)
+    h: float = Field(default=2.0, gt=0, allow_inf_nan=False)
+    pushers: int = Field(default=3, ge=1, le=8)
+    tolerance_m: float = Field(default=0.5, gt=0.05, allow_inf_nan=False)
+
+
+class PushParams(TransportParams):
+    slot: int = Field(default=0, ge=0)  #: this robot's place along the rear face, 0 ..``pushers - 1``
+
+    @model_validator(mode="after")
+    def _slot_in_range(self) -> "PushParams":
+        if self.slot >= self.pushers:
+            raise ValueError(f"slot {self.slot} of {self.pushers} pushers")
+        return self
+
+
+#: m a pusher waits behind its contact point until the team is in place
+PUSH_STAGE_M = 0.25
+PUSH_BAND_M = 0.6  #: m behind the stage points that still counts as being behind the face
+PUSH_SLOT_TOLERANCE_M = 0.3  #: m along the face a pusher may be from its slot and push
+PUSH_SPEED = 0.5  #: m/s, box speed the pushers aim for
+PUSH_LATERAL_GAIN = 2.0  #: 1/s, pull back to one's own slot along the face while pushing
+
+
+@dataclass(frozen=True)
+class _PushFrame:
+    """The current leg of a push, in the box's frame: ``d`` along the push, ``across`` it."""
+
+    d: tuple[float, float]
+    across: tuple[float, float]
+    half_along: float  #: m, half the box's size along ``d``
+    half_across: float
+    offset: float  #: m, this slot's place along the rear face from its middle
+    touch: float  #: m behind the box centre, the centre of a robot touching the rear face
+    left: float  #: m still to go on this leg
+
+    @classmethod
+    def of(cls, p: TransportParams, slot: int, box: Seen, radius: float) -> "_PushFrame":
+        dx, dy = p.gx - box.x, p.gy - box.y
+        if abs(dx) > p.tolerance_m / 2:
+            d, across, half_along, half_across, left = (math.copysign(1.0, dx), 0.0), (0.0, 1.0), p.w / 2, p.h / 2, abs(dx)
+        else:
+            d, across, half_along, half_across, left = (0.0, math.copysign(1.0, dy)), (1.0, 0.0), p.h / 2, p.w / 2, abs(dy)
+        offset = -half_across + 2 * half_across * (slot + 0.5) / p.pushers
+        return cls(d, across, half_along, half_across, offset, half_along + radius, left)
+
+    def relative(self, box: Seen, x: float, y: float) -> tuple[float, float]:
+        """(along, across) of a point from the box centre, m."""
+        rx, ry = x - box.x, y - box.y
+        return rx * self.d[0] + ry * self.d[1], rx * self.across[0] + ry * self.across[1]
+
+    def stage(self, box: Seen) -> tuple[float, float]:
+        """Where the pusher waits: ``PUSH_STAGE_M`` behind its point of the rear face."""
+        back = self.touch + PUSH_STAGE_M
+        return (box.x - self.d[0] * back + self.across[0] * self.offset,
+                box.y - self.d[1] * back + self.across[1] * self.offset)
+
+
+def push_steer(p: TransportParams, slot: int, sensing: Sensing, box: Seen, radius: float) -> Steer:
+    """One pusher of a team of ``p.pushers``, slot ``slot`` along the box's rear face.
+
+    The box goes along x until it is within half the tolerance there, then along
+    y (contacts are frictionless: a push acts along the face's normal). Each
+    pusher stands behind its point of the rear face and pushes only when the
+    whole team is behind that face: a box too heavy for fewer robots would not
+    move anyway, and a push that starts together keeps the box square to its
+    path. Done when the box's centre is within the tolerance of the goal.
+    """
+    if math.hypot(p.gx - box.x, p.gy - box.y) <= p.tolerance_m:
+        return Steer(done=True)
+    f = _PushFrame.of(p, slot, box, radius)
+
+    def behind(x: float, y: float) -> bool:  # in the band behind the rear face, within its span
+        a, c = f.relative(box, x, y)
+        return -(f.touch + PUSH_STAGE_M + PUSH_BAND_M) <= a <= -f.half_along and abs(c) <= f.half_across
+
+    along, side = f.relative(box, sensing.x, sensing.y)
+    # Slots can be closer than the clearance the controller keeps between robots, so a pusher may
+    # wait a little behind or beside its stage point: anywhere in the band near its slot will do.
+    in_place = behind(sensing.x, sensing.y) and abs(side - f.offset) <= PUSH_SLOT_TOLERANCE_M
+    team = int(behind(sensing.x, sensing.y)) + sum(behind(n.x, n.y) for n in sensing.neighbours)
+    if not (in_place and team >= p.pushers):
+        return Steer(goal=f.stage(box))
+    speed = min(PUSH_SPEED, max(0.15, 0.8 * f.left))
+    lateral = max(-0.3, min(0.3, PUSH_LATERAL_GAIN * (f.offset - side)))
+    v = (f.d[0] * speed + f.across[0] * lateral, f.d[1] * speed + f.across[1] * lateral)
+    return Steer(velocity=v, avoid=False)  # into the box, shoulder to shoulder
+
+
+class Transport(TaskKind):
+    """A heavy box that only ``pushers`` robots pushing together can move: a tightly coupled task.
+
+    Decomposed into ``pushers`` parallel push slots along the box's rear face;
+    with one pusher the robot does it alone.
+    """
+
+    name = "transport"
+    skill = "push"
+    Params = TransportParams
+    tracks_target = True
+    target_moves = False
+
+    def complete(self, task: Task, scenario: Scenario) -> Task:
+        boxes = scenario.world.boxes
+        box_id = task.params.get("box")
+        box = next((b for b in boxes if b.id == box_id), None)
+        where = f"{task.kind} task {task.id}: params"
+        if box is None:
+            known = ", ".join(b.id for b in boxes) or "none"
+            raise ValueError(f"{where}.box: no box {box_id!r} in world.boxes (boxes: {known})")
+        task = task.model_copy(update={"params": {"x": box.x, "y": box.y, "w": box.w, "h": box.h, **task.params}})
+        p = self.params(task)
+        push = p.pushers * BODY_MASS_KG * scenario.profile.capability.motion.max_accel
+        if push <= box.resisting_n():
+            raise ValueError(f"{where}.pushers: {p.pushers} robots push {push:.3g} N at most, box {box.id} needs "
+                             f"more than {box.resisting_n():.3g} N")
+        return task
+
+    def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan | None:
+        p = self.params(task)
+        if p.pushers == 1:
+            return None
+        share = task.reward / p.pushers
+        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
+        subtasks = tuple(
+            Task(id=f"{prefix}{i}", kind="push", reward=round(share, 6), parent=task.id, level=task.level + 1,
+                 deadline_s=task.deadline_s, params={**p.model_dump(), "slot": i})
+            for i in range(p.pushers))
+        relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
+        return Plan(subtasks, relations)
+
+    def target(self, task: Task) -> str:
+        return str(self.params(task).box)
+
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
+        """Where the pusher first stands: behind its slot of the rear face, for the first leg (a
+        robot of the default radius: the route is for pricing, the steering uses the real one)."""
+        p = self.params(task)
+        box = Seen(p.x, p.y)
+        return [_PushFrame.of(p, self._slot(task), box, Motion().radius).stage(box)]
+
+    def anchor(self, task: Task) -> tuple[float, float]:
+        p = self.params(task)
+        return (p.x, p.y)
+
+    def steer(self, task: Task, sensing: Sensing, target: Seen, profile: CooperativeRobot) -> Steer:
+        return push_steer(self.params(task), self._slot(task), sensing, target, profile.capability.motion.radius)
+
+    def _slot(self, task: Task) -> int:
+        return 0
+
+
+class Push(Transport):
+    """One slot of a transport team: stand behind the box's rear face, push when the team is there."""
+
+    name = "push"
+    Params = PushParams
+
+    def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> None:
+        return None
+
+    def _slot(self, task: Task) -> int:
+        return int(self.params(task).slot)
 
 
 _REGISTRY: dict[str, TaskKind] = {}
@@ -309,3 +554,5 @@ register(Visit())
 register(Sweep())
 register(Capture())
 register(Encircle())
+register(Transport())
+register(Push())

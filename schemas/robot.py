@@ -11,6 +11,11 @@ from pydantic import Field
 
 from ._base import PROTOCOL_VERSION, Fraction, Frozen, NonNegFloat, PosFloat, RobotId
 
+#: kg, every robot body (and evader): contacts are symmetric, and a robot pushes with at most
+#: this times its ``max_accel``
+BODY_MASS_KG = 1.0
+GRAVITY = 9.81  #: m/s^2, for floor friction only (the arena is seen from above)
+
 
 class Motion(Frozen):
     """Moving ability of a robot body."""

@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from ._base import IDENT_PATTERN, FiniteFloat, Frozen, PosFloat
-from .robot import Profile
+from .robot import GRAVITY, Profile
 from .task import Norms, Task
 
 
@@ -55,6 +55,10 @@ class BoxSpec(Frozen):
     h: PosFloat = 2.0  #: size along y, m
     mass: PosFloat = 5.0  #: kg
     friction: PosFloat = Field(default=0.1, le=10.0)  #: floor friction coefficient
+
+    def resisting_n(self) -> float:
+        """Floor friction, N: the summed push it takes to move the box."""
+        return self.friction * self.mass * GRAVITY
 
 
 class WorldSpec(Frozen):

@@ -17,13 +17,13 @@ import numpy as np
 import pymunk
 import pymunk.batch as pb
 
+from schemas.robot import BODY_MASS_KG
 from schemas.scenario import BoxSpec, Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot
 
 from . import sensing as S
 from . import wire as W
 
-ROBOT_MASS = 1.0  #: kg; every body has mass 1 so contacts are symmetric
 EVADER_ACCEL = 4.0  #: m/s^2, acceleration limit of evaders
 MAX_COMMAND = 1e3  #: m/s; commands faster than this are rejected whatever the robot
 COMMAND_SPEED_FACTOR = 2.0  #: commands faster than this x max_speed are rejected
@@ -38,7 +38,6 @@ FLEE_DIRECTIONS = 32  #: candidate headings an evader scores each step
 FLEE_LOOKAHEAD = 3.0  #: m of free space along a heading that counts as fully open
 FLEE_W_AWAY, FLEE_W_OPEN, FLEE_W_DANGER, FLEE_W_KEEP = 1.0, 1.2, 1.5, 0.3  #: flee score weights
 CAPTURE_GAP = math.pi  #: rad; a capture needs the evader enclosed with no wider gap
-GRAVITY = 9.81  #: m/s^2; only for floor friction (the arena is seen from above)
 #: m/s; a box slower than this after a step is held by static friction, and any
 #: creep from the contact solver's overlap correction is undone
 BOX_AT_REST = 1e-6
@@ -200,7 +199,7 @@ class World:
 
     def _new_body(self, x: float, y: float, radius: float) -> pymunk.Body:
         # Infinite moment: discs never spin, so world-frame rays stay world-frame.
-        body = pymunk.Body(ROBOT_MASS, math.inf)
+        body = pymunk.Body(BODY_MASS_KG, math.inf)
         body.position = (x, y)
         shape = pymunk.Circle(body, radius)
         shape.elasticity, shape.friction = 0.0, 0.0
@@ -232,7 +231,7 @@ class World:
         shape.elasticity, shape.friction = 0.0, 0.0
         floor = pymunk.PivotJoint(self._space.static_body, body, (0.0, 0.0), (0.0, 0.0))
         floor.max_bias = 0.0
-        floor.max_force = b.friction * b.mass * GRAVITY
+        floor.max_force = b.resisting_n()
         self._space.add(body, shape, floor)
         bx = self._boxes
         bx.ids.append(b.id)

@@ -41,6 +41,26 @@ capture_count = 3
 evaders = [{ id = "ev", x = 14.0, y = 3.0, max_speed = 1.35, flee_range = 4.0 }]
 """
 
+TRANSPORT = """
+name = "transport-small"
+society = "e2epush"
+seed = 2
+timeout_s = 120
+robots = 3
+[world]
+width = 16.0
+height = 10.0
+rays = 16
+spawn_area = [1.0, 1.0, 4.0, 9.0]
+boxes = [{ id = "chest", x = 7.0, y = 5.0, w = 1.5, h = 1.5, mass = 3.0, friction = 0.1 }]
+[norms]
+cfp_timeout_s = 0.3
+[[tasks]]
+id = "move-chest"
+kind = "transport"
+params = { box = "chest", gx = 12.0, gy = 5.0, pushers = 2 }
+"""
+
 
 def test_sweep_with_20_robots_forms_three_levels_as_org_shows(spawner, router, tmp_path: Path):
     sc = load("sweep")
@@ -86,3 +106,21 @@ def test_pursuit_captures_every_evader(spawner, tmp_path: Path):
     assert any(h["levels"] >= 3 for h in history)  # society, the finder's team, its slots
     (capture,) = report["world_events"]
     assert len(capture["robots"]) >= 3
+
+
+def test_transport_two_robots_push_a_box_one_cannot_move_to_its_goal(spawner, tmp_path: Path):
+    scenario = tmp_path / "push.toml"
+    scenario.write_text(TRANSPORT)
+    out = tmp_path / "report.json"
+    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", str(scenario), "--json",
+                         "--runs-dir", str(tmp_path / "runs"), stdout=out)
+    assert wait_until(lambda: proc.poll() is not None, 200, poll_s=0.5), "hwrom up did not finish"
+    report = json.loads(out.read_text())
+    assert proc.returncode == 0 and report["result"] == "ok", report["reason"]
+    box = report["world"]["boxes"]["chest"]  # the world's own account, not the robots'
+    assert abs(box["x"] - 12.0) <= 0.7 and abs(box["y"] - 5.0) <= 0.3
+    team = report["organisation"]["children"][0]
+    assert team["goals"] == ["move-chest.0", "move-chest.1"]
+    assert {k["kind"] for k in team["relations"]} == {"parallel"}
+    pushers = {leaf["leader"] for leaf in team["children"]}
+    assert len(pushers) == 2  # the parallel norm: two distinct robots, pushing together

@@ -1,0 +1,142 @@
+"""Transport: the push kinds' steering, closed-loop with the real world physics (pymunk) in-process.
+
+Sensing runs at a third of the physics rate and commands act from the next
+step, as in the world server. Everything is bounded in simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from robot_agent.control import Controller
+from robot_agent.kinds import PUSH_STAGE_M, Seen, kind_of, push_steer
+from schemas import CooperativeRobot, Interface, Motion, Neighbour, Sensing, Task
+from schemas.scenario import BoxSpec, Scenario, WorldSpec
+from schemas.world import BodyRequest
+from world_server import World
+
+BOX = BoxSpec(id="crate", x=8.0, y=6.0)  # needs three robots (4.9 N against 2 N each)
+
+
+def robot(rid: str) -> CooperativeRobot:
+    return CooperativeRobot(id=rid, interface=Interface(key_prefix=f"hwrom/test/inbox/{rid}"))
+
+
+def transport(**params: object) -> Task:
+    base = {"box": "crate", "x": BOX.x, "y": BOX.y, "gx": 18.0, "gy": 12.0}
+    return Task(id="t", kind="transport", reward=30.0, params=base | params)
+
+
+def run(task: Task, starts: list[tuple[float, float]], seconds: float = 90.0,
+        box: BoxSpec = BOX) -> tuple[World, list[Task], float | None]:
+    """Robots at ``starts`` each do one push slot of ``task`` (by the plan's order); returns the world,
+    the slots still not done, and the simulated time when all were done (None if not)."""
+    world = World(WorldSpec(width=30, height=20, rays=16, boxes=(box,)), 0)
+    kind = kind_of(task)
+    plan = kind.plan(task, robot("lead"))
+    slots = list(plan.subtasks) if plan is not None else [task]
+    robots = {}
+    for i, (x, y) in enumerate(starts):
+        rid = f"r{i}"
+        world.add_robot(BodyRequest(robot=rid, at=(x, y)))
+        robots[rid] = (slots[i], Controller(Motion()), robot(rid))
+    done: set[str] = set()
+    last = {rid: Seen(float(task.params["x"]), float(task.params["y"])) for rid in robots}
+    for step in range(int(seconds / world.dt)):
+        if step % 3 == 0:
+            for s in world.sense(list(robots)):
+                sub, ctl, me = robots[s.robot]
+                if sub.id in done:
+                    world.set_command(s.robot, 0.0, 0.0)
+                    continue
+                tg = next((t for t in s.targets if t.id == "crate"), None)
+                if tg is not None:  # out of range, it is where it was last seen (as the agent does)
+                    last[s.robot] = Seen(tg.x, tg.y, tg.vx, tg.vy)
+                steer = kind_of(sub).steer(sub, s, last[s.robot], me)
+                if steer.done:
+                    done.add(sub.id)
+                    world.set_command(s.robot, 0.0, 0.0)
+                    continue
+                if steer.velocity is not None:
+                    assert not steer.avoid  # pushers push into the box as they are told
+                    world.set_command(s.robot, *steer.velocity)
+                else:
+                    cmd = ctl.command(s, steer.goal)
+                    world.set_command(s.robot, cmd.vx, cmd.vy)
+            if len(done) == len(slots):
+                return world, [], world.t
+        world.step()
+    return world, [t for t in slots if t.id not in done], None
+
+
+STARTS = [(3.0, 3.0), (3.0, 9.0), (5.0, 14.0)]  # scattered, two of them beside or beyond the box's rear
+
+
+def test_three_pushers_deliver_the_box_along_two_legs() -> None:
+    world, left, t = run(transport(), STARTS)
+    assert left == [] and t is not None
+    bx, by = world.box_position("crate")
+    assert math.hypot(bx - 18.0, by - 12.0) <= 0.5 + 0.15  # the tolerance, plus the slide after the last push
+
+
+def test_two_pushers_cannot_move_a_box_that_needs_three() -> None:
+    world, left, t = run(transport(pushers=2), STARTS[:2], seconds=40.0)
+    assert t is None and len(left) == 2
+    bx, by = world.box_position("crate")
+    assert math.hypot(bx - BOX.x, by - BOX.y) < 0.3  # pressed on, never carried off
+
+
+def test_a_lone_pusher_moves_a_light_box_by_itself() -> None:
+    light = BOX.model_copy(update={"friction": 0.02})  # 0.98 N: one robot's 2 N is enough
+    task = transport(pushers=1, gx=14.0, gy=6.0)
+    assert kind_of(task).plan(task, robot("lead")) is None  # step 3: it does it alone
+    world, left, t = run(task, STARTS[:1], seconds=60.0, box=light)
+    assert t is not None and abs(world.box_position("crate")[0] - 14.0) <= 0.65
+
+
+def sensing(x: float, y: float, *others: tuple[float, float]) -> Sensing:
+    return Sensing(robot="me", seq=1, t=1.0, x=x, y=y,
+                   neighbours=tuple(Neighbour(id=f"n{i}", x=a, y=b) for i, (a, b) in enumerate(others)))
+
+
+def test_a_pusher_waits_behind_its_slot_until_the_whole_team_is_there() -> None:
+    p = kind_of(transport()).params(transport())
+    box = Seen(BOX.x, BOX.y)
+    stage = [push_steer(p, k, sensing(0.0, 0.0), box, 0.3).goal for k in range(3)]
+    x_stage = BOX.x - BOX.w / 2 - 0.3 - PUSH_STAGE_M
+    assert stage == [pytest.approx((x_stage, BOX.y + off)) for off in (-2 / 3, 0.0, 2 / 3)]
+    alone = push_steer(p, 1, sensing(*stage[1], stage[0]), box, 0.3)
+    assert alone.goal == pytest.approx(stage[1]) and alone.velocity is None  # two of three: wait
+    go = push_steer(p, 1, sensing(*stage[1], stage[0], stage[2]), box, 0.3)
+    assert go.goal is None and go.velocity[0] > 0 and abs(go.velocity[1]) < 1e-9  # all three: push along +x
+    assert not go.avoid  # into contact, shoulder to shoulder
+
+
+def test_the_second_leg_pushes_along_y_and_arrival_is_done() -> None:
+    p = kind_of(transport()).params(transport())
+    on_x = Seen(18.1, 6.0)  # within half the tolerance along x: the y leg
+    goal = push_steer(p, 0, sensing(0.0, 0.0), on_x, 0.3).goal
+    assert goal[1] == pytest.approx(6.0 - BOX.h / 2 - 0.3 - PUSH_STAGE_M)  # below the box, to push it up
+    assert push_steer(p, 0, sensing(0.0, 0.0), Seen(18.2, 11.7), 0.3).done
+
+
+@pytest.mark.parametrize(("params", "field"), [
+    ({"pushers": 0}, "pushers"), ({"gx": math.inf}, "gx"), ({"box": ""}, "box"), ({"tolerance_m": 0.0}, "tolerance_m"),
+])
+def test_bad_transport_params_name_the_field(params: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=f"params.{field}"):
+        kind_of(transport()).params(transport(**params))
+
+
+def test_a_scenario_task_gets_the_box_place_and_size_from_the_world() -> None:
+    task = Task(id="t", kind="transport", reward=1.0, params={"box": "crate", "gx": 1.0, "gy": 2.0})
+    sc = Scenario(world=WorldSpec(boxes=(BOX.model_copy(update={"w": 3.0}),)), tasks=(task,))
+    done = kind_of(task).complete(task, sc)
+    assert {k: done.params[k] for k in ("x", "y", "w", "h")} == {"x": 8.0, "y": 6.0, "w": 3.0, "h": 2.0}
+    with pytest.raises(ValueError, match="params.box: no box 'crate'"):
+        kind_of(task).complete(task, Scenario(tasks=(task,)))
+    too_few = task.model_copy(update={"params": task.params | {"pushers": 2}})
+    with pytest.raises(ValueError, match="params.pushers: 2 robots push 4 N at most, box crate needs more than 4.9"):
+        kind_of(too_few).complete(too_few, sc)
