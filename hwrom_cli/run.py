@@ -59,7 +59,8 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
     if fixed_pose is not None:
         args += ["--fixed-pose", f"{fixed_pose[0]},{fixed_pose[1]}"]
     w = sc.world
-    args += ["--capture-pursuers", str(w.capture_count), "--capture-ring-m", str(round(0.6 * w.capture_radius, 3))]
+    args += ["--capture-pursuers", str(w.capture_count), "--capture-ring-m", str(round(0.6 * w.capture_radius, 3)),
+             "--arena", f"0,0,{w.width},{w.height}"]
     if sc.idle == "wander":
         margin = 1.0
         args += ["--wander", f"{margin},{margin},{w.width - margin},{w.height - margin}"]

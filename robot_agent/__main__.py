@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -44,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--capture-pursuers", type=int, default=Discovery.pursuers, help="ring size of a capture")
     p.add_argument("--capture-ring-m", type=float, default=Discovery.ring_m, help="ring radius, m")
     p.add_argument("--wander", default=None, help="x0,y0,x1,y1: idle robots roam this box")
+    p.add_argument("--arena", default=None, help="x0,y0,x1,y1: the known map's walls (closes capture rings)")
     p.add_argument("-v", "--verbose", action="store_true")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
@@ -55,9 +57,8 @@ def main(argv: list[str] | None = None) -> int:
         pose = tuple(float(v) for v in a.fixed_pose.split(",")) if a.fixed_pose else None
         if pose is not None and len(pose) != 2:
             raise ValueError("--fixed-pose takes x,y")
-        wander = tuple(float(v) for v in a.wander.split(",")) if a.wander else None
-        if wander is not None and len(wander) != 4:
-            raise ValueError("--wander takes x0,y0,x1,y1")
+        wander = _box("--wander", a.wander)
+        arena = _box("--arena", a.arena)
         if not 1 <= a.capture_pursuers <= 16 or not a.capture_ring_m > 0:
             raise ValueError("--capture-pursuers takes 1..16 and --capture-ring-m a positive number")
     except (ValidationError, ValueError) as exc:
@@ -66,8 +67,26 @@ def main(argv: list[str] | None = None) -> int:
     net = NetConfig.from_env(connect=tuple(a.connect or ["tcp/127.0.0.1:7447"]), lease_ms=a.lease_ms,
                              config_file=a.zenoh_config)
     opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=ElectionTimes(grace_s=a.election_grace_s),
-                        discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m), wander=wander)
+                        discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m, bounds=arena),
+                        wander=wander)
     return run_robot(profile, net, keys, norms, opts, install_signals=True)
+
+
+def _box(flag: str, arg: str | None) -> tuple[float, float, float, float] | None:
+    """``x0,y0,x1,y1`` as four finite floats with x0 < x1 and y0 < y1, or None.
+
+    Raises:
+        ValueError: naming ``flag``.
+    """
+    if arg is None:
+        return None
+    try:
+        x0, y0, x1, y1 = (float(v) for v in arg.split(","))
+    except ValueError:
+        raise ValueError(f"{flag} takes x0,y0,x1,y1, got {arg!r}") from None
+    if not all(math.isfinite(v) for v in (x0, y0, x1, y1)) or x0 >= x1 or y0 >= y1:
+        raise ValueError(f"{flag} needs finite x0 < x1 and y0 < y1, got {arg!r}")
+    return x0, y0, x1, y1
 
 
 if __name__ == "__main__":

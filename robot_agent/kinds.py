@@ -272,6 +272,8 @@ class CaptureParams(KindParams):
     ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)  #: radius of the closed ring, m
     #: radius of the waiting ring, m: slots are held this far out until the ring is complete
     far_m: float = Field(default=5.5, gt=0, allow_inf_nan=False)
+    #: the arena (x0, y0, x1, y1) m, if the robots know it: walls close a ring's gaps too
+    bounds: tuple[float, float, float, float] | None = None
 
 
 class Capture(TaskKind):
@@ -293,7 +295,8 @@ class Capture(TaskKind):
             Task(id=f"{prefix}{i}", kind="encircle", reward=round(share, 6), parent=task.id,
                  level=task.level + 1, deadline_s=task.deadline_s,
                  params={"target": p.target, "x": p.x, "y": p.y, "ring_m": p.ring_m, "far_m": p.far_m,
-                         "of": p.pursuers, "angle": round(2 * math.pi * i / p.pursuers, 9)})
+                         "of": p.pursuers, "angle": round(2 * math.pi * i / p.pursuers, 9),
+                         **({"bounds": p.bounds} if p.bounds is not None else {})})
             for i in range(p.pursuers)
         )
         relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
@@ -312,6 +315,7 @@ class EncircleParams(KindParams):
     ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)
     far_m: float = Field(default=5.5, gt=0, allow_inf_nan=False)
     of: int = Field(default=3, ge=1, le=16)  #: slots in the ring
+    bounds: tuple[float, float, float, float] | None = None
 
 
 class Encircle(TaskKind):
@@ -323,22 +327,54 @@ class Encircle(TaskKind):
     tracks_target = True  #: the driver steers to the target's live position, not to fixed waypoints
     LOOKAHEAD_S: ClassVar[float] = 0.5  #: aim where the target will be this much later
     JOIN_M: ClassVar[float] = 1.5  #: a robot this far outside the waiting ring counts as having joined it
+    #: a robot holds a slot's sector if its bearing from the target is this fraction of half the
+    #: angle between slots away from the slot's own bearing
+    SECTOR: ClassVar[float] = 0.6
+    WALL_MARGIN_M: ClassVar[float] = 0.6  #: slots are kept this far inside known bounds
+    ORBIT_STEP: ClassVar[float] = math.pi / 4  #: rad; a robot far round the ring from its slot goes this far at a time
 
     def target(self, task: Task) -> str:
         return str(self.params(task).target)
 
     def steer(self, task: Task, sensing: Sensing, target: Seen, profile: CooperativeRobot) -> Steer:
-        """Wait on the far ring until ``of`` robots (ourselves too) are near the target, then close in.
+        """Wait on the far ring until every slot's sector is held, then close in together.
 
-        Capture is the world's decision: the driver ends the task on its event, never here.
+        A sector is held by a robot (ourselves or a neighbour) whose bearing from
+        the target is near the slot's and that is no further than the waiting
+        ring, or by a known wall the target cannot get past in that direction.
+        Robots that merely arrive together from one side do not close the ring
+        (the target would flee through the open side); and as the ring closes
+        every robot stays in its sector, so the ring does not open again.
+        Capture is the world's decision: the driver ends the task on its event.
         """
         p = self.params(task)
         here = (target.x, target.y)
-        reach = p.far_m + self.JOIN_M
-        near = sum(1 for n in sensing.neighbours if math.dist((n.x, n.y), here) <= reach)
-        closed = math.dist((sensing.x, sensing.y), here) <= reach and near + 1 >= p.of
+        robots = [(sensing.x, sensing.y)] + [(n.x, n.y) for n in sensing.neighbours]
+        reach, width = p.far_m + self.JOIN_M, self.SECTOR * math.pi / p.of
+        bearings = [math.atan2(y - here[1], x - here[0]) for x, y in robots if math.dist((x, y), here) <= reach]
+
+        def held(a: float) -> bool:
+            if p.bounds is not None and _to_bounds(here, a, p.bounds) <= p.far_m:
+                return True
+            return any(abs(_wrap(b - a)) <= width for b in bearings)
+
+        if p.bounds is None:  # no map: enough robots near the target (they may all be on one side)
+            closed = len(bearings) >= p.of and math.dist(robots[0], here) <= reach
+        else:
+            closed = all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
         ahead = (target.x + target.vx * self.LOOKAHEAD_S, target.y + target.vy * self.LOOKAHEAD_S)
-        return Steer(goal=self.slot(task, ahead, closed))
+        goal = self.slot(task, ahead, closed)
+        mine = math.atan2(sensing.y - here[1], sensing.x - here[0])
+        turn = _wrap(p.angle - mine)
+        if not closed and abs(turn) > self.ORBIT_STEP and math.dist(robots[0], here) <= reach + self.JOIN_M:
+            # Round the waiting ring to our slot, not straight past the target (it would flee).
+            a = mine + math.copysign(self.ORBIT_STEP, turn)
+            goal = (ahead[0] + p.far_m * math.cos(a), ahead[1] + p.far_m * math.sin(a))
+        if p.bounds is not None:
+            m = self.WALL_MARGIN_M
+            x0, y0, x1, y1 = p.bounds
+            goal = (min(max(goal[0], x0 + m), x1 - m), min(max(goal[1], y0 + m), y1 - m))
+        return Steer(goal=goal)
 
     def slot(self, task: Task, target_xy: tuple[float, float], closed: bool = True) -> tuple[float, float]:
         """The slot's point (m): on the closed ring, or on the waiting ring while it forms."""
@@ -523,6 +559,20 @@ class Push(Transport):
 
     def _slot(self, task: Task) -> int:
         return int(self.params(task).slot)
+
+
+def _wrap(a: float) -> float:
+    """An angle in (-pi, pi]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def _to_bounds(p: tuple[float, float], a: float, bounds: tuple[float, float, float, float]) -> float:
+    """Distance (m) from ``p`` along bearing ``a`` to the edge of ``bounds``."""
+    c, s = math.cos(a), math.sin(a)
+    x0, y0, x1, y1 = bounds
+    tx = (x1 - p[0]) / c if c > 1e-12 else (x0 - p[0]) / c if c < -1e-12 else math.inf
+    ty = (y1 - p[1]) / s if s > 1e-12 else (y0 - p[1]) / s if s < -1e-12 else math.inf
+    return max(0.0, min(tx, ty))
 
 
 _REGISTRY: dict[str, TaskKind] = {}

@@ -46,6 +46,8 @@ class Discovery:
     share_every_s: float = 0.5  #: a robot that sees a claimed target shares where, this often
     capture_reward: float = 10.0
     capture_deadline_s: float | None = None
+    #: the arena's walls (x0, y0, x1, y1) m from the known map, if any: a capture ring counts them
+    bounds: tuple[float, float, float, float] | None = None
 
 
 @dataclass
@@ -194,7 +196,7 @@ class RobotCore:
         d = self.discovery
         task = Task(id=f"capture-{target}", kind="capture", reward=d.capture_reward, deadline_s=d.capture_deadline_s,
                     params={"target": target, "x": round(x, 3), "y": round(y, 3), "pursuers": d.pursuers,
-                            "ring_m": d.ring_m})
+                            "ring_m": d.ring_m, **({"bounds": list(d.bounds)} if d.bounds is not None else {})})
         self._claiming[target] = (task, now + d.claim_window_s)
         self.claims[target] = self.me
         self.port.send(self._claim_msg(task, False))

@@ -1,0 +1,95 @@
+"""Capture: the encircle kind's steering, closed-loop with the real world physics in-process.
+
+Evaders are faster than pursuers (1.35 vs 1.2 m/s in the demo), so three
+pursuers catch one only by ringing it, with walls closing gaps too.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from robot_agent.control import Controller
+from robot_agent.kinds import Seen, kind_of
+from schemas import CooperativeRobot, Interface, Neighbour, Sensing, Task
+from schemas.world import BodyRequest
+from hwrom_cli.scenario import load
+from world_server import World
+
+SC = load("pursuit")  # the demo's arena, obstacles, evaders and robot profile
+BOUNDS = (0.0, 0.0, SC.world.width, SC.world.height)
+
+
+def slots(target: str, x: float, y: float, bounds=BOUNDS) -> list[Task]:
+    task = Task(id="c", kind="capture", params={"target": target, "x": x, "y": y, "pursuers": 3, "ring_m": 1.0,
+                                                 **({"bounds": bounds} if bounds else {})})
+    return list(kind_of(task).plan(task, None).subtasks)
+
+
+def chase(evader: int, seed: int, seconds: float = 90.0) -> float | None:
+    """Three pursuers from the demo's spawn area after one evader; the capture time (s), or None."""
+    ev = SC.world.evaders[evader]
+    world = World(SC.world.model_copy(update={"evaders": (ev,)}), seed)
+    motion = SC.profile.capability.motion
+    rng = random.Random(seed * 7 + evader)
+    robots = {}
+    for k, sub in enumerate(slots(ev.id, ev.x, ev.y)):
+        while True:
+            at = (rng.uniform(2, 6), rng.uniform(2, 18))
+            if all(math.dist(at, (b.x, b.y)) > 0.8 for b in world.snapshot().bodies):
+                break
+        world.add_robot(BodyRequest(robot=f"p{k}", motion=motion, sensing_range=8.0, at=at))
+        robots[f"p{k}"] = (sub, Controller(motion), CooperativeRobot(id=f"p{k}", interface=Interface(key_prefix="t")))
+    for step in range(int(seconds / world.dt)):
+        if step % 3 == 0:
+            sensed = world.sense(list(robots))
+            # team-mates share sightings: anyone who sees it tells the others (as the agents do)
+            seen = next((Seen(t.x, t.y, t.vx, t.vy) for s in sensed for t in s.targets if t.id == ev.id),
+                        Seen(ev.x, ev.y))
+            for s in sensed:
+                sub, ctl, me = robots[s.robot]
+                goal = kind_of(sub).steer(sub, s, seen, me).goal
+                cmd = ctl.command(s, goal)
+                world.set_command(s.robot, cmd.vx, cmd.vy)
+        if world.step():
+            return world.t
+    return None
+
+
+@pytest.mark.parametrize("evader", [0, 1, 2])
+def test_three_pursuers_capture_each_demo_evader_from_scattered_starts(evader: int) -> None:
+    times = [chase(evader, seed) for seed in range(3)]
+    assert all(t is not None for t in times), times
+
+
+def sensing(x: float, y: float, *others: tuple[float, float]) -> Sensing:
+    return Sensing(robot="me", seq=1, t=1.0, x=x, y=y,
+                   neighbours=tuple(Neighbour(id=f"n{i}", x=a, y=b) for i, (a, b) in enumerate(others)))
+
+
+def test_a_clump_arriving_from_one_side_does_not_close_the_ring() -> None:
+    first = slots("e", 15.0, 10.0)[0]  # slot at bearing 0: east of the target
+    clump = [(9.5, 10.0), (9.8, 10.6), (9.8, 9.4)]  # all three 5-6 m west of it
+    goal = kind_of(first).steer(first, sensing(*clump[0], *clump[1:]), Seen(15.0, 10.0), None).goal
+    assert math.dist(goal, (15.0, 10.0)) > 3.0  # it keeps waiting out of flee range...
+    assert goal[1] != pytest.approx(10.0)  # ...going round the ring, not straight past the target
+
+
+def test_the_ring_closes_once_every_sector_is_held() -> None:
+    first, second, third = slots("e", 15.0, 10.0)
+    ring = [(15.0 + 5.5 * math.cos(a), 10.0 + 5.5 * math.sin(a)) for a in (0.0, 2 * math.pi / 3, 4 * math.pi / 3)]
+    goal = kind_of(first).steer(first, sensing(*ring[0], *ring[1:]), Seen(15.0, 10.0), None).goal
+    assert math.dist(goal, (16.0, 10.0)) < 1e-9  # the closed ring's slot, 1 m east
+
+
+def test_a_wall_holds_the_sector_it_blocks() -> None:
+    # target 1 m from the east wall: the slot at bearing 0 cannot be held by a robot, the wall holds it
+    first, second, third = slots("e", 29.0, 10.0)
+    ring = [(29.0 + 5.5 * math.cos(a), 10.0 + 5.5 * math.sin(a)) for a in (2 * math.pi / 3, 4 * math.pi / 3)]
+    goal = kind_of(second).steer(second, sensing(*ring[0], ring[1]), Seen(29.0, 10.0), None).goal
+    assert math.dist(goal, (29.0 + math.cos(2 * math.pi / 3), 10.0 + math.sin(2 * math.pi / 3))) < 1e-9
+    blind = slots("e", 29.0, 10.0, bounds=None)[1]  # without the map the wall is unknown: count robots
+    far = kind_of(blind).steer(blind, sensing(*ring[0], ring[1]), Seen(29.0, 10.0), None).goal
+    assert math.dist(far, (29.0, 10.0)) > 3.0
