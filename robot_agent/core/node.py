@@ -34,6 +34,9 @@ _CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}  # "claim", "sighting":
 _MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw"}
 _DEDUP_WINDOW = 4096
 MAX_REPLANS = 1  #: a failed team re-decomposes its task this many times before it reports failure up
+#: finished teams a robot keeps (in its organisation view, and their managers for late messages);
+#: older ones are forgotten, so a long-lived society's robots do not grow without bound
+KEEP_FINISHED_TEAMS = 16
 
 
 @dataclass(frozen=True)
@@ -80,6 +83,7 @@ class RobotCore:
         self.contractor = Contractor(self.port, profile, start=self._start_task, stop=self._stop_team)
         self.managers: dict[str, Manager] = {}
         self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
+        self._finished_teams: OrderedDict[str, None] = OrderedDict()  #: reported teams, oldest first
         #: those not yet reported up, checked after every input (a dict: ordered, so runs repeat)
         self._open_teams: dict[str, None] = {}
         self.alive: set[str] = {self.me}
@@ -318,6 +322,7 @@ class RobotCore:
                     continue
             team.reported = True
             self._open_teams.pop(team_id, None)
+            self._forget_old_teams(team_id)
             if failed:
                 self.port.record("team_failed", m.term, team=team_id, failed=failed)
                 why = "; ".join(f"{k}: {v}" for k, v in sorted(failed.items()))
@@ -326,6 +331,16 @@ class RobotCore:
                 self.port.record("team_done", m.term, team=team_id, income=sum(m.income.values()))
                 self.contractor.finished(team_id, True, "", {"subtasks": len(goals)}, now)
         return changed
+
+    def _forget_old_teams(self, finished: str) -> None:
+        """Keep the ``KEEP_FINISHED_TEAMS`` most recently finished teams; drop the rest entirely."""
+        self._finished_teams[finished] = None
+        while len(self._finished_teams) > KEEP_FINISHED_TEAMS:
+            old, _ = self._finished_teams.popitem(last=False)
+            if old in self._open_teams:  # re-opened since (a resubmitted task): still live
+                continue
+            self.teams.pop(old, None)
+            self.managers.pop(old, None)
 
     def _dispatch(self, msg: ProtocolMessage, now: float) -> None:
         kind = msg.kind

@@ -164,3 +164,23 @@ def test_several_evaders_give_concurrent_teams():
     assert net.run_until(lambda: all(net.task_state(f"capture-e{i}") == "done" for i in range(3)), 600)
     teams = {e.data["team"]: e.robot for e in net.log if e.name == "team_formed"}
     assert teams == {"capture-e0": "r01", "capture-e1": "r04", "capture-e2": "r07"}
+
+
+def test_a_long_lived_leader_forgets_old_finished_teams_but_keeps_recent_ones():
+    from robot_agent.core.node import KEEP_FINISHED_TEAMS
+
+    net = society(4, seed=9)
+    n = KEEP_FINISHED_TEAMS + 6
+    for i in range(n):  # one after another, as a long-lived society gets its work
+        net.submit(Task(id=f"p{i:02d}", kind="pair", params={"x": 1.0, "y": 1.0}))
+        assert net.run_until(lambda: net.task_state(f"p{i:02d}") == "done", net.now + 300), i
+    led = {rid: set(r.core.teams) for rid, r in net.robots.items()}
+    formed = [e for e in net.log if e.name == "team_formed"]
+    assert len(formed) == n  # every pair was decomposed and led by someone
+    assert all(len(teams) <= KEEP_FINISHED_TEAMS for teams in led.values())
+    assert all(set(r.core.managers) - {"society"} <= led[rid] for rid, r in net.robots.items())
+    # the most recent team of each leader is still in its organisation view
+    last = {e.robot: e.data["team"] for e in formed}
+    for rid, team in last.items():
+        assert team in led[rid]
+        assert any(node.id_ros == f"ros-{team}" for node in net.robots[rid].core.org_nodes())
