@@ -80,8 +80,46 @@ class Steer:
     done: bool = False  #: the task is finished: the robot reports it done
 
 
+def subtask_prefix(task: Task, attempt: int) -> str:
+    """Ids of a plan's subtasks start with this: a re-decomposition (``attempt`` > 0) gets fresh ids."""
+    return f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
+
+
+def all_parallel(subtasks: tuple[Task, ...]) -> tuple[Relation, ...]:
+    """Every pair of ``subtasks`` parallel: done together, each by a different robot."""
+    return tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
+
+
 class KindParams(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class Bounds(BaseModel):
+    """An axis-aligned box ``[x0, x1] x [y0, y1]`` m (a known arena's walls)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    x0: float = Field(allow_inf_nan=False)
+    y0: float = Field(allow_inf_nan=False)
+    x1: float = Field(allow_inf_nan=False)
+    y1: float = Field(allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_sequence(cls, v: object) -> object:
+        if isinstance(v, (list, tuple)):
+            if len(v) != 4:
+                raise ValueError("bounds are [x0, y0, x1, y1]")
+            return dict(zip(("x0", "y0", "x1", "y1"), v))
+        return v
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Bounds":
+        if self.x1 <= self.x0 or self.y1 <= self.y0:
+            raise ValueError("bounds need x0 < x1 and y0 < y1")
+        return self
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.x0, self.y0, self.x1, self.y1)
 
 
 class TaskKind:
@@ -227,7 +265,7 @@ class Sweep(TaskKind):
             return None
         xm, ym = (p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2
         split = p.split if attempt % 2 == 0 else 6 - p.split  # a re-decomposition merges (4 -> 2) or splits
-        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
+        prefix = subtask_prefix(task, attempt)
         if split == 4:
             rects = [(p.x0, p.y0, xm, ym), (xm, p.y0, p.x1, ym), (p.x0, ym, xm, p.y1), (xm, ym, p.x1, p.y1)]
         elif p.x1 - p.x0 >= p.y1 - p.y0:
@@ -241,8 +279,7 @@ class Sweep(TaskKind):
                  params={**task.params, "x0": r[0], "y0": r[1], "x1": r[2], "y1": r[3]})
             for i, r in enumerate(rects, 1)
         )
-        relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
-        return Plan(subtasks, relations)
+        return Plan(subtasks, all_parallel(subtasks))
 
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         """A lawnmower path: lanes along x, ``lane_m`` apart, half a lane in from the edges."""
@@ -273,7 +310,7 @@ class CaptureParams(KindParams):
     #: radius of the waiting ring, m: slots are held this far out until the ring is complete
     far_m: float = Field(default=5.5, gt=0, allow_inf_nan=False)
     #: the arena (x0, y0, x1, y1) m, if the robots know it: walls close a ring's gaps too
-    bounds: tuple[float, float, float, float] | None = None
+    bounds: Bounds | None = None
 
 
 class Capture(TaskKind):
@@ -290,17 +327,16 @@ class Capture(TaskKind):
     def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan:
         p = self.params(task)
         share = task.reward / p.pursuers
-        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"  # a retry, with fresh goals
+        prefix = subtask_prefix(task, attempt)  # a retry, with fresh goals
         subtasks = tuple(
             Task(id=f"{prefix}{i}", kind="encircle", reward=round(share, 6), parent=task.id,
                  level=task.level + 1, deadline_s=task.deadline_s,
                  params={"target": p.target, "x": p.x, "y": p.y, "ring_m": p.ring_m, "far_m": p.far_m,
                          "of": p.pursuers, "angle": round(2 * math.pi * i / p.pursuers, 9),
-                         **({"bounds": p.bounds} if p.bounds is not None else {})})
+                         **({"bounds": list(p.bounds.as_tuple())} if p.bounds is not None else {})})
             for i in range(p.pursuers)
         )
-        relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
-        return Plan(subtasks, relations)
+        return Plan(subtasks, all_parallel(subtasks))
 
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         p = self.params(task)
@@ -315,7 +351,7 @@ class EncircleParams(KindParams):
     ring_m: float = Field(default=1.0, gt=0, allow_inf_nan=False)
     far_m: float = Field(default=5.5, gt=0, allow_inf_nan=False)
     of: int = Field(default=3, ge=1, le=16)  #: slots in the ring
-    bounds: tuple[float, float, float, float] | None = None
+    bounds: Bounds | None = None
 
 
 class Encircle(TaskKind):
@@ -339,30 +375,33 @@ class Encircle(TaskKind):
     def steer(self, task: Task, sensing: Sensing, target: Seen, profile: CooperativeRobot) -> Steer:
         """Wait on the far ring until every slot's sector is held, then close in together.
 
-        A sector is held by a robot (ourselves or a neighbour) whose bearing from
-        the target is near the slot's and that is no further than the waiting
-        ring, or by a known wall the target cannot get past in that direction.
-        Robots that merely arrive together from one side do not close the ring
-        (the target would flee through the open side); and as the ring closes
-        every robot stays in its sector, so the ring does not open again.
+        A sector is held by a robot (ourselves or a neighbour, team-mate or not)
+        whose bearing from the target, or from where the target will be in
+        ``LOOKAHEAD_S`` (the slots' centre), is near the slot's, and that is at
+        most ``JOIN_M`` beyond the waiting ring; or by a known wall nearer than
+        the waiting ring in that direction. Robots that merely arrive together
+        from one side do not close the ring (the target would flee through the
+        open side); as the ring closes every robot stays in its sector, so the
+        ring does not open again. Each robot decides from its own sensing.
         Capture is the world's decision: the driver ends the task on its event.
         """
         p = self.params(task)
         here = (target.x, target.y)
+        ahead = (target.x + target.vx * self.LOOKAHEAD_S, target.y + target.vy * self.LOOKAHEAD_S)
         robots = [(sensing.x, sensing.y)] + [(n.x, n.y) for n in sensing.neighbours]
         reach, width = p.far_m + self.JOIN_M, self.SECTOR * math.pi / p.of
-        bearings = [math.atan2(y - here[1], x - here[0]) for x, y in robots if math.dist((x, y), here) <= reach]
+        bearings = [math.atan2(y - c[1], x - c[0]) for x, y in robots if math.dist((x, y), here) <= reach
+                    for c in (here, ahead)]
 
         def held(a: float) -> bool:
-            if p.bounds is not None and _to_bounds(here, a, p.bounds) <= p.far_m:
+            if p.bounds is not None and _to_bounds(here, a, p.bounds.as_tuple()) <= p.far_m:
                 return True
             return any(abs(_wrap(b - a)) <= width for b in bearings)
 
         if p.bounds is None:  # no map: enough robots near the target (they may all be on one side)
-            closed = len(bearings) >= p.of and math.dist(robots[0], here) <= reach
+            closed = len(bearings) >= 2 * p.of and math.dist(robots[0], here) <= reach
         else:
             closed = all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
-        ahead = (target.x + target.vx * self.LOOKAHEAD_S, target.y + target.vy * self.LOOKAHEAD_S)
         goal = self.slot(task, ahead, closed)
         mine = math.atan2(sensing.y - here[1], sensing.x - here[0])
         turn = _wrap(p.angle - mine)
@@ -372,7 +411,7 @@ class Encircle(TaskKind):
             goal = (ahead[0] + p.far_m * math.cos(a), ahead[1] + p.far_m * math.sin(a))
         if p.bounds is not None:
             m = self.WALL_MARGIN_M
-            x0, y0, x1, y1 = p.bounds
+            x0, y0, x1, y1 = p.bounds.as_tuple()
             goal = (min(max(goal[0], x0 + m), x1 - m), min(max(goal[1], y0 + m), y1 - m))
         return Steer(goal=goal)
 
@@ -508,10 +547,17 @@ class Transport(TaskKind):
             raise ValueError(f"{where}.box: no box {box_id!r} in world.boxes (boxes: {known})")
         task = task.model_copy(update={"params": {"x": box.x, "y": box.y, "w": box.w, "h": box.h, **task.params}})
         p = self.params(task)
-        push = p.pushers * BODY_MASS_KG * scenario.profile.capability.motion.max_accel
+        motion = scenario.profile.capability.motion
+        push = p.pushers * BODY_MASS_KG * motion.max_accel
         if push <= box.resisting_n():
             raise ValueError(f"{where}.pushers: {p.pushers} robots push {push:.3g} N at most, box {box.id} needs "
                              f"more than {box.resisting_n():.3g} N")
+        face = min(p.w, p.h)  # both legs push on a face: the narrower must hold the whole team
+        if p.pushers * 2 * motion.radius > face:
+            raise ValueError(f"{where}.pushers: {p.pushers} robots of radius {motion.radius:g} m do not fit along "
+                             f"the {face:g} m face of box {box.id}")
+        if p.pushers > scenario.robots:
+            raise ValueError(f"{where}.pushers: {p.pushers} pushers, but the scenario has {scenario.robots} robots")
         return task
 
     def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan | None:
@@ -519,13 +565,12 @@ class Transport(TaskKind):
         if p.pushers == 1:
             return None
         share = task.reward / p.pushers
-        prefix = f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
+        prefix = subtask_prefix(task, attempt)
         subtasks = tuple(
             Task(id=f"{prefix}{i}", kind="push", reward=round(share, 6), parent=task.id, level=task.level + 1,
                  deadline_s=task.deadline_s, params={**p.model_dump(), "slot": i})
             for i in range(p.pushers))
-        relations = tuple(Relation(kind="parallel", a=a.id, b=b.id) for a, b in itertools.combinations(subtasks, 2))
-        return Plan(subtasks, relations)
+        return Plan(subtasks, all_parallel(subtasks))
 
     def target(self, task: Task) -> str:
         return str(self.params(task).box)

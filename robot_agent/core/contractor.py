@@ -190,8 +190,10 @@ class Contractor:
             self.port.record("declined", msg.term, task=msg.task.id, reason=COMMITTED_ELSEWHERE)
             return
         try:
-            why = kind_of(msg.task).can_do(self._ctx(), msg.task)
-        except KeyError as exc:
+            kind = kind_of(msg.task)
+            kind.params(msg.task)  # a malformed task is declined here, never executed
+            why = kind.can_do(self._ctx(), msg.task)
+        except (KeyError, ValueError) as exc:
             why = str(exc)
         if why is not None:
             self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)

@@ -13,10 +13,12 @@ import pytest
 
 from robot_agent.control import Controller
 from robot_agent.kinds import Seen, kind_of
-from schemas import CooperativeRobot, Interface, Neighbour, Sensing, Task
+from schemas import CooperativeRobot, Interface, Task
 from schemas.world import BodyRequest
 from hwrom_cli.scenario import load
 from world_server import World
+
+from .helpers import sensing
 
 SC = load("pursuit")  # the demo's arena, obstacles, evaders and robot profile
 BOUNDS = (0.0, 0.0, SC.world.width, SC.world.height)
@@ -62,11 +64,6 @@ def chase(evader: int, seed: int, seconds: float = 90.0) -> float | None:
 def test_three_pursuers_capture_each_demo_evader_from_scattered_starts(evader: int) -> None:
     times = [chase(evader, seed) for seed in range(3)]
     assert all(t is not None for t in times), times
-
-
-def sensing(x: float, y: float, *others: tuple[float, float]) -> Sensing:
-    return Sensing(robot="me", seq=1, t=1.0, x=x, y=y,
-                   neighbours=tuple(Neighbour(id=f"n{i}", x=a, y=b) for i, (a, b) in enumerate(others)))
 
 
 def test_a_clump_arriving_from_one_side_does_not_close_the_ring() -> None:

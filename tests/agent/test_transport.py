@@ -12,10 +12,12 @@ import pytest
 
 from robot_agent.control import Controller
 from robot_agent.kinds import PUSH_STAGE_M, Seen, kind_of, push_steer
-from schemas import CooperativeRobot, Interface, Motion, Neighbour, Sensing, Task
+from schemas import CooperativeRobot, Interface, Motion, Task
 from schemas.scenario import BoxSpec, Scenario, WorldSpec
 from schemas.world import BodyRequest
 from world_server import World
+
+from .helpers import sensing
 
 BOX = BoxSpec(id="crate", x=8.0, y=6.0)  # needs three robots (4.9 N against 2 N each)
 
@@ -96,11 +98,6 @@ def test_a_lone_pusher_moves_a_light_box_by_itself() -> None:
     assert t is not None and abs(world.box_position("crate")[0] - 14.0) <= 0.65
 
 
-def sensing(x: float, y: float, *others: tuple[float, float]) -> Sensing:
-    return Sensing(robot="me", seq=1, t=1.0, x=x, y=y,
-                   neighbours=tuple(Neighbour(id=f"n{i}", x=a, y=b) for i, (a, b) in enumerate(others)))
-
-
 def test_a_pusher_waits_behind_its_slot_until_the_whole_team_is_there() -> None:
     p = kind_of(transport()).params(transport())
     box = Seen(BOX.x, BOX.y)
@@ -137,6 +134,12 @@ def test_a_scenario_task_gets_the_box_place_and_size_from_the_world() -> None:
     assert {k: done.params[k] for k in ("x", "y", "w", "h")} == {"x": 8.0, "y": 6.0, "w": 3.0, "h": 2.0}
     with pytest.raises(ValueError, match="params.box: no box 'crate'"):
         kind_of(task).complete(task, Scenario(tasks=(task,)))
-    too_few = task.model_copy(update={"params": task.params | {"pushers": 2}})
-    with pytest.raises(ValueError, match="params.pushers: 2 robots push 4 N at most, box crate needs more than 4.9"):
-        kind_of(too_few).complete(too_few, sc)
+    for pushers, why in [(2, "2 robots push 4 N at most, box crate needs more than 4.9"),
+                         (6, "6 robots of radius 0.3 m do not fit along the 2 m face"),
+                         (4, "4 robots of radius 0.3 m do not fit")]:
+        bad = task.model_copy(update={"params": task.params | {"pushers": pushers}})
+        with pytest.raises(ValueError, match=f"params.pushers: {why}"):
+            kind_of(bad).complete(bad, sc)
+    wide = Scenario(robots=2, world=WorldSpec(boxes=(BOX.model_copy(update={"w": 3.0, "h": 3.0}),)), tasks=(task,))
+    with pytest.raises(ValueError, match="params.pushers: 3 pushers, but the scenario has 2 robots"):
+        kind_of(task).complete(task, wide)

@@ -124,6 +124,19 @@ def test_duplicate_award_confirms_again_but_holds_once():
     assert [s.msg.kind for s in sends(port)] == ["confirm", "confirm"] and len(c.held) == 1
 
 
+@pytest.mark.parametrize(("t", "why"), [
+    (task(2, "transport", box="b"), "params.x"),  # a kind that plans: its params are checked to plan
+    (task(3, "push", box="b", x=1.0, y=1.0, gx=2.0, gy=2.0, slot=5), "slot 5 of 3"),  # one that does not
+    (task(4, "encircle", target="e", x=1.0, y=1.0, angle=0.0, bounds=[0, 0, 1e309, 1]), "params.bounds"),
+])
+def test_an_award_of_a_malformed_task_is_declined_never_executed(t: Task, why: str):
+    c, port = contractor(skills=frozenset({"visit", "push", "capture"}))
+    c.on_award(award(t), 0.0)
+    (reply,) = sends(port)
+    assert reply.msg.kind == "decline" and why in reply.msg.reason
+    assert not c.held and not executes(port)
+
+
 def test_breakdown_withdraws_everything_held():
     c, port = contractor()
     c.on_award(award(task(1)), 0.0)

@@ -57,7 +57,8 @@ def test_how_many_robots_it_takes_follows_friction_times_weight(friction: float,
 
 
 def test_a_box_stops_when_the_pushing_stops() -> None:
-    w, _ = pushing(3, seconds=4.0)
+    w, moved = pushing(3, seconds=4.0)
+    assert moved > 0.5
     for _ in range(int(2.0 / w.dt)):
         for rid in w.robot_ids:
             w.set_command(rid, 0.0, 0.0)
