@@ -103,6 +103,10 @@ def _record_org(client: SocietyClient, history: list[dict]) -> None:
         history.append({"t": round(client.elapsed(), 3), "levels": levels(tree), "tree": dumped})
 
 
+#: snapshot periods to wait, after the end, for the world's next snapshot (at most 10 s)
+SNAPSHOT_WAIT_PERIODS = 1.5
+
+
 def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None) -> dict:
     """Run ``sc`` to the end; returns the report (also written to ``<run dir>/report.json``).
 
@@ -160,6 +164,10 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
                         last_org = time.monotonic()
                         _record_org(client, org_history)
                 say(client, "finished")
+                if opts.with_world:  # the report shows the world as it ended, not as it was up to a snapshot ago
+                    last = client.snapshot.step if client.snapshot is not None else -1
+                    client.wait_for(lambda: client.snapshot is not None and client.snapshot.step > last,
+                                    min(10.0, SNAPSHOT_WAIT_PERIODS / sc.world.snapshot_hz))
                 tracks = list(client.tracks.values()) + list(client.discovered.values())
                 if not finished():
                     missing = sorted(evaders - client.captured())
