@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
 from pathlib import Path
 
@@ -17,6 +16,7 @@ from schemas import CooperativeRobot, Interface, Norms, Profile
 from .agent import AgentOptions, run_robot
 from .core import ElectionTimes
 from .core.node import Discovery
+from .kinds import Bounds
 
 
 def build_profile(robot_id: str, keys: Keys, profile_json: str | None) -> CooperativeRobot:
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _box(flag: str, arg: str | None) -> tuple[float, float, float, float] | None:
-    """``x0,y0,x1,y1`` as four finite floats with x0 < x1 and y0 < y1, or None.
+    """``x0,y0,x1,y1`` as four finite floats with x0 < x1 and y0 < y1 (a :class:`Bounds`), or None.
 
     Raises:
         ValueError: naming ``flag``.
@@ -81,12 +81,9 @@ def _box(flag: str, arg: str | None) -> tuple[float, float, float, float] | None
     if arg is None:
         return None
     try:
-        x0, y0, x1, y1 = (float(v) for v in arg.split(","))
-    except ValueError:
-        raise ValueError(f"{flag} takes x0,y0,x1,y1, got {arg!r}") from None
-    if not all(math.isfinite(v) for v in (x0, y0, x1, y1)) or x0 >= x1 or y0 >= y1:
-        raise ValueError(f"{flag} needs finite x0 < x1 and y0 < y1, got {arg!r}")
-    return x0, y0, x1, y1
+        return Bounds.model_validate([float(v) for v in arg.split(",")]).as_tuple()
+    except ValueError:  # a bad float, or pydantic's ValidationError (a ValueError too)
+        raise ValueError(f"{flag} takes x0,y0,x1,y1, finite, with x0 < x1 and y0 < y1; got {arg!r}") from None
 
 
 if __name__ == "__main__":

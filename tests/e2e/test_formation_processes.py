@@ -90,14 +90,19 @@ def test_sweep_with_20_robots_forms_three_levels_as_org_shows(spawner, router, t
     assert any(part["level"] == 2 and part["children"] for part in area["children"])  # a part led a team of its own
 
 
-def test_pursuit_captures_every_evader(spawner, tmp_path: Path):
-    scenario = tmp_path / "chase.toml"
-    scenario.write_text(PURSUIT)
+def up(spawner, tmp_path: Path, toml: str, timeout_s: float):
+    """``hwrom up --json`` on a scenario text, to the end; returns its process and its report."""
+    scenario = tmp_path / "scenario.toml"
+    scenario.write_text(toml)
     out = tmp_path / "report.json"
     proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", str(scenario), "--json",
                          "--runs-dir", str(tmp_path / "runs"), stdout=out)
-    assert wait_until(lambda: proc.poll() is not None, 240, poll_s=0.5), "hwrom up did not finish"
-    report = json.loads(out.read_text())
+    assert wait_until(lambda: proc.poll() is not None, timeout_s, poll_s=0.5), "hwrom up did not finish"
+    return proc, json.loads(out.read_text())
+
+
+def test_pursuit_captures_every_evader(spawner, tmp_path: Path):
+    proc, report = up(spawner, tmp_path, PURSUIT, 240)
     assert report["captured"] == ["ev"], (report["reason"], report["world_events"])
     assert proc.returncode == 0 and report["result"] == "ok"
     (task,) = report["tasks"]
@@ -109,13 +114,7 @@ def test_pursuit_captures_every_evader(spawner, tmp_path: Path):
 
 
 def test_transport_two_robots_push_a_box_one_cannot_move_to_its_goal(spawner, tmp_path: Path):
-    scenario = tmp_path / "push.toml"
-    scenario.write_text(TRANSPORT)
-    out = tmp_path / "report.json"
-    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", str(scenario), "--json",
-                         "--runs-dir", str(tmp_path / "runs"), stdout=out)
-    assert wait_until(lambda: proc.poll() is not None, 200, poll_s=0.5), "hwrom up did not finish"
-    report = json.loads(out.read_text())
+    proc, report = up(spawner, tmp_path, TRANSPORT, 200)
     assert proc.returncode == 0 and report["result"] == "ok", report["reason"]
     box = report["world"]["boxes"]["chest"]  # the world's own account, not the robots'
     assert abs(box["x"] - 12.0) <= 0.7 and abs(box["y"] - 5.0) <= 0.3
