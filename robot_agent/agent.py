@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import json
 import logging
-import math
+import os
 import queue
-import random
 import threading
 import time
 from collections import Counter
@@ -36,15 +35,13 @@ from schemas import (
 )
 from schemas.codec import PROTOCOL_KINDS
 
-from .control import Controller, Reason
+from .body import BodyExecutor, Finished
 from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
-from .core.node import Discovery
-from .kinds import Seen, kind_of
+from .kinds.base import Discovery
 
 log = logging.getLogger("hwrom.robot")
 
 _STOP = Incoming("stop", "")
-SIGHTING_FRESH_S = 1.5  #: a team-mate's sighting older than this sends us searching instead
 
 
 @dataclass(frozen=True)
@@ -68,18 +65,14 @@ class RobotAgent:
         self.keys = keys
         self.opts = opts
         self.core = RobotCore(profile, norms, opts.times, opts.discovery)
-        self.controller = Controller(profile.capability.motion)
+        self.body = BodyExecutor(profile, wander=opts.wander)
         self.events = EventLog(opts.log_dir, self.me)
         self.counters: Counter[str] = Counter()
         self.transport: Transport | None = None
-        self.task: Task | None = None
-        self.route: list[tuple[float, float]] = []  #: waypoints of the task being done, next first
         self.sensing: Sensing | None = None
         self.radio_ok = True
         self.cmd_seq = 0
         self._warned: Counter[str] = Counter()
-        self._rng = random.Random(profile.id)
-        self._roam_to: tuple[float, float] | None = None
 
     # --- set-up -----------------------------------------------------------------------
     def open(self, net: NetConfig) -> None:
@@ -172,6 +165,20 @@ class RobotAgent:
         return msg
 
     def _handle(self, item: Incoming, now: float) -> None:
+        """One input, guarded as the world server guards its handler: an exception the core or a
+        plug-in lets out is logged with the input that caused it, counted, and the robot goes on."""
+        try:
+            self._handle_item(item, now)
+        except Exception:
+            self.counters["core_error"] += 1
+            self._warned["core_error"] += 1
+            n = self._warned["core_error"]
+            if n <= 3 or n % 100 == 0:
+                log.exception("%s: error #%d handling %s on %s: %r", self.me, n, item.tag, item.key,
+                              (item.payload or b"")[:500])
+            self.events.write("core_error", self.core.society.term, tag=item.tag, key=item.key)
+
+    def _handle_item(self, item: Incoming, now: float) -> None:
         if item.tag == "alive":
             robot = Keys.last_segment(item.key)
             if item.alive:
@@ -211,8 +218,10 @@ class RobotAgent:
             return
         else:
             key = self.keys.stats(self.me)
-            data = encode_json({"robot": self.me, "leader": self.core.society.leader, "term": self.core.society.term,
-                                "counters": dict(self.core.stats) | dict(self.counters), **self.core.income()})
+            data = encode_json({"robot": self.me, "pid": os.getpid(), "leader": self.core.society.leader,
+                                "term": self.core.society.term,
+                                "counters": dict(self.core.stats) | dict(self.body.stats) | dict(self.counters),
+                                **self.core.income()})
         self.transport.reply(item.query, key, data)
         self.transport.finish(item.query)
 
@@ -226,93 +235,22 @@ class RobotAgent:
         for tg in s.targets:
             self.core.target_seen(tg.id, tg.kind, tg.x, tg.y, tg.vx, tg.vy, now)
         self._apply(now)
-        if self.task is not None and kind_of(self.task).tracks_target:
-            self._track(s, now)
-            self._apply(now)
-            return
-        if self.task is None or not self.route:
-            self._roam(s)
-            return
-        cmd = self.controller.command(s, self.route[0])
-        if cmd.arrived:
-            self.route.pop(0)
-            if not self.route:
-                task, self.task = self.task, None
-                self._command(0.0, 0.0)
-                self.core.execution_finished(task.id, True, now, result={"x": s.x, "y": s.y})
-                self._apply(now)
-                return
-            cmd = self.controller.command(s, self.route[0])
-        self._command(cmd.vx, cmd.vy)
+        step = self.body.step(s, self.core.sightings, now)
+        if step.velocity is not None:
+            self._command(*step.velocity)
+        if step.finished is not None:
+            self._finished(step.finished, now)
 
-    def _roam(self, s: Sensing) -> None:
-        """Idle: wander between seeded random points of the roaming box, or stand still."""
-        box = self.opts.wander
-        if box is None:
-            return
-        if self._roam_to is None:
-            self._roam_to = (self._rng.uniform(box[0], box[2]), self._rng.uniform(box[1], box[3]))
-        cmd = self.controller.command(s, self._roam_to)
-        if cmd.arrived or cmd.reason is Reason.BLOCKED:
-            self._roam_to = None
-        self._command(cmd.vx, cmd.vy)
-
-    def _track(self, s: Sensing, now: float) -> None:
-        """Steer by the task's kind around its target: seen ourselves, else as others saw it lately;
-        a moving target not seen for a while is searched for around where it was last seen."""
-        assert self.task is not None
-        kind = kind_of(self.task)
-        target = kind.target(self.task)
-        seen = next((tg for tg in s.targets if tg.id == target), None)
-        heard = self.core.sightings.get(target) if target is not None else None
-        if seen is not None:
-            where = Seen(seen.x, seen.y, seen.vx, seen.vy)
-        elif heard is not None and (not kind.target_moves or now - heard[4] <= SIGHTING_FRESH_S):
-            where = Seen(*heard[:4])
-        elif not kind.target_moves:  # never seen yet: it is where the task says
-            where = Seen(float(self.task.params["x"]), float(self.task.params["y"]))
-        else:
-            last = (heard[0], heard[1]) if heard is not None else (float(self.task.params["x"]),
-                                                                      float(self.task.params["y"]))
-            self._search(s, last)
-            return
-        self._roam_to = None
-        steer = kind.steer(self.task, s, where, self.profile)
-        if steer.done:
-            task, self.task = self.task, None
-            self._command(0.0, 0.0)
-            self.core.execution_finished(task.id, True, now, result={"target": target or "", "x": where.x,
-                                                                     "y": where.y})
-            return
-        if steer.velocity is not None and not steer.avoid:
-            vx, vy = steer.velocity
-            k = min(1.0, self.profile.capability.motion.max_speed / max(math.hypot(vx, vy), 1e-12))
-            self._command(vx * k, vy * k)
-            return
-        if steer.velocity is not None:
-            cmd = self.controller.follow(s, steer.velocity)
-        else:
-            assert steer.goal is not None, f"kind {kind.name} steered with neither a goal nor a velocity"
-            cmd = self.controller.command(s, steer.goal)
-        self._command(cmd.vx, cmd.vy)
-
-    def _search(self, s: Sensing, around: tuple[float, float]) -> None:
-        """Nobody sees the target: visit seeded random points near where it was last seen."""
-        r = self.profile.capability.sensing_range
-        if self._roam_to is None or math.dist(self._roam_to, around) > 1.5 * r:
-            ang = self._rng.uniform(0, 2 * math.pi)
-            self._roam_to = (around[0] + 0.7 * r * math.cos(ang), around[1] + 0.7 * r * math.sin(ang))
-        cmd = self.controller.command(s, self._roam_to)
-        if cmd.arrived or cmd.reason is Reason.BLOCKED:
-            self._roam_to = None
-        self._command(cmd.vx, cmd.vy)
+    def _finished(self, f: Finished, now: float) -> None:
+        self.core.execution_finished(f.task_id, f.ok, now, reason=f.reason, result=f.result)
+        self._apply(now)
 
     def _on_world_event(self, name: str, subject: str, now: float) -> None:
         self.core.world_event(name, subject, now)
-        if name == "capture" and self.task is not None and self.task.params.get("target") == subject:
-            task, self.task = self.task, None
+        f = self.body.target_gone(subject) if name == "capture" else None
+        if f is not None:
             self._command(0.0, 0.0)
-            self.core.execution_finished(task.id, True, now, result={"captured": subject})
+            self._finished(f, now)
         self._apply(now)
 
     def _request_body(self) -> None:
@@ -348,8 +286,7 @@ class RobotAgent:
         elif isinstance(eff, Execute):
             self._execute(eff.task, now)
         elif isinstance(eff, Abort):
-            if self.task is not None and self.task.id == eff.task_id:
-                self.task, self.route = None, []
+            if self.body.abort(eff.task_id):
                 self._command(0.0, 0.0)
         elif isinstance(eff, Record):
             self.events.write(eff.name, eff.term, **eff.data)
@@ -358,12 +295,9 @@ class RobotAgent:
         if self.opts.fixed_pose is not None:  # no body: the work is done as soon as it starts
             self.core.execution_finished(task.id, True, now, result={})
             return
-        self.task = task
-        self.route = list(kind_of(task).waypoints(task))
-        self.controller.reset()
-        if not self.route:
-            self.task = None
-            self.core.execution_finished(task.id, False, now, reason=f"kind {task.kind} has no route to drive")
+        f = self.body.execute(task)
+        if f is not None:
+            self.core.execution_finished(f.task_id, f.ok, now, reason=f.reason, result=f.result)
 
 
 def encode_json(obj: object) -> bytes:

@@ -17,9 +17,10 @@ from typing import Callable
 
 from schemas import CooperativeRobot, Interface, Norms, Task, TaskSubmit, decode, encode
 
-from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
+from .core import Abort, Effect, ElectionTimes, Execute, Record, RobotCore, Send
+from .core.plugins import KindRefused
 from .cost import route_time
-from .kinds import kind_of
+from .kinds import DEFAULT_KINDS, KindRegistry
 
 
 @dataclass
@@ -81,6 +82,11 @@ class SimNet:
         self._seq = itertools.count()
         self._exec_tokens = itertools.count(1)
         self._partition: dict[str, int] | None = None
+        #: how long (s of the robot's own time) one call into a robot's core took, given the effects it
+        #: produced: its messages leave, and its next input is handled, that much later (a blocking
+        #: import, a slow disk). None: calls take no time.
+        self.call_time: Callable[[str, list[Effect]], float] | None = None
+        self._busy_until: dict[str, float] = {}
 
     # --- scheduling ---------------------------------------------------------------
     def at(self, t: float, fn: Callable[[], None]) -> None:
@@ -109,9 +115,10 @@ class SimNet:
 
     # --- robots -----------------------------------------------------------------------
     def add_robot(self, robot_id: str, pose: tuple[float, float] = (0.0, 0.0), *,
-                  profile: CooperativeRobot | None = None, norms: Norms | None = None) -> SimRobot:
+                  profile: CooperativeRobot | None = None, norms: Norms | None = None,
+                  kinds: KindRegistry = DEFAULT_KINDS) -> SimRobot:
         profile = profile or make_profile(robot_id)
-        r = SimRobot(RobotCore(profile, norms or self.norms, self.times), pose)
+        r = SimRobot(RobotCore(profile, norms or self.norms, self.times, kinds=kinds), pose)
         self.robots[robot_id] = r
         r.core.update_body(pose, 1.0, True, self.now)
         for other_id, other in self.robots.items():
@@ -150,10 +157,18 @@ class SimNet:
             if self.robots[a].alive and self.robots[b].alive:
                 self._membership(a, b, True, self.faults.detect_s)
 
+    def _later_if_busy(self, robot_id: str, fn: Callable[[], None]) -> bool:
+        """A robot still inside a slow call handles this input when the call ends; True if deferred."""
+        until = self._busy_until.get(robot_id, 0.0)
+        if until > self.now:
+            self.at(until, fn)
+            return True
+        return False
+
     def _membership(self, at: str, about: str, up: bool, delay: float = 0.0) -> None:
         def fire() -> None:
             r = self.robots[at]
-            if not r.alive:
+            if not r.alive or self._later_if_busy(at, fire):
                 return
             (r.core.member_up if up else r.core.member_down)(about, self.now)
             self._after(at)
@@ -224,9 +239,16 @@ class SimNet:
     def _after(self, robot_id: str) -> None:
         """Carry out what the robot's core asked for, then re-arm its timer."""
         r = self.robots[robot_id]
-        for eff in r.core.drain():
+        effects = r.core.drain()
+        took = self.call_time(robot_id, effects) if self.call_time is not None else 0.0
+        if took > 0:
+            self._busy_until[robot_id] = max(self._busy_until.get(robot_id, 0.0), self.now + took)
+        for eff in effects:
             if isinstance(eff, Send):
-                self._send(robot_id, eff)
+                if took > 0:  # the message leaves when the slow call returns
+                    self.at(self.now + took, lambda eff=eff: self._send(robot_id, eff))
+                else:
+                    self._send(robot_id, eff)
             elif isinstance(eff, Execute):
                 self._execute(robot_id, eff.task)
             elif isinstance(eff, Abort):
@@ -234,6 +256,8 @@ class SimNet:
             elif isinstance(eff, Record):
                 self.log.append(LogEntry(self.now, robot_id, eff.name, eff.term, eff.data))
         t = r.core.next_timer()
+        if t is not None:
+            t = max(t, self.now, self._busy_until.get(robot_id, 0.0))  # -inf: at once, with a fresh now
         if t is not None and (r.armed is None or t < r.armed):
             r.armed = t
             self.at(t, lambda: self._fire_timer(robot_id, t))
@@ -276,6 +300,8 @@ class SimNet:
                 r = self.robots.get(to)
                 if r is None or not r.alive or not self._reachable(sender, to):
                     return
+                if self._later_if_busy(to, lambda: arrive(payload, msg)):
+                    return
                 self.delivered += 1
                 r.core.receive(m, self.now)
                 self._after(to)
@@ -285,7 +311,11 @@ class SimNet:
         r = self.robots[robot_id]
         token = next(self._exec_tokens)
         r.executing[task.id] = token
-        route = kind_of(task).waypoints(task) or [r.pose]
+        try:
+            route = r.core.kinds.route(task) or [r.pose]
+        except KindRefused as exc:
+            self.at(self.now, lambda: self._finish_failed(robot_id, task.id, str(exc)))
+            return
         duration = route_time(r.pose, route, r.core.profile.capability.motion) + 0.01
 
         def finish() -> None:
@@ -297,3 +327,9 @@ class SimNet:
             r.core.execution_finished(task.id, True, self.now, result={"x": r.pose[0], "y": r.pose[1]})
             self._after(robot_id)
         self.at(self.now + duration, finish)
+
+    def _finish_failed(self, robot_id: str, task_id: str, reason: str) -> None:
+        r = self.robots[robot_id]
+        if r.alive:
+            r.core.execution_finished(task_id, False, self.now, reason=reason)
+            self._after(robot_id)

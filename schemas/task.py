@@ -89,7 +89,8 @@ class OrgNode(Frozen):
     goals: tuple[TaskId, ...] = ()
     relations: tuple[Relation, ...] = ()
     norms: Norms = Norms()
-    income: NonNegFloat = 0.0
+    income: NonNegFloat = 0.0  #: EU: what the organisation paid for this node's goals
+    paid: NonNegFloat = 0.0  #: EU this node's leader paid out to its members
     term: int = Field(default=0, ge=0)
 
     @model_validator(mode="after")

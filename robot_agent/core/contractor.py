@@ -31,10 +31,16 @@ from schemas import (
     Withdraw,
 )
 
-from ..kinds import BidContext, kind_of
+from ..kinds import DEFAULT_KINDS
+from ..kinds.base import BidContext
 from .effects import Abort, Execute
 from .manager import COMMITTED_ELSEWHERE
-from .port import Port
+from .outbox import Outbox
+from .plugins import KindGuard, KindRefused
+
+#: a team term more than this ahead of the highest one seen for the team is refused (terms move by
+#: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
+MAX_TERM_AHEAD = 16
 
 
 @dataclass
@@ -63,51 +69,68 @@ class BodyState:
 
 class Contractor:
     """Args:
+        kinds: the guarded task kinds (the process's default registry if not given).
         start: called when a confirmed task should begin; returns True if the robot leads a
             team for it (decomposed) rather than doing it with its body. Default: do it.
+            It may raise :class:`KindRefused`: the task then fails with that reason.
         stop: called when a started task ends early (cancel, withdraw).
+        authority: who may give orders in a team: called with a manager message (cfp, award,
+            cancel, reject), returns why it is refused, or None. Default: anyone.
     """
 
-    def __init__(self, port: Port, profile: CooperativeRobot,
+    def __init__(self, port: Outbox, profile: CooperativeRobot, kinds: KindGuard | None = None,
                  start: Callable[[Held, float], bool] | None = None,
-                 stop: Callable[[Held, str, float], None] | None = None) -> None:
+                 stop: Callable[[Held, str, float], None] | None = None,
+                 authority: Callable[[CallForProposals | Award | Cancel | Reject], str | None] | None = None) -> None:
         self.port = port
         self.profile = profile
+        self.kinds = kinds if kinds is not None else KindGuard(DEFAULT_KINDS, port.me, port.stats)
         self.body = BodyState()
         self.start = start or self._start_body
         self.stop = stop or self._stop_body
+        self.authority = authority or (lambda msg: None)
         self.held: list[Held] = []  #: the first held task that is not led is being executed
-        self.bids: dict[str, float] = {}  #: auction id -> time the bid expires
         self.terms: dict[str, int] = {}  #: highest manager term seen per team
         self.income = 0.0
         #: reports (done / failure / withdraw) by (task id, auction id), re-sent when the manager asks again
         self.reports: OrderedDict[tuple[str, str], Done | Failure | Withdraw] = OrderedDict()
 
     # --- helpers ---------------------------------------------------------------
-    def _fresh(self, msg: CallForProposals | Award | Cancel | Reject) -> bool:
-        """Reject a manager message from an older term of its team; remember newer terms."""
+    def _fresh(self, msg: CallForProposals | Award | Cancel | Reject, remember: bool = True) -> bool:
+        """Drop a manager message from an older term of its team; refuse one from a sender without
+        the authority, or with a term too far ahead; remember a newer term if ``remember``.
+
+        Only messages that act on what this robot holds (an award it takes, a cancel from its
+        manager) move the remembered term: a call anyone could forge must not make real ones stale.
+        """
+        why = self.authority(msg)
+        if why is not None:
+            self.port.refuse(why, msg)
+            return False
         seen = self.terms.get(msg.team, 0)
         if msg.term < seen:
             self.port.drop("stale", msg)
             return False
-        self.terms[msg.team] = msg.term
+        if msg.term > max(seen, 1) + MAX_TERM_AHEAD:
+            self.port.refuse("term_ahead", msg)
+            return False
+        if remember:
+            self.terms[msg.team] = msg.term
         return True
 
     def _ctx(self) -> BidContext:
+        doing = tuple(h.task for h in self.held if not h.leading)
         return BidContext(
             profile=self.profile,
             pose=self.body.pose,
             battery=self.body.battery,
             actuator_ok=self.body.actuator_ok,
-            commitments=tuple(h.task for h in self.held if not h.leading),
+            commitments=doing,
+            committed_route=self.kinds.committed_route(doing),
         )
 
     def _reply_header(self, msg: CallForProposals | Award) -> dict:
         return dict(msg_id=self.port.new_id(), sender=self.port.me, term=msg.term, team=msg.team, to=msg.sender)
-
-    @property
-    def busy(self) -> bool:
-        return bool(self.held)
 
     def busy_for(self, team: str) -> bool:
         """Busy, for the bidding rule: holding body work, or leading a team other than ``team``.
@@ -134,7 +157,7 @@ class Contractor:
     def on_cfp(self, msg: CallForProposals, now: float) -> None:
         if msg.bidders and self.port.me not in msg.bidders:
             return
-        if not self._fresh(msg):
+        if not self._fresh(msg, remember=False):
             return
         head = self._reply_header(msg)
         if self.busy_for(msg.team) and not msg.bid_while_busy:
@@ -144,33 +167,30 @@ class Contractor:
         bids, reasons = [], []
         for task in msg.items:
             try:
-                kind = kind_of(task)
-                kind.params(task)
-            except (KeyError, ValueError) as exc:
-                reasons.append(str(exc))
-                continue
-            why = kind.can_do(ctx, task)
+                why = self.kinds.can_do(ctx, task)
+                if why is None:
+                    bids.append(Bid(task_id=task.id, price=round(self.kinds.price(ctx, task), 6)))
+            except KindRefused as exc:
+                why = str(exc)
             if why is not None:
                 reasons.append(why)
-                continue
-            bids.append(Bid(task_id=task.id, price=round(kind.price(ctx, task), 6)))
         if not bids:
-            reason = "; ".join(sorted(set(reasons))) or "cannot"
+            reason = "; ".join(sorted(set(reasons)))[:1000] or "cannot"
             self.port.send(Refuse(**head, auction_id=msg.auction_id, reason=reason), "inbox", msg.sender)
             return
-        self.bids[msg.auction_id] = now + msg.deadline_s * 4
         self.port.send(Propose(**head, auction_id=msg.auction_id, bids=tuple(bids)), "inbox", msg.sender)
         self.port.record("bid", msg.term, auction=msg.auction_id, bids={b.task_id: b.price for b in bids})
 
     def on_reject(self, msg: Reject, now: float) -> None:
-        if self.port.me not in msg.awarded:
-            self.bids.pop(msg.auction_id, None)
+        """A lost call: nothing to undo (a bid binds nobody until an award)."""
 
     def on_award(self, msg: Award, now: float) -> None:
+        if msg.to != self.port.me:
+            self.port.refuse("not_addressed", msg)  # an award for another robot is never ours to do
+            return
         if not self._fresh(msg):
             return
         head = self._reply_header(msg)
-        self.bids.pop(msg.auction_id, None)
         report = self.reports.get((msg.task.id, msg.auction_id))
         if report is not None:  # our report was lost: say it again
             self.port.send(report.model_copy(update={"msg_id": self.port.new_id()}), "inbox", msg.sender)
@@ -190,10 +210,8 @@ class Contractor:
             self.port.record("declined", msg.term, task=msg.task.id, reason=COMMITTED_ELSEWHERE)
             return
         try:
-            kind = kind_of(msg.task)
-            kind.params(msg.task)  # a malformed task is declined here, never executed
-            why = kind.can_do(self._ctx(), msg.task)
-        except (KeyError, ValueError) as exc:
+            why = self.kinds.can_do(self._ctx(), msg.task)  # a malformed task is declined, never executed
+        except KindRefused as exc:
             why = str(exc)
         if why is not None:
             self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)
@@ -202,26 +220,36 @@ class Contractor:
         self.held.append(h)
         self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
         self.port.record("confirmed", msg.term, task=msg.task.id, manager=msg.sender, price=msg.price)
-        h.leading = self.start(h, now)
+        self._begin(h, now)
+
+    def _begin(self, h: Held, now: float) -> None:
+        """Lead a team for ``h`` or do it with the body; a plan the kind cannot build fails the task."""
+        try:
+            h.leading = self.start(h, now)
+        except KindRefused as exc:
+            self.finished(h.task.id, False, str(exc), {}, now)
+            return
         if not h.leading and self._executing() is h:
-            self.port.execute(Execute(msg.task))
+            self.port.execute(Execute(h.task))
 
     def on_cancel(self, msg: Cancel, now: float) -> None:
-        if not self._fresh(msg):
+        if msg.to != self.port.me:
+            self.port.refuse("not_addressed", msg)
             return
         for i, h in enumerate(self.held):
-            if h.task.id == msg.task_id and h.manager == msg.sender:
+            if h.task.id == msg.task_id and h.manager == msg.sender and h.team == msg.team:
+                if not self._fresh(msg):
+                    return
                 self._release(i, f"cancelled: {msg.reason}", now)
                 return
+        self.port.drop("not_held", msg)
 
     def adopt(self, h: Held, now: float) -> None:
         """Hold a task nobody awarded: one this robot found and organises itself."""
         if self.holds(h.task.id):
             return
         self.held.append(h)
-        h.leading = self.start(h, now)
-        if not h.leading and self._executing() is h:
-            self.port.execute(Execute(h.task))
+        self._begin(h, now)
 
     def release(self, index: int, reason: str, now: float) -> Held:
         """Give up ``held[index]`` without a report (its organiser changed)."""
@@ -231,13 +259,17 @@ class Contractor:
         """The manager of some held tasks is gone: those contracts are void (its successor re-auctions)."""
         for i in reversed(range(len(self.held))):
             if self.held[i].manager == robot:
-                h = self._release(i, f"manager {robot} lost", now)
+                h = self._release(i, f"manager {robot} lost", now, record=False)
                 self.port.record("orphaned", h.term, task=h.task.id, manager=robot)
 
     # --- own execution -------------------------------------------------------------
-    def _release(self, index: int, abort_reason: str | None, now: float) -> Held:
+    def _release(self, index: int, abort_reason: str | None, now: float, record: bool = True) -> Held:
+        """Stop holding ``held[index]``; with an ``abort_reason`` its work stops (and, if ``record``,
+        a ``released`` event says why; callers that record their own event pass False)."""
         was_executing = self._executing() is self.held[index]
         h = self.held.pop(index)
+        if abort_reason is not None and record:
+            self.port.record("released", h.term, task=h.task.id, reason=abort_reason)
         if abort_reason is not None:
             if h.leading:
                 self.stop(h, abort_reason, now)
@@ -285,15 +317,13 @@ class Contractor:
 
     def withdraw_all(self, reason: str, now: float) -> None:
         while self.held:
-            h = self._release(0, f"withdrew: {reason}", now)
+            h = self._release(0, f"withdrew: {reason}", now, record=False)
             head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
             self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
             self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
 
     def handle_timer(self, now: float) -> None:
-        for auction_id, expiry in list(self.bids.items()):
-            if expiry <= now:
-                del self.bids[auction_id]
+        pass
 
     def next_timer(self) -> float | None:
-        return min(self.bids.values(), default=None)
+        return None

@@ -39,7 +39,7 @@ from schemas import (
     Withdraw,
 )
 
-from .port import Port
+from .outbox import Outbox
 
 log = logging.getLogger("hwrom.core.manager")
 
@@ -53,16 +53,15 @@ class GoalState(enum.Enum):
     FAILED = "failed"
 
 
-S = GoalState
 _TRANSITIONS: dict[GoalState, set[GoalState]] = {
-    S.PENDING: {S.ANNOUNCED, S.CONFIRMED, S.FAILED},  # -> confirmed: adopted from its finder
-    S.ANNOUNCED: {S.AWARDED, S.PENDING, S.FAILED},
-    S.AWARDED: {S.CONFIRMED, S.AWARDED, S.PENDING, S.FAILED},
-    S.CONFIRMED: {S.DONE, S.PENDING, S.FAILED},
-    S.DONE: set(),
-    S.FAILED: set(),
+    GoalState.PENDING: {GoalState.ANNOUNCED, GoalState.CONFIRMED, GoalState.FAILED},  # -> confirmed: adopted from its finder
+    GoalState.ANNOUNCED: {GoalState.AWARDED, GoalState.PENDING, GoalState.FAILED},
+    GoalState.AWARDED: {GoalState.CONFIRMED, GoalState.AWARDED, GoalState.PENDING, GoalState.FAILED},
+    GoalState.CONFIRMED: {GoalState.DONE, GoalState.PENDING, GoalState.FAILED},
+    GoalState.DONE: set(),
+    GoalState.FAILED: set(),
 }
-FINAL = {S.DONE, S.FAILED}
+FINAL = {GoalState.DONE, GoalState.FAILED}
 
 
 class ProtocolError(RuntimeError):
@@ -82,6 +81,7 @@ class Goal:
     rounds: int = 0  #: failed bid rounds so far
     auction_id: str | None = None
     award_until: float | None = None
+    award_gen: int | None = None  #: outbox generation of an award whose confirmation time is not armed yet
     declined: set[str] = field(default_factory=set)
     offers: list[tuple[float, str]] = field(default_factory=list)  #: (price, robot) of its last call
     reason: str = ""
@@ -96,8 +96,9 @@ class Auction:
     id: str
     items: tuple[str, ...]
     bidders: set[str]
-    deadline: float
+    deadline: float | None  #: None until armed: the call has not left yet (see ``Manager.arm``)
     opened: float
+    gen: int = 0  #: outbox generation the call was made in
     answered: set[str] = field(default_factory=set)
     bids: dict[str, dict[str, float]] = field(default_factory=dict)
     refusals: dict[str, str] = field(default_factory=dict)
@@ -132,7 +133,7 @@ class Manager:
         relations: cooperation relations between this team's goals (sent with awards).
     """
 
-    def __init__(self, port: Port, team: str, term: int, norms: Norms,
+    def __init__(self, port: Outbox, team: str, term: int, norms: Norms,
                  relations: tuple[Relation, ...] = ()) -> None:
         self.port = port
         self.team = team
@@ -155,12 +156,12 @@ class Manager:
         goal.state = new
         if reason:
             goal.reason = reason
-        if new in (S.PENDING, S.FAILED):
-            goal.holder, goal.price, goal.award_until = None, None, None
+        if new in (GoalState.PENDING, GoalState.FAILED):
+            goal.holder, goal.price, goal.award_until, goal.award_gen = None, None, None, None
         if new in FINAL:
             goal.finished_at = now
             self.active.pop(goal.task.id, None)
-        if new is not S.ANNOUNCED:
+        if new is not GoalState.ANNOUNCED:
             self._status(goal, reason)
 
     def _status(self, goal: Goal, reason: str = "") -> None:
@@ -181,11 +182,38 @@ class Manager:
         return True
 
     def busy_members(self) -> set[str]:
-        return {g.holder for g in self.active.values() if g.holder and g.state in (S.AWARDED, S.CONFIRMED)}
+        return {g.holder for g in self.active.values() if g.holder and g.state in (GoalState.AWARDED, GoalState.CONFIRMED)}
 
     @property
     def all_final(self) -> bool:
         return not self.active
+
+    # --- deadlines that run from when a message left -------------------------------------
+    def arm(self, now: float) -> None:
+        """Start the clocks of calls and awards that have left since they were made.
+
+        A call's closing time and an award's confirmation time run from when the
+        message leaves, not from the ``now`` of the entry point that made it: the
+        driver may block (an import, a slow disk) before it sends. Drivers drain the
+        effects after every entry point, so the next entry point's ``now`` is after
+        the send; it arms what was drained (outbox generation moved on).
+        """
+        gen = self.port.generation
+        a = self.auction
+        if a is not None and a.deadline is None and a.gen < gen:
+            a.deadline = now + self.norms.cfp_timeout_s
+            a.opened = now
+        for goal in self.active.values():
+            if goal.award_gen is not None and goal.award_gen < gen:
+                goal.award_gen = None
+                if goal.state is GoalState.AWARDED:
+                    goal.award_until = now + self.norms.award_timeout_s
+
+    @property
+    def unarmed(self) -> bool:
+        """A deadline waits for the next entry point to be armed (the driver should call soon)."""
+        return (self.auction is not None and self.auction.deadline is None) or any(
+            g.award_gen is not None for g in self.active.values())
 
     # --- inputs ----------------------------------------------------------------------
     def add_goal(self, task: Task, now: float, announce: bool = True) -> bool:
@@ -205,11 +233,11 @@ class Manager:
     def cancel_all(self, reason: str, now: float) -> None:
         """The team is dissolved: release every holder and fail what is unfinished."""
         for goal in list(self.active.values()):
-            if goal.holder is not None and goal.state in (S.AWARDED, S.CONFIRMED):
+            if goal.holder is not None and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
                 self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id, reason=reason),
                                "inbox", goal.holder)
             if goal.state not in FINAL:
-                self._move(goal, S.FAILED, now, reason)
+                self._move(goal, GoalState.FAILED, now, reason)
         self.auction = None
 
     def adopt(self, task: Task, holder: str, now: float) -> None:
@@ -223,12 +251,12 @@ class Manager:
             goal = self.goals[task.id]
         elif goal.state in FINAL or (goal.holder is not None and goal.holder <= holder):
             return
-        elif goal.state is not S.PENDING:
-            self._move(goal, S.PENDING, now, f"claimed by {holder}")
-        goal.holder, goal.price = holder, 0.0
+        elif goal.state is not GoalState.PENDING:
+            self._move(goal, GoalState.PENDING, now, f"claimed by {holder}")
+        goal.holder, goal.price = holder, task.reward  # never auctioned: the finder is paid the reward
         goal.auction_id = f"claim:{task.id}"
         goal.confirmed_at = goal.last_heard = now
-        self._move(goal, S.CONFIRMED, now, f"found and organised by {holder}")
+        self._move(goal, GoalState.CONFIRMED, now, f"found and organised by {holder}")
         self.port.record("adopted", self.term, task=task.id, holder=holder)
 
     def resend_status(self, task_id: str) -> None:
@@ -249,12 +277,13 @@ class Manager:
             a.bidders.discard(robot)
             self._maybe_close(now)
         for goal in list(self.active.values()):
-            if goal.holder == robot and goal.state in (S.AWARDED, S.CONFIRMED):
+            if goal.holder == robot and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
                 self.port.record("orphaned", self.term, task=goal.task.id, holder=robot)
-                self._move(goal, S.PENDING, now, f"holder {robot} lost")
+                self._move(goal, GoalState.PENDING, now, f"holder {robot} lost")
         self._maybe_announce(now)
 
     def on_message(self, msg, now: float) -> None:
+        self.arm(now)
         handler = getattr(self, f"_on_{msg.kind}", None)
         if handler is None or not self._current(msg):
             return
@@ -264,7 +293,7 @@ class Manager:
     def _maybe_announce(self, now: float) -> None:
         if self.auction is not None or (self.retry_at is not None and now < self.retry_at):
             return
-        pending = [g for g in self.active.values() if g.state is S.PENDING and self._ready(g)]
+        pending = [g for g in self.active.values() if g.state is GoalState.PENDING and self._ready(g)]
         if not pending:
             return
         bidders = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
@@ -274,12 +303,12 @@ class Manager:
         items = tuple(g.task for g in pending[:256])
         auction = Auction(
             id=self.port.new_id(), items=tuple(t.id for t in items), bidders=set(bidders),
-            deadline=now + self.norms.cfp_timeout_s, opened=now,
+            deadline=None, opened=now, gen=self.port.generation,
         )
         self.auction = auction
         for g in pending[:256]:
             g.auction_id = auction.id
-            self._move(g, S.ANNOUNCED, now)
+            self._move(g, GoalState.ANNOUNCED, now)
         rnd = 1 + max(g.rounds for g in pending[:256])
         self.port.send(CallForProposals(
             msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
@@ -292,11 +321,11 @@ class Manager:
     def _ready(self, goal: Goal) -> bool:
         """May ``goal`` be announced now? A sequence successor waits for its predecessor to be
         done; two goals sharing a resource are never out at the same time."""
-        active = (S.ANNOUNCED, S.AWARDED, S.CONFIRMED)
+        active = (GoalState.ANNOUNCED, GoalState.AWARDED, GoalState.CONFIRMED)
         for rel in self.relations:
             if rel.kind == "sequence" and rel.b == goal.task.id:
                 pred = self.goals.get(rel.a)
-                if pred is not None and pred.state is not S.DONE:
+                if pred is not None and pred.state is not GoalState.DONE:
                     return False
             elif rel.kind == "resource" and goal.task.id in (rel.a, rel.b):
                 other = self.goals.get(rel.b if rel.a == goal.task.id else rel.a)
@@ -317,7 +346,7 @@ class Manager:
         if not self.norms.parallel_distinct_robots:
             return False
         sibs = self._parallel_siblings(task_id)
-        return any(g.holder == robot and g.state in (S.AWARDED, S.CONFIRMED, S.DONE)
+        return any(g.holder == robot and g.state in (GoalState.AWARDED, GoalState.CONFIRMED, GoalState.DONE)
                    for g in (self.goals.get(gid) for gid in sibs) if g is not None)
 
     def _answer(self, robot: str, auction_id: str, now: float):
@@ -349,13 +378,13 @@ class Manager:
         a = self.auction
         if a is None:
             return
-        if a.answered >= a.bidders or now >= a.deadline:
+        if a.answered >= a.bidders or (a.deadline is not None and now >= a.deadline):
             self._close(a, now)
 
     def _close(self, a: Auction, now: float) -> None:
         self.auction = None
         robots = sorted(a.bids)
-        items = [i for i in a.items if self.goals[i].state is S.ANNOUNCED]
+        items = [i for i in a.items if self.goals[i].state is GoalState.ANNOUNCED]
         for item in items:
             a.offers[item] = sorted((a.bids[r][item], r) for r in robots if item in a.bids[r])
             self.goals[item].offers = a.offers[item]
@@ -393,24 +422,24 @@ class Manager:
         free_refused = any(r != "busy" for r in a.refusals.values())
         had_bids = bool(a.offers.get(goal.task.id))
         if had_bids or not free_refused:
-            self._move(goal, S.PENDING, now, "waiting for a free robot")
+            self._move(goal, GoalState.PENDING, now, "waiting for a free robot")
             return
         goal.rounds += 1
         reasons = sorted({r for r in a.refusals.values() if r != "busy"})
         if goal.rounds >= self.norms.max_rounds:
-            self._move(goal, S.FAILED, now, f"no robot would take it after {goal.rounds} rounds: {'; '.join(reasons)}")
+            self._move(goal, GoalState.FAILED, now, f"no robot would take it after {goal.rounds} rounds: {'; '.join(reasons)}")
             self.port.record("failed", self.term, task=goal.task.id, reason=goal.reason)
             return
         # adjust the income offered and try again (the paper's step 9)
         goal.task = goal.task.model_copy(update={"reward": round(goal.task.reward * self.norms.reward_raise, 6)})
-        self._move(goal, S.PENDING, now, f"round {goal.rounds} found no taker")
+        self._move(goal, GoalState.PENDING, now, f"round {goal.rounds} found no taker")
         self.port.record("adjusted", self.term, task=goal.task.id, reward=goal.task.reward, round=goal.rounds)
         self.retry_at = now + self.norms.cfp_timeout_s
 
     def _award(self, goal: Goal, robot: str, price: float, now: float) -> None:
         goal.holder, goal.price = robot, price
-        goal.award_until = now + self.norms.award_timeout_s
-        self._move(goal, S.AWARDED, now)
+        goal.award_until, goal.award_gen = None, self.port.generation  # armed once the award has left
+        self._move(goal, GoalState.AWARDED, now)
         self._send_award(goal)
         self.port.record("awarded", self.term, task=goal.task.id, robot=robot, price=price)
 
@@ -427,13 +456,13 @@ class Manager:
                     and not self._forbidden(robot, goal.task.id)):
                 self._award(goal, robot, price, now)
                 return
-        self._move(goal, S.PENDING, now, why)
+        self._move(goal, GoalState.PENDING, now, why)
         self._maybe_announce(now)
 
     def _on_confirm(self, msg: Confirm, now: float) -> None:
         goal = self.goals.get(msg.task_id)
-        if goal is None or goal.holder != msg.sender or goal.state is not S.AWARDED:
-            if goal is not None and goal.state is S.CONFIRMED and goal.holder == msg.sender:
+        if goal is None or goal.holder != msg.sender or goal.state is not GoalState.AWARDED:
+            if goal is not None and goal.state is GoalState.CONFIRMED and goal.holder == msg.sender:
                 goal.last_heard = now  # the holder answered supervision: still on it
             else:
                 # confirmed too late: the goal went elsewhere, so release that robot
@@ -443,12 +472,12 @@ class Manager:
                                           reason="award withdrawn"), "inbox", msg.sender)
             return
         goal.confirmed_at = goal.last_heard = now
-        goal.award_until = None
-        self._move(goal, S.CONFIRMED, now)
+        goal.award_until, goal.award_gen = None, None
+        self._move(goal, GoalState.CONFIRMED, now)
 
     def _on_decline(self, msg: Decline, now: float) -> None:
         goal = self.goals.get(msg.task_id)
-        if goal is None or goal.holder != msg.sender or goal.state not in (S.AWARDED, S.CONFIRMED):
+        if goal is None or goal.holder != msg.sender or goal.state not in (GoalState.AWARDED, GoalState.CONFIRMED):
             self.port.drop("late", msg)
             return
         goal.declined.add(msg.sender)
@@ -456,21 +485,21 @@ class Manager:
         if msg.reason == COMMITTED_ELSEWHERE:
             # it won in another team's call at the same time: the other bids of our call are as stale,
             # so ask again rather than walk them (that walk cascades through committed robots)
-            self._move(goal, S.PENDING, now, f"declined by {msg.sender}: {msg.reason}")
+            self._move(goal, GoalState.PENDING, now, f"declined by {msg.sender}: {msg.reason}")
             self._maybe_announce(now)
             return
         self._next_best(goal, now, f"declined by {msg.sender}: {msg.reason}")
 
     def _on_done(self, msg: Done, now: float) -> None:
         goal = self.goals.get(msg.task_id)
-        if goal is None or goal.holder != msg.sender or goal.state not in (S.CONFIRMED, S.AWARDED):
+        if goal is None or goal.holder != msg.sender or goal.state not in (GoalState.CONFIRMED, GoalState.AWARDED):
             self.port.drop("late", msg)
             return
-        if goal.state is S.AWARDED:  # the confirm was lost; the done implies it
-            self._move(goal, S.CONFIRMED, now)
+        if goal.state is GoalState.AWARDED:  # the confirm was lost; the done implies it
+            self._move(goal, GoalState.CONFIRMED, now)
         goal.result = dict(msg.result)
         self.income[msg.sender] = self.income.get(msg.sender, 0.0) + (goal.price or 0.0)
-        self._move(goal, S.DONE, now)
+        self._move(goal, GoalState.DONE, now)
         self.port.record("goal_done", self.term, task=goal.task.id, robot=msg.sender)
         self._maybe_announce(now)
 
@@ -482,29 +511,30 @@ class Manager:
 
     def _lost_holder(self, task_id: str, robot: str, why: str, now: float, counts: bool, msg) -> None:
         goal = self.goals.get(task_id)
-        if goal is None or goal.holder != robot or goal.state not in (S.CONFIRMED, S.AWARDED):
+        if goal is None or goal.holder != robot or goal.state not in (GoalState.CONFIRMED, GoalState.AWARDED):
             self.port.drop("late", msg)
             return
         goal.declined.add(robot)
         if counts:
             goal.rounds += 1
             if goal.rounds >= self.norms.max_rounds:
-                self._move(goal, S.FAILED, now, why)
+                self._move(goal, GoalState.FAILED, now, why)
                 return
-        self._move(goal, S.PENDING, now, why)
+        self._move(goal, GoalState.PENDING, now, why)
         self._maybe_announce(now)
 
     # --- time --------------------------------------------------------------------------
     def handle_timer(self, now: float) -> None:
+        self.arm(now)
         a = self.auction
-        if a is not None and now >= a.deadline:
+        if a is not None and a.deadline is not None and now >= a.deadline:
             self._close(a, now)
         for goal in list(self.active.values()):
-            if goal.state is S.AWARDED and goal.award_until is not None and now >= goal.award_until:
+            if goal.state is GoalState.AWARDED and goal.award_until is not None and now >= goal.award_until:
                 if goal.holder:
                     goal.declined.add(goal.holder)
                 self._next_best(goal, now, f"award to {goal.holder} not confirmed in time")
-            if goal.state is S.CONFIRMED and now >= goal.last_heard + self.norms.supervise_s:
+            if goal.state is GoalState.CONFIRMED and now >= goal.last_heard + self.norms.supervise_s:
                 goal.last_heard = now
                 self._send_award(goal)  # idempotent: the holder confirms again, or re-sends its report
                 self.port.stats["supervision"] += 1
@@ -512,19 +542,19 @@ class Manager:
                 if goal.holder is not None:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
                                           reason="deadline passed"), "inbox", goal.holder)
-                self._move(goal, S.FAILED, now, "deadline passed")
+                self._move(goal, GoalState.FAILED, now, "deadline passed")
         if self.retry_at is not None and now >= self.retry_at:
             self.retry_at = None
         self._maybe_announce(now)
 
     def next_timer(self) -> float | None:
-        times = [self.auction.deadline] if self.auction is not None else []
+        times = [self.auction.deadline] if self.auction is not None and self.auction.deadline is not None else []
         if self.retry_at is not None:
             times.append(self.retry_at)
         for goal in self.active.values():
-            if goal.state is S.AWARDED and goal.award_until is not None:
+            if goal.state is GoalState.AWARDED and goal.award_until is not None:
                 times.append(goal.award_until)
-            if goal.state is S.CONFIRMED:
+            if goal.state is GoalState.CONFIRMED:
                 times.append(goal.last_heard + self.norms.supervise_s)
             if goal.state not in FINAL and goal.deadline_at is not None:
                 times.append(goal.deadline_at)

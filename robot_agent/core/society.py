@@ -25,7 +25,11 @@ from dataclasses import dataclass
 
 from schemas import Candidacy, CooperativeRobot, Elected, Hello, Vote
 
-from .port import Port
+from .outbox import Outbox
+
+#: a society term more than this ahead of the highest one seen is refused: terms move by elections,
+#: one at a time, and a forged huge term must not become everyone's
+MAX_TERM_AHEAD = 64
 
 
 class Role(enum.Enum):
@@ -52,7 +56,7 @@ def _rank(score: float, robot_id: str) -> tuple[float, tuple[int, ...]]:
 class Society:
     TEAM = "society"
 
-    def __init__(self, port: Port, profile: CooperativeRobot, times: ElectionTimes = ElectionTimes()) -> None:
+    def __init__(self, port: Outbox, profile: CooperativeRobot, times: ElectionTimes = ElectionTimes()) -> None:
         self.port = port
         self.me = port.me
         self.profile = profile
@@ -88,6 +92,13 @@ class Society:
 
     def majority(self) -> int:
         return len(self.members) // 2 + 1
+
+    def _too_far_ahead(self, msg: Hello | Candidacy | Elected) -> bool:
+        """Refuse (and count) a term no election could have reached yet."""
+        if msg.term > self.term + MAX_TERM_AHEAD:
+            self.port.refuse("term_ahead", msg)
+            return True
+        return False
 
     def _leader_alive(self) -> bool:
         return self.leader is not None and self.leader in self.members
@@ -185,6 +196,11 @@ class Society:
 
     # --- messages ------------------------------------------------------------------
     def on_hello(self, msg: Hello, now: float) -> None:
+        if msg.profile.id != msg.sender:
+            self.port.refuse("profile_of_another", msg)
+            return
+        if self._too_far_ahead(msg):
+            return
         self.profiles[msg.sender] = msg.profile
         if msg.term > self.term and self.role is Role.FOLLOWER:
             self.term = msg.term  # learn how far terms have gone, so a new election goes beyond
@@ -195,6 +211,11 @@ class Society:
                 self._announce(msg.sender)
 
     def on_candidacy(self, msg: Candidacy, now: float) -> None:
+        if msg.sender not in self.members:
+            self.port.refuse("not_member", msg)  # liveliness is the authority on who may stand
+            return
+        if self._too_far_ahead(msg):
+            return
         if self.role is Role.LEADER:
             self.port.drop("leader_alive", msg)
             self._announce(msg.sender)  # someone missed us: tell it directly who leads
@@ -215,6 +236,9 @@ class Society:
         self.candidates[msg.sender] = msg.score
 
     def on_vote(self, msg: Vote, now: float) -> None:
+        if msg.to != self.me:
+            self.port.refuse("not_addressed", msg)
+            return
         if msg.term != self.term or self.role is not Role.CANDIDATE:
             self.port.drop("stale", msg)
             return
@@ -223,6 +247,11 @@ class Society:
     def on_elected(self, msg: Elected, now: float) -> None:
         if msg.sender == self.leader and msg.term == self.leader_term:
             return  # heartbeat
+        if msg.sender not in self.members:
+            self.port.refuse("not_member", msg)
+            return
+        if self._too_far_ahead(msg):
+            return
         newer = msg.term > self.leader_term if self.leader is not None else True
         if self.role is Role.LEADER:
             if msg.term > self.leader_term or (

@@ -11,7 +11,7 @@ import random
 
 import pytest
 
-from robot_agent.control import Controller
+from robot_agent.body import BodyExecutor
 from robot_agent.kinds import Seen, kind_of
 from schemas import CooperativeRobot, Interface, Task
 from schemas.world import BodyRequest
@@ -31,30 +31,35 @@ def slots(target: str, x: float, y: float, bounds=BOUNDS) -> list[Task]:
 
 
 def chase(evader: int, seed: int, seconds: float = 90.0) -> float | None:
-    """Three pursuers from the demo's spawn area after one evader; the capture time (s), or None."""
+    """Three pursuers from the demo's spawn area after one evader, each driven by the agent's own body
+    executor; the capture time (s), or None."""
     ev = SC.world.evaders[evader]
     world = World(SC.world.model_copy(update={"evaders": (ev,)}), seed)
     motion = SC.profile.capability.motion
     rng = random.Random(seed * 7 + evader)
-    robots = {}
+    bodies: dict[str, BodyExecutor] = {}
     for k, sub in enumerate(slots(ev.id, ev.x, ev.y)):
         while True:
             at = (rng.uniform(2, 6), rng.uniform(2, 18))
             if all(math.dist(at, (b.x, b.y)) > 0.8 for b in world.snapshot().bodies):
                 break
         world.add_robot(BodyRequest(robot=f"p{k}", motion=motion, sensing_range=8.0, at=at))
-        robots[f"p{k}"] = (sub, Controller(motion), CooperativeRobot(id=f"p{k}", interface=Interface(key_prefix="t")))
+        profile = CooperativeRobot(id=f"p{k}", capability=SC.profile.capability, interface=Interface(key_prefix="t"))
+        bodies[f"p{k}"] = BodyExecutor(profile)
+        assert bodies[f"p{k}"].execute(sub) is None
+    sightings: dict[str, tuple[float, float, float, float, float]] = {}
     for step in range(int(seconds / world.dt)):
         if step % 3 == 0:
-            sensed = world.sense(list(robots))
-            # team-mates share sightings: anyone who sees it tells the others (as the agents do)
-            seen = next((Seen(t.x, t.y, t.vx, t.vy) for s in sensed for t in s.targets if t.id == ev.id),
-                        Seen(ev.x, ev.y))
+            sensed = world.sense(list(bodies))
+            # team-mates share sightings: anyone who sees it tells the others (as the cores do)
             for s in sensed:
-                sub, ctl, me = robots[s.robot]
-                goal = kind_of(sub).steer(sub, s, seen, me).goal
-                cmd = ctl.command(s, goal)
-                world.set_command(s.robot, cmd.vx, cmd.vy)
+                for t in s.targets:
+                    sightings[t.id] = (t.x, t.y, t.vx, t.vy, world.t)
+            for s in sensed:
+                out = bodies[s.robot].step(s, sightings, world.t)
+                assert out.finished is None, out.finished  # only the world's capture ends it
+                if out.velocity is not None:
+                    world.set_command(s.robot, *out.velocity)
         if world.step():
             return world.t
     return None

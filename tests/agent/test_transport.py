@@ -10,9 +10,9 @@ import math
 
 import pytest
 
-from robot_agent.control import Controller
+from robot_agent.body import BodyExecutor
 from robot_agent.kinds import PUSH_STAGE_M, Seen, kind_of, push_steer
-from schemas import CooperativeRobot, Interface, Motion, Task
+from schemas import CooperativeRobot, Interface, Task
 from schemas.scenario import BoxSpec, Scenario, WorldSpec
 from schemas.world import BodyRequest
 from world_server import World
@@ -33,40 +33,30 @@ def transport(**params: object) -> Task:
 
 def run(task: Task, starts: list[tuple[float, float]], seconds: float = 90.0,
         box: BoxSpec = BOX) -> tuple[World, list[Task], float | None]:
-    """Robots at ``starts`` each do one push slot of ``task`` (by the plan's order); returns the world,
-    the slots still not done, and the simulated time when all were done (None if not)."""
+    """Robots at ``starts`` each do one push slot of ``task`` (by the plan's order) with the agent's own
+    body executor; returns the world, the slots still not done, and the simulated time when all were
+    done (None if not)."""
     world = World(WorldSpec(width=30, height=20, rays=16, boxes=(box,)), 0)
-    kind = kind_of(task)
-    plan = kind.plan(task, robot("lead"))
+    plan = kind_of(task).plan(task, robot("lead"))
     slots = list(plan.subtasks) if plan is not None else [task]
-    robots = {}
+    bodies: dict[str, tuple[Task, BodyExecutor]] = {}
     for i, (x, y) in enumerate(starts):
         rid = f"r{i}"
         world.add_robot(BodyRequest(robot=rid, at=(x, y)))
-        robots[rid] = (slots[i], Controller(Motion()), robot(rid))
+        body = BodyExecutor(robot(rid))
+        assert body.execute(slots[i]) is None
+        bodies[rid] = (slots[i], body)
     done: set[str] = set()
-    last = {rid: Seen(float(task.params["x"]), float(task.params["y"])) for rid in robots}
     for step in range(int(seconds / world.dt)):
         if step % 3 == 0:
-            for s in world.sense(list(robots)):
-                sub, ctl, me = robots[s.robot]
-                if sub.id in done:
-                    world.set_command(s.robot, 0.0, 0.0)
-                    continue
-                tg = next((t for t in s.targets if t.id == "crate"), None)
-                if tg is not None:  # out of range, it is where it was last seen (as the agent does)
-                    last[s.robot] = Seen(tg.x, tg.y, tg.vx, tg.vy)
-                steer = kind_of(sub).steer(sub, s, last[s.robot], me)
-                if steer.done:
+            for s in world.sense(list(bodies)):
+                sub, body = bodies[s.robot]
+                out = body.step(s, {}, world.t)
+                if out.velocity is not None:
+                    world.set_command(s.robot, *out.velocity)
+                if out.finished is not None:
+                    assert out.finished.ok, out.finished
                     done.add(sub.id)
-                    world.set_command(s.robot, 0.0, 0.0)
-                    continue
-                if steer.velocity is not None:
-                    assert not steer.avoid  # pushers push into the box as they are told
-                    world.set_command(s.robot, *steer.velocity)
-                else:
-                    cmd = ctl.command(s, steer.goal)
-                    world.set_command(s.robot, cmd.vx, cmd.vy)
             if len(done) == len(slots):
                 return world, [], world.t
         world.step()

@@ -7,7 +7,7 @@ import itertools
 import pytest
 
 from robot_agent.core.contractor import Contractor
-from robot_agent.core.port import Port
+from robot_agent.core.outbox import Outbox
 from robot_agent.simnet import make_profile
 from schemas import Award, CallForProposals, Cancel, Norms, Task
 
@@ -30,15 +30,15 @@ def award(t: Task, auction: str = "a1", term: int = 1, price: float = 5.0) -> Aw
                  task=t, price=price, norms=Norms())
 
 
-def contractor(skills=frozenset({"visit"}), pose=(0.0, 0.0)) -> tuple[Contractor, Port]:
-    port = Port("c")
+def contractor(skills=frozenset({"visit"}), pose=(0.0, 0.0)) -> tuple[Contractor, Outbox]:
+    port = Outbox("c")
     c = Contractor(port, make_profile("c", skills=skills))
     if pose is not None:
         c.update_body(pose, 1.0, True, 0.0)
     return c, port
 
 
-def reply_kind(port: Port) -> str:
+def reply_kind(port: Outbox) -> str:
     (s,) = sends(port)
     assert s.channel == "inbox" and s.to == "m"
     return s.msg.kind
@@ -95,10 +95,35 @@ def test_not_named_bidders_stay_silent_and_stale_terms_are_dropped():
     c, port = contractor()
     c.on_cfp(cfp(task(1), bidders=("x", "y")), 0.0)
     assert not sends(port)
-    c.on_cfp(cfp(task(1), term=5), 0.0)
+    c.on_award(award(task(1), term=5), 0.0)  # a term moves by what the robot takes on, not by a call
+    c.finished("t1", True, "", {}, 0.5)
     clear(port)
-    c.on_cfp(cfp(task(2), term=4), 0.0)
+    c.on_cfp(cfp(task(2), term=4), 1.0)
     assert not sends(port) and port.stats["dropped.stale"] == 1
+
+
+def test_a_forged_far_term_is_refused_and_does_not_make_real_calls_stale():
+    c, port = contractor()
+    c.on_cfp(cfp(task(1), term=10**12), 0.0)
+    c.on_award(award(task(1), term=10**12), 0.0)
+    assert not sends(port) and port.stats["refused.term_ahead"] == 2 and not c.held
+    c.on_cfp(cfp(task(2), term=1), 1.0)
+    assert reply_kind(port) == "propose"
+
+
+def test_a_call_does_not_move_the_term_so_a_forged_near_term_cannot_silence_the_manager():
+    c, port = contractor()
+    c.on_cfp(cfp(task(1), term=9), 0.0)
+    clear(port)
+    c.on_cfp(cfp(task(2), term=1), 1.0)
+    assert reply_kind(port) == "propose"
+
+
+def test_an_award_for_another_robot_is_refused_never_confirmed_or_executed():
+    c, port = contractor()
+    other = award(task(1)).model_copy(update={"to": "r03"})
+    c.on_award(other, 0.0)
+    assert not sends(port) and not c.held and not executes(port) and port.stats["refused.not_addressed"] == 1
 
 
 def test_confirmed_task_is_executed_and_its_done_reported_once_but_repeatable():

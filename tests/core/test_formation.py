@@ -167,14 +167,14 @@ def test_several_evaders_give_concurrent_teams():
 
 
 def test_a_long_lived_leader_forgets_old_finished_teams_but_keeps_recent_ones():
-    from robot_agent.core.node import KEEP_FINISHED_TEAMS
+    from robot_agent.core.formation import KEEP_FINISHED_TEAMS
 
     net = society(4, seed=9)
     n = KEEP_FINISHED_TEAMS + 6
     for i in range(n):  # one after another, as a long-lived society gets its work
         net.submit(Task(id=f"p{i:02d}", kind="pair", params={"x": 1.0, "y": 1.0}))
         assert net.run_until(lambda: net.task_state(f"p{i:02d}") == "done", net.now + 300), i
-    led = {rid: set(r.core.teams) for rid, r in net.robots.items()}
+    led = {rid: set(r.core.formation.teams) for rid, r in net.robots.items()}
     formed = [e for e in net.log if e.name == "team_formed"]
     assert len(formed) == n  # every pair was decomposed and led by someone
     assert all(len(teams) <= KEEP_FINISHED_TEAMS for teams in led.values())

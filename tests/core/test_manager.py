@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robot_agent.core.manager import _TRANSITIONS, Goal, GoalState, Manager, ProtocolError
-from robot_agent.core.port import Port
+from robot_agent.core.outbox import Outbox
 from schemas import Bid, Confirm, Decline, Done, Failure, Norms, Propose, Refuse, Task, Withdraw
 
 from .helpers import clear, records, sends, sent
@@ -22,11 +22,20 @@ def visit(i: int, **kw) -> Task:
     return Task(id=f"t{i}", kind="visit", params={"x": float(i), "y": 0.0}, **kw)
 
 
-def manager(members=("m", "a", "b", "c"), norms=NORMS, term=1) -> tuple[Manager, Port]:
-    port = Port("m")
+def manager(members=("m", "a", "b", "c"), norms=NORMS, term=1) -> tuple[Manager, Outbox]:
+    port = Outbox("m")
     m = Manager(port, "society", term, norms)
     m.members = set(members)
     return m, port
+
+
+def left(m: Manager, port: Outbox, now: float) -> None:
+    """The driver sent what the manager asked for and, since an unarmed deadline makes the next timer
+    due at once, called it straight back with a fresh ``now``: deadlines run from here."""
+    assert m.unarmed
+    clear(port)
+    m.handle_timer(now)
+    assert not m.unarmed
 
 
 def head(sender: str, term: int = 1, n=itertools.count()) -> dict:
@@ -88,6 +97,7 @@ def test_call_closes_at_its_deadline_without_the_missing_bidder():
     m, port = manager()
     m.add_goal(visit(1), 0.0)
     aid = sent(port, "cfp")[0].auction_id
+    left(m, port, 0.0)
     m.on_message(propose("b", aid, {"t1": 9.0}), 0.1)
     assert m.next_timer() == pytest.approx(0.5)
     m.handle_timer(0.5)
@@ -104,7 +114,7 @@ def test_decline_goes_to_the_next_best_bid():
     clear(port)
     m.on_message(Decline(**head("a"), auction_id=aid, task_id="t1", reason="battery low"), 0.2)
     assert sends(port, "award")[0].to == "b"
-    clear(port)
+    left(m, port, 0.2)
     m.handle_timer(0.2 + NORMS.award_timeout_s)  # b never confirms
     assert m.goals["t1"].holder == "m"
     assert [x.kind for x in port.local] == ["award"]  # the manager's own bid: delivered locally

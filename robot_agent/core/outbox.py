@@ -1,4 +1,4 @@
-"""The core's outbox: effects collected during one call, plus ids and counters."""
+"""The core's outbox: effects collected during one call, plus message ids and counters."""
 
 from __future__ import annotations
 
@@ -13,14 +13,21 @@ from .effects import Abort, Channel, Effect, Execute, Record, Send
 log = logging.getLogger("hwrom.core")
 
 
-class Port:
-    """Collects effects for the driver and hands out message ids unique to this robot."""
+class Outbox:
+    """Collects effects for the driver, hands out message ids unique to this robot, and counts.
+
+    ``generation`` grows by one each time the driver drains the effects: a deadline
+    that must run from when a message *left* (an award's confirmation time, a call's
+    closing time) is armed only at the first entry point after a drain, with that
+    entry's ``now`` (see ``Manager.arm``).
+    """
 
     def __init__(self, me: str) -> None:
         self.me = me
         self.effects: list[Effect] = []
         self.local: list[ProtocolMessage] = []  #: messages to ourselves, handled in the same call
         self.stats: Counter[str] = Counter()
+        self.generation = 0
         self._seq = 0
 
     def new_id(self) -> str:
@@ -48,6 +55,13 @@ class Port:
         self.stats[f"dropped.{why}"] += 1
         log.debug("%s dropped %s %s from %s", self.me, why, msg.kind, msg.sender)
 
+    def refuse(self, why: str, msg: ProtocolMessage) -> None:
+        """Count and log a message refused as hostile or unauthorised (wrong sender, ``to`` or term)."""
+        self.stats[f"refused.{why}"] += 1
+        self.stats["refused"] += 1
+        log.info("%s refused %s from %s: %s", self.me, msg.kind, msg.sender, why)
+
     def drain(self) -> list[Effect]:
         out, self.effects = self.effects, []
+        self.generation += 1
         return out

@@ -1,0 +1,142 @@
+"""Formation, the paper's steps 3, 4, 8 and 9: a robot that cannot do a task alone leads a team for it.
+
+A confirmed task's kind is asked for a plan (through the guard): none, and the
+robot does it with its body; a plan, and the robot becomes the team's leader:
+a :class:`Manager` for the team auctions the subtasks (the second round of
+bidding), and winners whose subtasks decompose again lead the next level.
+A team reports up when its goals are final; a failed team re-decomposes
+``MAX_REPLANS`` times before it reports the failure to the level above.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+from schemas import CooperativeRobot
+
+from ..kinds.base import Plan
+from .contractor import Contractor, Held
+from .manager import FINAL, GoalState, Manager
+from .outbox import Outbox
+from .plugins import KindGuard, KindRefused
+
+MAX_REPLANS = 1  #: a failed team re-decomposes its task this many times before it reports failure up
+#: finished teams a robot keeps (in its organisation view, and their managers for late messages);
+#: older ones are forgotten, so a long-lived society's robots do not grow without bound
+KEEP_FINISHED_TEAMS = 16
+
+
+@dataclass
+class Team:
+    """A team this robot leads: the task it decomposed and the plan."""
+
+    held: Held
+    plan: Plan
+    reported: bool = False
+    attempt: int = 0  #: re-decompositions so far
+
+
+class Formation:
+    """The teams one robot leads. ``managers`` is the robot's table of managers by team id (shared with
+    the node, which routes replies by it); ``contractor`` is set once it exists."""
+
+    def __init__(self, port: Outbox, profile: CooperativeRobot, kinds: KindGuard, managers: dict[str, Manager],
+                 alive: set[str]) -> None:
+        self.port = port
+        self.profile = profile
+        self.kinds = kinds
+        self.managers = managers
+        self.alive = alive
+        self.contractor: Contractor | None = None
+        self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
+        self._finished: OrderedDict[str, None] = OrderedDict()  #: reported teams, oldest first
+        #: those not yet reported up, checked after every input (a dict: ordered, so runs repeat)
+        self._open: dict[str, None] = {}
+
+    def start_task(self, held: Held, now: float) -> bool:
+        """A confirmed task: do it alone (False), or decompose it and lead a team (True).
+
+        Raises:
+            KindRefused: the kind cannot plan it (the task fails with that reason).
+        """
+        plan = self.kinds.plan(held.task, self.profile)
+        if plan is None:
+            return False
+        team_id = held.task.id
+        norms = held.norms.combine(plan.norms) if plan.norms is not None else held.norms
+        m = Manager(self.port, team_id, 1, norms, plan.relations)
+        m.members = set(self.alive)
+        self.managers[team_id] = m
+        self.teams[team_id] = Team(held, plan)
+        self._open[team_id] = None
+        self.port.record("team_formed", 1, team=team_id, level=held.task.level + 1,
+                         goals=[t.id for t in plan.subtasks], parent=held.manager)
+        for sub in plan.subtasks:
+            m.add_goal(sub, now, announce=False)
+        m.handle_timer(now)  # one call for every goal of the new team
+        return True
+
+    def stop_team(self, held: Held, reason: str, now: float) -> None:
+        """The team's task ended early: release every member."""
+        team = self.teams.pop(held.task.id, None)
+        self._open.pop(held.task.id, None)
+        m = self.managers.pop(held.task.id, None)
+        if team is None or m is None:
+            return
+        m.cancel_all(reason, now)
+        self.port.record("team_dissolved", m.term, team=held.task.id, reason=reason)
+
+    def close_teams(self, now: float) -> bool:
+        """Report each finished team to the level above; True if anything changed (step 8, and 9)."""
+        assert self.contractor is not None
+        changed = False
+        for team_id in list(self._open):
+            team = self.teams[team_id]
+            m = self.managers.get(team_id)
+            goals = [m.goals[t.id] for t in team.plan.subtasks if t.id in m.goals] if m is not None else []
+            if m is None or team.reported or not goals or not all(g.state in FINAL for g in goals):
+                continue
+            failed = {g.task.id: g.reason for g in goals if g.state is GoalState.FAILED}
+            changed = True
+            if failed and team.attempt < MAX_REPLANS and self._replan(team, m, failed, now):
+                continue
+            team.reported = True
+            self._open.pop(team_id, None)
+            self._forget_old(team_id)
+            if failed:
+                self.port.record("team_failed", m.term, team=team_id, failed=failed)
+                why = "; ".join(f"{k}: {v}" for k, v in sorted(failed.items()))
+                self.contractor.finished(team_id, False, f"subtasks failed ({why})"[:1000], {}, now)
+            else:
+                self.port.record("team_done", m.term, team=team_id, income=sum(m.income.values()))
+                self.contractor.finished(team_id, True, "", {"subtasks": len(goals)}, now)
+        return changed
+
+    def _replan(self, team: Team, m: Manager, failed: dict[str, str], now: float) -> bool:
+        """Step 9: decompose the task again (fresh goals); False if the kind has no other plan."""
+        try:
+            plan = self.kinds.plan(team.held.task, self.profile, team.attempt + 1)
+        except KindRefused:
+            return False
+        if plan is None or {t.id for t in plan.subtasks} & set(m.goals):
+            return False
+        team.attempt += 1
+        team.plan = plan
+        m.relations = plan.relations
+        self.port.record("replanned", m.term, team=team.held.task.id, attempt=team.attempt,
+                         goals=[t.id for t in plan.subtasks], failed=sorted(failed))
+        for sub in plan.subtasks:
+            m.add_goal(sub, now, announce=False)
+        m.handle_timer(now)
+        return True
+
+    def _forget_old(self, finished: str) -> None:
+        """Keep the ``KEEP_FINISHED_TEAMS`` most recently finished teams; drop the rest entirely."""
+        self._finished[finished] = None
+        while len(self._finished) > KEEP_FINISHED_TEAMS:
+            old, _ = self._finished.popitem(last=False)
+            if old in self._open:  # re-opened since (a resubmitted task): still live
+                continue
+            self.teams.pop(old, None)
+            self.managers.pop(old, None)

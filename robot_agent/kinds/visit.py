@@ -1,0 +1,27 @@
+"""``visit``: go to a waypoint (the spine's task kind)."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from schemas import Task
+
+from .base import Coord, KindParams, TaskKind
+
+
+class VisitParams(KindParams):
+    x: Coord
+    y: Coord
+    radius: float = Field(default=0.5, gt=0, le=1e3, allow_inf_nan=False)  #: arrival radius, m
+
+
+class Visit(TaskKind):
+    """Go to a waypoint: the spine's task kind."""
+
+    name = "visit"
+    skill = "visit"
+    Params = VisitParams
+
+    def waypoints(self, task: Task) -> list[tuple[float, float]]:
+        p = self.params(task)
+        return [(p.x, p.y)]
