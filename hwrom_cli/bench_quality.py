@@ -39,7 +39,7 @@ from scipy.optimize import linear_sum_assignment
 from robot_agent.core.contractor import Contractor
 from robot_agent.core.effects import Send
 from robot_agent.core.manager import Manager
-from robot_agent.core.port import Port
+from robot_agent.core.outbox import Outbox
 from robot_agent.cost import route_time
 from robot_agent.kinds import kind_of
 from robot_agent.simnet import SimNet, make_profile
@@ -92,7 +92,7 @@ def _stats(xs: list[float]) -> dict:
 def core_single_call(poses: list[tuple[float, float]], tasks: list[Task]) -> dict[str, tuple[str, float]]:
     """Offer ``tasks`` in one call to robots at ``poses``; the awards the manager makes: task -> (robot, price)."""
     ids = [f"q{i:03d}" for i in range(len(poses))]
-    mport = Port("mgr")
+    mport = Outbox("mgr")
     m = Manager(mport, "quality", 1, Norms(cfp_timeout_s=1.0))
     m.members = set(ids)
     for t in tasks:
@@ -102,7 +102,7 @@ def core_single_call(poses: list[tuple[float, float]], tasks: list[Task]) -> dic
     if len(cfps) != 1 or len(cfps[0].items) != len(tasks):
         raise AssertionError(f"expected one call with {len(tasks)} items, got {[len(c.items) for c in cfps]}")
     for rid, pose in zip(ids, poses):
-        c = Contractor(Port(rid), make_profile(rid))
+        c = Contractor(Outbox(rid), make_profile(rid))
         c.update_body(pose, 1.0, True, 0.0)
         c.on_cfp(cfps[0], 0.0)
         for e in c.port.drain():

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import secrets
 from typing import Annotated
 
 import typer
@@ -50,7 +52,9 @@ def submit(
         fail(f"field {'.'.join(str(p) for p in e['loc'])}: {e['msg']}")
     except (KeyError, ValueError) as exc:
         fail(str(exc.args[0] if isinstance(exc, KeyError) else exc))
-    transport, client = open_client(net_for(connect, lease_ms, zenoh_config), keys_for(society), f"cli-{task_id}")
+    # the client's own id names its inbox key: short and unique per run, whatever the task id is
+    client_id = f"cli-{os.getpid()}-{secrets.token_hex(4)}"
+    transport, client = open_client(net_for(connect, lease_ms, zenoh_config), keys_for(society), client_id)
     try:
         track = client.submit(task)
         if not client.wait_for(lambda: track.accepted or track.rejected is not None, timeout_s):

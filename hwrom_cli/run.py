@@ -200,7 +200,9 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
                  exit_codes: dict[str, int]) -> dict:
     sent: Counter[str] = Counter()
     dropped: Counter[str] = Counter()
-    malformed = 0
+    refused: Counter[str] = Counter()
+    kind_errors: Counter[str] = Counter()
+    malformed = core_errors = 0
     final_counters = {e["robot"]: e["data"].get("counters", {}) for e in events if e.get("name") == "stopped"}
     for robot, counters in (final_counters or {r: s.get("counters", {}) for r, s in stats.items()}).items():
         for k, v in counters.items():
@@ -208,8 +210,14 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
                 sent[k[5:]] += v
             elif k.startswith("dropped."):
                 dropped[k[8:]] += v
+            elif k.startswith("refused."):
+                refused[k[8:]] += v
+            elif k.startswith("kind_error."):
+                kind_errors[k[11:]] += v
             elif k == "malformed":
                 malformed += v
+            elif k == "core_error":
+                core_errors += v
     tasks = []
     income = {r: s.get("income", 0.0) for r, s in sorted(stats.items())}
     paid = {team: v for s in stats.values() for team, v in s.get("paid", {}).items()}
@@ -233,7 +241,13 @@ def build_report(sc: Scenario, run_dir: Path, started: datetime, duration_s: flo
         "tasks": tasks,
         "tasks_done": sum(t["state"] == "done" for t in tasks), "tasks_total": len(tasks),
         "messages": {"sent_by_kind": dict(sorted(sent.items())), "sent_total": sum(sent.values()),
-                     "dropped": dict(sorted(dropped.items())), "malformed": malformed},
+                     "dropped": dict(sorted(dropped.items())), "malformed": malformed,
+                     #: well-formed but refused: wrong sender, ``to`` or term (hostile, or stale beyond a term)
+                     "refused": dict(sorted(refused.items())), "refused_total": sum(refused.values()),
+                     #: task kinds (plug-ins) that raised or built what the core would not act on
+                     "kind_errors": dict(sorted(kind_errors.items())),
+                     #: inputs whose handling raised inside a robot (logged with the input; the robot went on)
+                     "core_errors": core_errors},
         "income": income,  #: EU each robot earned (its winning prices of work done)
         "team_income": dict(sorted(paid.items())),  #: EU each team's manager paid its members
         "organisation": org.model_dump(mode="json") if org is not None else None,

@@ -187,7 +187,7 @@ class SimNet:
                     m.kind == "rejected" and m.task_id == task.id for m in inbox):
                 return
             i = next(n)
-            msg = TaskSubmit(msg_id=f"{client}:{task.id}:{i}", sender=client, task=task)
+            msg = TaskSubmit(msg_id=f"{client}:{next(self._seq)}", sender=client, task=task)
             for rid, r in self.robots.items():
                 if r.alive:
                     self._deliver(client, rid, msg)
@@ -195,6 +195,12 @@ class SimNet:
             if i < tries:
                 self.at(self.now + (refresh_s if accepted else retry_s), attempt)
         self.at(self.now, attempt)
+
+    def inject(self, msg, to: str | None = None, sender: str = "mallory") -> None:
+        """Deliver ``msg`` as a hostile client would put it: to one robot's inbox, or to every robot."""
+        for rid, r in self.robots.items():
+            if r.alive and (to is None or rid == to):
+                self._deliver(sender, rid, msg)
 
     def sight(self, robot_id: str, target: str, x: float, y: float, delay: float = 0.0) -> None:
         """``robot_id``'s sensing sees evader ``target`` at (x, y) after ``delay`` seconds."""

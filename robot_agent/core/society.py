@@ -46,6 +46,10 @@ class ElectionTimes:
     window_s: float = 0.2  #: a voter waits this long for candidacies of a term before it votes
     patience_s: float = 0.6  #: an election not won in window + patience is tried again
     heartbeat_s: float = 1.0  #: a leader re-announces itself this often
+    #: a follower that hears no heartbeat of its leader this long suspects it: frozen, cut off by a
+    #: partition or a dead radio (its liveliness token lingers until the Zenoh lease ends), or a
+    #: leader someone forged; it then stands or votes as if the leader were lost
+    suspect_s: float = 3.0
 
 
 def _rank(score: float, robot_id: str) -> tuple[float, tuple[int, ...]]:
@@ -70,6 +74,7 @@ class Society:
         self.leader: str | None = None
         self.leader_term = 0  #: the term the current leader was elected in
         self.leader_score = 0.0
+        self.leader_heard = 0.0  #: when the leader's last heartbeat arrived (driver's clock)
         self.candidates: dict[str, float] = {}  #: heard for ``self.term``
         self.votes: set[str] = set()  #: received for ``self.term`` while a candidate
         self.voted: dict[int, str] = {}  #: term -> the candidate we voted for
@@ -108,6 +113,7 @@ class Society:
         if self.role is Role.LEADER and leader != self.me:
             self.port.record("stepped_down", self.term, because=leader)
         self.leader, self.leader_term, self.leader_score = leader, term, score
+        self.leader_heard = now
         self.term = max(self.term, term)
         self.role = Role.LEADER if leader == self.me else Role.FOLLOWER
         self.vote_at = None
@@ -169,9 +175,17 @@ class Society:
             self._set_leader(self.me, self.term, self.score, now)
             self._announce()
 
+    def _suspect_at(self) -> float | None:
+        if self.role is Role.FOLLOWER and self.leader is not None and self.leader != self.me:
+            return self.leader_heard + self.times.suspect_s
+        return None
+
     def handle_timer(self, now: float) -> None:
         if self.vote_at is not None and now >= self.vote_at:
             self._cast_vote(now)
+        suspect = self._suspect_at()
+        if suspect is not None and now >= suspect:
+            self._lose_leader("no heartbeat", now)
         if self.timer is None or now < self.timer:
             return
         self.timer = None
@@ -191,7 +205,7 @@ class Society:
             self.timer = now + self.times.patience_s
 
     def next_timer(self) -> float | None:
-        times = [t for t in (self.timer, self.vote_at) if t is not None]
+        times = [t for t in (self.timer, self.vote_at, self._suspect_at()) if t is not None]
         return min(times, default=None)
 
     # --- messages ------------------------------------------------------------------
@@ -246,6 +260,7 @@ class Society:
 
     def on_elected(self, msg: Elected, now: float) -> None:
         if msg.sender == self.leader and msg.term == self.leader_term:
+            self.leader_heard = now
             return  # heartbeat
         if msg.sender not in self.members:
             self.port.refuse("not_member", msg)
@@ -271,6 +286,20 @@ class Society:
         else:
             self.port.drop("stale", msg)
 
+    def _lose_leader(self, why: str, now: float) -> None:
+        """The leader is gone (``why`` "gone") or suspected: stand if nobody better is alive, else wait."""
+        self.port.record("leader_lost", self.term, leader=self.leader, why=why)
+        old, self.leader = self.leader, None
+        self.role = Role.FOLLOWER
+        if self.on_change is not None:
+            self.on_change(old, None, now)
+        if self._best_known() == self.me:
+            self._campaign(self.term + 1, now)
+            return
+        # a suspected leader may still count as the best live robot: stand after one patience, not two
+        self._waited = why != "gone"
+        self.timer = now + self.times.patience_s
+
     def member_up(self, robot: str, now: float) -> None:
         # its profile arrives with its Hello; we answer that Hello, not the token, because a
         # newcomer's token can be visible before its inbox subscription is routed
@@ -281,15 +310,6 @@ class Society:
         self.profiles.pop(robot, None)
         self.candidates.pop(robot, None)
         if robot == self.leader:
-            self.port.record("leader_lost", self.term, leader=robot)
-            old, self.leader = self.leader, None
-            self.role = Role.FOLLOWER
-            if self.on_change is not None:
-                self.on_change(old, None, now)
-            if self._best_known() == self.me:
-                self._campaign(self.term + 1, now)
-            else:
-                self._waited = False
-                self.timer = now + self.times.patience_s
+            self._lose_leader("gone", now)
         elif self.role is Role.CANDIDATE and self.votes:
             self._count_vote(next(iter(self.votes)), now)  # a smaller society may make our votes a majority

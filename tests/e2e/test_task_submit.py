@@ -44,6 +44,15 @@ def test_submit_without_a_society_fails_clearly(router):
     assert "no society leader answered" in r.output
 
 
+def test_a_long_valid_task_id_gets_an_answer_not_a_traceback(router):
+    long_id = "t" * 100  # a valid task id (up to 128 characters) once broke the client's own inbox key
+    r = runner.invoke(app, ["task", "submit", "--id", long_id, "-p", "x=1", "-p", "y=1", "--timeout-s", "0.5",
+                            "--society", "nobody", "--connect", router.endpoint])
+    assert r.exit_code == 1 and "Traceback" not in r.output
+    assert r.output.strip().splitlines() == [f"error: task {long_id} was not accepted within 0.5 s: no society "
+                                             "leader answered"]
+
+
 def test_submit_with_bad_params_names_the_field(router):
     r = runner.invoke(app, ["task", "submit", "--id", "bad", "-p", "x=1", "--connect", router.endpoint])
     assert r.exit_code == 2 and "params.y" in r.output
