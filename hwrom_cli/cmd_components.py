@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import threading
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from pydantic import ValidationError
-
-from schemas import Norms
-
 from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for, setup_logging
 from .scenario import ScenarioError, load
 
@@ -31,19 +26,6 @@ def router(
         err.print(f"router listening on {r.endpoint}; Ctrl-C stops it")
         while not stop.wait(0.5):
             pass
-
-
-def _read_json_or_file(value: str | None) -> str | None:
-    """Inline JSON, or the text of a JSON or TOML file (TOML turned into JSON)."""
-    if value is None:
-        return None
-    p = Path(value)
-    text = p.read_text() if p.is_file() else value
-    if p.suffix == ".toml":
-        import tomllib
-
-        return json.dumps(tomllib.loads(text))
-    return text
 
 
 def world(
@@ -76,31 +58,15 @@ def world(
                                keys_for(society), stop=stop, log_dir=log_dir))
 
 
-def robot(
-    robot_id: Annotated[str, typer.Option("--id", help="Robot id, unique in the society")],
-    profile: Annotated[str | None, typer.Option("--profile", help="Profile: a TOML/JSON file or inline JSON")] = None,
-    norms: Annotated[str | None, typer.Option("--norms", help="Norms: a TOML/JSON file or inline JSON")] = None,
-    society: Society = "default",
-    connect: Connect = DEFAULT_CONNECT,
-    lease_ms: LeaseMs = 1000,
-    zenoh_config: ZenohConfig = None,
-    log_dir: Annotated[Path | None, typer.Option("--log-dir")] = None,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
-) -> None:
-    """Run one robot process until Ctrl-C."""
-    from robot_agent.__main__ import build_profile
-    from robot_agent.agent import AgentOptions, run_robot
+def robot(ctx: typer.Context) -> None:
+    """Run one robot process until Ctrl-C (the options of ``python -m robot_agent``; --help lists them)."""
+    from robot_agent.__main__ import main
 
-    setup_logging(verbose)
-    keys = keys_for(society)
-    try:
-        cr = build_profile(robot_id, keys, _read_json_or_file(profile))
-        nm = Norms.model_validate_json(_read_json_or_file(norms) or "{}")
-    except ValidationError as exc:
-        e = exc.errors()[0]
-        fail(f"field {'.'.join(str(p) for p in e['loc'])}: {e['msg']}")
-    except ValueError as exc:
-        fail(str(exc), 2)
-    raise typer.Exit(run_robot(cr, net_for(connect, lease_ms, zenoh_config), keys, nm,
-                               AgentOptions(log_dir=log_dir), install_signals=True))
+    if any(a in ("-h", "--help") for a in ctx.args):
+        from robot_agent.__main__ import parser
 
+        p = parser()
+        p.prog = "hwrom robot"
+        typer.echo(p.format_help())
+        raise typer.Exit(0)
+    raise typer.Exit(main(list(ctx.args)))

@@ -42,25 +42,42 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
     opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config)
     evaders = f", {len(sc.world.evaders)} evaders" if sc.world.evaders else ""
     err.print(f"[bold]hwrom up[/] scenario [cyan]{sc.name}[/]: {sc.robots} robots, {len(sc.tasks)} tasks{evaders}, "
-              f"seed {sc.seed}, society {sc.society}")
-    with Live(console=err, refresh_per_second=4, transient=False) as live:
-        last = [0.0]
+              f"seed {sc.seed}, society {sc.society}", soft_wrap=not err.is_terminal)
+    # A terminal gets a live table; a pipe or a file (``make demo | tee``) gets the final table once,
+    # and no line is wrapped mid-sentence: lines stay whole for whoever reads the log.
+    wrap = not err.is_terminal
+    if wrap:
+        err.width = max(err.width, 200)  # a file has no width: lay the tree out whole
+    last_table: list[Table] = []
+    if err.is_terminal:
+        with Live(console=err, refresh_per_second=4, transient=False) as live:
+            last = [0.0]
 
+            def progress(client: SocietyClient, phase: str) -> None:
+                if client.elapsed() - last[0] >= 0.25 or client.all_final:
+                    last[0] = client.elapsed()
+                    live.update(_progress_table(client, phase))
+
+            report = run_scenario(sc, opts, progress)
+    else:
         def progress(client: SocietyClient, phase: str) -> None:
-            if client.elapsed() - last[0] >= 0.25 or client.all_final:
-                last[0] = client.elapsed()
-                live.update(_progress_table(client, phase))
+            if phase == "finished":
+                last_table[:] = [_progress_table(client, phase)]
 
         report = run_scenario(sc, opts, progress)
+        for table in last_table:
+            err.print(table, soft_wrap=True)
+    err.print()
     if report.get("organisation"):
-        err.print(as_rich(OrgNode.model_validate(report["organisation"])))
+        err.print(as_rich(OrgNode.model_validate(report["organisation"])), soft_wrap=wrap)
     m = report["messages"]
     err.print(f"{report['tasks_done']}/{report['tasks_total']} tasks done in {report['duration_s']:.1f} s; "
-              f"{m['sent_total']} messages, {m['malformed']} malformed; run dir {report['run_dir']}")
+              f"{m['sent_total']} messages, {m['malformed']} malformed, {m['refused_total']} refused; "
+              f"run dir {report['run_dir']}", soft_wrap=wrap, highlight=False)
     if as_json:
         print(json.dumps(report, indent=2))
     if report["result"] != "ok":
-        err.print(f"[red]failed:[/] {report['reason']}", highlight=False)
+        err.print(f"[red]failed:[/] {report['reason']}", highlight=False, soft_wrap=wrap)
         raise typer.Exit(1)
     err.print("[green]every task done[/]")
 

@@ -47,8 +47,9 @@ def levels(node: OrgNode | None) -> int:
 def as_rich(node: OrgNode) -> Tree:
     def label(n: OrgNode) -> str:
         goals = ", ".join(n.goals[:6]) + (" ..." if len(n.goals) > 6 else "")
+        paid = f" paid {n.paid:.2f}" if n.paid else ""
         return (f"[bold]{escape(n.id_ros)}[/] level {n.level} leader [cyan]{escape(str(n.leader))}[/] "
-                f"term {n.term} income {n.income:.2f} goals {escape('[' + goals + ']')}")
+                f"term {n.term} income {n.income:.2f}{paid} goals {escape('[' + goals + ']')}")
 
     tree = Tree(label(node))
 

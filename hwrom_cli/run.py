@@ -52,8 +52,8 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
                fixed_pose: tuple[float, float] | None = None, profile: Profile | None = None) -> list[str]:
     args = ["robot_agent", "--id", robot_id, "--society", sc.society, "--connect", endpoint,
             "--lease-ms", str(opts.lease_ms), "--log-dir", str(run_dir),
-            "--profile-json", (profile or sc.profile).model_dump_json(),
-            "--norms-json", sc.norms.model_dump_json()]
+            "--profile", (profile or sc.profile).model_dump_json(),
+            "--norms", sc.norms.model_dump_json()]
     if opts.zenoh_config:
         args += ["--zenoh-config", opts.zenoh_config]
     if fixed_pose is not None:

@@ -9,7 +9,9 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-_IDENT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+from schemas import IDENT_PATTERN
+
+_IDENT = re.compile(IDENT_PATTERN)  #: the wire contract's identifier rule, one definition (schemas)
 
 
 def check_ident(value: str, what: str) -> str:

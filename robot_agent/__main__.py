@@ -1,9 +1,17 @@
-"""``python -m robot_agent --id r01 --connect tcp/127.0.0.1:7447``: one robot process."""
+"""``python -m robot_agent --id r01 --connect tcp/127.0.0.1:7447``: one robot process.
+
+This is the one definition of a robot process's command line: ``hwrom robot``
+passes its arguments here unchanged. Settings that may come from the
+environment: ``HWROM_SOCIETY``, ``HWROM_CONNECT`` (comma-separated),
+``HWROM_LEASE_MS``, ``ZENOH_CONFIG``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -15,8 +23,9 @@ from schemas import CooperativeRobot, Interface, Norms, Profile
 
 from .agent import AgentOptions, run_robot
 from .core import ElectionTimes
-from .core.node import Discovery
-from .kinds import Bounds
+from .kinds.base import Bounds, Discovery
+
+PROG = "python -m robot_agent"
 
 
 def build_profile(robot_id: str, keys: Keys, profile_json: str | None) -> CooperativeRobot:
@@ -30,16 +39,45 @@ def build_profile(robot_id: str, keys: Keys, profile_json: str | None) -> Cooper
                             interface=Interface(key_prefix=keys.inbox(robot_id)))
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m robot_agent", description=__doc__)
-    p.add_argument("--id", required=True)
-    p.add_argument("--society", default="default")
-    p.add_argument("--connect", action="append", default=None, help="Zenoh endpoint (repeatable)")
-    p.add_argument("--zenoh-config", default=None)
-    p.add_argument("--lease-ms", type=int, default=1000)
-    p.add_argument("--profile-json", default=None)
-    p.add_argument("--norms-json", default=None)
-    p.add_argument("--log-dir", type=Path, default=None)
+def read_json_or_file(value: str | None) -> str | None:
+    """Inline JSON, or the text of a JSON or TOML file (TOML turned into JSON).
+
+    Raises:
+        ValueError: not inline JSON and no readable file, or a TOML file that does not parse.
+    """
+    if value is None:
+        return None
+    if value.lstrip().startswith("{"):
+        return value
+    p = Path(value)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ValueError(f"{value}: {exc.strerror or exc}") from None
+    if p.suffix == ".toml":
+        import tomllib
+
+        try:
+            return json.dumps(tomllib.loads(text))
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{value}: {exc}") from None
+    return text
+
+
+def parser() -> argparse.ArgumentParser:
+    env = os.environ.get
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--id", required=True, help="robot id, unique in the society")
+    p.add_argument("--society", default=env("HWROM_SOCIETY", "default"), help="society name (key prefix)")
+    p.add_argument("--connect", action="append", default=None,
+                   help="Zenoh endpoint of a router (repeatable; default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-config", default=env("ZENOH_CONFIG"), help="Zenoh JSON5 config file")
+    p.add_argument("--lease-ms", type=int, default=int(env("HWROM_LEASE_MS", "1000")),
+                   help="Zenoh link lease (ms): how fast a frozen peer is noticed")
+    p.add_argument("--profile", "--profile-json", dest="profile", default=None,
+                   help="profile: a TOML/JSON file or inline JSON")
+    p.add_argument("--norms", "--norms-json", dest="norms", default=None, help="norms: a TOML/JSON file or inline JSON")
+    p.add_argument("--log-dir", type=Path, default=None, help="write <id>.events.jsonl here")
     p.add_argument("--fixed-pose", default=None, help="x,y: run without a world (tasks finish at once)")
     p.add_argument("--election-grace-s", type=float, default=ElectionTimes.grace_s)
     p.add_argument("--capture-pursuers", type=int, default=Discovery.pursuers, help="ring size of a capture")
@@ -47,13 +85,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--wander", default=None, help="x0,y0,x1,y1: idle robots roam this box")
     p.add_argument("--arena", default=None, help="x0,y0,x1,y1: the known map's walls (closes capture rings)")
     p.add_argument("-v", "--verbose", action="store_true")
-    a = p.parse_args(argv)
+    return p
+
+
+def _first_error(exc: ValidationError) -> str:
+    e = exc.errors()[0]
+    return f"field {'.'.join(str(x) for x in e['loc'])}: {e['msg']}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if a.verbose else logging.INFO, stream=sys.stderr,
                         format=f"%(asctime)s {a.id} %(levelname)s %(name)s: %(message)s")
     try:
         keys = Keys(a.society)
-        profile = build_profile(a.id, keys, a.profile_json)
-        norms = Norms.model_validate_json(a.norms_json) if a.norms_json else Norms()
+        profile = build_profile(a.id, keys, read_json_or_file(a.profile))
+        norms = Norms.model_validate_json(read_json_or_file(a.norms) or "{}")
         pose = tuple(float(v) for v in a.fixed_pose.split(",")) if a.fixed_pose else None
         if pose is not None and len(pose) != 2:
             raise ValueError("--fixed-pose takes x,y")
@@ -61,11 +108,16 @@ def main(argv: list[str] | None = None) -> int:
         arena = _box("--arena", a.arena)
         if not 1 <= a.capture_pursuers <= 16 or not a.capture_ring_m > 0:
             raise ValueError("--capture-pursuers takes 1..16 and --capture-ring-m a positive number")
-    except (ValidationError, ValueError) as exc:
-        print(f"robot {a.id}: bad argument: {str(exc).splitlines()[0]}", file=sys.stderr)
+        if not 100 <= a.lease_ms <= 600_000:
+            raise ValueError(f"--lease-ms takes 100..600000, got {a.lease_ms}")
+    except ValidationError as exc:
+        print(f"error: robot {a.id}: {_first_error(exc)}", file=sys.stderr)
         return 2
-    net = NetConfig.from_env(connect=tuple(a.connect or ["tcp/127.0.0.1:7447"]), lease_ms=a.lease_ms,
-                             config_file=a.zenoh_config)
+    except ValueError as exc:
+        print(f"error: robot {a.id}: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    connect = a.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
+    net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config)
     opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=ElectionTimes(grace_s=a.election_grace_s),
                         discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m, bounds=arena),
                         wander=wander)

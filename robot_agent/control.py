@@ -39,16 +39,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
-from schemas import Motion, Sensing, VelocityCommand
+from schemas import Motion, Sensing
 
 from .cost import finite_point
 
-#: (x, y, radius) in metres: a disc whose ray hits are not obstacles (a box being pushed).
-Ignore = tuple[float, float, float]
 
 
 class Reason(str, Enum):
@@ -59,7 +57,6 @@ class Reason(str, Enum):
     DETOUR = "detour"  #: going round a static obstacle that blocks the line to the goal
     BLOCKED = "blocked"  #: the goal cannot be reached; resting at the nearest reachable point
     ARRIVED = "arrived"  #: within the arrival radius of the goal
-    HOLDING = "holding"  #: holding position
     FOLLOWING = "following"  #: following an externally given velocity
 
 
@@ -70,9 +67,6 @@ class Command(NamedTuple):
     vy: float
     arrived: bool
     reason: Reason
-
-    def to_message(self, robot: str, seq: int = 0) -> VelocityCommand:
-        return VelocityCommand(robot=robot, seq=seq, vx=self.vx, vy=self.vy)
 
 
 @dataclass(frozen=True)
@@ -162,21 +156,18 @@ class Controller:
         self._last_t = -_INF
 
     # --- public entry points ------------------------------------------------
-    def command(self, sensing: Sensing, goal: tuple[float, float],
-                ignore: Sequence[Ignore] = ()) -> Command:
+    def command(self, sensing: Sensing, goal: tuple[float, float]) -> Command:
         """Velocity to drive towards ``goal`` (world frame, m) from ``sensing``.
 
-        ``ignore`` lists discs ``(x, y, radius)`` (m) whose ray hits are not obstacles.
-
         Raises:
-            ValueError: ``goal`` is not two finite numbers, or an ``ignore`` entry is bad.
+            ValueError: ``goal`` is not two finite numbers.
         """
         gx, gy = finite_point(goal, "goal")
         if self._goal is None or math.hypot(gx - self._goal[0], gy - self._goal[1]) > 1e-9:
             self._goal = (gx, gy)
             self._mode, self._side, self._best_dist, self._arrived = _Mode.DIRECT, 0, _INF, False
         pos = np.array([sensing.x, sensing.y])
-        static = self._static_points(sensing, pos, ignore)
+        static = self._static_points(sensing, pos)
         to_goal = np.array([gx, gy]) - pos
         dist = float(np.hypot(*to_goal))
         o, m = self.options, self.motion
@@ -203,30 +194,19 @@ class Controller:
             reason = Reason.AVOIDING
         return self._finish(v, False, reason)
 
-    def follow(self, sensing: Sensing, velocity: tuple[float, float],
-               ignore: Sequence[Ignore] = ()) -> Command:
+    def follow(self, sensing: Sensing, velocity: tuple[float, float]) -> Command:
         """The velocity closest to ``velocity`` (m/s, world frame) that avoids robots and obstacles.
 
-        ``ignore`` lists discs whose ray hits are not obstacles, e.g. a box the
-        robot pushes. Raises ValueError if ``velocity`` is not finite.
+        Raises:
+            ValueError: ``velocity`` is not finite.
         """
         v_des = np.array(finite_point(velocity, "velocity"))
         norm = float(np.hypot(*v_des))
         if norm > self.motion.max_speed:
             v_des *= self.motion.max_speed / norm
         pos = np.array([sensing.x, sensing.y])
-        static = self._static_points(sensing, pos, ignore)
+        static = self._static_points(sensing, pos)
         return self._finish(self._choose(sensing, pos, static, v_des, None), False, Reason.FOLLOWING)
-
-    def hold_position(self, sensing: Sensing, anchor: tuple[float, float] | None = None,
-                      ignore: Sequence[Ignore] = ()) -> Command:
-        """Stay put; with ``anchor`` (m), return to it when pushed away. Still makes way for robots."""
-        if anchor is not None:
-            cmd = self.command(sensing, anchor, ignore)
-            return cmd._replace(reason=Reason.HOLDING)
-        pos = np.array([sensing.x, sensing.y])
-        static = self._static_points(sensing, pos, ignore)
-        return self._finish(self._choose(sensing, pos, static, np.zeros(2), None), False, Reason.HOLDING)
 
     # --- planning -----------------------------------------------------------
     def _plan(self, static: np.ndarray, u_goal: np.ndarray, dist: float) -> tuple[np.ndarray, Reason]:
@@ -353,8 +333,8 @@ class Controller:
             return None
         return rel[near], arr[near, 2:]
 
-    def _static_points(self, sensing: Sensing, pos: np.ndarray, ignore: Sequence[Ignore]) -> np.ndarray:
-        """Ray hits of this and recent sensings, relative to ``pos`` (m), without robots or ignored discs.
+    def _static_points(self, sensing: Sensing, pos: np.ndarray) -> np.ndarray:
+        """Ray hits of this and recent sensings, relative to ``pos`` (m), without the robots'.
 
         Only hits the body could reach within the horizon are returned.
         """
@@ -364,7 +344,6 @@ class Controller:
         self._last_t = sensing.t
         skip = [(nb.x, nb.y, (o.neighbour_radius or self.motion.radius) + _NEIGHBOUR_TOL)
                 for nb in sensing.neighbours]
-        skip += [_ignore_disc(d) for d in ignore]
         skip_arr = np.array(skip, dtype=np.float64).reshape(-1, 3)
         skip_arr[:, :2] -= pos
 
@@ -393,16 +372,6 @@ class Controller:
         pts = np.concatenate([old, fresh])
         reach = self.motion.max_speed * o.horizon_s + self._r_static + o.detour_clearance
         return pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
-
-
-def _ignore_disc(d: Sequence[float]) -> Ignore:
-    try:
-        x, y, r = (float(v) for v in d)
-    except (TypeError, ValueError):
-        raise ValueError(f"ignore entries must be (x, y, radius), got {d!r}") from None
-    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)) or r < 0:
-        raise ValueError(f"ignore entries must be finite with radius >= 0, got {d!r}")
-    return x, y, r
 
 
 def _outside(pts: np.ndarray, discs: np.ndarray) -> np.ndarray:

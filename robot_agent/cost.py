@@ -8,8 +8,7 @@ distance, grows with distance, and is subadditive (a detour through a third
 point never costs less), so route times obey the triangle inequality.
 
 Obstacles are unknown to a bidder beyond its rays, so they enter only as an
-``inflation`` factor (>= 1) on the distance; :func:`clutter_inflation` derives
-one from the latest range rays.
+``inflation`` factor (>= 1) on the distance.
 """
 
 from __future__ import annotations
@@ -89,40 +88,3 @@ def route_time(start_xy: Sequence[float], waypoints: Iterable[Sequence[float]], 
         total += travel_time(here, nxt, motion, inflation) + dwell_s
         here = nxt
     return total
-
-
-def bid_price(pose_xy: Sequence[float], commitments_end_xy: Sequence[float] | None, commitments_s: float,
-              task_xy: Sequence[float], motion: Motion, inflation: float = 1.0) -> float:
-    """A contractor's price for a task at ``task_xy``, in seconds: least wins.
-
-    The time to finish current commitments (``commitments_s``, e.g. from
-    :func:`route_time`) plus the trip from where they end
-    (``commitments_end_xy``; None: the robot is free, so from ``pose_xy``) to the task.
-
-    Raises:
-        ValueError: a point is bad, ``commitments_s`` is negative or not finite, or ``inflation`` < 1.
-    """
-    finite_point(pose_xy, "pose_xy")
-    if not (math.isfinite(commitments_s) and commitments_s >= 0.0):
-        raise ValueError(f"commitments_s must be finite and >= 0, got {commitments_s!r}")
-    start = pose_xy if commitments_end_xy is None else commitments_end_xy
-    return float(commitments_s) + travel_time(start, task_xy, motion, inflation)
-
-
-def clutter_inflation(rays: Sequence[float], ray_max: float, weight: float = 0.5) -> float:
-    """A detour factor in ``[1, 1 + weight]`` from range rays: 1 in open space.
-
-    The mean closeness of the ray hits (``1 - d / ray_max``) scales ``weight``.
-    No rays (or ``ray_max`` 0) means nothing is known: 1.
-
-    Raises:
-        ValueError: ``weight`` is negative or not finite.
-    """
-    if not (math.isfinite(weight) and weight >= 0.0):
-        raise ValueError(f"weight must be finite and >= 0, got {weight!r}")
-    if not rays or not (ray_max > 0):
-        return 1.0
-    closeness = [min(max(1.0 - d / ray_max, 0.0), 1.0) for d in rays if math.isfinite(d)]
-    if not closeness:
-        return 1.0
-    return 1.0 + weight * sum(closeness) / len(closeness)

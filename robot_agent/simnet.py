@@ -87,6 +87,7 @@ class SimNet:
         #: import, a slow disk). None: calls take no time.
         self.call_time: Callable[[str, list[Effect]], float] | None = None
         self._busy_until: dict[str, float] = {}
+        self._paused: dict[str, list[Callable[[], None]]] = {}  #: frozen robots and what waits for them
 
     # --- scheduling ---------------------------------------------------------------
     def at(self, t: float, fn: Callable[[], None]) -> None:
@@ -157,8 +158,28 @@ class SimNet:
             if self.robots[a].alive and self.robots[b].alive:
                 self._membership(a, b, True, self.faults.detect_s)
 
+    def pause(self, robot_id: str) -> None:
+        """Freeze a robot (SIGSTOP): it handles and sends nothing, but its liveliness stays up (the lease
+        has not run out); what arrives waits for :meth:`resume`."""
+        self._paused.setdefault(robot_id, [])
+        self.log.append(LogEntry(self.now, robot_id, "paused", self.robots[robot_id].core.society.term, {}))
+
+    def resume(self, robot_id: str) -> None:
+        """Thaw a paused robot: it handles everything that waited, in order, at the current time."""
+        waiting = self._paused.pop(robot_id, [])
+        self.log.append(LogEntry(self.now, robot_id, "resumed", self.robots[robot_id].core.society.term, {}))
+        for fn in waiting:
+            self.at(self.now, fn)
+        r = self.robots[robot_id]
+        r.armed = None
+        self._after(robot_id)
+
     def _later_if_busy(self, robot_id: str, fn: Callable[[], None]) -> bool:
-        """A robot still inside a slow call handles this input when the call ends; True if deferred."""
+        """A robot still inside a slow call handles this input when the call ends, a paused one when it is
+        resumed; True if deferred."""
+        if robot_id in self._paused:
+            self._paused[robot_id].append(fn)
+            return True
         until = self._busy_until.get(robot_id, 0.0)
         if until > self.now:
             self.at(until, fn)
@@ -270,7 +291,7 @@ class SimNet:
 
     def _fire_timer(self, robot_id: str, t: float) -> None:
         r = self.robots[robot_id]
-        if not r.alive or r.armed != t:
+        if not r.alive or r.armed != t or robot_id in self._paused:
             return
         r.armed = None
         r.core.handle_timer(self.now)

@@ -6,7 +6,7 @@ Paper terms map to names here: the cooperative robot frame CR is
 :class:`OrgNode` with its income EU.
 """
 
-from ._base import PROTOCOL_VERSION, Frozen
+from ._base import IDENT_PATTERN, PROTOCOL_VERSION, Frozen
 from .codec import Message, ProtocolMessage, RemoteInputError, WorldMessage, decode, encode
 from .messages import (
     Award,
@@ -25,7 +25,11 @@ from .messages import (
     Propose,
     Refuse,
     Reject,
+    GoalRecord,
+    Handover,
     Sighting,
+    SocietyBook,
+    TeamState,
     TaskAccepted,
     TaskRejected,
     TaskState,
@@ -49,6 +53,7 @@ from .world import (
 )
 
 __all__ = [
+    "IDENT_PATTERN", "GoalRecord", "Handover", "SocietyBook", "TeamState",
     "PROTOCOL_VERSION", "Frozen", "Message", "ProtocolMessage", "WorldMessage", "RemoteInputError",
     "decode", "encode", "Capability", "CooperativeRobot", "Interface", "Motion", "Profile", "Resource",
     "Norms", "OrgNode", "Relation", "Task", "BodyRequest", "BodyState", "FaultInjection", "Neighbour",

@@ -29,7 +29,11 @@ from .messages import (
     Vote,
     Withdraw,
     Claim,
+    GoalRecord,  # noqa: F401
+    Handover,
     Sighting,
+    SocietyBook,
+    TeamState,
 )
 from .world import BodyRequest, FaultInjection, Sensing, VelocityCommand, WorldEvent, WorldSnapshot
 
@@ -51,6 +55,9 @@ ProtocolMessage = Union[
     Elected,
     Claim,
     Sighting,
+    TeamState,
+    SocietyBook,
+    Handover,
     TaskSubmit,
     TaskAccepted,
     TaskRejected,

@@ -229,6 +229,60 @@ class TaskStatus(_Protocol):
     reason: str = ""
 
 
+# --- replicated state: a team (and the society) survives its leader ---------
+
+
+class GoalRecord(Frozen):
+    """One goal of a manager's book, as its manager knows it."""
+
+    task: Task
+    state: TaskState
+    holder: RobotId | None = None
+    price: NonNegFloat | None = None
+    auction_id: str | None = Field(default=None, max_length=128)
+    reason: str = Field(default="", max_length=1000)
+
+
+class TeamState(_Protocol):
+    """A team leader's state, replicated to each member (and the parent manager) on every change and every
+    heartbeat; ``team``/``term`` are the team's. A member that hears none for ``suspect_s`` suspects the
+    leader; the members elect a successor from it (candidacy, vote, elected with ``team`` set)."""
+
+    kind: Literal["team_state"] = "team_state"
+    to: RobotId
+    version: int = Field(ge=0)
+    task: Task  #: the team's task, the one its leader decomposed
+    parent: RobotId  #: the manager that awarded the team's task
+    parent_team: str = Field(min_length=1, max_length=128)
+    parent_term: int = Field(ge=0)
+    auction_id: str = Field(max_length=128)
+    price: NonNegFloat
+    goals: tuple[GoalRecord, ...] = Field(default=(), max_length=256)
+    relations: tuple[Relation, ...] = Field(default=(), max_length=4096)
+    norms: Norms = Norms()
+    members: tuple[RobotId, ...] = Field(default=(), max_length=256)  #: who may succeed the leader
+
+
+class SocietyBook(_Protocol):
+    """The society leader's book of accepted tasks, broadcast on every change: a new leader continues
+    every task in it, without a client resubmitting."""
+
+    kind: Literal["book"] = "book"
+    version: int = Field(ge=0)
+    goals: tuple[GoalRecord, ...] = Field(default=(), max_length=2048)
+
+
+class Handover(_Protocol):
+    """A team's successor tells the parent manager it now holds the team's task (``team``/``term`` are the
+    parent's), instead of the parent auctioning the whole task again."""
+
+    kind: Literal["handover"] = "handover"
+    to: RobotId
+    task_id: TaskId
+    previous: RobotId  #: the lost leader
+    team_term: int = Field(ge=1)  #: the successor's term in the team
+
+
 # --- evidence ---------------------------------------------------------------
 
 

@@ -169,5 +169,5 @@ class Claims:
         """What we organise as finders now answers to the new leader, which adopts it from our claim."""
         for h in self.contractor.held:
             if h.auction_id.startswith("claim:"):
-                h.manager, h.term = new, self.society.leader_term
+                h.manager, h.term, h.orphaned_at = new, self.society.leader_term, None
                 self.port.send(self._claim_msg(h.task, True), "inbox", new)

@@ -41,6 +41,8 @@ from .plugins import KindGuard, KindRefused
 #: a team term more than this ahead of the highest one seen for the team is refused (terms move by
 #: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
 MAX_TERM_AHEAD = 16
+#: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
+ORPHAN_GRACE_S = 3.0
 
 
 @dataclass
@@ -56,6 +58,7 @@ class Held:
     norms: Norms = Norms()
     relations: tuple[Relation, ...] = ()
     leading: bool = False  #: decomposed: this robot leads a team for it instead of doing it
+    orphaned_at: float | None = None  #: its manager was lost then; the work goes on while a successor may come
 
 
 @dataclass
@@ -76,12 +79,15 @@ class Contractor:
         stop: called when a started task ends early (cancel, withdraw).
         authority: who may give orders in a team: called with a manager message (cfp, award,
             cancel, reject), returns why it is refused, or None. Default: anyone.
+        elected: True for a manager message whose sender and term an election vouches for (the
+            society leader in its term): its term is not held against how far ahead it is.
     """
 
     def __init__(self, port: Outbox, profile: CooperativeRobot, kinds: KindGuard | None = None,
                  start: Callable[[Held, float], bool] | None = None,
                  stop: Callable[[Held, str, float], None] | None = None,
-                 authority: Callable[[CallForProposals | Award | Cancel | Reject], str | None] | None = None) -> None:
+                 authority: Callable[[CallForProposals | Award | Cancel | Reject], str | None] | None = None,
+                 elected: Callable[[CallForProposals | Award | Cancel | Reject], bool] | None = None) -> None:
         self.port = port
         self.profile = profile
         self.kinds = kinds if kinds is not None else KindGuard(DEFAULT_KINDS, port.me, port.stats)
@@ -89,6 +95,7 @@ class Contractor:
         self.start = start or self._start_body
         self.stop = stop or self._stop_body
         self.authority = authority or (lambda msg: None)
+        self.elected = elected or (lambda msg: False)
         self.held: list[Held] = []  #: the first held task that is not led is being executed
         self.terms: dict[str, int] = {}  #: highest manager term seen per team
         self.income = 0.0
@@ -111,7 +118,7 @@ class Contractor:
         if msg.term < seen:
             self.port.drop("stale", msg)
             return False
-        if msg.term > max(seen, 1) + MAX_TERM_AHEAD:
+        if msg.term > max(seen, 1) + MAX_TERM_AHEAD and not self.elected(msg):
             self.port.refuse("term_ahead", msg)
             return False
         if remember:
@@ -193,12 +200,16 @@ class Contractor:
         head = self._reply_header(msg)
         report = self.reports.get((msg.task.id, msg.auction_id))
         if report is not None:  # our report was lost: say it again
-            self.port.send(report.model_copy(update={"msg_id": self.port.new_id()}), "inbox", msg.sender)
+            again = report.model_copy(update={"msg_id": self.port.new_id(), "to": msg.sender, "term": msg.term,
+                                              "team": msg.team})  # to whoever manages the goal now
+            self.port.send(again, "inbox", msg.sender)
             return
         for h in self.held:
             if h.task.id == msg.task.id:  # a repeated award: confirm again, hold once
-                if h.manager != msg.sender:  # the goal has a new manager (a new organiser): follow it
+                if h.manager != msg.sender:  # the goal has a new manager (a successor, an organiser): follow it
+                    self.port.record("followed", msg.term, task=h.task.id, manager=msg.sender, previous=h.manager)
                     h.manager, h.team, h.term, h.auction_id = msg.sender, msg.team, msg.term, msg.auction_id
+                h.orphaned_at = None
                 self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
                 return
         if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
@@ -255,12 +266,20 @@ class Contractor:
         """Give up ``held[index]`` without a report (its organiser changed)."""
         return self._release(index, reason, now)
 
-    def manager_lost(self, robot: str, now: float) -> None:
-        """The manager of some held tasks is gone: those contracts are void (its successor re-auctions)."""
+    def manager_lost(self, robot: str, now: float, successor: Callable[[Held], bool] = lambda h: False) -> None:
+        """The manager of some held tasks is gone. Where ``successor(held)`` says one will come (the
+        society elects a new leader, a team its successor from the replicated state), the work goes on for
+        ``ORPHAN_GRACE_S``; the successor's award makes the robot follow it. Otherwise the contract is void."""
         for i in reversed(range(len(self.held))):
-            if self.held[i].manager == robot:
-                h = self._release(i, f"manager {robot} lost", now, record=False)
-                self.port.record("orphaned", h.term, task=h.task.id, manager=robot)
+            h = self.held[i]
+            if h.manager != robot:
+                continue
+            if successor(h):
+                h.orphaned_at = now
+                self.port.record("manager_lost", h.term, task=h.task.id, manager=robot)
+                continue
+            self._release(i, f"manager {robot} lost", now, record=False)
+            self.port.record("orphaned", h.term, task=h.task.id, manager=robot)
 
     # --- own execution -------------------------------------------------------------
     def _release(self, index: int, abort_reason: str | None, now: float, record: bool = True) -> Held:
@@ -323,7 +342,17 @@ class Contractor:
             self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
 
     def handle_timer(self, now: float) -> None:
-        pass
+        for i in reversed(range(len(self.held))):
+            h = self.held[i]
+            if h.orphaned_at is not None and now >= h.orphaned_at + ORPHAN_GRACE_S:
+                self._release(i, f"manager {h.manager} lost, no successor", now, record=False)
+                self.port.record("orphaned", h.term, task=h.task.id, manager=h.manager)
 
     def next_timer(self) -> float | None:
-        return None
+        return min((h.orphaned_at + ORPHAN_GRACE_S for h in self.held if h.orphaned_at is not None), default=None)
+
+    def take_over(self, h: Held) -> None:
+        """Hold a team's task as its elected successor (its team is already formed)."""
+        if not self.holds(h.task.id):
+            h.leading = True
+            self.held.append(h)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from schemas import CooperativeRobot
+from schemas import CooperativeRobot, Handover, TeamState
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
@@ -35,6 +35,9 @@ class Team:
     plan: Plan
     reported: bool = False
     attempt: int = 0  #: re-decompositions so far
+    sent_version: int = -1  #: the manager's version last replicated to the members
+    sent_to: frozenset[str] = frozenset()  #: who got it: a member dropped from the team is told once more
+    next_beat: float = 0.0  #: when the team's state is sent again even if unchanged (its heartbeat)
 
 
 class Formation:
@@ -42,12 +45,13 @@ class Formation:
     the node, which routes replies by it); ``contractor`` is set once it exists."""
 
     def __init__(self, port: Outbox, profile: CooperativeRobot, kinds: KindGuard, managers: dict[str, Manager],
-                 alive: set[str]) -> None:
+                 alive: set[str], heartbeat_s: float = 1.0) -> None:
         self.port = port
         self.profile = profile
         self.kinds = kinds
         self.managers = managers
         self.alive = alive
+        self.heartbeat_s = heartbeat_s
         self.contractor: Contractor | None = None
         self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
         self._finished: OrderedDict[str, None] = OrderedDict()  #: reported teams, oldest first
@@ -102,6 +106,8 @@ class Formation:
             if failed and team.attempt < MAX_REPLANS and self._replan(team, m, failed, now):
                 continue
             team.reported = True
+            team.next_beat = now  # the members hear the final state, then forget the team
+            self.publish(now, only=team_id)
             self._open.pop(team_id, None)
             self._forget_old(team_id)
             if failed:
@@ -130,6 +136,53 @@ class Formation:
             m.add_goal(sub, now, announce=False)
         m.handle_timer(now)
         return True
+
+    # --- replication and succession -------------------------------------------------------
+    def publish(self, now: float, only: str | None = None) -> None:
+        """Send each open team's state to its members and its parent manager when it changed, and every
+        ``heartbeat_s`` anyway: members that stop hearing it elect a successor from it."""
+        for team_id in ([only] if only is not None else list(self._open)):
+            team, m = self.teams[team_id], self.managers.get(team_id)
+            if m is None or (m.version == team.sent_version and now < team.next_beat):
+                continue
+            team.sent_version, team.next_beat = m.version, now + self.heartbeat_s
+            h = team.held
+            members = sorted({g.holder for g in m.goals.values() if g.holder is not None} | {self.port.me})
+            goals = m.records()
+            told, team.sent_to = team.sent_to, frozenset(members) | {h.manager}
+            for to in sorted((team.sent_to | told) - {self.port.me}):
+                if to not in self.alive:
+                    continue
+                self.port.send(TeamState(
+                    msg_id=self.port.new_id(), sender=self.port.me, term=m.term, team=team_id, to=to,
+                    version=m.version, task=h.task, parent=h.manager, parent_team=h.team, parent_term=h.term,
+                    auction_id=h.auction_id, price=h.price, goals=goals, relations=m.relations, norms=m.norms,
+                    members=tuple(members)), "inbox", to)
+
+    def next_timer(self) -> float | None:
+        return min((self.teams[t].next_beat for t in self._open), default=None)
+
+    def take_over(self, state: TeamState, term: int, now: float) -> None:
+        """Lead ``state``'s team as its elected successor, in ``term``: the members keep their work (each
+        gets its award again from us and follows), the lost leader's own share is auctioned again, and the
+        parent manager is asked to let us hold the team's task (a hand-over, not a new auction)."""
+        assert self.contractor is not None
+        team_id = state.team
+        held = Held(state.task, state.parent, state.parent_team, state.parent_term, state.auction_id, state.price,
+                    state.norms, leading=True)
+        m = Manager(self.port, team_id, term, state.norms, state.relations)
+        m.members = set(self.alive)
+        self.managers[team_id] = m
+        self.teams[team_id] = Team(held, Plan(tuple(g.task for g in state.goals), state.relations))
+        self._open[team_id] = None
+        self.contractor.take_over(held)
+        self.port.record("team_elected", term, team=team_id, leader=self.port.me, previous=state.sender,
+                         level=state.task.level + 1)
+        m.load(state.goals, state.sender, now)
+        self.port.send(Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,
+                                team=state.parent_team, to=state.parent, task_id=state.task.id,
+                                previous=state.sender, team_term=term), "inbox", state.parent)
+        m.handle_timer(now)
 
     def _forget_old(self, finished: str) -> None:
         """Keep the ``KEEP_FINISHED_TEAMS`` most recently finished teams; drop the rest entirely."""

@@ -23,6 +23,9 @@ import numpy as np
 
 from schemas import (
     Award,
+    GoalRecord,
+    Handover,
+    TeamState,
     CallForProposals,
     Cancel,
     Confirm,
@@ -89,6 +92,11 @@ class Goal:
     last_heard: float = 0.0  #: when the holder last confirmed; supervision re-asks after norms.supervise_s
     finished_at: float | None = None
     result: dict = field(default_factory=dict)
+    #: the holder's team (its TeamState's members): who may take the goal over if the holder is lost
+    team: frozenset[str] = frozenset()
+    lost_holder: str | None = None  #: the holder lost last, and at what price it held the goal
+    lost_price: float | None = None
+    handover_until: float | None = None  #: not announced before this: its team's successor may take it over
 
 
 @dataclass
@@ -107,6 +115,9 @@ class Auction:
 
 _NO_BID = 1e12
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
+#: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
+HANDOVER_S = 1.0
+KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
 
 
 def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -147,12 +158,14 @@ class Manager:
         self.auction: Auction | None = None
         self.retry_at: float | None = None
         self.income: dict[str, float] = {}  #: EU paid out per robot
+        self.version = 0  #: grows with every change of a goal: the book is replicated when it moves
 
     # --- helpers -------------------------------------------------------------------
     def _move(self, goal: Goal, new: GoalState, now: float, reason: str = "") -> None:
         if new not in _TRANSITIONS[goal.state]:
             raise ProtocolError(f"goal {goal.task.id}: {goal.state.value} -> {new.value} not allowed")
         log.debug("%s goal %s %s -> %s %s", self.port.me, goal.task.id, goal.state.value, new.value, reason)
+        self.version += 1
         goal.state = new
         if reason:
             goal.reason = reason
@@ -224,6 +237,7 @@ class Manager:
         goal = Goal(task=task, accepted_at=now, deadline_at=deadline)
         self.goals[task.id] = goal
         self.active[task.id] = goal
+        self.version += 1
         self._status(goal)
         self.port.record("goal_accepted", self.term, task=task.id, team=self.team)
         if announce:
@@ -279,7 +293,13 @@ class Manager:
         for goal in list(self.active.values()):
             if goal.holder == robot and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
                 self.port.record("orphaned", self.term, task=goal.task.id, holder=robot)
-                self._move(goal, GoalState.PENDING, now, f"holder {robot} lost")
+                goal.lost_holder, goal.lost_price = robot, goal.price
+                successors = goal.team & self.members - {robot}
+                why = f"holder {robot} lost"
+                if goal.state is GoalState.CONFIRMED and successors:
+                    goal.handover_until = now + HANDOVER_S
+                    why += f"; its team ({', '.join(sorted(successors))}) elects a successor"
+                self._move(goal, GoalState.PENDING, now, why)
         self._maybe_announce(now)
 
     def on_message(self, msg, now: float) -> None:
@@ -293,7 +313,7 @@ class Manager:
     def _maybe_announce(self, now: float) -> None:
         if self.auction is not None or (self.retry_at is not None and now < self.retry_at):
             return
-        pending = [g for g in self.active.values() if g.state is GoalState.PENDING and self._ready(g)]
+        pending = [g for g in self.active.values() if g.state is GoalState.PENDING and self._ready(g, now)]
         if not pending:
             return
         bidders = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
@@ -318,9 +338,14 @@ class Manager:
         self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders))
 
     # --- relations C -------------------------------------------------------------------
-    def _ready(self, goal: Goal) -> bool:
-        """May ``goal`` be announced now? A sequence successor waits for its predecessor to be
-        done; two goals sharing a resource are never out at the same time."""
+    def _ready(self, goal: Goal, now: float) -> bool:
+        """May ``goal`` be announced now? Not while its lost holder's team may still hand it over; a
+        sequence successor waits for its predecessor to be done; two goals sharing a resource are never
+        out at the same time."""
+        if goal.handover_until is not None:
+            if now < goal.handover_until:
+                return False
+            goal.handover_until = None
         active = (GoalState.ANNOUNCED, GoalState.AWARDED, GoalState.CONFIRMED)
         for rel in self.relations:
             if rel.kind == "sequence" and rel.b == goal.task.id:
@@ -523,6 +548,76 @@ class Manager:
         self._move(goal, GoalState.PENDING, now, why)
         self._maybe_announce(now)
 
+    # --- replication: the book, a team's state, hand-over -----------------------------------
+    def records(self) -> tuple[GoalRecord, ...]:
+        """The book: every open goal, and the most recently finished ones."""
+        final = sorted((g for g in self.goals.values() if g.state in FINAL), key=lambda g: g.finished_at or 0.0)
+        keep = list(self.active.values()) + final[-KEEP_FINAL_RECORDS:]
+        return tuple(GoalRecord(task=g.task, state=g.state.value, holder=g.holder, price=g.price,
+                                auction_id=g.auction_id, reason=g.reason[:300]) for g in keep)
+
+    def load(self, records: tuple[GoalRecord, ...], lost: str, now: float) -> None:
+        """Take over a lost manager's book (as its successor): finished goals stay finished, a goal held
+        by a live robot stays with it (the award is re-sent, so the holder follows this manager), the
+        rest is auctioned again."""
+        for r in records:
+            if r.task.id in self.goals:
+                continue
+            deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
+            goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason)
+            self.goals[r.task.id] = goal
+            if r.state in ("done", "failed"):
+                goal.state = GoalState(r.state)
+                goal.holder, goal.price, goal.finished_at = r.holder, r.price, now
+                continue
+            self.active[r.task.id] = goal
+            if r.state in ("confirmed", "awarded") and r.holder is not None and r.holder != lost \
+                    and r.holder in self.members and r.price is not None:
+                goal.holder, goal.price = r.holder, r.price
+                goal.state = GoalState.CONFIRMED
+                goal.confirmed_at = goal.last_heard = now
+                self._send_award(goal)  # the holder follows its new manager (a repeated award)
+            elif r.holder == lost:
+                goal.lost_holder, goal.lost_price = lost, r.price
+            self._status(goal, f"taken over from {lost}")
+        self.version += 1
+        self.port.record("book_loaded", self.term, team=self.team, lost=lost, goals=len(records))
+
+    def on_team_state(self, msg: TeamState, now: float) -> None:
+        """The holder of one of our goals leads a team for it: remember who could succeed it."""
+        goal = self.goals.get(msg.task.id)
+        if goal is None or goal.state in FINAL:
+            self.port.drop("late", msg)
+            return
+        if goal.holder != msg.sender:
+            # a deposed team leader (frozen, resumed): the goal has another holder now
+            self.port.drop("not_holder", msg)
+            self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task.id,
+                                  reason=f"award withdrawn: held by {goal.holder}"), "inbox", msg.sender)
+            return
+        goal.team = frozenset(msg.members)
+        goal.last_heard = now  # the team's heartbeat says its leader is on it
+
+    def _on_handover(self, msg: Handover, now: float) -> None:
+        goal = self.goals.get(msg.task_id)
+        if goal is None or goal.state in FINAL or msg.sender not in goal.team:
+            self.port.refuse("handover", msg)
+            return
+        if goal.state is GoalState.PENDING and goal.lost_holder == msg.previous:
+            price = goal.lost_price if goal.lost_price is not None else 0.0
+        elif goal.state in (GoalState.CONFIRMED, GoalState.AWARDED) and goal.holder == msg.previous:
+            price = goal.price or 0.0  # the hand-over came before we saw the loss
+            self._move(goal, GoalState.PENDING, now, f"holder {msg.previous} lost")
+        else:
+            self.port.drop("late", msg)
+            return
+        goal.handover_until = None
+        goal.holder, goal.price = msg.sender, price
+        goal.confirmed_at = goal.last_heard = now
+        self._move(goal, GoalState.CONFIRMED, now, f"handed over from {msg.previous} to {msg.sender}")
+        self.port.record("handed_over", self.term, task=goal.task.id, holder=msg.sender, previous=msg.previous,
+                         team_term=msg.team_term)
+
     # --- time --------------------------------------------------------------------------
     def handle_timer(self, now: float) -> None:
         self.arm(now)
@@ -552,6 +647,8 @@ class Manager:
         if self.retry_at is not None:
             times.append(self.retry_at)
         for goal in self.active.values():
+            if goal.handover_until is not None:
+                times.append(goal.handover_until)
             if goal.state is GoalState.AWARDED and goal.award_until is not None:
                 times.append(goal.award_until)
             if goal.state is GoalState.CONFIRMED:

@@ -17,6 +17,7 @@ from collections import OrderedDict
 
 from schemas import (
     CooperativeRobot,
+    SocietyBook,
     Norms,
     OrgNode,
     ProtocolMessage,
@@ -37,9 +38,11 @@ from .manager import FINAL, Manager
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 from .society import ElectionTimes, Role, Society
+from .teams import TeamReplicas
 
 _CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}
-_MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw"}
+_MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw", "handover"}
+_ELECTION_KINDS = {"candidacy", "vote", "elected"}
 _DEDUP_WINDOW = 4096
 #: open tasks the society leader takes at most; a submit beyond is rejected (a flood never grows the book)
 MAX_OPEN_TASKS = 1024
@@ -69,12 +72,16 @@ class RobotCore:
         self.society.on_change = self._leader_changed
         self.alive: set[str] = {self.me}
         self.managers: dict[str, Manager] = {}
-        self.formation = Formation(self.outbox, profile, self.kinds, self.managers, self.alive)
+        self.formation = Formation(self.outbox, profile, self.kinds, self.managers, self.alive, times.heartbeat_s)
         self.contractor = Contractor(self.outbox, profile, self.kinds, start=self.formation.start_task,
-                                     stop=self.formation.stop_team, authority=self._authority)
+                                     stop=self.formation.stop_team, authority=self._authority,
+                                     elected=lambda msg: msg.team == Society.TEAM)
         self.formation.contractor = self.contractor
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found)
+        self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times)
+        self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
+        self._book_sent = -1  #: the version of our own book (as leader) last broadcast
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
 
     @property
@@ -132,7 +139,8 @@ class RobotCore:
         self.alive.discard(robot)
         self.outbox.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
-        self.contractor.manager_lost(robot, now)
+        self.contractor.manager_lost(robot, now, successor=lambda h: self._successor_expected(h, robot))
+        self.teams.leader_lost(robot, now)
         self.claims.member_down(robot)
         for m in list(self.managers.values()):
             m.member_down(robot, now)
@@ -164,6 +172,7 @@ class RobotCore:
         self.claims.due(now)
         self.society.handle_timer(now)
         self.contractor.handle_timer(now)
+        self.teams.handle_timer(now)
         for m in list(self.managers.values()):
             m.handle_timer(now)
         self._pump(now)
@@ -177,7 +186,8 @@ class RobotCore:
         (a deadline waits to be armed from a fresh ``now``)."""
         if any(m.unarmed for m in self.managers.values()):
             return float("-inf")
-        times = [self.society.next_timer(), self.contractor.next_timer(), self.claims.next_timer()]
+        times = [self.society.next_timer(), self.contractor.next_timer(), self.claims.next_timer(),
+                 self.teams.next_timer(), self.formation.next_timer()]
         times += [m.next_timer() for m in self.managers.values()]
         return min((t for t in times if t is not None), default=None)
 
@@ -195,9 +205,27 @@ class RobotCore:
                 self._dispatch(msg, now)
             if not self.formation.close_teams(now):
                 break
+        self.formation.publish(now)
+        self._publish_book()
+        while self.outbox.local:  # our own share of what was published (a team state to ourselves as parent)
+            self._dispatch(self.outbox.local.pop(0), now)
 
+    def _publish_book(self) -> None:
+        """As society leader, broadcast the book of accepted tasks whenever it changed."""
+        m = self.managers.get(Society.TEAM)
+        if not self.is_leader or m is None or m.version == self._book_sent:
+            return
+        self._book_sent = m.version
+        self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=self.society.leader_term,
+                                     version=m.version, goals=m.records()))
+
+    def _successor_expected(self, held, lost: str) -> bool:
+        """Will someone take over the contract of ``held`` from its lost manager? The society always
+        elects a new leader (who continues its book); a team does if we hold its replicated state."""
+        return held.team == Society.TEAM or self.teams.successor_expected(held.team, lost)
     def _authority(self, msg) -> str | None:
-        """Who may give orders in the society's own team: its leader, in the term it was elected in."""
+        """Who may give orders in the society's own team: its leader, in the term it was elected in
+        (so that team's terms are vouched for by the election, however high they went)."""
         if msg.team == Society.TEAM:
             if msg.sender != self.society.leader:
                 return "not_society_leader"
@@ -215,6 +243,8 @@ class RobotCore:
                 self.outbox.drop("no_manager", msg)
                 return
             m.on_message(msg, now)
+        elif kind in _ELECTION_KINDS and msg.team != Society.TEAM:
+            getattr(self.teams, f"on_{kind}")(msg, now)  # a team elects its leader's successor
         elif kind == "hello":
             self.society.on_hello(msg, now)
         elif kind == "candidacy":
@@ -223,6 +253,14 @@ class RobotCore:
             self.society.on_elected(msg, now)
         elif kind == "vote":
             self.society.on_vote(msg, now)
+        elif kind == "team_state":
+            parent = self.managers.get(msg.parent_team)
+            if parent is not None and msg.task.id in parent.goals:
+                parent.on_team_state(msg, now)
+            if msg.sender != self.me:  # a parent may be a member of the same team too
+                self.teams.on_team_state(msg, now)
+        elif kind == "book":
+            self._on_book(msg)
         elif kind == "submit":
             self._on_submit(msg, now)
         elif kind == "claim":
@@ -230,6 +268,13 @@ class RobotCore:
         elif kind == "sighting":
             self.claims.on_sighting(msg, now)
         # accepted / rejected / status are for clients and observers
+
+    def _on_book(self, msg: SocietyBook) -> None:
+        if msg.sender != self.society.leader or msg.term != self.society.leader_term:
+            self.outbox.refuse("not_society_leader", msg)
+            return
+        if self.book is None or (msg.term, msg.version) >= (self.book.term, self.book.version):
+            self.book = msg
 
     def _adopt_found(self, task: Task, organiser: str, now: float) -> None:
         if self.is_leader:
@@ -243,6 +288,10 @@ class RobotCore:
             m = self.managers.get(team)
             if m is None:
                 m = self.managers[team] = Manager(self.outbox, team, self.society.leader_term, self.norms)
+                m.members = set(self.alive)
+                if self.book is not None and self.book.sender != self.me:
+                    # continue every task the last leader accepted: no client has to resubmit it
+                    m.load(self.book.goals, self.book.sender, now)
             else:
                 m.term = self.society.leader_term  # still leading, in a newer term
             m.members = set(self.alive)

@@ -31,7 +31,7 @@ def _children(m: Manager, level: int) -> tuple[OrgNode, ...]:
         if g.holder is None:
             continue
         nodes.append(OrgNode(id_ros=f"ros-{gid}", leader=g.holder, level=level, position=i, goals=(gid,), term=m.term,
-                             income=m.income.get(g.holder, 0.0) if g.state is GoalState.DONE else 0.0))
+                             income=(g.price or 0.0) if g.state is GoalState.DONE else 0.0))
     return tuple(nodes)
 
 

@@ -373,43 +373,6 @@ def test_follow_keeps_the_given_velocity_in_free_space_and_stops_at_a_wall() -> 
     assert math.hypot(c.vx, c.vy) <= MOTION.max_speed
 
 
-def test_follow_ignores_hits_on_a_pushed_box() -> None:
-    ctl = Controller(MOTION)
-    # A box 0.5 m east fills the three eastern rays; the robot wants to push it east.
-    rays = (0.5, 0.7, 6.0, 6.0, 6.0, 6.0, 6.0, 0.7)
-    s = sensing_at(10.0, 10.0, rays=rays, ray_max=6.0)
-    blocked = ctl.follow(s, (0.5, 0.0))
-    assert blocked.vx < 0.1  # would stop short of it
-    pushing = Controller(MOTION).follow(s, (0.5, 0.0), ignore=[(10.8, 10.0, 0.6)])
-    assert pushing.vx == pytest.approx(0.5)
-
-
-def test_hold_position_makes_way_for_an_oncoming_robot() -> None:
-    ctl = Controller(MOTION)
-    quiet = ctl.hold_position(sensing_at(5.0, 5.0))
-    assert (quiet.vx, quiet.vy) == (0.0, 0.0) and quiet.reason is Reason.HOLDING
-    other = Neighbour(id="r1", x=6.0, y=5.02, vx=-1.0, vy=0.0)
-    dodge = ctl.hold_position(sensing_at(5.0, 5.0, neighbours=(other,)))
-    assert math.hypot(dodge.vx, dodge.vy) > 0.05
-
-
-def test_hold_position_with_an_anchor_returns_to_it() -> None:
-    world = World()
-    world.add(5.0, 5.0)
-    world.vel[0] = (0.8, -0.5)  # shoved
-    ctl = Controller(MOTION)
-    cmd = np.zeros((1, 2))
-    for k in range(60 * 10):
-        if k % world.sense_every == 0:
-            c = ctl.hold_position(world.sense(0, k * world.dt, k), anchor=(5.0, 5.0))
-            assert c.reason is Reason.HOLDING
-            world.step(cmd)
-            cmd = np.array([[c.vx, c.vy]])
-        else:
-            world.step(cmd)
-    assert math.dist(world.pos[0], (5.0, 5.0)) <= 0.15
-
-
 # --- single calls and bad inputs ---------------------------------------------
 
 
@@ -465,8 +428,7 @@ def test_random_sensings_give_finite_bounded_commands(seed: int) -> None:
         s = Sensing(robot="r0", seq=k, t=0.05 * k, x=0.0, y=0.0, vx=rng.uniform(-1, 1),
                     vy=rng.uniform(-1, 1), neighbours=nbs, rays=rays, ray_max=ray_max)
         goal = (rng.uniform(-50, 50), rng.uniform(-50, 50))
-        for c in (ctl.command(s, goal), ctl.follow(s, (rng.uniform(-9, 9), rng.uniform(-9, 9))),
-                  ctl.hold_position(s)):
+        for c in (ctl.command(s, goal), ctl.follow(s, (rng.uniform(-9, 9), rng.uniform(-9, 9)))):
             assert math.isfinite(c.vx) and math.isfinite(c.vy)
             assert math.hypot(c.vx, c.vy) <= motion.max_speed
 
@@ -480,8 +442,3 @@ def test_two_identical_runs_are_equal() -> None:
                          until_all_arrived=False).pos
 
     assert np.array_equal(once(), once())
-
-
-def test_command_converts_to_a_velocity_command() -> None:
-    msg = Command(0.25, -0.5, False, Reason.MOVING).to_message("r7", seq=3)
-    assert (msg.robot, msg.seq, msg.vx, msg.vy) == ("r7", 3, 0.25, -0.5)

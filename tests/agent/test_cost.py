@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_agent.cost import bid_price, clutter_inflation, profile_time, route_time, travel_time
+from robot_agent.cost import profile_time, route_time, travel_time
 from schemas import Motion
 
 MOTION = Motion(max_speed=1.0, max_accel=2.0, radius=0.3)
@@ -55,24 +55,13 @@ def test_route_time_of_no_waypoints_is_zero_and_of_several_is_the_sum() -> None:
     assert route_time((0, 0), [(10, 0), (10, 5)], MOTION, dwell_s=2.0) == pytest.approx(legs + 4.0)
 
 
-def test_bid_price_adds_commitments_to_the_trip_from_where_they_end() -> None:
-    assert bid_price((0, 0), (10, 0), 12.0, (10, 5), MOTION) == pytest.approx(12.0 + 5.5)
-    assert bid_price((0, 0), None, 0.0, (6, 8), MOTION) == pytest.approx(10.5)
-
-
-def test_a_busy_robot_bids_more_than_a_free_one_at_the_same_place() -> None:
-    free = bid_price((0, 0), None, 0.0, (5, 5), MOTION)
-    busy = bid_price((0, 0), (0, 0), 3.0, (5, 5), MOTION)
-    assert busy == pytest.approx(free + 3.0)
-
-
 # --- properties ---------------------------------------------------------------
 
 
 @given(point, motions)
 def test_zero_for_zero_distance(p, motion) -> None:
     assert travel_time(p, p, motion) == 0.0
-    assert bid_price(p, None, 0.0, p, motion) == 0.0
+    assert route_time(p, [p], motion) == 0.0
 
 
 @given(point, point, motions, inflations)
@@ -107,26 +96,6 @@ def test_monotone_in_inflation(a, b, motion, k1, k2) -> None:
     assert close_le(travel_time(a, b, motion, lo), travel_time(a, b, motion, hi))
 
 
-@given(point, point, point, st.floats(0, 1e4), motions)
-def test_bid_price_is_at_least_the_commitments(pose, end, task, busy_s, motion) -> None:
-    price = bid_price(pose, end, busy_s, task, motion)
-    assert close_le(busy_s, price)
-    assert price == pytest.approx(busy_s + travel_time(end, task, motion))
-
-
-@given(st.lists(st.floats(0, 10), max_size=32), st.floats(0.1, 10), st.floats(0, 2))
-def test_clutter_inflation_is_between_one_and_one_plus_weight(rays, ray_max, weight) -> None:
-    rays = [min(r, ray_max) for r in rays]
-    k = clutter_inflation(rays, ray_max, weight)
-    assert 1.0 <= k <= 1.0 + weight + 1e-12
-
-
-def test_clutter_inflation_open_space_and_crowded() -> None:
-    assert clutter_inflation([6.0] * 8, 6.0) == 1.0
-    assert clutter_inflation([], 6.0) == 1.0
-    assert clutter_inflation([0.0] * 8, 6.0, weight=0.5) == pytest.approx(1.5)
-
-
 # --- bad inputs ---------------------------------------------------------------
 
 
@@ -139,10 +108,6 @@ def test_clutter_inflation_open_space_and_crowded() -> None:
     lambda: profile_time(-1.0, MOTION),
     lambda: route_time((0, 0), [(1, 1), (None, 2)], MOTION),
     lambda: route_time((0, 0), [(1, 1)], MOTION, dwell_s=-1.0),
-    lambda: bid_price((0, 0), None, -1.0, (1, 1), MOTION),
-    lambda: bid_price((0, 0), None, math.nan, (1, 1), MOTION),
-    lambda: bid_price((math.nan, 0), (0, 0), 0.0, (1, 1), MOTION),
-    lambda: clutter_inflation([1.0], 6.0, weight=-1.0),
 ])
 def test_bad_inputs_raise_value_error(call) -> None:
     with pytest.raises(ValueError):

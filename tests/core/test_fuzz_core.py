@@ -6,7 +6,7 @@ unknown tasks, levels and ids at their bounds) and injects them into a small
 society on the simulated network while it does a real task. Properties:
 
 * no exception escapes any entry point (``receive``, timers, membership);
-* no robot confirms a task unless an award addressed to it arrived;
+* no robot confirms a task unless an award addressed to it arrived (or it awarded it to itself);
 * no forged far term is ever believed (terms only move through elections, a step at a time);
 * the real task is still accepted and done, and every robot's terms never go backwards.
 """
@@ -100,7 +100,7 @@ def hostile(draw) -> tuple[str | None, object]:
     return inbox, build[kind]()
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.floats(0.0, 6.0), hostile()), min_size=1, max_size=40), st.integers(0, 10**6))
 def test_hostile_messages_never_break_the_society(schedule, seed):
     net = SimNet(seed=seed)
@@ -127,6 +127,7 @@ def test_hostile_messages_never_break_the_society(schedule, seed):
         assert seen == sorted(seen), f"{rid}: society terms went backwards {seen}"
         assert r.core.society.term < 10**6 and all(t < 10**6 for t in r.core.contractor.terms.values())
     awarded = {(rid, m.task.id) for rid, m in received if m.kind == "award" and m.to == rid}
+    awarded |= {(e.robot, e.data["task"]) for e in net.log if e.name == "awarded" and e.data["robot"] == e.robot}
     for e in net.log:
         if e.name == "confirmed":
             assert (e.robot, e.data["task"]) in awarded, f"{e.robot} confirmed {e.data['task']} never awarded to it"

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_agent.core.manager import _TRANSITIONS, Goal, GoalState, Manager, ProtocolError
+from robot_agent.core.manager import Goal, GoalState, Manager, ProtocolError
 from robot_agent.core.outbox import Outbox
 from schemas import Bid, Confirm, Decline, Done, Failure, Norms, Propose, Refuse, Task, Withdraw
 
@@ -53,13 +53,22 @@ def refuse(sender: str, auction: str, reason: str = "busy") -> Refuse:
 # --- the state table --------------------------------------------------------------
 
 ALL = list(GoalState)
+P, AN, AW, C, D, F = (GoalState.PENDING, GoalState.ANNOUNCED, GoalState.AWARDED, GoalState.CONFIRMED,
+                      GoalState.DONE, GoalState.FAILED)
+#: The legal moves of a goal, written out from the protocol (docs/protocol.md), not read from the code's table:
+LEGAL = {
+    (P, AN), (P, C), (P, F),  # called; adopted from its finder; deadline passed
+    (AN, AW), (AN, P), (AN, F),  # won; nobody took it; failed
+    (AW, C), (AW, AW), (AW, P), (AW, F),  # confirmed; next best bid; declined; failed
+    (C, D), (C, P), (C, F),  # done; holder lost or withdrew; failed
+}
 
 
 @pytest.mark.parametrize("old,new", [(a, b) for a in ALL for b in ALL])
-def test_every_transition_follows_the_table(old, new):
+def test_every_transition_follows_the_protocol(old, new):
     m, _ = manager()
     goal = Goal(task=visit(1), accepted_at=0.0, deadline_at=None, state=old)
-    if new in _TRANSITIONS[old]:
+    if (old, new) in LEGAL:
         m._move(goal, new, 0.0)
         assert goal.state is new
     else:
@@ -69,7 +78,11 @@ def test_every_transition_follows_the_table(old, new):
 
 
 def test_final_states_have_no_way_out():
-    assert _TRANSITIONS[GoalState.DONE] == set() and _TRANSITIONS[GoalState.FAILED] == set()
+    for final in (D, F):
+        for new in ALL:
+            with pytest.raises(ProtocolError):
+                Manager(Outbox("m"), "society", 1, NORMS)._move(
+                    Goal(task=visit(1), accepted_at=0.0, deadline_at=None, state=final), new, 0.0)
 
 
 # --- scripted exchanges -----------------------------------------------------------

@@ -1,0 +1,208 @@
+"""A team survives its leader: replicated team state, and the election of a successor.
+
+Each team leader sends its team's state (``TeamState``: the team's task and
+parent, every goal with its holder and state, relations, norms, members) to
+its members on every change and every heartbeat (``formation.publish``). A
+member keeps the latest one. When the leader is lost (its liveliness token
+goes, or no state arrives for ``suspect_s``), the live members elect a
+successor in the next team term, as the society elects its leader: the best
+live member by the paper's competitive score (organisation, communication,
+technical ability; ties to the lower id) stands, each member casts one vote
+per team and term, and a majority of the live members elects. The successor
+takes the team over (``Formation.take_over``) without aborting anybody's work.
+
+At most one leader per team and term: one vote per member per term, and a
+majority of the same member list (the one the lost leader last replicated).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+from schemas import Candidacy, Elected, TeamState, Vote
+
+from .formation import Formation
+from .outbox import Outbox
+from .society import ElectionTimes, Society, _rank
+
+MAX_REPLICAS = 32  #: teams whose state one robot keeps (the oldest are forgotten)
+
+
+@dataclass
+class _Election:
+    term: int
+    votes: set[str] = field(default_factory=set)
+    retry_at: float = 0.0
+
+
+class TeamReplicas:
+    """The replicated states of the teams this robot is a member of, and their successions."""
+
+    def __init__(self, port: Outbox, society: Society, formation: Formation, alive: set[str],
+                 times: ElectionTimes) -> None:
+        self.port = port
+        self.me = port.me
+        self.society = society
+        self.formation = formation
+        self.alive = alive
+        self.times = times
+        self.states: OrderedDict[str, TeamState] = OrderedDict()  #: team -> its leader's latest state
+        self.heard: dict[str, float] = {}  #: team -> when its leader was last heard
+        self.lost: dict[str, tuple[str, float]] = {}  #: team -> the leader being replaced, and since when
+        self.voted: dict[tuple[str, int], str] = {}  #: (team, term) -> the candidate we voted for
+        self.elections: dict[str, _Election] = {}  #: teams we stand in
+        #: teams we left or that finished, with the last (term, version) heard: older states are stale
+        self.left: dict[str, tuple[int, int]] = {}
+
+    # --- helpers -------------------------------------------------------------------------
+    def successor_expected(self, team: str, lost: str) -> bool:
+        """Will ``team`` elect a successor to ``lost`` (we hold its state, with live members left)?"""
+        st = self.states.get(team)
+        return st is not None and st.sender == lost and bool(self._candidates(st))
+
+    def _candidates(self, st: TeamState) -> list[str]:
+        return [m for m in st.members if m in self.alive and m != st.sender]
+
+    def _score(self, robot: str) -> float:
+        prof = self.society.profiles.get(robot)
+        return round(prof.leadership_score(), 9) if prof is not None else 0.0
+
+    def _best(self, st: TeamState) -> str | None:
+        cands = self._candidates(st)
+        return max(cands, key=lambda r: _rank(self._score(r), r)) if cands else None
+
+    def _majority(self, st: TeamState) -> int:
+        return len(self._candidates(st)) // 2 + 1
+
+    # --- the leader's state ----------------------------------------------------------------
+    def on_team_state(self, msg: TeamState, now: float) -> None:
+        """The leader's latest state (newest by term, then version: deliveries may be reordered)."""
+        key = (msg.term, msg.version)
+        old = self.states.get(msg.team)
+        if old is not None and key == (old.term, old.version) and msg.sender == old.sender:
+            self.heard[msg.team] = now  # a heartbeat: nothing changed
+            return
+        if (old is not None and key < (old.term, old.version)) or key <= self.left.get(msg.team, (-1, -1)):
+            self.port.drop("stale", msg)  # an older state, or a deposed leader's
+            return
+        if self.me not in msg.members:  # we were a member and are not any more (our award went elsewhere)
+            self._forget(msg.team)
+            self.left[msg.team] = key
+            while len(self.left) > 4 * MAX_REPLICAS:
+                self.left.pop(next(iter(self.left)))
+            return
+        self.states[msg.team] = msg
+        self.states.move_to_end(msg.team)
+        while len(self.states) > MAX_REPLICAS:
+            team, _ = self.states.popitem(last=False)
+            self.heard.pop(team, None)
+        self.heard[msg.team] = now
+        if msg.team in self.lost and msg.sender != self.lost[msg.team][0]:
+            self.lost.pop(msg.team)  # a successor leads it now
+            self.elections.pop(msg.team, None)
+        if all(g.state in ("done", "failed") for g in msg.goals):
+            self._forget(msg.team)  # the team finished: nothing left to take over
+            self.left[msg.team] = key
+
+    def _forget(self, team: str) -> None:
+        self.states.pop(team, None)
+        self.heard.pop(team, None)
+        self.lost.pop(team, None)
+        self.elections.pop(team, None)
+
+    def leader_lost(self, robot: str, now: float) -> None:
+        """``robot`` is gone: every team it led whose state we hold elects a successor."""
+        for team, st in list(self.states.items()):
+            if st.sender == robot and team not in self.lost:
+                self._succeed(team, now, "gone")
+
+    def _succeed(self, team: str, now: float, why: str) -> None:
+        st = self.states[team]
+        self.lost[team] = (st.sender, now)
+        self.port.record("team_leader_lost", st.term, team=team, leader=st.sender, why=why)
+        if self._best(st) == self.me:
+            self._stand(team, self._next_term(team, st), now)
+
+    def _next_term(self, team: str, st: TeamState) -> int:
+        return max(st.term, max((t for (tm, t) in self.voted if tm == team), default=0)) + 1
+
+    def _stand(self, team: str, term: int, now: float) -> None:
+        st = self.states[team]
+        e = self.elections[team] = _Election(term, {self.me}, now + self.times.window_s + self.times.patience_s)
+        self.voted[(team, term)] = self.me
+        self.port.record("candidacy", term, team=team, score=self._score(self.me))
+        for m in self._candidates(st):
+            if m != self.me:
+                self.port.send(Candidacy(msg_id=self.port.new_id(), sender=self.me, term=term, team=team,
+                                         score=self._score(self.me)), "inbox", m)
+        self._count(team, e, now)
+
+    def _count(self, team: str, e: _Election, now: float) -> None:
+        st = self.states[team]
+        if len(e.votes & set(self._candidates(st))) >= self._majority(st):
+            del self.elections[team]
+            self.lost.pop(team, None)
+            self.states.pop(team, None)
+            for m in self._candidates(st):
+                if m != self.me:
+                    self.port.send(Elected(msg_id=self.port.new_id(), sender=self.me, term=e.term, team=team,
+                                           score=self._score(self.me), to=m), "inbox", m)
+            self.formation.take_over(st, e.term, now)
+
+    # --- election messages (``team`` set to the team) ----------------------------------------
+    def on_candidacy(self, msg: Candidacy, now: float) -> None:
+        st = self.states.get(msg.team)
+        if st is None or msg.sender not in st.members or msg.sender == st.sender:
+            self.port.refuse("not_member", msg)
+            return
+        if msg.term <= st.term or (msg.team, msg.term) in self.voted:
+            self.port.drop("stale", msg)
+            return
+        if msg.team not in self.lost and now - self.heard.get(msg.team, now) < self.times.suspect_s \
+                and st.sender in self.alive:
+            self.port.drop("leader_alive", msg)  # we still hear the leader: no vote against it
+            return
+        self.voted[(msg.team, msg.term)] = msg.sender
+        self.port.send(Vote(msg_id=self.port.new_id(), sender=self.me, term=msg.term, team=msg.team, to=msg.sender),
+                       "inbox", msg.sender)
+
+    def on_vote(self, msg: Vote, now: float) -> None:
+        e = self.elections.get(msg.team)
+        if e is None or msg.term != e.term:
+            self.port.drop("stale", msg)
+            return
+        e.votes.add(msg.sender)
+        self._count(msg.team, e, now)
+
+    def on_elected(self, msg: Elected, now: float) -> None:
+        st = self.states.get(msg.team)
+        if st is None or msg.term <= st.term:
+            self.port.drop("stale", msg)
+            return
+        self.elections.pop(msg.team, None)
+        self.heard[msg.team] = now  # its state follows
+
+    # --- time ----------------------------------------------------------------------------------
+    def handle_timer(self, now: float) -> None:
+        for team, st in list(self.states.items()):
+            if team not in self.lost and now >= self.heard.get(team, now) + self.times.suspect_s:
+                self._succeed(team, now, "no heartbeat")
+        for team, e in list(self.elections.items()):
+            if now >= e.retry_at and team in self.states:
+                self._stand(team, self._next_term(team, self.states[team]), now)  # not won in time: a newer term
+        for team, (_, since) in list(self.lost.items()):
+            st = self.states.get(team)
+            if st is None:
+                self.lost.pop(team)
+            elif team not in self.elections and now >= since + self._patience():
+                self._stand(team, self._next_term(team, st), now)  # the best stayed silent: stand ourselves
+
+    def _patience(self) -> float:
+        return self.times.window_s + self.times.patience_s
+
+    def next_timer(self) -> float | None:
+        times = [self.heard.get(t, 0.0) + self.times.suspect_s for t in self.states if t not in self.lost]
+        times += [e.retry_at for e in self.elections.values()]
+        times += [since + self._patience() for team, (_, since) in self.lost.items() if team not in self.elections]
+        return min(times, default=None)
