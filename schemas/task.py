@@ -59,6 +59,9 @@ class Norms(Frozen):
     max_rounds: int = Field(default=4, ge=1, le=100)
     #: income multiplier applied when a round finds no taker
     reward_raise: FiniteFloat = Field(default=1.25, ge=1.0, le=10.0)
+    #: a team whose goal waits this long for a free robot gives its task back to the level above (its
+    #: members are released): teams that hold each other's robots never wait for each other for ever
+    staff_wait_s: PosFloat = 10.0
 
     def combine(self, other: "Norms") -> "Norms":
         """The norms in force where both apply: each rule at its stricter setting."""
@@ -72,6 +75,7 @@ class Norms(Frozen):
             supervise_s=min(self.supervise_s, other.supervise_s),
             max_rounds=min(self.max_rounds, other.max_rounds),
             reward_raise=min(self.reward_raise, other.reward_raise),
+            staff_wait_s=min(self.staff_wait_s, other.staff_wait_s),
         )
 
 

@@ -334,6 +334,18 @@ class Contractor:
         if why is not None:
             self.withdraw_all(why, now)
 
+    def withdraw(self, task_id: str, reason: str, now: float) -> None:
+        """Give one held task back to its manager (step 7): it is auctioned again, not a failed round."""
+        for i, h in enumerate(self.held):
+            if h.task.id == task_id:
+                break
+        else:
+            return
+        h = self._release(i, f"withdrew: {reason}", now, record=False)
+        head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
+        self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
+        self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
+
     def withdraw_all(self, reason: str, now: float) -> None:
         while self.held:
             h = self._release(0, f"withdrew: {reason}", now, record=False)

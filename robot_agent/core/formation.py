@@ -10,10 +10,11 @@ A team reports up when its goals are final; a failed team re-decomposes
 
 from __future__ import annotations
 
+import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from schemas import CooperativeRobot, Handover, TeamState
+from schemas import CooperativeRobot, Handover, Relation, TeamState
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
@@ -75,7 +76,7 @@ class Formation:
         self.teams[team_id] = Team(held, plan)
         self._open[team_id] = None
         self.port.record("team_formed", 1, team=team_id, level=held.task.level + 1,
-                         goals=[t.id for t in plan.subtasks], parent=held.manager)
+                         goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id)
         for sub in plan.subtasks:
             m.add_goal(sub, now, announce=False)
         m.handle_timer(now)  # one call for every goal of the new team
@@ -91,10 +92,35 @@ class Formation:
         m.cancel_all(reason, now)
         self.port.record("team_dissolved", m.term, team=held.task.id, reason=reason)
 
+    def _staff_deadline(self, team_id: str, m: Manager) -> float | None:
+        """When the team gives its task back for want of robots (staggered per team, so that teams holding
+        each other's robots do not all let go and form again at the same moment)."""
+        since = m.waiting_since()
+        if since is None:
+            return None
+        return since + m.norms.staff_wait_s * (1.0 + (zlib.crc32(team_id.encode()) % 8) / 8.0)
+
     def close_teams(self, now: float) -> bool:
-        """Report each finished team to the level above; True if anything changed (step 8, and 9)."""
+        """Report each finished team to the level above; True if anything changed (step 8, and 9).
+
+        A team that cannot staff a goal within its staff deadline gives its task back (a withdrawal:
+        the level above auctions it again later, when robots are free) and releases its members.
+        """
         assert self.contractor is not None
         changed = False
+        for team_id in list(self._open):
+            m = self.managers.get(team_id)
+            due = self._staff_deadline(team_id, m) if m is not None else None
+            team = self.teams[team_id]
+            if due is not None and now >= due and not team.reported:
+                self.port.record("team_understaffed", m.term, team=team_id, attempt=team.attempt)
+                changed = True
+                if team.attempt < MAX_REPLANS and self._replan(team, m, {}, now, fewer=True):
+                    continue  # step 9: a plan that needs fewer robots
+                if self._serialise(team, m, now):
+                    continue  # step 9: parallel parts done one after another, by the robots there are
+                self.contractor.withdraw(team_id, "cannot staff its team: its goals wait for robots held elsewhere",
+                                         now)
         for team_id in list(self._open):
             team = self.teams[team_id]
             m = self.managers.get(team_id)
@@ -119,14 +145,34 @@ class Formation:
                 self.contractor.finished(team_id, True, "", {"subtasks": len(goals)}, now)
         return changed
 
-    def _replan(self, team: Team, m: Manager, failed: dict[str, str], now: float) -> bool:
-        """Step 9: decompose the task again (fresh goals); False if the kind has no other plan."""
+    def _serialise(self, team: Team, m: Manager, now: float) -> bool:
+        """Turn the team's parallel parts into a sequence (the paper: sequence tasks may go to the same
+        robot), those under way first; False if nothing is parallel any more."""
+        if not any(r.kind == "parallel" for r in m.relations):
+            return False
+        open_goals = [m.goals[t.id] for t in team.plan.subtasks if t.id in m.active]
+        order = sorted(open_goals, key=lambda g: g.state is GoalState.PENDING)  # stable: plan order kept
+        chain = tuple(Relation(kind="sequence", a=x.task.id, b=y.task.id) for x, y in zip(order, order[1:]))
+        m.relations = tuple(r for r in m.relations if r.kind != "parallel") + chain
+        for g in open_goals:
+            g.waiting_since = now if g.waiting_since is not None else None  # the staff clock starts again
+        m.version += 1
+        self.port.record("serialised", m.term, team=team.held.task.id, order=[g.task.id for g in order])
+        return True
+
+    def _replan(self, team: Team, m: Manager, failed: dict[str, str], now: float, fewer: bool = False) -> bool:
+        """Step 9: decompose the task again (fresh goals); False if the kind has no other plan (or, with
+        ``fewer``, none with fewer subtasks: then the team's open goals are given up for the new plan)."""
         try:
             plan = self.kinds.plan(team.held.task, self.profile, team.attempt + 1)
         except KindRefused:
             return False
         if plan is None or {t.id for t in plan.subtasks} & set(m.goals):
             return False
+        if fewer:
+            if len(plan.subtasks) >= len(team.plan.subtasks):
+                return False
+            m.cancel_all("re-decomposed: too few robots for the team", now)
         team.attempt += 1
         team.plan = plan
         m.relations = plan.relations
@@ -160,7 +206,10 @@ class Formation:
                     members=tuple(members)), "inbox", to)
 
     def next_timer(self) -> float | None:
-        return min((self.teams[t].next_beat for t in self._open), default=None)
+        times = [self.teams[t].next_beat for t in self._open]
+        times += [d for t in self._open if t in self.managers
+                  for d in (self._staff_deadline(t, self.managers[t]),) if d is not None]
+        return min(times, default=None)
 
     def take_over(self, state: TeamState, term: int, now: float) -> None:
         """Lead ``state``'s team as its elected successor, in ``term``: the members keep their work (each
@@ -177,7 +226,7 @@ class Formation:
         self._open[team_id] = None
         self.contractor.take_over(held)
         self.port.record("team_elected", term, team=team_id, leader=self.port.me, previous=state.sender,
-                         level=state.task.level + 1)
+                         level=state.task.level + 1, award=state.auction_id)
         m.load(state.goals, state.sender, now)
         self.port.send(Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,
                                 team=state.parent_team, to=state.parent, task_id=state.task.id,

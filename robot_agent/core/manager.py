@@ -97,6 +97,8 @@ class Goal:
     lost_holder: str | None = None  #: the holder lost last, and at what price it held the goal
     lost_price: float | None = None
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
+    understaffed_at: float | None = None  #: when a round last failed because no live robot may ever take it
+    waiting_since: float | None = None  #: pending, with nobody holding it, since then
 
 
 @dataclass
@@ -171,6 +173,10 @@ class Manager:
             goal.reason = reason
         if new in (GoalState.PENDING, GoalState.FAILED):
             goal.holder, goal.price, goal.award_until, goal.award_gen = None, None, None, None
+        if new is GoalState.PENDING and goal.waiting_since is None:
+            goal.waiting_since = now
+        elif new in (GoalState.AWARDED, GoalState.CONFIRMED) or new in FINAL:
+            goal.waiting_since = None
         if new in FINAL:
             goal.finished_at = now
             self.active.pop(goal.task.id, None)
@@ -222,6 +228,12 @@ class Manager:
                 if goal.state is GoalState.AWARDED:
                     goal.award_until = now + self.norms.award_timeout_s
 
+    def waiting_since(self) -> float | None:
+        """Since when the longest-waiting goal has been pending with nobody holding it (None: none waits)."""
+        return min((g.waiting_since for g in self.active.values()
+                    if g.state in (GoalState.PENDING, GoalState.ANNOUNCED) and g.waiting_since is not None),
+                   default=None)
+
     @property
     def unarmed(self) -> bool:
         """A deadline waits for the next entry point to be armed (the driver should call soon)."""
@@ -234,7 +246,7 @@ class Manager:
         if task.id in self.goals:
             return False
         deadline = now + task.deadline_s if task.deadline_s is not None else None
-        goal = Goal(task=task, accepted_at=now, deadline_at=deadline)
+        goal = Goal(task=task, accepted_at=now, deadline_at=deadline, waiting_since=now)
         self.goals[task.id] = goal
         self.active[task.id] = goal
         self.version += 1
@@ -365,6 +377,11 @@ class Manager:
     def _parallel_siblings(self, task_id: str) -> set[str]:
         return {rel.b if rel.a == task_id else rel.a for rel in self.relations
                 if rel.kind == "parallel" and task_id in (rel.a, rel.b)}
+
+    def _understaffed(self, goal: Goal) -> bool:
+        """No live member may take ``goal`` while this team holds what it holds: each one holds a goal
+        parallel to it (the structure norm). Waiting would be forever; it is a failed round (step 9)."""
+        return bool(self.members) and all(self._forbidden(r, goal.task.id) for r in self.members)
 
     def _forbidden(self, robot: str, task_id: str) -> bool:
         """Structure norm: a robot holding a goal never also takes one parallel to it."""
@@ -638,9 +655,25 @@ class Manager:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
                                           reason="deadline passed"), "inbox", goal.holder)
                 self._move(goal, GoalState.FAILED, now, "deadline passed")
+        for goal in list(self.active.values()):
+            if goal.state is GoalState.PENDING and self._understaffed(goal):
+                if goal.understaffed_at is None:
+                    goal.understaffed_at = now
+                elif now >= goal.understaffed_at + self.norms.cfp_timeout_s:
+                    goal.understaffed_at = now
+                    self._failed_round(goal, now, "too few robots: every live robot holds a goal parallel to it")
         if self.retry_at is not None and now >= self.retry_at:
             self.retry_at = None
         self._maybe_announce(now)
+
+    def _failed_round(self, goal: Goal, now: float, why: str) -> None:
+        goal.rounds += 1
+        if goal.rounds >= self.norms.max_rounds:
+            self._move(goal, GoalState.FAILED, now, f"{why}, after {goal.rounds} rounds")
+            self.port.record("failed", self.term, task=goal.task.id, reason=goal.reason)
+        else:
+            self.port.record("adjusted", self.term, task=goal.task.id, reward=goal.task.reward, round=goal.rounds,
+                             why=why)
 
     def next_timer(self) -> float | None:
         times = [self.auction.deadline] if self.auction is not None and self.auction.deadline is not None else []
@@ -649,6 +682,8 @@ class Manager:
         for goal in self.active.values():
             if goal.handover_until is not None:
                 times.append(goal.handover_until)
+            if goal.state is GoalState.PENDING and goal.understaffed_at is not None:
+                times.append(goal.understaffed_at + self.norms.cfp_timeout_s)
             if goal.state is GoalState.AWARDED and goal.award_until is not None:
                 times.append(goal.award_until)
             if goal.state is GoalState.CONFIRMED:

@@ -1,0 +1,151 @@
+"""Faults the society survives (issue 8), on the simulated network with a manual clock.
+
+A team survives its leader: its members keep working, elect a successor in a
+higher team term, and the successor takes the team's task over from the parent
+(a hand-over, not a new auction). The society survives its leader too: a new
+leader continues the replicated book, so a task accepted by a leader that then
+dies completes although its client is gone.
+"""
+
+from __future__ import annotations
+
+from robot_agent.simnet import SimNet
+from schemas import Task
+
+AREA = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64})
+
+
+def society(n: int, seed: int = 0) -> SimNet:
+    net = SimNet(seed=seed)
+    for i in range(1, n + 1):
+        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
+    assert net.run_until(lambda: len(net.leaders()) == 1 and len(
+        {r.core.society.leader for r in net.robots.values()}) == 1, 5.0)
+    return net
+
+
+def events(net: SimNet, name: str, **match) -> list:
+    return [e for e in net.log if e.name == name and all(e.data.get(k) == v for k, v in match.items())]
+
+
+def one_leader_per_team_term(net: SimNet) -> None:
+    leaders: dict[tuple[str, int], set[str]] = {}
+    for e in net.log:
+        if e.name in ("team_formed", "team_elected"):
+            leaders.setdefault((e.data["team"], e.term), set()).add(e.robot)
+    assert all(len(v) == 1 for v in leaders.values()), leaders
+
+
+def team_leader_of(net: SimNet, team: str) -> str:
+    (formed,) = events(net, "team_formed", team=team)
+    return formed.robot
+
+
+def test_a_killed_team_leaders_members_keep_working_and_a_successor_takes_the_team_over() -> None:
+    net = society(8, seed=1)
+    net.submit(AREA)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="area")) and all(
+        net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    members = {e.robot for e in events(net, "confirmed") if e.data["task"].startswith("area.")} - {leader}
+    net.run_for(0.5)
+    t_kill = net.now
+    net.crash(leader)
+    assert net.run_until(lambda: net.task_state("area") == "done", 120.0), net.task_state("area")
+    (elected,) = events(net, "team_elected", team="area")
+    assert elected.term == 2 and elected.data["previous"] == leader and elected.robot in members
+    assert elected.t - t_kill < 0.05  # liveliness detection (5 ms here) plus one vote
+    (handed,) = events(net, "handed_over", task="area")
+    assert handed.data["holder"] == elected.robot
+    # nobody's leaf was aborted because its leader died, and the whole task was never auctioned again
+    assert not [e for e in net.log if e.name in ("released", "orphaned") and e.robot in members and e.t > t_kill
+                and e.data.get("task", "").startswith("area.")]
+    assert len(events(net, "awarded", task="area")) == 1
+    one_leader_per_team_term(net)
+
+
+def test_a_frozen_team_leader_is_replaced_and_on_resume_its_team_is_not_done_twice() -> None:
+    net = society(8, seed=2)
+    net.submit(AREA)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="area")) and all(
+        net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    net.pause(leader)  # SIGSTOP: its token lingers, only its silence tells
+    assert net.run_until(lambda: bool(events(net, "team_elected", team="area")), net.now + 10.0)
+    (elected,) = events(net, "team_elected", team="area")
+    assert elected.robot != leader and elected.term == 2
+    net.run_for(2.0)
+    net.resume(leader)
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 120.0), net.task_state("area")
+    net.run_for(5.0)
+    one_leader_per_team_term(net)
+    # the resumed leader learnt it lost the team (the parent withdrew the award) and its team broke up
+    assert any(e.robot == leader and e.name == "released" and e.data["task"] == "area" for e in net.log)
+    done = [e for e in events(net, "done") if e.data["task"].startswith("area.")]
+    assert len({e.data["task"] for e in done}) == len(done) or all(
+        e.robot == done[0].robot for e in done if e.data["task"] == done[0].data["task"])
+
+
+def test_the_society_leader_dies_after_its_client_left_and_the_task_still_completes() -> None:
+    net = society(6, seed=3)
+    leader = net.leaders()[0]
+    far = Task(id="far", kind="visit", params={"x": 30.0, "y": 30.0})
+    net.submit(far, tries=0)  # submit once, like `hwrom task submit` without --wait: nobody resubmits
+    assert net.run_until(lambda: net.task_state("far") == "confirmed", 5.0)
+    holder = next(e.robot for e in events(net, "confirmed", task="far"))
+    if holder == leader:  # make the test about a leader that only manages the task
+        return
+    net.crash(leader)
+    assert net.run_until(lambda: net.task_state("far") == "done", 120.0), net.task_state("far")
+    new = net.leaders()
+    assert len(new) == 1 and new[0] != leader
+    assert events(net, "book_loaded", team="society")
+    assert len(events(net, "awarded", task="far")) == 1  # the holder kept it: never auctioned again
+
+
+def test_society_leader_killed_with_many_tasks_in_flight_nothing_is_lost() -> None:
+    for seed in range(5):
+        net = society(7, seed=10 + seed)
+        leader = net.leaders()[0]
+        tasks = [Task(id=f"t{i}", kind="visit", params={"x": 3.0 * i, "y": 12.0}) for i in range(6)]
+        for t in tasks:
+            net.submit(t, tries=0)
+        net.run_for(0.6)
+        net.crash(leader)
+        assert net.run_until(lambda: all(net.task_state(t.id) in ("done", "failed") for t in tasks), 200.0), \
+            (seed, {t.id: net.task_state(t.id) for t in tasks})
+        assert {net.task_state(t.id) for t in tasks} == {"done"}, seed
+
+
+def test_a_team_with_no_live_member_left_is_auctioned_again_by_the_level_above() -> None:
+    net = society(6, seed=4)
+    pair = Task(id="pair", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 8, "max_area_alone": 64,
+                                                 "split": 2})
+    net.submit(pair)
+    assert net.run_until(lambda: all(net.task_state(f"pair.{i}") == "confirmed" for i in (1, 2)), 20.0)
+    leader = team_leader_of(net, "pair")
+    team = {leader} | {e.robot for e in events(net, "confirmed") if e.data["task"].startswith("pair.")}
+    if net.leaders()[0] in team:
+        return  # this seed's society leader is in the team: the society case is tested above
+    for rid in sorted(team):
+        net.crash(rid)
+    assert net.run_until(lambda: net.task_state("pair") == "done", 200.0), net.task_state("pair")
+    assert not events(net, "team_elected", team="pair") and not events(net, "handed_over", task="pair")
+    assert len(events(net, "awarded", task="pair")) == 2  # nobody could succeed: the parent called again
+
+
+def test_terms_of_every_team_only_grow_at_every_robot() -> None:
+    net = society(8, seed=5)
+    net.submit(AREA)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="area")), 20.0)
+    net.run_for(1.0)
+    net.crash(team_leader_of(net, "area"))
+    assert net.run_until(lambda: net.task_state("area") == "done", 120.0)
+    for rid, r in net.robots.items():
+        per_team: dict[str, list[int]] = {}
+        for e in net.log:
+            if e.robot == rid and e.name in ("confirmed", "followed") and e.data.get("task", "").startswith("area."):
+                per_team.setdefault("area", []).append(e.term)
+        for terms in per_team.values():
+            assert terms == sorted(terms), (rid, terms)
+
