@@ -77,6 +77,7 @@ class _Robots:
         self.seq = np.zeros(0, dtype=np.int64)
         self.max_speed_l: list[float] = []  #: mirror of max_speed: command checks run per message
         self.body_ids: list[int] = []  #: pymunk's Body.id of each row (the property is slow)
+        self.quoted: list[bytes] = []  #: each id as its JSON string literal, for the wire encoder
 
     _ROW_ARRAYS = ("radius", "max_speed", "max_accel", "sense_range", "radio_range", "battery",
                    "sensor_std", "pos", "vel", "cmd", "actuator_fault", "sensor_fault",
@@ -98,6 +99,7 @@ class _Robots:
         self.ids.append(rid)
         self.bodies.append(body)
         self.body_ids.append(body.id)
+        self.quoted.append(W.quote(rid))
         self.max_speed_l.append(float(m.max_speed))
 
     def delete(self, i: int) -> None:
@@ -578,7 +580,7 @@ class World:
             KeyError: a robot id without a body.
             pydantic.ValidationError: a value is not finite (nothing is encoded).
         """
-        return W.encode_sensing(**self._sense_fields(robot_ids))
+        return W.encode_sensing(**self._sense_fields(robot_ids), quoted_ids=self._robots.quoted)
 
     def _sense_fields(self, robot_ids: list[str] | None) -> dict:
         rb, ev, bx = self._robots, self._evaders, self._boxes

@@ -85,9 +85,20 @@ def _rects(ox: np.ndarray, oy: np.ndarray, reach: np.ndarray, dirs: np.ndarray,
         return
     x0, y0, x1, y1 = (np.ascontiguousarray(rects[:, k]) for k in range(4))
     # Cull: a rect matters only if its nearest point is within the robot's range.
-    gx = np.maximum(np.maximum(x0[None, :] - ox[:, None], 0.0), ox[:, None] - x1[None, :])
-    gy = np.maximum(np.maximum(y0[None, :] - oy[:, None], 0.0), oy[:, None] - y1[None, :])
-    ri, ki = np.nonzero(gx * gx + gy * gy <= (reach * reach)[:, None])
+    if len(ox) * len(rects) <= _DENSE_PAIRS_MAX:
+        gx = np.maximum(np.maximum(x0[None, :] - ox[:, None], 0.0), ox[:, None] - x1[None, :])
+        gy = np.maximum(np.maximum(y0[None, :] - oy[:, None], 0.0), oy[:, None] - y1[None, :])
+        ri, ki = np.nonzero(gx * gx + gy * gy <= (reach * reach)[:, None])
+    else:
+        # Many robots and rects: candidates from a tree over each rect's bounding
+        # circle (a superset), then the same nearest-point test on those pairs only,
+        # so the pairs kept are exactly the dense test's.
+        centre = np.column_stack([(x0 + x1) / 2, (y0 + y1) / 2])
+        ri, ki = _pairs_within(np.column_stack([ox, oy]), reach, centre, np.hypot(x1 - x0, y1 - y0) / 2)
+        gx = np.maximum(np.maximum(x0[ki] - ox[ri], 0.0), ox[ri] - x1[ki])
+        gy = np.maximum(np.maximum(y0[ki] - oy[ri], 0.0), oy[ri] - y1[ki])
+        keep = gx * gx + gy * gy <= reach[ri] * reach[ri]
+        ri, ki = ri[keep], ki[keep]
     if len(ri) == 0:
         return
     px, py = ox[ri][:, None], oy[ri][:, None]

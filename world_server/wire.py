@@ -48,6 +48,11 @@ _quoted: dict[str, bytes] = {}  #: id -> its JSON string literal (ids repeat eve
 _QUOTED_MAX = 1 << 16
 
 
+def quote(s: str) -> bytes:
+    """``s`` as a JSON string literal, the way ``codec.encode`` writes it."""
+    return to_json(s)
+
+
 def _q(s: str) -> bytes:
     got = _quoted.get(s)
     if got is None:
@@ -70,6 +75,23 @@ def _floats(a: np.ndarray) -> list[bytes]:
     return to_json(flat.tolist())[1:-1].split(b",")
 
 
+def _columns(a: np.ndarray) -> list[list[bytes]]:
+    """The spelled floats of each column of ``a`` ``(n, k)``, as ``k`` lists of ``n``."""
+    n = a.shape[0]
+    f = _floats(a.T)
+    return [f[c * n:(c + 1) * n] for c in range(a.shape[1])]
+
+
+def _rows(a: np.ndarray) -> list[bytes]:
+    """Each row of ``a`` ``(n, k)`` as the comma-separated spelled floats inside its JSON array."""
+    n, k = a.shape
+    if n == 0:
+        return []
+    if k == 0:
+        return [b""] * n
+    return to_json(np.ascontiguousarray(a, dtype=np.float64).tolist())[2:-2].split(b"],[")
+
+
 class EncodedSensing(NamedTuple):
     """One tick of sensing as wire bytes, aligned with the robot ids asked for."""
 
@@ -83,11 +105,13 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
                    radio_ok: np.ndarray, rays: np.ndarray, ray_max: np.ndarray,
                    neighbours: tuple[np.ndarray, np.ndarray], all_pos: np.ndarray, targets: list[list[int]],
                    target_ids: list[str], target_pos: np.ndarray, target_vel: np.ndarray,
-                   target_kinds: list[str] | None = None) -> EncodedSensing:
+                   target_kinds: list[str] | None = None, quoted_ids: list[bytes] | None = None) -> EncodedSensing:
     """JSON bytes of one :class:`~schemas.world.Sensing` per row of ``rows``.
 
     Same arguments and meaning as :func:`world_server.sensing.build_sensing`;
     ``codec.decode`` of each payload equals the model that function builds.
+    ``quoted_ids``, if given, is each of ``ids`` as its JSON string literal
+    (the world keeps them, so ids are not re-quoted every tick).
 
     Raises:
         pydantic.ValidationError: a value is not finite (the validated path
@@ -108,18 +132,25 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
                                  target_ids=target_ids, target_pos=target_pos, target_vel=target_vel,
                                  target_kinds=target_kinds, validate=True)
         return EncodedSensing(robots, [encode(s) for s in models], len(heard))
+    # Every per-message loop below is a map or zip over C-level callables
+    # (``bytes.__mod__``, ``bytes.join``, ``list.__getitem__``): this runs once
+    # per robot per tick, and Python-level indexing per field was most of its cost.
+    quoted = [_q(r) for r in ids] if quoted_ids is None else quoted_ids
     # Neighbour entries: one JSON object per heard robot, shared by every listener this tick.
     heard_l = heard.tolist()
-    frag: dict[int, bytes] = {}
+    frag: list[bytes] = []
     if heard_l:
-        hr = np.unique(heard)
-        f = _floats(np.column_stack([all_pos[hr], vel[hr]]))
-        fmt = _NEIGHBOUR
-        frag = {j: fmt % (_q(ids[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
-                for k, j in enumerate(hr.tolist())}
+        mark = np.zeros(len(ids), dtype=bool)
+        mark[heard] = True  # cheaper than np.unique for row indices
+        hr = np.flatnonzero(mark)
+        hr_l = hr.tolist()
+        frag = [b""] * len(ids)
+        xs, ys, vxs, vys = _columns(np.column_stack([all_pos[hr], vel[hr]]))
+        for j, f in zip(hr_l, map(_NEIGHBOUR.__mod__, zip([quoted[j] for j in hr_l], xs, ys, vxs, vys))):
+            frag[j] = f
     heard_s = list(map(frag.__getitem__, heard_l))
     ptr = indptr.tolist()
-    nb_s = [b",".join(heard_s[a:b]) for a, b in zip(ptr, ptr[1:])]
+    nb_s = list(map(b",".join, map(heard_s.__getitem__, map(slice, ptr, ptr[1:]))))
     seen = sorted({j for js in targets for j in js})
     tg_s = [b""] * n
     if seen:
@@ -128,25 +159,19 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
         tg_frag = {j: _TARGET % (_q(target_ids[j]), _q(kinds[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
                    for k, j in enumerate(seen)}
         tg_s = [b",".join([tg_frag[j] for j in js]) if js else b"" for js in targets]
-    # Per robot, in one row: t, x, y, vx, vy, battery, ray_max, rays...
-    w = 7 + n_rays
-    table = np.empty((n, w))
-    table[:, 0] = t
-    table[:, 1:3] = pose
-    table[:, 3:5] = vel[rows]
-    table[:, 5] = np.clip(battery[rows], 0.0, 1.0)
-    table[:, 6] = ray_max[rows]
-    table[:, 7:] = rays
-    f = _floats(table)
-    join = b",".join
-    B = _BOOL
-    fmt = _SENSING
-    payloads = [
-        (fmt % (rid, sq, f[k], f[k + 1], f[k + 2], f[k + 3], f[k + 4], f[k + 5], B[act], B[sen], B[rad], nb, tg,
-                join(f[k + 7:k + w]), f[k + 6]))
-        for rid, sq, k, act, sen, rad, nb, tg in zip(
-            [_q(r) for r in robots], seq[rows].tolist(), range(0, n * w, w), actuator_ok[rows].tolist(),
-            sensor_ok[rows].tolist(), radio_ok[rows].tolist(), nb_s, tg_s)]
+    # Per robot: x, y, vx, vy, battery, ray_max as columns of spelled floats, and each robot's rays as one run.
+    table = np.empty((n, 6))
+    table[:, 0:2] = pose
+    table[:, 2:4] = vel[rows]
+    table[:, 4] = np.clip(battery[rows], 0.0, 1.0)
+    table[:, 5] = ray_max[rows]
+    xs, ys, vxs, vys, bats, maxes = _columns(table)
+    ray_s = _rows(rays)
+    t_s = [to_json(t)] * n
+    payloads = list(map(_SENSING.__mod__, zip(
+        [quoted[i] for i in rows.tolist()], seq[rows].tolist(), t_s, xs, ys, vxs, vys, bats,
+        map(_BOOL.__getitem__, actuator_ok[rows].tolist()), map(_BOOL.__getitem__, sensor_ok[rows].tolist()),
+        map(_BOOL.__getitem__, radio_ok[rows].tolist()), nb_s, tg_s, ray_s, maxes)))
     return EncodedSensing(robots, payloads, len(heard_l))
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 from schemas.codec import encode
 from schemas.scenario import Circle, EvaderSpec, Rect, WorldSpec
@@ -40,6 +41,37 @@ def test_rays_match_pymunk_in_a_crowd_via_the_tree_path() -> None:
     got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(8), g, discs, rows)
     want = pymunk_rays(g, discs, rows, ranges, 8)
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
+
+
+def test_rays_match_pymunk_with_many_rects_via_the_tree_cull() -> None:
+    # Enough (robot, rect) pairs that rect candidates come from the tree over bounding circles.
+    rng = np.random.default_rng(11)
+    g = random_geometry(rng, width=60, height=60, n_rects=120, n_circles=4)
+    discs = free_discs(rng, g, 400)
+    assert len(discs) * len(g.rects) > S._DENSE_PAIRS_MAX
+    rows = np.arange(len(discs))
+    ranges = rng.uniform(1.0, 9.0, len(discs))
+    got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(8), g, discs, rows)
+    np.testing.assert_allclose(got, pymunk_rays(g, discs, rows, ranges, 8), atol=1e-6, rtol=0)
+    assert (got < ranges[:, None] - 1e-3).mean() > 0.2
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), n_rays=st.sampled_from([1, 4, 8, 13]), tree=st.booleans(),
+       n_rects=st.integers(0, 12), n_circles=st.integers(0, 8), n_discs=st.integers(1, 30))
+def test_fast_rays_agree_with_pymunk_queries_on_random_worlds(monkeypatch: pytest.MonkeyPatch, seed: int,
+                                                              n_rays: int, tree: bool, n_rects: int,
+                                                              n_circles: int, n_discs: int) -> None:
+    """Property: the batched rays equal one pymunk segment query per ray, on the dense path and the tree path."""
+    monkeypatch.setattr(S, "_DENSE_PAIRS_MAX", 0 if tree else 10**9)
+    rng = np.random.default_rng(seed)
+    g = random_geometry(rng, width=float(rng.uniform(15, 40)), height=float(rng.uniform(15, 40)),
+                        n_rects=n_rects, n_circles=n_circles)
+    discs = free_discs(rng, g, n_discs, radius=float(rng.uniform(0.1, 0.5)))
+    rows = rng.permutation(len(discs))[: max(1, len(discs) // 2)]
+    ranges = rng.uniform(0.5, 15.0, len(rows))
+    got = S.cast_rays(discs[rows, :2], ranges, S.ray_directions(n_rays), g, discs, rows)
+    np.testing.assert_allclose(got, pymunk_rays(g, discs, rows, ranges, n_rays), atol=1e-6, rtol=0)
 
 
 def test_rays_of_a_subset_of_robots_still_see_every_body() -> None:
