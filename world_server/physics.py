@@ -23,6 +23,7 @@ from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, World
 
 from . import sensing as S
 from . import wire as W
+from .frame import SenseFrame, sense_rows
 
 EVADER_ACCEL = 4.0  #: m/s^2, acceleration limit of evaders
 MAX_COMMAND = 1e3  #: m/s; commands faster than this are rejected whatever the robot
@@ -583,32 +584,37 @@ class World:
         return W.encode_sensing(**self._sense_fields(robot_ids), quoted_ids=self._robots.quoted)
 
     def _sense_fields(self, robot_ids: list[str] | None) -> dict:
+        return sense_rows(self.sense_frame(robot_ids))
+
+    def sense_frame(self, robot_ids: list[str] | None = None) -> SenseFrame:
+        """This tick's sensing inputs for the given robots (all with a body if None), as arrays.
+
+        Advances each robot's sensing ``seq`` and draws the sensor-fault
+        noise, exactly as :meth:`sense` does; :func:`world_server.frame.sense_rows`
+        then senses any slice of the frame's rows (here or in a sensing shard).
+
+        Raises:
+            KeyError: a robot id without a body.
+        """
         rb, ev, bx = self._robots, self._evaders, self._boxes
         rows = np.arange(len(rb)) if robot_ids is None else np.asarray([rb.index[r] for r in robot_ids], dtype=np.intp)
-        discs = self._all_discs()
-        rays = S.cast_rays(rb.pos[rows], rb.sense_range[rows], self._dirs, self.geometry_now(), discs, rows)
-        audible = ~rb.radio_fault & ~rb.absent
-        # A robot with a radio fault hears nobody (limit 0 for its row).
-        heard = S.radio_neighbours(rb.pos, rb.radio_range, rows, audible, self.spec.max_neighbours,
-                                   deaf=rb.radio_fault[rows])
+        rb.seq[rows] += 1
+        noisy = np.flatnonzero(rb.sensor_fault[rows])
+        noise = np.zeros((0, 2 + len(self._dirs)))
+        if len(noisy):
+            std = rb.sensor_std[rows[noisy]][:, None]
+            noise = self._noise_rng.normal(0.0, 1.0, size=(len(noisy), 2 + len(self._dirs))) * std
         # Targets: evaders, then boxes (seen when their centre is in range).
         target_pos = np.concatenate([ev.pos, bx.pos]) if len(bx) else ev.pos
         target_vel = np.concatenate([ev.vel, bx.vel]) if len(bx) else ev.vel
-        seen = S.in_range(rb.pos[rows], rb.sense_range[rows], target_pos)
-        rb.seq[rows] += 1
-        pose = rb.pos[rows].copy()
-        noisy = np.flatnonzero(rb.sensor_fault[rows])
-        if len(noisy):
-            std = rb.sensor_std[rows[noisy]][:, None]
-            noise = self._noise_rng.normal(0.0, 1.0, size=(len(noisy), 2 + rays.shape[1])) * std
-            pose[noisy] += noise[:, :2]
-            rays[noisy] = np.clip(rays[noisy] + noise[:, 2:], 0.0, rb.sense_range[rows[noisy]][:, None])
-        return dict(
-            t=self.t, rows=rows, ids=rb.ids, seq=rb.seq, pose=pose, vel=rb.vel, battery=rb.battery,
+        return SenseFrame(
+            t=self.t, rows=rows, ids=rb.ids, quoted_ids=rb.quoted, pos=rb.pos, vel=rb.vel, seq=rb.seq.copy(),
+            battery=rb.battery, sense_range=rb.sense_range, radio_range=rb.radio_range,
             actuator_ok=~rb.actuator_fault & (rb.battery > 0.0), sensor_ok=~rb.sensor_fault,
-            radio_ok=~rb.radio_fault, rays=rays, ray_max=rb.sense_range, neighbours=heard,
-            all_pos=rb.pos, targets=seen, target_ids=ev.ids + bx.ids,
-            target_kinds=["evader"] * len(ev) + ["box"] * len(bx), target_pos=target_pos, target_vel=target_vel)
+            radio_ok=~rb.radio_fault, audible=~rb.radio_fault & ~rb.absent, discs=self._all_discs(),
+            geometry=self.geometry_now(), dirs=self._dirs, max_neighbours=self.spec.max_neighbours,
+            noisy=noisy, noise=noise, target_ids=ev.ids + bx.ids, target_kinds=["evader"] * len(ev) + ["box"] * len(bx),
+            target_pos=target_pos, target_vel=target_vel)
 
     def positions(self) -> np.ndarray:
         """``(N, 2)`` true centres of the robots, m, in the order of :attr:`robot_ids` (a copy)."""
