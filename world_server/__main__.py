@@ -34,6 +34,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--log-dir", type=Path, default=None, help="write world.events.jsonl here")
     p.add_argument("--lease-ms", type=int, default=1000, help="Zenoh link lease, ms")
     p.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 config file (or ZENOH_CONFIG)")
+    p.add_argument("--sensing-shard", action="store_true",
+                   help="sense part of the robots in a second process (worth it from about 500 robots)")
     p.add_argument("--log-level", default="INFO")
     return p.parse_args(argv)
 
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
                              lease_ms=args.lease_ms, config_file=args.zenoh_config)
     stop = threading.Event()
     install_stop_handlers(stop.set)
-    return run_world(spec, args.seed, net, keys, stop=stop, log_dir=args.log_dir)
+    return run_world(spec, args.seed, net, keys, stop=stop, log_dir=args.log_dir, sensing_shard=args.sensing_shard)
 
 
 if __name__ == "__main__":

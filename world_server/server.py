@@ -25,8 +25,10 @@ from schemas.codec import RemoteInputError, decode, encode
 from schemas.scenario import WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent
 
+from .frame import sense_rows
 from .physics import BodyRejected, World
-from .wire import parse_command
+from .shard import SensingShard, ShardError
+from .wire import encode_sensing, parse_command
 
 log = logging.getLogger(__name__)
 
@@ -62,8 +64,10 @@ class RateLimitedLog:
 class WorldDriver:
     """Moves messages between one Transport and one World; all state lives on the loop's thread."""
 
-    def __init__(self, world: World, transport: Transport, keys: Keys, events: EventLog) -> None:
+    def __init__(self, world: World, transport: Transport, keys: Keys, events: EventLog,
+                 shard: SensingShard | None = None) -> None:
         self.world = world
+        self.shard = shard  #: senses part of the robots each tick, if given (same bytes)
         self.transport = transport
         self.keys = keys
         self.events = events
@@ -186,7 +190,19 @@ class WorldDriver:
 
     def publish_sensing(self) -> None:
         ids = self.world.present_robot_ids()
-        sensed = self.world.sense_encoded(ids)  # straight to bytes, see world_server.wire
+        sensed = None
+        if self.shard is not None:
+            frame = self.world.sense_frame(ids)
+            try:
+                sensed = self.shard.sense_encoded(frame)
+            except ShardError:
+                # The world goes on in one process: same frame, same bytes.
+                log.exception("sensing shard failed; sensing in the world process from now on")
+                self.shard.close()
+                self.shard = None
+                sensed = encode_sensing(**sense_rows(frame), quoted_ids=frame.quoted_ids)
+        if sensed is None:
+            sensed = self.world.sense_encoded(ids)  # straight to bytes, see world_server.wire
         for rid, payload in zip(sensed.robots, sensed.payloads):
             pub = self._sense_pubs.get(rid)
             if pub is None:
@@ -236,8 +252,13 @@ def _due(step: int, rate_hz: float, physics_hz: float) -> bool:
 
 
 def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
-              stop: threading.Event | None = None, log_dir: Path | None = None) -> int:
+              stop: threading.Event | None = None, log_dir: Path | None = None,
+              sensing_shard: bool = False) -> int:
     """Run the world server until ``stop`` is set (SIGTERM/SIGINT set it when run as a program).
+
+    With ``sensing_shard`` a second process (:class:`~world_server.shard.SensingShard`)
+    senses part of the robots each tick: worth it from about 500 robots on a
+    machine with a core to spare; the published bytes are the same.
 
     Returns:
         0 after a clean stop, 1 if the loop died of an internal error (logged).
@@ -247,13 +268,14 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
     """
     stop = stop if stop is not None else threading.Event()
     world = World(spec, seed)
+    shard = SensingShard() if sensing_shard else None  # spawned before the Zenoh session opens
     transport = Transport(net)
     events: EventLog | None = None
     driver: WorldDriver | None = None
     code = 0
     try:
         events = EventLog(log_dir, SOURCE, publish=transport.publisher(keys.events(SOURCE)).put, flush_each=True)
-        driver = WorldDriver(world, transport, keys, events)
+        driver = WorldDriver(world, transport, keys, events, shard)
         driver.declare()
         events.write("started", seed=seed, spec=json.loads(spec.model_dump_json()))
         log.info("world up for society %s: %.0f Hz physics, %.0f Hz sensing", keys.society,
@@ -274,5 +296,9 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
                 finally:
                     events.close()
         finally:
-            transport.close()  # always: a zenoh session left open hangs the process at exit
+            try:
+                transport.close()  # always: a zenoh session left open hangs the process at exit
+            finally:
+                if shard is not None:
+                    shard.close()  # by pid: stop, terminate, kill; a no-op if already closed
     return code

@@ -86,6 +86,7 @@ class SensingShard:
         self.reply_timeout_s = reply_timeout_s
         self._sent_ids = 0
         self._ready = False
+        self._closed = False
         self.cpu_s = 0.0  #: CPU time the shard spent sensing, s (for honest CPU-time figures)
         self.ticks = 0
 
@@ -155,7 +156,10 @@ class SensingShard:
         self.main_share = float(np.clip(share, _SHARE_MIN, _SHARE_MAX))
 
     def close(self, timeout_s: float = 5.0) -> None:
-        """Stop the shard: a stop message, then terminate, then kill; always reaps it."""
+        """Stop the shard: a stop message, then terminate, then kill; always reaps it. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
         try:
             self._conn.send(None)
         except (BrokenPipeError, OSError):

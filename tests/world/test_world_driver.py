@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import queue
+import signal
 import threading
 from pathlib import Path
 
@@ -18,6 +20,7 @@ from schemas.world import BodyRequest, FaultInjection, Sensing, VelocityCommand,
 from world_server import World
 from hwrom_net.eventlog import EventLog
 from world_server.server import WorldDriver
+from world_server.shard import SensingShard
 
 K = Keys("t")
 
@@ -186,3 +189,40 @@ def test_any_payload_is_applied_or_counted_never_raised(rig, tag: str, payload: 
     before = driver.world.counters.malformed
     feed(driver, tag, {"cmd": K.cmd, "body": K.body, "fault": K.fault}[tag]("r1"), payload)  # never raises
     assert driver.world.counters.malformed - before == (0 if well_formed else 1)
+
+
+def _drive_a_crowd(driver: WorldDriver, tr: FakeTransport, kill_shard_at: int | None = None) -> list[tuple[str, bytes]]:
+    for i in range(12):
+        feed(driver, "body", K.body(f"r{i}"), encode(BodyRequest(robot=f"r{i}")))
+        feed(driver, "cmd", K.cmd(f"r{i}"), encode(VelocityCommand(robot=f"r{i}", vx=0.3 * (i % 3 - 1), vy=0.2)))
+    feed(driver, "fault", K.fault("r3"), encode(FaultInjection(robot="r3", fault="sensor")))
+    feed(driver, "alive", K.alive("r5"), alive=False)
+    for step in range(30):
+        if step == kill_shard_at:
+            os.kill(driver.shard.pid, signal.SIGKILL)
+            driver.shard._proc.join(10)
+        driver.world.step()
+        driver.after_step()
+    prefix = K.sense("r0")[:-2]
+    return [(k, d) for k, d in tr.sent if k.startswith(prefix)]
+
+
+@pytest.mark.parametrize("kill_shard_at", [None, 13])
+def test_a_driver_with_a_sensing_shard_publishes_the_same_bytes(tmp_path: Path, kill_shard_at: int | None) -> None:
+    spec = WorldSpec(width=20, height=20, snapshot_hz=2.0, sensing_hz=20.0)
+    sent = []
+    for shard in (None, SensingShard(main_share=0.5)):
+        tr = FakeTransport()
+        events = EventLog(tmp_path / str(shard is None), "world", flush_each=True)
+        driver = WorldDriver(World(spec, 0), tr, K, events, shard)  # type: ignore[arg-type]
+        try:
+            driver.declare()
+            sent.append(_drive_a_crowd(driver, tr, kill_shard_at if shard else None))
+        finally:
+            events.close()
+            if shard is not None:
+                shard.close()
+        if shard is not None:
+            # A dead shard is dropped and the world senses in its own process.
+            assert (driver.shard is None) == (kill_shard_at is not None)
+    assert len(sent[0]) == 10 * 11 and sent[0] == sent[1]
