@@ -21,6 +21,8 @@ from scipy.spatial import cKDTree
 from schemas._base import PROTOCOL_VERSION
 from schemas.world import Neighbour, Sensing, Target
 
+from . import raycast
+
 M = TypeVar("M", bound=BaseModel)
 
 #: Above this many (robot, circle) pairs, candidate pairs come from a k-d tree
@@ -134,7 +136,10 @@ def _circle_pairs(origins: np.ndarray, reach: np.ndarray, circles: np.ndarray,
                   self_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (robot ``i``, circle ``c != self_index[i]``) that may block a ray: all with
     ``|o_i - c| <= reach_i + r_c``, and possibly a few more."""
-    if len(origins) * len(circles) > _DENSE_PAIRS_MAX and np.all(self_index >= 0):
+    # Only when the origins are most of the discs: for a share of them (a
+    # sensing shard's rows) the pairs among the others would be wasted work.
+    if (len(origins) * len(circles) > _DENSE_PAIRS_MAX and 2 * len(origins) > len(circles)
+            and np.all(self_index >= 0)):
         # Every origin is itself one of the circles (the usual case): one tree
         # over the circles finds each unordered pair once; orient it both ways.
         owner = np.full(len(circles), -1, dtype=np.intp)
@@ -205,7 +210,23 @@ def _circles(origins: np.ndarray, reach: np.ndarray, dirs: np.ndarray, bodies: n
 
 def cast_rays(origins: np.ndarray, max_range: np.ndarray, dirs: np.ndarray, geometry: StaticGeometry,
               bodies: np.ndarray, self_index: np.ndarray) -> np.ndarray:
-    """Free distance along every ray of every robot.
+    """Free distance along every ray of every robot: the compiled grid kernel
+    (:mod:`world_server.raycast`) when numba is installed, else :func:`cast_rays_numpy`.
+
+    Same arguments, result and tolerance to pymunk's segment queries either way.
+    """
+    if raycast.AVAILABLE:
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
+        return raycast.cast_rays(origins, np.asarray(max_range, dtype=np.float64).reshape(-1), dirs,
+                                 geometry.width, geometry.height, geometry.rects, geometry.circles,
+                                 np.asarray(bodies, dtype=np.float64).reshape(-1, 3),
+                                 np.asarray(self_index, dtype=np.intp).reshape(-1))
+    return cast_rays_numpy(origins, max_range, dirs, geometry, bodies, self_index)
+
+
+def cast_rays_numpy(origins: np.ndarray, max_range: np.ndarray, dirs: np.ndarray, geometry: StaticGeometry,
+                    bodies: np.ndarray, self_index: np.ndarray) -> np.ndarray:
+    """Free distance along every ray of every robot, in batched numpy (candidate pairs, then exact tests).
 
     Args:
         origins: ``(N, 2)`` ray origins (robot centres), m.

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from . import raycast
 from .frame import SenseFrame, sense_rows
 from .wire import EncodedSensing, encode_sensing, quote
 
@@ -44,6 +45,7 @@ def _serve(conn: Connection) -> None:
     ids: list[str] = []
     quoted: list[bytes] = []
     try:
+        raycast.warm_up()
         conn.send("ready")  # imports done: the first tick is not charged for them
         while True:
             msg = conn.recv()

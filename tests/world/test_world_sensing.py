@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from schemas.codec import encode
 from schemas.scenario import Circle, EvaderSpec, Rect, WorldSpec
 from schemas.world import BodyRequest, Neighbour, Sensing
-from world_server import World, sensing as S
+from world_server import World, raycast, sensing as S
 
 from .world_helpers import free_discs, pymunk_rays, random_geometry
 
@@ -62,7 +62,7 @@ def test_rays_match_pymunk_with_many_rects_via_the_tree_cull() -> None:
 def test_fast_rays_agree_with_pymunk_queries_on_random_worlds(monkeypatch: pytest.MonkeyPatch, seed: int,
                                                               n_rays: int, tree: bool, n_rects: int,
                                                               n_circles: int, n_discs: int) -> None:
-    """Property: the batched rays equal one pymunk segment query per ray, on the dense path and the tree path."""
+    """Property: the compiled rays and the numpy rays (dense and tree culls) equal one pymunk query per ray."""
     monkeypatch.setattr(S, "_DENSE_PAIRS_MAX", 0 if tree else 10**9)
     rng = np.random.default_rng(seed)
     g = random_geometry(rng, width=float(rng.uniform(15, 40)), height=float(rng.uniform(15, 40)),
@@ -70,8 +70,24 @@ def test_fast_rays_agree_with_pymunk_queries_on_random_worlds(monkeypatch: pytes
     discs = free_discs(rng, g, n_discs, radius=float(rng.uniform(0.1, 0.5)))
     rows = rng.permutation(len(discs))[: max(1, len(discs) // 2)]
     ranges = rng.uniform(0.5, 15.0, len(rows))
-    got = S.cast_rays(discs[rows, :2], ranges, S.ray_directions(n_rays), g, discs, rows)
-    np.testing.assert_allclose(got, pymunk_rays(g, discs, rows, ranges, n_rays), atol=1e-6, rtol=0)
+    dirs = S.ray_directions(n_rays)
+    want = pymunk_rays(g, discs, rows, ranges, n_rays)
+    fast = S.cast_rays(discs[rows, :2], ranges, dirs, g, discs, rows)  # the compiled kernel, when numba is there
+    np.testing.assert_allclose(fast, want, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(S.cast_rays_numpy(discs[rows, :2], ranges, dirs, g, discs, rows), want, atol=1e-6, rtol=0)
+
+
+@pytest.mark.skipif(not raycast.AVAILABLE, reason="numba not installed: only the numpy path exists")
+def test_compiled_rays_equal_numpy_rays_on_a_benchmark_world() -> None:
+    from world_server.bench import bench_spec
+
+    spec = bench_spec(600, seed=2)
+    w = World(spec, 2)
+    for i in range(600):
+        w.add_robot(BodyRequest(robot=f"r{i}"))
+    f = w.sense_frame()
+    args = (f.pos[f.rows], f.sense_range[f.rows], f.dirs, f.geometry, f.discs, f.rows)
+    np.testing.assert_allclose(S.cast_rays(*args), S.cast_rays_numpy(*args), atol=1e-9, rtol=0)
 
 
 def test_rays_of_a_subset_of_robots_still_see_every_body() -> None:

@@ -1,0 +1,178 @@
+"""Compiled ray casting on a uniform grid (numba): the fast path of :func:`world_server.sensing.cast_rays`.
+
+The only module that imports numba. One loop per robot, over the grid cells
+its range covers, tests each body there against each ray: no candidate-pair
+arrays, no per-pair numpy passes. The geometry is the numpy path's, formula
+for formula (walls, slab test for rects, ray/circle for static circles and
+moving discs, a ray starting inside a body reads 0), and tests hold both to
+pymunk's ``segment_query_first`` and to each other.
+
+:data:`AVAILABLE` is False when numba is not installed; callers then use the
+numpy path. Kernels compile on first use (cached on disk next to this file
+when it is writable); :func:`warm_up` compiles them ahead of a real-time loop.
+
+Units: metres; directions are unit vectors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba is the optional accelerator: without it the numpy path runs
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    AVAILABLE = False
+else:
+    AVAILABLE = True
+
+#: Stand-in for 1/0 in the slab test, as in the numpy path (0 * it stays 0).
+_BIG = 1e300
+#: The grid never has more cells than this (a tiny range in a huge arena would).
+_MAX_CELLS = 1 << 20
+
+
+def _cast(ox, oy, reach, dx, dy, width, height, rects, circles, discs, self_index, cell, out):  # pragma: no cover
+    n, n_rays = out.shape
+    n_discs, n_rects, n_circles = discs.shape[0], rects.shape[0], circles.shape[0]
+    n_items = n_discs + n_rects + n_circles
+    nx = max(1, int(math.ceil(width / cell)))
+    ny = max(1, int(math.ceil(height / cell)))
+    # Item bounding boxes in cells (clamped into the grid: clamping keeps overlaps).
+    lo_x = np.empty(n_items, np.int64)
+    hi_x = np.empty(n_items, np.int64)
+    lo_y = np.empty(n_items, np.int64)
+    hi_y = np.empty(n_items, np.int64)
+    for q in range(n_items):
+        if q < n_discs:
+            x0, x1 = discs[q, 0] - discs[q, 2], discs[q, 0] + discs[q, 2]
+            y0, y1 = discs[q, 1] - discs[q, 2], discs[q, 1] + discs[q, 2]
+        elif q < n_discs + n_rects:
+            j = q - n_discs
+            x0, y0, x1, y1 = rects[j, 0], rects[j, 1], rects[j, 2], rects[j, 3]
+        else:
+            j = q - n_discs - n_rects
+            x0, x1 = circles[j, 0] - circles[j, 2], circles[j, 0] + circles[j, 2]
+            y0, y1 = circles[j, 1] - circles[j, 2], circles[j, 1] + circles[j, 2]
+        lo_x[q] = min(max(int(math.floor(x0 / cell)), 0), nx - 1)
+        hi_x[q] = min(max(int(math.floor(x1 / cell)), 0), nx - 1)
+        lo_y[q] = min(max(int(math.floor(y0 / cell)), 0), ny - 1)
+        hi_y[q] = min(max(int(math.floor(y1 / cell)), 0), ny - 1)
+    # Counting sort of (cell, item) entries: start[c]..start[c+1] are cell c's items.
+    count = np.zeros(nx * ny + 1, np.int64)
+    for q in range(n_items):
+        for cy in range(lo_y[q], hi_y[q] + 1):
+            for cx in range(lo_x[q], hi_x[q] + 1):
+                count[cy * nx + cx + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    items = np.empty(start[-1], np.int64)
+    for q in range(n_items):
+        for cy in range(lo_y[q], hi_y[q] + 1):
+            for cx in range(lo_x[q], hi_x[q] + 1):
+                c = cy * nx + cx
+                items[fill[c]] = q
+                fill[c] += 1
+    ix = np.empty(n_rays)
+    iy = np.empty(n_rays)
+    for k in range(n_rays):
+        ix[k] = _BIG if dx[k] == 0.0 else 1.0 / dx[k]
+        iy[k] = _BIG if dy[k] == 0.0 else 1.0 / dy[k]
+    for i in range(n):
+        x, y, rr = ox[i], oy[i], reach[i]
+        # Walls, from the origin clipped into the arena.
+        wx, wy = min(max(x, 0.0), width), min(max(y, 0.0), height)
+        for k in range(n_rays):
+            tx = (width - wx) * ix[k] if dx[k] > 0 else (-wx * ix[k] if dx[k] < 0 else math.inf)
+            ty = (height - wy) * iy[k] if dy[k] > 0 else (-wy * iy[k] if dy[k] < 0 else math.inf)
+            out[i, k] = min(tx, ty, rr)
+        own = self_index[i]
+        cx0 = min(max(int(math.floor((x - rr) / cell)), 0), nx - 1)
+        cx1 = min(max(int(math.floor((x + rr) / cell)), 0), nx - 1)
+        cy0 = min(max(int(math.floor((y - rr) / cell)), 0), ny - 1)
+        cy1 = min(max(int(math.floor((y + rr) / cell)), 0), ny - 1)
+        for cy in range(cy0, cy1 + 1):
+            for cx in range(cx0, cx1 + 1):
+                c = cy * nx + cx
+                for e in range(start[c], start[c + 1]):
+                    q = items[e]
+                    if n_discs <= q < n_discs + n_rects:
+                        j = q - n_discs
+                        x0, y0, x1, y1 = rects[j, 0], rects[j, 1], rects[j, 2], rects[j, 3]
+                        gx = max(max(x0 - x, 0.0), x - x1)
+                        gy = max(max(y0 - y, 0.0), y - y1)
+                        if gx * gx + gy * gy > rr * rr:
+                            continue
+                        for k in range(n_rays):
+                            t1, t2 = (x0 - x) * ix[k], (x1 - x) * ix[k]
+                            t3, t4 = (y0 - y) * iy[k], (y1 - y) * iy[k]
+                            near = max(min(t1, t2), min(t3, t4))
+                            far = min(max(t1, t2), max(t3, t4))
+                            if near <= far and far >= 0.0:
+                                t = max(near, 0.0)  # starting inside a box: blocked at once
+                                if t < out[i, k]:
+                                    out[i, k] = t
+                        continue
+                    if q < n_discs:
+                        if q == own:
+                            continue
+                        vx, vy, r = discs[q, 0] - x, discs[q, 1] - y, discs[q, 2]
+                    else:
+                        j = q - n_discs - n_rects
+                        vx, vy, r = circles[j, 0] - x, circles[j, 1] - y, circles[j, 2]
+                    d2 = vx * vx + vy * vy
+                    if d2 > (rr + r) * (rr + r):
+                        continue
+                    if d2 <= r * r:  # starting inside another body: blocked at once
+                        for k in range(n_rays):
+                            out[i, k] = 0.0
+                        continue
+                    cc = d2 - r * r
+                    for k in range(n_rays):
+                        b = -(vx * dx[k] + vy * dy[k])  # (origin - centre) . dir
+                        disc = b * b - cc
+                        if disc < 0.0:
+                            continue
+                        t = -b - math.sqrt(disc)
+                        if t >= 0.0 and t < out[i, k]:
+                            out[i, k] = t
+        for k in range(n_rays):
+            out[i, k] = min(max(out[i, k], 0.0), rr)
+
+
+if AVAILABLE:
+    _cast = njit(cache=True, nogil=True)(_cast)
+
+
+def cast_rays(origins: np.ndarray, reach: np.ndarray, dirs: np.ndarray, width: float, height: float,
+              rects: np.ndarray, circles: np.ndarray, bodies: np.ndarray, self_index: np.ndarray) -> np.ndarray:
+    """Free distance ``(N, R)`` along every ray, m; same contract as :func:`world_server.sensing.cast_rays`.
+
+    Raises:
+        RuntimeError: numba is not installed (check :data:`AVAILABLE` first).
+    """
+    if not AVAILABLE:
+        raise RuntimeError("numba is not installed: use the numpy path")
+    n = len(origins)
+    out = np.empty((n, len(dirs)))
+    if n == 0 or len(dirs) == 0:
+        return out
+    # Cells of about two-thirds of a range (measured best at 5000 robots: 3x3 cells to visit).
+    cell = max(float(reach.max()) / 1.5, math.sqrt(width * height / _MAX_CELLS), 1e-3)
+    _cast(np.ascontiguousarray(origins[:, 0], dtype=np.float64), np.ascontiguousarray(origins[:, 1], dtype=np.float64),
+          np.ascontiguousarray(reach, dtype=np.float64), np.ascontiguousarray(dirs[:, 0], dtype=np.float64),
+          np.ascontiguousarray(dirs[:, 1], dtype=np.float64), float(width), float(height),
+          np.ascontiguousarray(rects, dtype=np.float64).reshape(-1, 4),
+          np.ascontiguousarray(circles, dtype=np.float64).reshape(-1, 3),
+          np.ascontiguousarray(bodies, dtype=np.float64).reshape(-1, 3),
+          np.ascontiguousarray(self_index, dtype=np.int64).reshape(-1), cell, out)
+    return out
+
+
+def warm_up() -> None:
+    """Compile the kernel now (a second or two the first time, then from the disk cache)."""
+    if AVAILABLE:
+        cast_rays(np.array([[1.0, 1.0]]), np.array([1.0]), np.array([[1.0, 0.0]]), 2.0, 2.0,
+                  np.array([[0.2, 0.2, 0.4, 0.4]]), np.array([[1.5, 1.5, 0.1]]), np.array([[1.0, 1.0, 0.1]]),
+                  np.array([0]))
