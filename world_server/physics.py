@@ -15,17 +15,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-import pymunk.batch as pb
+import pymunk.batch
 
 from schemas.robot import BODY_MASS_KG
 from schemas.scenario import BoxSpec, Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot
 
-from . import sensing as S
-from . import wire as W
+from . import sensing, wire
+from .capture import capture_check
+from .evaders import EVADER_ACCEL, flee_velocity
 from .frame import SenseFrame, sense_rows
 
-EVADER_ACCEL = 4.0  #: m/s^2, acceleration limit of evaders
 MAX_COMMAND = 1e3  #: m/s; commands faster than this are rejected whatever the robot
 COMMAND_SPEED_FACTOR = 2.0  #: commands faster than this x max_speed are rejected
 BATTERY_DRAIN_PER_M = 5e-4  #: charge fraction used per metre travelled (2 km on a full battery)
@@ -35,17 +35,11 @@ SPAWN_MARGIN = 0.05  #: m of clearance between a new robot and anything else
 _SPAWN_BATCH = 8  #: candidates tried per round; small, as the first one is nearly always free
 _SPAWN_ROUNDS = 512
 _COLLISION_SLOP = 0.005  #: m; pymunk's default 0.1 lets discs overlap visibly
-FLEE_DIRECTIONS = 32  #: candidate headings an evader scores each step
-FLEE_LOOKAHEAD = 3.0  #: m of free space along a heading that counts as fully open
-FLEE_W_AWAY, FLEE_W_OPEN, FLEE_W_DANGER, FLEE_W_KEEP = 1.0, 1.2, 1.5, 0.3  #: flee score weights
-CAPTURE_GAP = math.pi  #: rad; a capture needs the evader enclosed with no wider gap
 #: m/s; a box slower than this after a step is held by static friction, and any
 #: creep from the contact solver's overlap correction is undone
 BOX_AT_REST = 1e-6
 
 
-_FLEE_DIRS = np.stack([np.cos(np.arange(FLEE_DIRECTIONS) * 2 * np.pi / FLEE_DIRECTIONS),
-                       np.sin(np.arange(FLEE_DIRECTIONS) * 2 * np.pi / FLEE_DIRECTIONS)], axis=1)
 
 
 class BodyRejected(ValueError):
@@ -100,17 +94,8 @@ class _Robots:
         self.ids.append(rid)
         self.bodies.append(body)
         self.body_ids.append(body.id)
-        self.quoted.append(W.quote(rid))
+        self.quoted.append(wire.quote(rid))
         self.max_speed_l.append(float(m.max_speed))
-
-    def delete(self, i: int) -> None:
-        for name in self._ROW_ARRAYS:
-            setattr(self, name, np.delete(getattr(self, name), i, axis=0))
-        del self.ids[i]
-        del self.bodies[i]
-        del self.body_ids[i]
-        del self.max_speed_l[i]
-        self.index = {rid: k for k, rid in enumerate(self.ids)}
 
 
 class _Evaders:
@@ -170,9 +155,9 @@ class World:
         self._robots = _Robots()
         self._evaders = _Evaders()
         self._boxes = _Boxes()
-        self._dirs = S.ray_directions(spec.rays)
+        self._dirs = sensing.ray_directions(spec.rays)
         rects, circles = self._add_static(spec)
-        self.geometry = S.StaticGeometry.build(spec.width, spec.height, rects, circles)
+        self.geometry = sensing.StaticGeometry.build(spec.width, spec.height, rects, circles)
         for e in spec.evaders:
             self._add_evader(e.id, e.x, e.y, e.radius, e.max_speed, e.flee_range)
         for b in spec.boxes:
@@ -244,12 +229,12 @@ class World:
         bx.pos = np.vstack([bx.pos, [[b.x, b.y]]])
         bx.vel = np.vstack([bx.vel, [[0.0, 0.0]]])
 
-    def geometry_now(self) -> S.StaticGeometry:
+    def geometry_now(self) -> sensing.StaticGeometry:
         """What blocks rays and spawns now: walls and obstacles, plus every box where it is."""
         if not len(self._boxes):
             return self.geometry
         g = self.geometry
-        return S.StaticGeometry(g.width, g.height, np.concatenate([g.rects, self._boxes.rects()]), g.circles)
+        return sensing.StaticGeometry(g.width, g.height, np.concatenate([g.rects, self._boxes.rects()]), g.circles)
 
     def _reindex(self) -> None:
         """Map pymunk's native body order to our rows: robots first, then evaders, then boxes.
@@ -259,8 +244,8 @@ class World:
         body (row -1 here: written as zero velocity, never read).
         """
         row = {bid: i for i, bid in enumerate(self._robots.body_ids + self._evaders.body_ids + self._boxes.body_ids)}
-        buf = pb.Buffer()
-        pb.get_space_bodies(self._space, pb.BodyFields.BODY_ID, buf)
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self._space, pymunk.batch.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).tolist()
         native = np.asarray([row.get(i, -1) for i in ids], dtype=np.intp)
         self._native_rows = np.flatnonzero(native >= 0)  # positions in native order holding our bodies
@@ -371,17 +356,6 @@ class World:
         rb, ev = self._robots, self._evaders
         return np.concatenate([np.column_stack([rb.pos, rb.radius]), np.column_stack([ev.pos, ev.radius])])
 
-    def remove_robot(self, robot_id: str) -> bool:
-        """Take the robot's body out of the world entirely; False if it had none."""
-        i = self._robots.index.get(robot_id)
-        if i is None:
-            return False
-        body = self._robots.bodies[i]
-        self._space.remove(body, *body.shapes)
-        self._robots.delete(i)
-        self._order_stale = True
-        return True
-
     def set_present(self, robot_id: str, present: bool) -> bool:
         """Mark a robot's process as alive or gone; False if it has no body.
 
@@ -467,9 +441,9 @@ class World:
         if len(vel):
             native = np.zeros((self._native_len, 2))
             native[self._native_rows] = vel[self._native]
-            buf = pb.Buffer()
+            buf = pymunk.batch.Buffer()
             buf.set_float_buf(native.reshape(-1))
-            pb.set_space_bodies(self._space, pb.BodyFields.VELOCITY, buf)
+            pymunk.batch.set_space_bodies(self._space, pymunk.batch.BodyFields.VELOCITY, buf)
         self._space.step(dt)
         self.steps += 1
         if len(vel):
@@ -520,8 +494,8 @@ class World:
         return _limit(ev.vel, target, ev.max_speed, np.full(len(ev), EVADER_ACCEL * self.dt))
 
     def _read_state(self) -> None:
-        buf = pb.Buffer()
-        pb.get_space_bodies(self._space, pb.BodyFields.POSITION | pb.BodyFields.VELOCITY, buf)
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self._space, pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY, buf)
         native = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
         state = np.empty((len(self._native), 4))
         state[self._native] = native[self._native_rows]
@@ -569,9 +543,9 @@ class World:
         Raises:
             KeyError: a robot id without a body.
         """
-        return S.build_sensing(**self._sense_fields(robot_ids), validate=validate)
+        return sensing.build_sensing(**self._sense_fields(robot_ids), validate=validate)
 
-    def sense_encoded(self, robot_ids: list[str] | None = None) -> W.EncodedSensing:
+    def sense_encoded(self, robot_ids: list[str] | None = None) -> wire.EncodedSensing:
         """What :meth:`sense` computes, as wire bytes (``codec.decode`` of each equals its model).
 
         The driver's path: no model is built (see :mod:`world_server.wire`).
@@ -581,7 +555,7 @@ class World:
             KeyError: a robot id without a body.
             pydantic.ValidationError: a value is not finite (nothing is encoded).
         """
-        return W.encode_sensing(**self._sense_fields(robot_ids), quoted_ids=self._robots.quoted)
+        return wire.encode_sensing(**self._sense_fields(robot_ids), quoted_ids=self._robots.quoted)
 
     def _sense_fields(self, robot_ids: list[str] | None) -> dict:
         return sense_rows(self.sense_frame(robot_ids))
@@ -650,119 +624,3 @@ def _limit(vel: np.ndarray, target: np.ndarray, max_speed: np.ndarray, max_dv: n
     # Contacts can push a body faster than it may drive; never command more.
     on = np.hypot(out[:, 0], out[:, 1])
     return out * np.minimum(1.0, max_speed / np.maximum(on, 1e-300))[:, None]
-
-
-# --- evaders: fleeing and capture (pure numpy, no pymunk) ------------------------
-
-def _surfaces(p: np.ndarray, radius: float, g: S.StaticGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """Clearance (m, disc edge to surface) and unit normals pointing away from every wall and obstacle."""
-    x, y = float(p[0]), float(p[1])
-    gaps = [x - radius, g.width - x - radius, y - radius, g.height - y - radius]
-    normals = [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]
-    if len(g.rects):
-        q = np.column_stack([np.clip(x, g.rects[:, 0], g.rects[:, 2]), np.clip(y, g.rects[:, 1], g.rects[:, 3])])
-        d = np.array([x, y]) - q
-        n = np.hypot(d[:, 0], d[:, 1])
-        gaps += (n - radius).tolist()
-        normals += (d / np.maximum(n, 1e-12)[:, None]).tolist()
-    if len(g.circles):
-        d = np.array([x, y]) - g.circles[:, :2]
-        n = np.hypot(d[:, 0], d[:, 1])
-        gaps += (n - g.circles[:, 2] - radius).tolist()
-        normals += (d / np.maximum(n, 1e-12)[:, None]).tolist()
-    return np.asarray(gaps), np.asarray(normals).reshape(-1, 2)
-
-
-def flee_velocity(pos: np.ndarray, radius: np.ndarray, max_speed: np.ndarray, flee_range: np.ndarray,
-                  heading: np.ndarray, pursuers: np.ndarray, discs: np.ndarray, self_rows: np.ndarray,
-                  geometry: S.StaticGeometry) -> np.ndarray:
-    """Target velocities ``(E, 2)`` of evaders, m/s.
-
-    With no pursuer closer than ``flee_range`` an evader stops. Otherwise it
-    runs at full speed along the best of ``FLEE_DIRECTIONS`` evenly spaced
-    headings, scored by
-
-    * ``(FLEE_W_AWAY x alignment with the escape direction + FLEE_W_OPEN)``
-      times the free fraction along the heading: the escape direction points
-      away from the pursuers in range (each weighted by ``1/d - 1/flee_range``);
-      the free distance (walls, obstacles and other bodies, cast like range
-      rays, as a fraction of ``FLEE_LOOKAHEAD``) is what makes an evader slide
-      along a wall and leave a corner before it is trapped, instead of
-      pressing into it;
-    * minus ``FLEE_W_DANGER`` x how directly the heading runs at a pursuer in
-      range, more for near ones;
-    * ``FLEE_W_KEEP`` x alignment with the current velocity, so it does not dither.
-
-    Args:
-        heading: ``(E, 2)`` current velocities, m/s.
-        pursuers: ``(P, 2)`` robot centres, m.
-        discs: ``(M, 3)`` every moving disc, for the free distances; ``self_rows``
-            are the evaders' own rows in it.
-    """
-    out = np.zeros((len(pos), 2))
-    if len(pos) == 0 or len(pursuers) == 0:
-        return out
-    d = pos[:, None, :] - pursuers[None, :, :]  # (E, P, 2): pursuer -> evader
-    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
-    near = dist < flee_range[:, None]
-    fleeing = near.any(axis=1)
-    if not fleeing.any():
-        return out
-    weight = np.where(near, 1.0 / dist - 1.0 / flee_range[:, None], 0.0)
-    unit = d / dist[..., None]
-    away = (unit * weight[..., None]).sum(axis=1)
-    away /= np.maximum(np.hypot(away[:, 0], away[:, 1]), 1e-12)[:, None]
-    dirs = _FLEE_DIRS
-    free = S.cast_rays(pos, np.full(len(pos), FLEE_LOOKAHEAD), dirs, geometry, discs, self_rows)
-    free = np.clip(free - radius[:, None], 0.0, None) / FLEE_LOOKAHEAD  # (E, D) in [0, 1]
-    toward = -(unit @ dirs.T)  # (E, P, D): cosine between heading and the way to each pursuer
-    closeness = np.where(near, 1.0 - dist / flee_range[:, None], 0.0)
-    danger = (np.clip(toward, 0.0, None) * closeness[..., None]).max(axis=1)
-    speed = np.hypot(heading[:, 0], heading[:, 1])
-    keep = (heading @ dirs.T) / np.maximum(speed, 1e-9)[:, None]
-    # Fleeing towards a wall gains nothing: the away term counts only as far as there is room.
-    score = (FLEE_W_AWAY * (away @ dirs.T) + FLEE_W_OPEN) * free - FLEE_W_DANGER * danger + FLEE_W_KEEP * keep
-    best = dirs[np.argmax(score, axis=1)]
-    out[fleeing] = best[fleeing] * max_speed[fleeing, None]
-    return out
-
-
-def _largest_gap(start: list[float], width: list[float]) -> float:
-    """Largest angle (rad) of the circle not covered by the arcs ``[start, start + width]``."""
-    arcs = sorted((s % (2 * math.pi), w) for s, w in zip(start, width))
-    first = arcs[0][0]
-    covered_to = first + arcs[0][1]
-    gap = 0.0
-    for s, w in arcs[1:]:
-        gap = max(gap, s - covered_to)
-        covered_to = max(covered_to, s + w)
-    return max(gap, first + 2 * math.pi - covered_to, 0.0)
-
-
-def capture_check(evader: np.ndarray, radius: float, robots: np.ndarray, capture_radius: float,
-                  capture_count: int, geometry: S.StaticGeometry) -> list[int] | None:
-    """Indices of the robots capturing the evader, or None if it is free.
-
-    Captured when at least ``capture_count`` robots are within ``capture_radius``
-    (centre to centre, m) and, for a count of 3 or more, they enclose it: seen
-    from the evader, the robots' bearings plus the arcs of the capture circle
-    cut off by walls and obstacles leave no gap of 180 degrees or more (a wall
-    blocks escape as well as a robot does, so a cornered evader can be taken).
-    """
-    d = robots - evader
-    dist = np.hypot(d[:, 0], d[:, 1]) if len(robots) else np.zeros(0)
-    close = np.flatnonzero(dist <= capture_radius)
-    if len(close) < capture_count:
-        return None
-    if capture_count >= 3:
-        start = np.arctan2(d[close, 1], d[close, 0]).tolist()
-        width = [0.0] * len(close)
-        gaps, normals = _surfaces(evader, radius, geometry)
-        for g, n in zip(gaps + radius, normals):  # centre-to-surface distance
-            if g < capture_radius:
-                half = math.acos(max(g, 0.0) / capture_radius)
-                start.append(math.atan2(-n[1], -n[0]) - half)
-                width.append(2 * half)
-        if _largest_gap(start, width) >= CAPTURE_GAP:
-            return None
-    return close.tolist()

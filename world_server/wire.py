@@ -33,7 +33,7 @@ from schemas._base import PROTOCOL_VERSION
 from schemas.codec import RemoteInputError, decode, encode
 from schemas.world import VelocityCommand
 
-from . import sensing as S
+from . import sensing
 
 # --- Sensing -----------------------------------------------------------------------
 
@@ -126,7 +126,7 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
             and (n == 0 or int(seq[rows].min()) >= 0) and (n_rays == 0 or n == 0 or float(rays.min()) >= 0.0)
             and (n == 0 or float(ray_max[rows].min()) >= 0.0)):
         # Let pydantic name the bad field (it raises); never write it by hand.
-        models = S.build_sensing(t=t, rows=rows, ids=ids, seq=seq, pose=pose, vel=vel, battery=battery,
+        models = sensing.build_sensing(t=t, rows=rows, ids=ids, seq=seq, pose=pose, vel=vel, battery=battery,
                                  actuator_ok=actuator_ok, sensor_ok=sensor_ok, radio_ok=radio_ok, rays=rays,
                                  ray_max=ray_max, neighbours=neighbours, all_pos=all_pos, targets=targets,
                                  target_ids=target_ids, target_pos=target_pos, target_vel=target_vel,

@@ -9,7 +9,7 @@ import numpy as np
 from schemas.scenario import EvaderSpec, WorldSpec
 from schemas.world import BodyRequest
 from world_server import World
-from world_server.physics import capture_check
+from world_server.capture import capture_check
 from world_server.sensing import StaticGeometry
 
 OPEN = StaticGeometry.build(100, 100, [], [])

@@ -221,16 +221,3 @@ def test_a_robot_seen_gone_brakes_and_stays_as_an_obstacle() -> None:
     assert (b.vx, b.vy) == (0.0, 0.0)
     w.add_robot(BodyRequest(robot="a"))  # it asks again: present, same body
     assert w.present_robot_ids() == ["a"]
-
-
-def test_remove_robot_takes_the_body_away() -> None:
-    w = World(SPEC, 0)
-    for r in ("a", "b", "c"):
-        w.add_robot(BodyRequest(robot=r))
-    w.set_command("c", 0.3, 0.0)
-    assert w.remove_robot("b") and not w.remove_robot("b")
-    for _ in range(30):
-        w.step()
-    assert [b.id for b in w.snapshot().bodies] == ["a", "c"]
-    assert body(w, "c").vx == pytest.approx(0.3)
-    assert w.set_command("b", 0.1, 0.0) == "unknown robot"

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from schemas.codec import encode
 from schemas.scenario import Circle, EvaderSpec, Rect, WorldSpec
 from schemas.world import BodyRequest, Neighbour, Sensing
-from world_server import World, raycast, sensing as S
+from world_server import World, raycast, sensing
 
 from .world_helpers import free_discs, pymunk_rays, random_geometry
 
@@ -24,7 +24,7 @@ def test_rays_match_pymunk_on_random_worlds(seed: int, n_rays: int) -> None:
     discs = free_discs(rng, g, 25)
     rows = np.arange(len(discs))
     ranges = rng.uniform(2.0, 12.0, len(discs))
-    got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(n_rays), g, discs, rows)
+    got = sensing.cast_rays(discs[:, :2], ranges, sensing.ray_directions(n_rays), g, discs, rows)
     want = pymunk_rays(g, discs, rows, ranges, n_rays)
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
     assert (got < ranges[:, None] - 1e-3).mean() > 0.2  # the worlds are not trivially empty
@@ -35,10 +35,10 @@ def test_rays_match_pymunk_in_a_crowd_via_the_tree_path() -> None:
     rng = np.random.default_rng(7)
     g = random_geometry(rng, width=40, height=40, n_rects=10, n_circles=10)
     discs = free_discs(rng, g, 260)
-    assert len(discs) * (len(discs) + len(g.circles)) > S._DENSE_PAIRS_MAX
+    assert len(discs) * (len(discs) + len(g.circles)) > sensing._DENSE_PAIRS_MAX
     rows = np.arange(len(discs))
     ranges = np.full(len(discs), 6.0)
-    got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(8), g, discs, rows)
+    got = sensing.cast_rays(discs[:, :2], ranges, sensing.ray_directions(8), g, discs, rows)
     want = pymunk_rays(g, discs, rows, ranges, 8)
     np.testing.assert_allclose(got, want, atol=1e-6, rtol=0)
 
@@ -48,10 +48,10 @@ def test_rays_match_pymunk_with_many_rects_via_the_tree_cull() -> None:
     rng = np.random.default_rng(11)
     g = random_geometry(rng, width=60, height=60, n_rects=120, n_circles=4)
     discs = free_discs(rng, g, 400)
-    assert len(discs) * len(g.rects) > S._DENSE_PAIRS_MAX
+    assert len(discs) * len(g.rects) > sensing._DENSE_PAIRS_MAX
     rows = np.arange(len(discs))
     ranges = rng.uniform(1.0, 9.0, len(discs))
-    got = S.cast_rays(discs[:, :2], ranges, S.ray_directions(8), g, discs, rows)
+    got = sensing.cast_rays(discs[:, :2], ranges, sensing.ray_directions(8), g, discs, rows)
     np.testing.assert_allclose(got, pymunk_rays(g, discs, rows, ranges, 8), atol=1e-6, rtol=0)
     assert (got < ranges[:, None] - 1e-3).mean() > 0.2
 
@@ -63,18 +63,18 @@ def test_fast_rays_agree_with_pymunk_queries_on_random_worlds(monkeypatch: pytes
                                                               n_rays: int, tree: bool, n_rects: int,
                                                               n_circles: int, n_discs: int) -> None:
     """Property: the compiled rays and the numpy rays (dense and tree culls) equal one pymunk query per ray."""
-    monkeypatch.setattr(S, "_DENSE_PAIRS_MAX", 0 if tree else 10**9)
+    monkeypatch.setattr(sensing, "_DENSE_PAIRS_MAX", 0 if tree else 10**9)
     rng = np.random.default_rng(seed)
     g = random_geometry(rng, width=float(rng.uniform(15, 40)), height=float(rng.uniform(15, 40)),
                         n_rects=n_rects, n_circles=n_circles)
     discs = free_discs(rng, g, n_discs, radius=float(rng.uniform(0.1, 0.5)))
     rows = rng.permutation(len(discs))[: max(1, len(discs) // 2)]
     ranges = rng.uniform(0.5, 15.0, len(rows))
-    dirs = S.ray_directions(n_rays)
+    dirs = sensing.ray_directions(n_rays)
     want = pymunk_rays(g, discs, rows, ranges, n_rays)
-    fast = S.cast_rays(discs[rows, :2], ranges, dirs, g, discs, rows)  # the compiled kernel, when numba is there
+    fast = sensing.cast_rays(discs[rows, :2], ranges, dirs, g, discs, rows)  # the compiled kernel, when numba is there
     np.testing.assert_allclose(fast, want, atol=1e-6, rtol=0)
-    np.testing.assert_allclose(S.cast_rays_numpy(discs[rows, :2], ranges, dirs, g, discs, rows), want, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(sensing.cast_rays_numpy(discs[rows, :2], ranges, dirs, g, discs, rows), want, atol=1e-6, rtol=0)
 
 
 @pytest.mark.skipif(not raycast.AVAILABLE, reason="numba not installed: only the numpy path exists")
@@ -87,7 +87,7 @@ def test_compiled_rays_equal_numpy_rays_on_a_benchmark_world() -> None:
         w.add_robot(BodyRequest(robot=f"r{i}"))
     f = w.sense_frame()
     args = (f.pos[f.rows], f.sense_range[f.rows], f.dirs, f.geometry, f.discs, f.rows)
-    np.testing.assert_allclose(S.cast_rays(*args), S.cast_rays_numpy(*args), atol=1e-9, rtol=0)
+    np.testing.assert_allclose(sensing.cast_rays(*args), sensing.cast_rays_numpy(*args), atol=1e-9, rtol=0)
 
 
 def test_rays_of_a_subset_of_robots_still_see_every_body() -> None:
@@ -96,23 +96,23 @@ def test_rays_of_a_subset_of_robots_still_see_every_body() -> None:
     discs = free_discs(rng, g, 30)
     rows = np.array([3, 17, 29])
     ranges = np.full(3, 8.0)
-    got = S.cast_rays(discs[rows, :2], ranges, S.ray_directions(8), g, discs, rows)
+    got = sensing.cast_rays(discs[rows, :2], ranges, sensing.ray_directions(8), g, discs, rows)
     np.testing.assert_allclose(got, pymunk_rays(g, discs, rows, ranges, 8), atol=1e-6, rtol=0)
 
 
 def test_ray_starting_inside_another_body_is_blocked_at_zero() -> None:
-    g = S.StaticGeometry.build(10, 10, [], [])
+    g = sensing.StaticGeometry.build(10, 10, [], [])
     discs = np.array([[5.0, 5.0, 0.3], [5.2, 5.0, 0.3]])  # overlapping discs
-    got = S.cast_rays(discs[:1, :2], np.array([4.0]), S.ray_directions(8), g, discs, np.array([0]))
+    got = sensing.cast_rays(discs[:1, :2], np.array([4.0]), sensing.ray_directions(8), g, discs, np.array([0]))
     assert np.all(got == 0.0)
 
 
 def test_rays_are_capped_at_range_and_hit_walls_exactly() -> None:
-    g = S.StaticGeometry.build(10, 8, [], [])
-    got = S.cast_rays(np.array([[2.0, 3.0]]), np.array([100.0]), S.ray_directions(4), g, np.zeros((0, 3)),
+    g = sensing.StaticGeometry.build(10, 8, [], [])
+    got = sensing.cast_rays(np.array([[2.0, 3.0]]), np.array([100.0]), sensing.ray_directions(4), g, np.zeros((0, 3)),
                       np.array([-1]))
     np.testing.assert_allclose(got[0], [8.0, 5.0, 2.0, 3.0], atol=1e-9)
-    capped = S.cast_rays(np.array([[2.0, 3.0]]), np.array([2.5]), S.ray_directions(4), g, np.zeros((0, 3)),
+    capped = sensing.cast_rays(np.array([[2.0, 3.0]]), np.array([2.5]), sensing.ray_directions(4), g, np.zeros((0, 3)),
                          np.array([-1]))
     np.testing.assert_allclose(capped[0], [2.5, 2.5, 2.0, 2.5], atol=1e-9)
 
@@ -133,7 +133,7 @@ def test_neighbours_are_exactly_the_robots_in_radio_range(n: int) -> None:
     radio = rng.uniform(3, 15, n)
     audible = rng.random(n) > 0.1
     rows = np.arange(n)
-    indptr, idx = S.radio_neighbours(pos, radio, rows, audible, limit=n)
+    indptr, idx = sensing.radio_neighbours(pos, radio, rows, audible, limit=n)
     for i in range(n):
         got = idx[indptr[i]:indptr[i + 1]].tolist()
         want = [j for _, j in _brute_neighbours(pos, radio, audible, i)]
@@ -148,7 +148,7 @@ def test_neighbour_limit_keeps_the_nearest(n: int) -> None:
     audible = np.ones(n, dtype=bool)
     deaf = np.zeros(n, dtype=bool)
     deaf[5] = True
-    indptr, idx = S.radio_neighbours(pos, radio, np.arange(n), audible, limit=6, deaf=deaf)
+    indptr, idx = sensing.radio_neighbours(pos, radio, np.arange(n), audible, limit=6, deaf=deaf)
     for i in range(n):
         want = [j for _, j in _brute_neighbours(pos, radio, audible, i)][:0 if i == 5 else 6]
         assert idx[indptr[i]:indptr[i + 1]].tolist() == want
@@ -159,7 +159,7 @@ def test_in_range_matches_brute_force() -> None:
     obs = rng.uniform(0, 20, (50, 2))
     reach = rng.uniform(1, 8, 50)
     tg = rng.uniform(0, 20, (7, 2))
-    got = S.in_range(obs, reach, tg)
+    got = sensing.in_range(obs, reach, tg)
     for i in range(50):
         assert got[i] == [j for j in range(7) if math.dist(obs[i], tg[j]) <= reach[i]]
 

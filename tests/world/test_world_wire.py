@@ -16,7 +16,7 @@ from hwrom_net.transport import Incoming
 from schemas.codec import RemoteInputError, decode, encode
 from schemas.scenario import EvaderSpec, WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand
-from world_server import World, sensing as S, wire as W
+from world_server import World, sensing, wire
 from world_server.bench import bench_spec
 from hwrom_net.eventlog import EventLog
 from world_server.server import WorldDriver
@@ -66,8 +66,8 @@ def sensing_inputs(draw):
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(kw=sensing_inputs())
 def test_fast_sensing_decodes_to_the_validated_model(kw) -> None:
-    slow = S.build_sensing(**kw, validate=True)
-    fast = W.encode_sensing(**kw)
+    slow = sensing.build_sensing(**kw, validate=True)
+    fast = wire.encode_sensing(**kw)
     assert fast.robots == [s.robot for s in slow]
     assert [decode(p) for p in fast.payloads] == slow
     # Same serializer for the floats, same field order: today the bytes are identical too.
@@ -87,14 +87,14 @@ def test_non_finite_sensing_is_never_emitted(field: str, where: tuple, bad: floa
     kw[field] = kw[field].copy()
     kw[field][where] = bad
     try:
-        slow = S.build_sensing(**kw, validate=True)
+        slow = sensing.build_sensing(**kw, validate=True)
     except ValidationError:
         with pytest.raises(ValidationError):
-            W.encode_sensing(**kw)
+            wire.encode_sensing(**kw)
         return
     # Only the battery gets here: it is clipped into [0, 1] first (+-inf read as full or empty) on both paths.
     assert field == "battery" and not math.isnan(bad)
-    fast = W.encode_sensing(**kw)
+    fast = wire.encode_sensing(**kw)
     assert [decode(p) for p in fast.payloads] == slow
     assert not any(w in p for p in fast.payloads for w in (b"NaN", b"Infinity", b"null"))
 
@@ -152,7 +152,7 @@ def _same(a, b) -> bool:
        robot=st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}", fullmatch=True))
 def test_canonical_commands_take_the_fast_path_with_pydantics_values(vx, vy, seq, robot) -> None:
     raw = encode(VelocityCommand(robot=robot, seq=seq, vx=vx, vy=vy))
-    got = W.parse_command(raw)
+    got = wire.parse_command(raw)
     want = _decoded_or_none(raw)
     if got is not None:
         assert _same(got, want)
@@ -174,10 +174,10 @@ number_text = st.one_of(
        v=st.sampled_from(["1", "2", "1.0"]), tail=st.sampled_from(["", " ", ',"x":1', "\n"]))
 def test_fast_command_parse_never_differs_from_pydantic(vx, vy, seq, robot, v, tail) -> None:
     raw = ('{"kind":"cmd","v":%s,"robot":"%s","seq":%s,"vx":%s,"vy":%s%s}' % (v, robot, seq, vx, vy, tail)).encode()
-    got = W.parse_command(raw)
+    got = wire.parse_command(raw)
     if got is not None:
         assert _same(got, _decoded_or_none(raw)), raw
-    assert _same(W.decode_command(raw) if _decoded_or_none(raw) else None, _decoded_or_none(raw))
+    assert _same(wire.decode_command(raw) if _decoded_or_none(raw) else None, _decoded_or_none(raw))
 
 
 @settings(max_examples=400, deadline=None, derandomize=True)
@@ -193,7 +193,7 @@ def test_mutated_commands_are_parsed_like_pydantic(base: float, pos: int, byte: 
     else:
         del raw[pos]
     raw = bytes(raw)
-    got = W.parse_command(raw)
+    got = wire.parse_command(raw)
     if got is not None:
         assert _same(got, _decoded_or_none(raw)), raw
 
@@ -222,7 +222,7 @@ def _hostile_payloads() -> list[tuple[str, str, bytes | None]]:
 
 
 def _run_driver(tmp: Path, fast: bool, monkeypatch: pytest.MonkeyPatch) -> tuple:
-    monkeypatch.setattr(server_mod, "parse_command", W.parse_command if fast else (lambda payload: None))
+    monkeypatch.setattr(server_mod, "parse_command", wire.parse_command if fast else (lambda payload: None))
     world = World(WorldSpec(width=20, height=20), 0)
     events = EventLog(tmp, "world", flush_each=True)
     driver = WorldDriver(world, FakeTransport(), K, events)  # type: ignore[arg-type]
@@ -248,12 +248,12 @@ def test_bad_input_is_rejected_and_counted_the_same_with_the_fast_path(tmp_path:
     before = [0] + [m for m, *_ in fast]
     for (tag, _, payload), m0, (m1, *_) in zip(_hostile_payloads(), before, fast):
         if tag == "cmd" and payload is not None and m1 > m0:
-            assert W.parse_command(payload) is None or W.parse_command(payload)[0] == "r2"
+            assert wire.parse_command(payload) is None or wire.parse_command(payload)[0] == "r2"
 
 
 def test_decode_command_raises_for_other_kinds() -> None:
     with pytest.raises(RemoteInputError):
-        W.decode_command(encode(BodyRequest(robot="r1")))
+        wire.decode_command(encode(BodyRequest(robot="r1")))
     with pytest.raises(RemoteInputError):
-        W.decode_command(b"nope")
-    assert W.decode_command(b'{"kind":"cmd","robot":"r1","vx":1,"vy":-0}') == ("r1", 1.0, 0.0)
+        wire.decode_command(b"nope")
+    assert wire.decode_command(b'{"kind":"cmd","robot":"r1","vx":1,"vy":-0}') == ("r1", 1.0, 0.0)
