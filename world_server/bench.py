@@ -33,7 +33,7 @@ from schemas.codec import encode
 from schemas.scenario import Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, VelocityCommand
 
-from . import raycast
+from . import kernels
 from .physics import World
 from .shard import SensingShard
 from .wire import decode_command
@@ -77,7 +77,7 @@ def bench_one(robots: int, sim_seconds: float = 5.0, seed: int = 0, max_neighbou
     part of the rows each tick (stopped before this returns, even on error);
     its CPU time is counted in ``cpu_s``.
     """
-    raycast.warm_up()  # compiling the ray kernel is not world work
+    kernels.warm_up()  # compiling the ray kernel is not world work
     sensing_shard = SensingShard() if shard else None
     try:
         return _bench_one(robots, sim_seconds, seed, max_neighbours, sensing_shard)

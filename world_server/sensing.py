@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from schemas._base import PROTOCOL_VERSION
 from schemas.world import Neighbour, Sensing, Target
 
-from . import raycast
+from . import kernels
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -211,13 +211,13 @@ def _circles(origins: np.ndarray, reach: np.ndarray, dirs: np.ndarray, bodies: n
 def cast_rays(origins: np.ndarray, max_range: np.ndarray, dirs: np.ndarray, geometry: StaticGeometry,
               bodies: np.ndarray, self_index: np.ndarray) -> np.ndarray:
     """Free distance along every ray of every robot: the compiled grid kernel
-    (:mod:`world_server.raycast`) when numba is installed, else :func:`cast_rays_numpy`.
+    (:mod:`world_server.kernels`) when numba is installed, else :func:`cast_rays_numpy`.
 
     Same arguments, result and tolerance to pymunk's segment queries either way.
     """
-    if raycast.AVAILABLE:
+    if kernels.AVAILABLE:
         origins = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
-        return raycast.cast_rays(origins, np.asarray(max_range, dtype=np.float64).reshape(-1), dirs,
+        return kernels.cast_rays(origins, np.asarray(max_range, dtype=np.float64).reshape(-1), dirs,
                                  geometry.width, geometry.height, geometry.rects, geometry.circles,
                                  np.asarray(bodies, dtype=np.float64).reshape(-1, 3),
                                  np.asarray(self_index, dtype=np.intp).reshape(-1))
@@ -265,9 +265,15 @@ def radio_neighbours(positions: np.ndarray, radio_range: np.ndarray, observers: 
     Returns:
         ``(indptr, indices)``: observer ``k`` hears robots
         ``indices[indptr[k]:indptr[k+1]]``, nearest first (equal distances in
-        a deterministic but unspecified order).
+        a deterministic but unspecified order: by row in the compiled kernel
+        of :mod:`world_server.kernels`, used when numba is installed; this
+        k-d tree otherwise).
     """
     observers = np.asarray(observers, dtype=np.intp)
+    if kernels.AVAILABLE:
+        no_deaf = np.zeros(len(observers), dtype=bool)
+        return kernels.radio_neighbours(positions, radio_range, observers, np.asarray(audible, dtype=bool), limit,
+                                        no_deaf if deaf is None else np.asarray(deaf, dtype=bool))
     pool = np.flatnonzero(audible)
     if len(observers) == 0 or len(pool) == 0 or limit <= 0:
         return np.zeros(len(observers) + 1, dtype=np.intp), np.zeros(0, dtype=np.intp)

@@ -25,7 +25,7 @@ from schemas.codec import RemoteInputError, decode, encode
 from schemas.scenario import WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent
 
-from . import raycast
+from . import kernels
 from .frame import sense_rows
 from .physics import BodyRejected, World
 from .shard import SensingShard, ShardError
@@ -269,7 +269,7 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
     """
     stop = stop if stop is not None else threading.Event()
     world = World(spec, seed)
-    raycast.warm_up()  # compile the ray kernel before the real-time loop, not in its first tick
+    kernels.warm_up()  # compile the ray kernel before the real-time loop, not in its first tick
     shard = SensingShard() if sensing_shard else None  # spawned before the Zenoh session opens
     transport = Transport(net)
     events: EventLog | None = None

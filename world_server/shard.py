@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from . import raycast
+from . import kernels
 from .frame import SenseFrame, sense_rows
 from .wire import EncodedSensing, encode_sensing, quote
 
@@ -45,7 +45,7 @@ def _serve(conn: Connection) -> None:
     ids: list[str] = []
     quoted: list[bytes] = []
     try:
-        raycast.warm_up()
+        kernels.warm_up()
         conn.send("ready")  # imports done: the first tick is not charged for them
         while True:
             msg = conn.recv()

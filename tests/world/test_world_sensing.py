@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from schemas.codec import encode
 from schemas.scenario import Circle, EvaderSpec, Rect, WorldSpec
 from schemas.world import BodyRequest, Neighbour, Sensing
-from world_server import World, raycast, sensing
+from world_server import World, kernels, sensing
 
 from .world_helpers import free_discs, pymunk_rays, random_geometry
 
@@ -77,7 +77,7 @@ def test_fast_rays_agree_with_pymunk_queries_on_random_worlds(monkeypatch: pytes
     np.testing.assert_allclose(sensing.cast_rays_numpy(discs[rows, :2], ranges, dirs, g, discs, rows), want, atol=1e-6, rtol=0)
 
 
-@pytest.mark.skipif(not raycast.AVAILABLE, reason="numba not installed: only the numpy path exists")
+@pytest.mark.skipif(not kernels.AVAILABLE, reason="numba not installed: only the numpy path exists")
 def test_compiled_rays_equal_numpy_rays_on_a_benchmark_world() -> None:
     from world_server.bench import bench_spec
 
@@ -117,6 +117,16 @@ def test_rays_are_capped_at_range_and_hit_walls_exactly() -> None:
     np.testing.assert_allclose(capped[0], [2.5, 2.5, 2.0, 2.5], atol=1e-9)
 
 
+@pytest.fixture(params=["compiled", "kd-tree"])
+def neighbour_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    """Both neighbour searches against the brute force: the numba grid kernel and the k-d tree."""
+    if request.param == "compiled" and not kernels.AVAILABLE:
+        pytest.skip("numba not installed")
+    if request.param == "kd-tree":
+        monkeypatch.setattr(kernels, "AVAILABLE", False)
+    return request.param
+
+
 def _brute_neighbours(pos: np.ndarray, radio: np.ndarray, audible: np.ndarray, i: int) -> list[tuple[float, int]]:
     out = []
     for j in range(len(pos)):
@@ -127,7 +137,7 @@ def _brute_neighbours(pos: np.ndarray, radio: np.ndarray, audible: np.ndarray, i
 
 
 @pytest.mark.parametrize("n", [40, 400])  # dense path and tree path
-def test_neighbours_are_exactly_the_robots_in_radio_range(n: int) -> None:
+def test_neighbours_are_exactly_the_robots_in_radio_range(n: int, neighbour_path: str) -> None:
     rng = np.random.default_rng(n)
     pos = rng.uniform(0, 60, (n, 2))
     radio = rng.uniform(3, 15, n)
@@ -141,7 +151,7 @@ def test_neighbours_are_exactly_the_robots_in_radio_range(n: int) -> None:
 
 
 @pytest.mark.parametrize("n", [40, 400])
-def test_neighbour_limit_keeps_the_nearest(n: int) -> None:
+def test_neighbour_limit_keeps_the_nearest(n: int, neighbour_path: str) -> None:
     rng = np.random.default_rng(n + 1)
     pos = rng.uniform(0, 30, (n, 2))
     radio = np.full(n, 12.0)
@@ -219,3 +229,24 @@ def test_world_sense_reports_neighbours_targets_and_pose() -> None:
         want = [b.id for b in snap.values() if b.kind == "evader" and math.dist((me.x, me.y), (b.x, b.y)) <= s.ray_max]
         assert [t.id for t in s.targets] == want
         assert all(t.kind == "evader" for t in s.targets)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 120), limit=st.integers(0, 12),
+       spread=st.sampled_from([0.5, 10.0, 200.0]), listeners=st.integers(1, 120))
+def test_compiled_neighbours_agree_with_brute_force(seed: int, n: int, limit: int, spread: float,
+                                                    listeners: int) -> None:
+    """Property: the grid ring search finds exactly the brute force's nearest hearable robots, in order."""
+    if not kernels.AVAILABLE:
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0, spread, (n, 2))
+    pos[rng.random(n) < 0.2] += 3 * spread  # some far from the rest: listeners outside the hearable box
+    radio = rng.uniform(0.0, 2 * spread, n)
+    audible = rng.random(n) > 0.3
+    rows = rng.choice(n, size=min(listeners, n), replace=False)
+    deaf = rng.random(len(rows)) < 0.1
+    indptr, idx = sensing.radio_neighbours(pos, radio, rows, audible, limit, deaf=deaf)
+    for k, i in enumerate(rows):
+        want = [] if deaf[k] else [j for _, j in _brute_neighbours(pos, radio, audible, i)][:limit]
+        assert idx[indptr[k]:indptr[k + 1]].tolist() == want

@@ -1,6 +1,7 @@
-"""Compiled ray casting on a uniform grid (numba): the fast path of :func:`world_server.sensing.cast_rays`.
+"""Compiled sensing on uniform grids (numba): the fast paths of
+:func:`world_server.sensing.cast_rays` and :func:`world_server.sensing.radio_neighbours`.
 
-The only module that imports numba. One loop per robot, over the grid cells
+The only module that imports numba. Rays: one loop per robot, over the grid cells
 its range covers, tests each body there against each ray: no candidate-pair
 arrays, no per-pair numpy passes. The geometry is the numpy path's, formula
 for formula (walls, slab test for rects, ray/circle for static circles and
@@ -171,8 +172,117 @@ def cast_rays(origins: np.ndarray, reach: np.ndarray, dirs: np.ndarray, width: f
 
 
 def warm_up() -> None:
-    """Compile the kernel now (a second or two the first time, then from the disk cache)."""
+    """Compile the kernels now (seconds the first time, then from the disk cache)."""
     if AVAILABLE:
+        radio_neighbours(np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([2.0, 2.0]), np.array([0, 1]),
+                         np.array([True, True]), 1, np.array([False, False]))
         cast_rays(np.array([[1.0, 1.0]]), np.array([1.0]), np.array([[1.0, 0.0]]), 2.0, 2.0,
                   np.array([[0.2, 0.2, 0.4, 0.4]]), np.array([[1.5, 1.5, 0.1]]), np.array([[1.0, 1.0, 0.1]]),
                   np.array([0]))
+
+
+def _neighbours(px, py, radio, observers, audible, deaf, limit, cell, out_idx, out_count):  # pragma: no cover
+    n_obs = observers.shape[0]
+    pool = np.flatnonzero(audible)
+    xmin, xmax = px[pool].min(), px[pool].max()
+    ymin, ymax = py[pool].min(), py[pool].max()
+    nx = int((xmax - xmin) / cell) + 1
+    ny = int((ymax - ymin) / cell) + 1
+    count = np.zeros(nx * ny + 1, np.int64)
+    cell_of = np.empty(pool.shape[0], np.int64)
+    for a in range(pool.shape[0]):
+        j = pool[a]
+        c = min(int((py[j] - ymin) / cell), ny - 1) * nx + min(int((px[j] - xmin) / cell), nx - 1)
+        cell_of[a] = c
+        count[c + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:-1].copy()
+    items = np.empty(pool.shape[0], np.int64)
+    for a in range(pool.shape[0]):
+        items[fill[cell_of[a]]] = pool[a]
+        fill[cell_of[a]] += 1
+    best_d = np.empty(limit)
+    best_j = np.empty(limit, np.int64)
+    for a in range(n_obs):
+        out_count[a] = 0
+        if deaf[a]:
+            continue
+        i = observers[a]
+        x, y, rr = px[i], py[i], radio[i]
+        # The observer's cell, unclamped: it may lie outside the hearable robots' box.
+        cx = int(math.floor((x - xmin) / cell))
+        cy = int(math.floor((y - ymin) / cell))
+        m = 0
+        ring = 0
+        while True:
+            for gy in range(max(cy - ring, 0), min(cy + ring, ny - 1) + 1):
+                edge = gy == cy - ring or gy == cy + ring
+                step = 1 if edge else 2 * ring
+                gx = cx - ring
+                while gx <= cx + ring:
+                    if 0 <= gx < nx:
+                        c = gy * nx + gx
+                        for e in range(start[c], start[c + 1]):
+                            j = items[e]
+                            if j == i:
+                                continue
+                            d = math.sqrt((px[j] - x) ** 2 + (py[j] - y) ** 2)
+                            if d > rr:
+                                continue
+                            if m == limit and (d > best_d[m - 1] or (d == best_d[m - 1] and j > best_j[m - 1])):
+                                continue
+                            # Insert in (distance, row) order: nearest first, ties by row.
+                            p = m if m < limit else m - 1
+                            while p > 0 and (best_d[p - 1] > d or (best_d[p - 1] == d and best_j[p - 1] > j)):
+                                if p < limit:
+                                    best_d[p] = best_d[p - 1]
+                                    best_j[p] = best_j[p - 1]
+                                p -= 1
+                            best_d[p] = d
+                            best_j[p] = j
+                            if m < limit:
+                                m += 1
+                    gx += step
+            # Everything not visited yet is farther than ring * cell from the observer.
+            done = ring * cell
+            covered = cx - ring <= 0 and cx + ring >= nx - 1 and cy - ring <= 0 and cy + ring >= ny - 1
+            if covered or done > rr or (m == limit and best_d[m - 1] <= done):
+                break
+            ring += 1
+        for p in range(m):
+            out_idx[a * limit + p] = best_j[p]
+        out_count[a] = m
+
+
+if AVAILABLE:
+    _neighbours = njit(cache=True, nogil=True)(_neighbours)
+
+
+def radio_neighbours(positions: np.ndarray, radio_range: np.ndarray, observers: np.ndarray,
+                     audible: np.ndarray, limit: int, deaf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest hearable robots within radio range, as a CSR list; the contract of
+    :func:`world_server.sensing.radio_neighbours`, ties broken by row (nearest first).
+
+    Raises:
+        RuntimeError: numba is not installed (check :data:`AVAILABLE` first).
+    """
+    if not AVAILABLE:
+        raise RuntimeError("numba is not installed: use the k-d tree path")
+    n_obs = len(observers)
+    out_count = np.zeros(n_obs, dtype=np.int64)
+    if n_obs == 0 or limit <= 0 or not audible.any():
+        return np.zeros(n_obs + 1, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    pos = np.asarray(positions, dtype=np.float64)
+    px, py = np.ascontiguousarray(pos[:, 0]), np.ascontiguousarray(pos[:, 1])
+    hearable = np.flatnonzero(audible)
+    span = max(float(np.ptp(px[hearable])) * float(np.ptp(py[hearable])), 1e-6)
+    # About two hearable robots per cell, and never more than _MAX_CELLS cells.
+    cell = max(math.sqrt(2.0 * span / len(hearable)), math.sqrt(span / _MAX_CELLS), 1e-3)
+    out_idx = np.empty(n_obs * limit, dtype=np.int64)
+    _neighbours(px, py, np.ascontiguousarray(radio_range, dtype=np.float64), np.asarray(observers, dtype=np.int64),
+                np.ascontiguousarray(audible, dtype=np.bool_), np.ascontiguousarray(deaf, dtype=np.bool_),
+                int(limit), cell, out_idx, out_count)
+    keep = (np.arange(limit)[None, :] < out_count[:, None]).reshape(-1)
+    indptr = np.zeros(n_obs + 1, dtype=np.intp)
+    np.cumsum(out_count, out=indptr[1:])
+    return indptr, out_idx[keep].astype(np.intp)
