@@ -12,8 +12,8 @@ would do) is not timed; nor is the network.
 Each count runs twice in the same run: the World sensing every robot itself
 (:meth:`World.sense_encoded`, the baseline), then with a sensing shard
 process sensing part of the rows (:class:`world_server.shard.SensingShard`).
-The targets of :data:`TARGETS` are judged on the second and printed beside
-the numbers; every sensing period's time is kept.
+The targets of :data:`TARGETS` are judged on both and printed beside the
+numbers; every sensing period's time is kept.
 
     python -m world_server.bench --robots 100,1000,5000 --seconds 5 [--json out.json]
 """
@@ -192,12 +192,13 @@ def run_world_bench(robot_counts: list[int], sim_seconds: float = 5.0, seed: int
 
     Returns:
         ``{"config": {...}, "targets": {N: factor}, "robots": {N: {...}}}``.
-        Each ``robots[N]`` holds the fields of the last of ``configs`` (the
-        product's configuration for large worlds) plus ``configs``: every
-        configuration's fields; ``one_process_real_time_factor`` and
-        ``speedup_vs_one_process`` when both ran; ``target_real_time_factor``
-        and ``target_met`` (judged on the headline ``real_time_factor``) where
-        :data:`TARGETS` sets a goal. ``tick_ms`` keeps every sensing period's
+        Each ``robots[N]`` holds the fields of the first of ``configs`` (by
+        default ``one_process``: what the world server does without
+        ``--sensing-shard``) plus ``configs``: every configuration's fields;
+        ``sensing_shard_real_time_factor``, ``sensing_shard_speedup`` and
+        ``sensing_shard_target_met`` when the shard ran too;
+        ``target_real_time_factor`` and ``target_met`` (in every
+        configuration) where :data:`TARGETS` sets a goal. ``tick_ms`` keeps every sensing period's
         wall time; ``ticks_over_real_time`` and ``ticks_over_target`` count the
         periods slower than ``1/sensing_hz`` and than ``1/(sensing_hz x target)``.
         Times are wall clock, ``wall_s`` and ``cpu_s`` the timed world work only, s.
@@ -212,13 +213,17 @@ def run_world_bench(robot_counts: list[int], sim_seconds: float = 5.0, seed: int
            "robots": {}}
     for n in robot_counts:
         runs = {c: bench_one(n, sim_seconds, seed, max_neighbours, shard=(c == "sensing_shard")) for c in configs}
-        row = {**runs[configs[-1]], "headline_config": configs[-1], "configs": runs}
-        if "one_process" in runs and len(runs) > 1:
-            base = runs["one_process"]["real_time_factor"]
-            row["one_process_real_time_factor"] = base
-            row["speedup_vs_one_process"] = row["real_time_factor"] / base
-        if "target_real_time_factor" in row:
-            row["target_met"] = row["real_time_factor"] >= row["target_real_time_factor"]
+        for r in runs.values():
+            if "target_real_time_factor" in r:
+                r["target_met"] = r["real_time_factor"] >= r["target_real_time_factor"]
+        headline = configs[0]
+        row = {**runs[headline], "headline_config": headline, "configs": runs}
+        if "sensing_shard" in runs and headline != "sensing_shard":
+            shard_rtf = runs["sensing_shard"]["real_time_factor"]
+            row["sensing_shard_real_time_factor"] = shard_rtf
+            row["sensing_shard_speedup"] = shard_rtf / row["real_time_factor"]
+            if "target_met" in runs["sensing_shard"]:
+                row["sensing_shard_target_met"] = runs["sensing_shard"]["target_met"]
         out["robots"][n] = row
     return out
 
@@ -237,12 +242,12 @@ def report_lines(result: dict) -> list[str]:
                 f"  tick median {r['tick_ms_median']:.1f} ms, max {r['tick_ms_max']:.1f} ms,"
                 f" {r['ticks_over_real_time']}/{len(r['tick_ms'])} over real time"
                 f"  ({r['neighbours_per_sensing']:.1f} neighbours, {r['bytes_per_tick'] / 1e3:.0f} kB per tick)")
-        if "target_met" in row:
-            lines.append(
-                f"{n:5d} robots: target >= {row['target_real_time_factor']:g}x real time"
-                f" ({row['headline_config']}): {row['real_time_factor']:.2f}x,"
-                f" {'met' if row['target_met'] else 'NOT MET'};"
-                f" {row['ticks_over_target']}/{len(row['tick_ms'])} ticks slower than the target's pace")
+        for name, r in row["configs"].items():
+            if "target_met" in r:
+                lines.append(
+                    f"{n:5d} robots, {name:13s}: target >= {r['target_real_time_factor']:g}x real time:"
+                    f" {r['real_time_factor']:.2f}x, {'met' if r['target_met'] else 'NOT MET'};"
+                    f" {r['ticks_over_target']}/{len(r['tick_ms'])} sensing periods slower than the target's pace")
     return lines
 
 
