@@ -174,6 +174,11 @@ def cast_rays(origins: np.ndarray, reach: np.ndarray, dirs: np.ndarray, width: f
 def warm_up() -> None:
     """Compile the kernels now (seconds the first time, then from the disk cache)."""
     if AVAILABLE:
+        assemble_sensing(floats=b"1.0,2.0,3.0,4.0,5.0,6.0,7.0,1.0,2.0,3.0,4.0", n=1, n_rays=1, n_floats=11,
+                         quoted=[b'"a"'], rows=np.array([0]), seq=np.array([1]), t=b"0.0",
+                         flags=np.ones((1, 3), dtype=np.int64), indptr=np.array([0, 1]), heard=np.array([0]),
+                         heard_at=np.array([0]), targets=[b""], sensing_pieces=[b"{"] * 17,
+                         neighbour_pieces=[b"["] * 6, bools=(b"false", b"true"))
         radio_neighbours(np.array([[0.0, 0.0], [1.0, 0.0]]), np.array([2.0, 2.0]), np.array([0, 1]),
                          np.array([True, True]), 1, np.array([False, False]))
         cast_rays(np.array([[1.0, 1.0]]), np.array([1.0]), np.array([[1.0, 0.0]]), 2.0, 2.0,
@@ -286,3 +291,165 @@ def radio_neighbours(positions: np.ndarray, radio_range: np.ndarray, observers: 
     indptr = np.zeros(n_obs + 1, dtype=np.intp)
     np.cumsum(out_count, out=indptr[1:])
     return indptr, out_idx[keep].astype(np.intp)
+
+
+# --- Sensing payloads: bytes copied into place, every float already spelled -------------
+
+if AVAILABLE:
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def _memcpy(typingctx, dst, src, count):  # pragma: no cover - compiled
+        """memcpy between two addresses: a few ns a call, where a numpy slice copy makes two views."""
+        def codegen(context, builder, signature, args):
+            d, s, c = args
+            cgutils.raw_memcpy(builder, builder.inttoptr(d, cgutils.voidptr_t),
+                               builder.inttoptr(s, cgutils.voidptr_t), c, 1)
+        return types.void(types.intp, types.intp, types.intp), codegen
+
+
+def _copy(out_ptr, pos, src_ptr, a, b, write):  # pragma: no cover
+    if write and b > a:
+        _memcpy(out_ptr + pos, src_ptr + a, b - a)
+    return pos + b - a
+
+
+def _digits(out, pos, value, write):  # pragma: no cover
+    """A non-negative int in decimal."""
+    if value == 0:
+        if write:
+            out[pos] = 48
+        return pos + 1
+    n, v = 0, value
+    while v > 0:
+        v //= 10
+        n += 1
+    if write:
+        v = value
+        for k in range(n - 1, -1, -1):
+            out[pos + k] = 48 + v % 10
+            v //= 10
+    return pos + n
+
+
+def _assemble(n, n_rays, fbuf, fstart, fend, qbuf, qoff, rows, seq, tbuf, flags, indptr, heard, heard_at,
+              tgbuf, tgoff, pbuf, poff, nbuf, noff, bbuf, boff, out, msg_off, write):  # pragma: no cover
+    o, fb, qb, tb, tg = out.ctypes.data, fbuf.ctypes.data, qbuf.ctypes.data, tbuf.ctypes.data, tgbuf.ctypes.data
+    pb, nb, bb = pbuf.ctypes.data, nbuf.ctypes.data, bbuf.ctypes.data
+    pos = 0
+    width = 6 + n_rays
+    nb_base = n * width
+    for k in range(n):
+        msg_off[k] = pos
+        f = k * width
+        rid = rows[k]
+        pos = _copy(o, pos, pb, poff[0], poff[1], write)
+        pos = _copy(o, pos, qb, qoff[rid], qoff[rid + 1], write)
+        pos = _copy(o, pos, pb, poff[1], poff[2], write)
+        pos = _digits(out, pos, seq[k], write)
+        pos = _copy(o, pos, pb, poff[2], poff[3], write)
+        pos = _copy(o, pos, tb, 0, tbuf.shape[0], write)
+        for c in range(5):  # x, y, vx, vy, battery
+            pos = _copy(o, pos, pb, poff[3 + c], poff[4 + c], write)
+            pos = _copy(o, pos, fb, fstart[f + c], fend[f + c], write)
+        for c in range(3):  # actuator_ok, sensor_ok, radio_ok
+            pos = _copy(o, pos, pb, poff[8 + c], poff[9 + c], write)
+            b = flags[k, c]
+            pos = _copy(o, pos, bb, boff[b], boff[b + 1], write)
+        pos = _copy(o, pos, pb, poff[11], poff[12], write)
+        for e in range(indptr[k], indptr[k + 1]):
+            if e > indptr[k]:
+                pos = _copy(o, pos, pb, poff[16], poff[17], write)  # the comma between entries
+            j = heard[e]
+            g = nb_base + 4 * heard_at[j]
+            pos = _copy(o, pos, nb, noff[0], noff[1], write)
+            pos = _copy(o, pos, qb, qoff[j], qoff[j + 1], write)
+            for c in range(4):
+                pos = _copy(o, pos, nb, noff[1 + c], noff[2 + c], write)
+                pos = _copy(o, pos, fb, fstart[g + c], fend[g + c], write)
+            pos = _copy(o, pos, nb, noff[5], noff[6], write)
+        pos = _copy(o, pos, pb, poff[12], poff[13], write)
+        pos = _copy(o, pos, tg, tgoff[k], tgoff[k + 1], write)
+        pos = _copy(o, pos, pb, poff[13], poff[14], write)
+        if n_rays > 0:  # the rays' spelled floats with the commas between them, as one run
+            pos = _copy(o, pos, fb, fstart[f + 6], fend[f + 6 + n_rays - 1], write)
+        pos = _copy(o, pos, pb, poff[14], poff[15], write)
+        pos = _copy(o, pos, fb, fstart[f + 5], fend[f + 5], write)
+        pos = _copy(o, pos, pb, poff[15], poff[16], write)
+    msg_off[n] = pos
+    return pos
+
+
+def _float_bounds(fbuf, fstart, fend):  # pragma: no cover
+    """Start and end of each comma-separated token of ``fbuf``; returns how many."""
+    k = 0
+    fstart[0] = 0
+    for i in range(fbuf.shape[0]):
+        if fbuf[i] == 44:  # ','
+            fend[k] = i
+            k += 1
+            fstart[k] = i + 1
+    fend[k] = fbuf.shape[0]
+    return k + 1
+
+
+if AVAILABLE:
+    _copy = njit(cache=True, inline="always")(_copy)
+    _digits = njit(cache=True, inline="always")(_digits)
+    _assemble = njit(cache=True, nogil=True)(_assemble)
+    _float_bounds = njit(cache=True, nogil=True)(_float_bounds)
+
+
+def _joined(parts: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
+    """``parts`` as one uint8 buffer (never empty) and their ``len(parts) + 1`` offsets into it."""
+    buf = np.frombuffer(b"".join(parts) + b"\0", dtype=np.uint8)  # + 1 byte: a valid pointer even if all empty
+    off = np.zeros(len(parts) + 1, dtype=np.int64)
+    if parts:
+        np.cumsum(np.fromiter(map(len, parts), dtype=np.int64, count=len(parts)), out=off[1:])
+    return buf, off
+
+
+def assemble_sensing(*, floats: bytes, n: int, n_rays: int, n_floats: int, quoted: list[bytes], rows: np.ndarray,
+                     seq: np.ndarray, t: bytes, flags: np.ndarray, indptr: np.ndarray, heard: np.ndarray,
+                     heard_at: np.ndarray, targets: list[bytes], sensing_pieces: list[bytes],
+                     neighbour_pieces: list[bytes], bools: tuple[bytes, bytes]) -> list[bytes]:
+    """``n`` Sensing payloads written from spelled pieces, in the layout of :mod:`world_server.wire`.
+
+    ``floats`` holds ``n_floats`` comma-separated spelled floats: per row
+    ``x, y, vx, vy, battery, ray_max`` then its rays, then ``x, y, vx, vy``
+    of each heard robot in ``heard_at`` order. ``sensing_pieces`` are the 16
+    constant parts of the Sensing template around its 15 fields, then the
+    separator; ``neighbour_pieces`` the 6 of a neighbour entry. Only bytes
+    are copied: every float was spelled by pydantic-core before it got here.
+
+    Raises:
+        RuntimeError: numba is not installed (check :data:`AVAILABLE` first), or
+            ``floats`` does not hold ``n_floats`` values.
+    """
+    if not AVAILABLE:
+        raise RuntimeError("numba is not installed: use the Python encoder")
+    if n == 0:
+        return []
+    fbuf = np.frombuffer(floats + b"\0", dtype=np.uint8)[:len(floats)]
+    fstart = np.empty(n_floats + 1, dtype=np.int64)
+    fend = np.empty(n_floats + 1, dtype=np.int64)
+    if _float_bounds(fbuf, fstart, fend) != n_floats:
+        raise RuntimeError(f"expected {n_floats} spelled floats")
+    qbuf, qoff = _joined(quoted)
+    tgbuf, tgoff = _joined(targets)
+    pbuf, poff = _joined(sensing_pieces)
+    nbuf, noff = _joined(neighbour_pieces)
+    bbuf, boff = _joined(list(bools))
+    tbuf = np.frombuffer(t, dtype=np.uint8)
+    msg_off = np.empty(n + 1, dtype=np.int64)
+    args = (n, n_rays, fbuf, fstart, fend, qbuf, qoff, np.ascontiguousarray(rows, dtype=np.int64),
+            np.ascontiguousarray(seq, dtype=np.int64), tbuf, np.ascontiguousarray(flags, dtype=np.int64),
+            np.ascontiguousarray(indptr, dtype=np.int64), np.ascontiguousarray(heard, dtype=np.int64),
+            np.ascontiguousarray(heard_at, dtype=np.int64), tgbuf, tgoff, pbuf, poff, nbuf, noff, bbuf, boff)
+    total = _assemble(*args, np.empty(1, dtype=np.uint8), msg_off, False)
+    out = np.empty(max(total, 1), dtype=np.uint8)
+    _assemble(*args, out, msg_off, True)
+    data = out[:total].tobytes()
+    off = msg_off.tolist()
+    return list(map(data.__getitem__, map(slice, off, off[1:])))

@@ -33,7 +33,7 @@ from schemas._base import PROTOCOL_VERSION
 from schemas.codec import RemoteInputError, decode, encode
 from schemas.world import VelocityCommand
 
-from . import sensing
+from . import kernels, sensing
 
 # --- Sensing -----------------------------------------------------------------------
 
@@ -43,6 +43,10 @@ _SENSING = (b'{"kind":"sensing","v":' + str(PROTOCOL_VERSION).encode() + b',"rob
 _NEIGHBOUR = b'{"id":%s,"x":%s,"y":%s,"vx":%s,"vy":%s}'
 _TARGET = b'{"id":%s,"kind":%s,"x":%s,"y":%s,"vx":%s,"vy":%s}'
 _BOOL = (b"false", b"true")
+#: The constant parts around each field, for the compiled assembler (:func:`world_server.kernels.assemble_sensing`),
+#: then the separator between neighbour entries.
+_SENSING_PIECES = re.split(rb"%[sd]", _SENSING) + [b","]
+_NEIGHBOUR_PIECES = re.split(rb"%[sd]", _NEIGHBOUR)
 
 _quoted: dict[str, bytes] = {}  #: id -> its JSON string literal (ids repeat every tick)
 _QUOTED_MAX = 1 << 16
@@ -132,25 +136,11 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
                                  target_ids=target_ids, target_pos=target_pos, target_vel=target_vel,
                                  target_kinds=target_kinds, validate=True)
         return EncodedSensing(robots, [encode(s) for s in models], len(heard))
-    # Every per-message loop below is a map or zip over C-level callables
-    # (``bytes.__mod__``, ``bytes.join``, ``list.__getitem__``): this runs once
-    # per robot per tick, and Python-level indexing per field was most of its cost.
     quoted = [_q(r) for r in ids] if quoted_ids is None else quoted_ids
-    # Neighbour entries: one JSON object per heard robot, shared by every listener this tick.
     heard_l = heard.tolist()
-    frag: list[bytes] = []
-    if heard_l:
-        mark = np.zeros(len(ids), dtype=bool)
-        mark[heard] = True  # cheaper than np.unique for row indices
-        hr = np.flatnonzero(mark)
-        hr_l = hr.tolist()
-        frag = [b""] * len(ids)
-        xs, ys, vxs, vys = _columns(np.column_stack([all_pos[hr], vel[hr]]))
-        for j, f in zip(hr_l, map(_NEIGHBOUR.__mod__, zip([quoted[j] for j in hr_l], xs, ys, vxs, vys))):
-            frag[j] = f
-    heard_s = list(map(frag.__getitem__, heard_l))
-    ptr = indptr.tolist()
-    nb_s = list(map(b",".join, map(heard_s.__getitem__, map(slice, ptr, ptr[1:]))))
+    mark = np.zeros(len(ids), dtype=bool)
+    mark[heard] = True  # cheaper than np.unique for row indices
+    hr = np.flatnonzero(mark)  # the robots heard this tick: each one's entry is written once
     seen = sorted({j for js in targets for j in js})
     tg_s = [b""] * n
     if seen:
@@ -159,14 +149,39 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
         tg_frag = {j: _TARGET % (_q(target_ids[j]), _q(kinds[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
                    for k, j in enumerate(seen)}
         tg_s = [b",".join([tg_frag[j] for j in js]) if js else b"" for js in targets]
-    # Per robot: x, y, vx, vy, battery, ray_max as columns of spelled floats, and each robot's rays as one run.
-    table = np.empty((n, 6))
+    # Per robot: x, y, vx, vy, battery, ray_max, then its rays.
+    table = np.empty((n, 6 + n_rays))
     table[:, 0:2] = pose
     table[:, 2:4] = vel[rows]
     table[:, 4] = np.clip(battery[rows], 0.0, 1.0)
     table[:, 5] = ray_max[rows]
-    xs, ys, vxs, vys, bats, maxes = _columns(table)
-    ray_s = _rows(rays)
+    table[:, 6:] = rays
+    if kernels.AVAILABLE and n:
+        # Every float spelled by pydantic-core in one call; the compiled assembler only copies bytes.
+        heard_at = np.full(len(ids), -1, dtype=np.int64)
+        heard_at[hr] = np.arange(len(hr))
+        flat = np.concatenate([table.reshape(-1), np.column_stack([all_pos[hr], vel[hr]]).reshape(-1)])
+        flags = np.column_stack([actuator_ok[rows], sensor_ok[rows], radio_ok[rows]]).astype(np.int64)
+        payloads = kernels.assemble_sensing(
+            floats=to_json(flat.tolist())[1:-1], n=n, n_rays=n_rays, n_floats=len(flat), quoted=quoted, rows=rows,
+            seq=seq[rows], t=to_json(t), flags=flags, indptr=indptr, heard=heard, heard_at=heard_at,
+            targets=tg_s, sensing_pieces=_SENSING_PIECES, neighbour_pieces=_NEIGHBOUR_PIECES, bools=_BOOL)
+        return EncodedSensing(robots, payloads, len(heard_l))
+    # Without numba: every per-message loop below is a map or zip over C-level callables
+    # (``bytes.__mod__``, ``bytes.join``, ``list.__getitem__``): this runs once
+    # per robot per tick, and Python-level indexing per field was most of its cost.
+    frag: list[bytes] = []
+    if heard_l:
+        hr_l = hr.tolist()
+        frag = [b""] * len(ids)
+        xs, ys, vxs, vys = _columns(np.column_stack([all_pos[hr], vel[hr]]))
+        for j, f in zip(hr_l, map(_NEIGHBOUR.__mod__, zip([quoted[j] for j in hr_l], xs, ys, vxs, vys))):
+            frag[j] = f
+    heard_s = list(map(frag.__getitem__, heard_l))
+    ptr = indptr.tolist()
+    nb_s = list(map(b",".join, map(heard_s.__getitem__, map(slice, ptr, ptr[1:]))))
+    xs, ys, vxs, vys, bats, maxes = _columns(table[:, :6])
+    ray_s = _rows(table[:, 6:])
     t_s = [to_json(t)] * n
     payloads = list(map(_SENSING.__mod__, zip(
         [quoted[i] for i in rows.tolist()], seq[rows].tolist(), t_s, xs, ys, vxs, vys, bats,

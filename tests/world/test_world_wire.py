@@ -16,7 +16,7 @@ from hwrom_net.transport import Incoming
 from schemas.codec import RemoteInputError, decode, encode
 from schemas.scenario import EvaderSpec, WorldSpec
 from schemas.world import BodyRequest, FaultInjection, VelocityCommand
-from world_server import World, sensing, wire
+from world_server import World, kernels, sensing, wire
 from world_server.bench import bench_spec
 from hwrom_net.eventlog import EventLog
 from world_server.server import WorldDriver
@@ -67,12 +67,16 @@ def sensing_inputs(draw):
 @given(kw=sensing_inputs())
 def test_fast_sensing_decodes_to_the_validated_model(kw) -> None:
     slow = sensing.build_sensing(**kw, validate=True)
-    fast = wire.encode_sensing(**kw)
-    assert fast.robots == [s.robot for s in slow]
-    assert [decode(p) for p in fast.payloads] == slow
-    # Same serializer for the floats, same field order: today the bytes are identical too.
-    assert fast.payloads == [encode(s) for s in slow]
-    assert fast.neighbours == sum(len(s.neighbours) for s in slow)
+    # Both encoders: the compiled assembler (when numba is there) and the Python one.
+    for compiled in sorted({False, kernels.AVAILABLE}):
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(kernels, "AVAILABLE", compiled)
+            fast = wire.encode_sensing(**kw)
+        assert fast.robots == [s.robot for s in slow]
+        assert [decode(p) for p in fast.payloads] == slow
+        # Same serializer for the floats, same field order: today the bytes are identical too.
+        assert fast.payloads == [encode(s) for s in slow]
+        assert fast.neighbours == sum(len(s.neighbours) for s in slow)
 
 
 @pytest.mark.parametrize("field,where", [("pose", (0, 0)), ("vel", (1, 1)), ("all_pos", (2, 0)), ("rays", (0, 3)),
