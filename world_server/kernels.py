@@ -431,9 +431,10 @@ def assemble_sensing(*, floats: bytes, n: int, n_rays: int, n_floats: int, quote
         raise RuntimeError("numba is not installed: use the Python encoder")
     if n == 0:
         return []
-    fbuf = np.frombuffer(floats + b"\0", dtype=np.uint8)[:len(floats)]
-    fstart = np.empty(n_floats + 1, dtype=np.int64)
-    fend = np.empty(n_floats + 1, dtype=np.int64)
+    if not floats:
+        raise RuntimeError(f"expected {n_floats} spelled floats, got none")
+    fbuf = np.frombuffer(floats, dtype=np.uint8)
+    fstart, fend = _bounds_scratch(n_floats + 1)
     if _float_bounds(fbuf, fstart, fend) != n_floats:
         raise RuntimeError(f"expected {n_floats} spelled floats")
     qbuf, qoff = _joined(quoted)
@@ -448,8 +449,27 @@ def assemble_sensing(*, floats: bytes, n: int, n_rays: int, n_floats: int, quote
             np.ascontiguousarray(indptr, dtype=np.int64), np.ascontiguousarray(heard, dtype=np.int64),
             np.ascontiguousarray(heard_at, dtype=np.int64), tgbuf, tgoff, pbuf, poff, nbuf, noff, bbuf, boff)
     total = _assemble(*args, np.empty(1, dtype=np.uint8), msg_off, False)
-    out = np.empty(max(total, 1), dtype=np.uint8)
+    out = _scratch(total)
     _assemble(*args, out, msg_off, True)
-    data = out[:total].tobytes()
+    view = memoryview(out)
     off = msg_off.tolist()
-    return list(map(data.__getitem__, map(slice, off, off[1:])))
+    return list(map(bytes, map(view.__getitem__, map(slice, off, off[1:]))))  # one copy per payload
+
+
+_SCRATCH = [np.empty(1, dtype=np.uint8)]
+_BOUNDS = [np.empty(1, dtype=np.int64), np.empty(1, dtype=np.int64)]
+
+
+def _bounds_scratch(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Reused start and end arrays of at least ``size`` (fresh ones fault their pages in every tick)."""
+    if len(_BOUNDS[0]) < size:
+        _BOUNDS[:] = [np.empty(int(size * 1.25) + 1, dtype=np.int64) for _ in range(2)]
+    return _BOUNDS[0], _BOUNDS[1]
+
+
+def _scratch(size: int) -> np.ndarray:
+    """A reused output buffer of at least ``size`` bytes: a fresh 6 MB one each tick costs
+    more in page faults (about 8 ms at 5000 robots) than assembling into it."""
+    if len(_SCRATCH[0]) < size:
+        _SCRATCH[0] = np.empty(int(size * 1.25) + 1, dtype=np.uint8)
+    return _SCRATCH[0]
