@@ -163,6 +163,7 @@ class World:
         for b in spec.boxes:
             self._add_box(b)
         self._order_stale = True
+        self._pending_cmd: dict[int, tuple[float, float]] = {}  #: robot row -> accepted command, until the next step
 
     # --- building -------------------------------------------------------------
     def _add_static(self, spec: WorldSpec) -> tuple[list, list]:
@@ -368,6 +369,7 @@ class World:
             return False
         self._robots.absent[i] = not present
         if not present:
+            self._pending_cmd.pop(i, None)
             self._robots.cmd[i] = 0.0
         return True
 
@@ -394,8 +396,9 @@ class World:
         if reason is not None:
             self.counters.commands_rejected += 1
             return reason
-        cmd = rb.cmd[i]
-        cmd[0], cmd[1] = vx, vy
+        # Written into the array at the next step, all at once: a numpy row write per
+        # command cost more than the rest of this check (the driver calls it once per message).
+        self._pending_cmd[i] = (vx, vy)
         self.counters.commands_applied += 1
         return None
 
@@ -479,6 +482,10 @@ class World:
         rb, dt = self._robots, self.dt
         if len(rb) == 0:
             return np.zeros((0, 2))
+        if self._pending_cmd:
+            pending = self._pending_cmd
+            rb.cmd[np.fromiter(pending, dtype=np.intp, count=len(pending))] = list(pending.values())
+            pending.clear()
         works = ~rb.actuator_fault & (rb.battery > 0.0) & ~rb.absent
         target = np.where(works[:, None], rb.cmd, 0.0)
         return _limit(rb.vel, target, rb.max_speed, rb.max_accel * dt)
