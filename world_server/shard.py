@@ -5,16 +5,17 @@ At 1000 robots and more, sensing and encoding are most of the world's work
 function of the tick's :class:`~world_server.frame.SenseFrame`. So the main
 process hands the frame to the shard, senses the first part of the rows
 itself while the shard senses the rest, and joins the two lists of
-payloads: on two free cores a tick's sensing takes about half the wall
-time. The bytes are exactly those of one process sensing every row (the
+payloads: where a core is free, a tick's sensing can take about half the
+wall time (on a machine without one it costs more than it saves: see
+docs/world.md). The bytes are exactly those of one process sensing every row (the
 split is by rows of one frame, and the frame already holds ``seq`` and the
 noise), whatever the split.
 
 The shard is a ``spawn`` process (never fork after Zenoh is open: a forked
 Zenoh runtime hangs), started by :class:`SensingShard` and stopped by its
 :meth:`SensingShard.close` (send a stop, join, then terminate, then kill,
-by pid). It imports neither pymunk nor zenoh, only the numpy sensing and
-the wire encoder.
+by pid). It never imports zenoh; it uses only the sensing geometry and the
+wire encoder (pymunk is loaded with the package, never used there).
 
 The split adapts: after every tick the main process's share moves towards
 the one at which both sides would have finished together, measured by each
