@@ -63,11 +63,16 @@ def router():
 
 
 @pytest.fixture
-def world_proc(router: EmbeddedRouter, tmp_path: Path):
+def world_args() -> list[str]:
+    return []
+
+
+@pytest.fixture
+def world_proc(router: EmbeddedRouter, tmp_path: Path, world_args: list[str]):
     keys = Keys(f"w{os.getpid()}")
     cmd = [sys.executable, "-m", "world_server", "--connect", router.endpoint, "--society", keys.society,
            "--seed", "3", "--spec-json", SPEC.model_dump_json(), "--log-dir", str(tmp_path), "--lease-ms", "1000",
-           "--log-level", "WARNING"]
+           "--log-level", "WARNING", *world_args]
     # stderr to a file, not a pipe: a pipe nobody reads could fill and stall the world.
     with open(tmp_path / "world.stderr", "wb") as err:
         proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
@@ -116,3 +121,53 @@ def test_world_process_serves_a_body_and_survives_garbage(world_proc, router: Em
     assert names[0] == "started" and "robot_joined" in names and names[-1] == "stopped"
     stopped = json.loads((log_dir / "world.events.jsonl").read_text().splitlines()[-1])["data"]
     assert stopped["malformed"] == want_malformed and stopped["commands_rejected"] == 1
+
+
+def _children(pid: int) -> list[int]:
+    """Direct children of ``pid`` (Linux /proc)."""
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].startswith("Z")  # exited, not yet reaped
+
+
+@pytest.mark.processes
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("world_args", [["--sensing-shard"]])
+def test_world_process_with_a_sensing_shard_senses_and_stops_its_shard(world_proc, router: EmbeddedRouter) -> None:
+    proc, keys, _ = world_proc
+    shards: list[int] = []
+    try:
+        with Transport(NetConfig(mode="client", connect=(router.endpoint,))) as tr:
+            for r in ("r1", "r2", "r3"):
+                tr.subscribe(keys.sense(r), f"sense-{r}")
+            tr.watch_alive(keys.world_alive, "world")
+            wait_for(tr.inbox, lambda it: it.tag == "world" and it.alive or None, timeout_s=30)
+            shards = _children(proc.pid)
+            assert shards, "the world started no sensing shard"
+            for r in ("r1", "r2", "r3"):
+                body = encode(BodyRequest(robot=r))
+                s = wait_for(tr.inbox, lambda it, r=r: decoded(it, f"sense-{r}", Sensing), timeout_s=10,
+                             poke=lambda r=r, body=body: tr.put(keys.body(r), body))
+                assert s.robot == r and len(s.rays) == SPEC.rays
+            seen = wait_for(tr.inbox, lambda it: (m := decoded(it, "sense-r1", Sensing)) and m.neighbours and m or None,
+                            timeout_s=10)
+            assert {n.id for n in seen.neighbours} <= {"r2", "r3"}
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+        deadline = time.monotonic() + 10
+        while not all(_gone(pid) for pid in shards) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert all(_gone(pid) for pid in shards), "the sensing shard outlived the world"
+    finally:
+        for pid in shards:  # by pid, even when the test failed
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
