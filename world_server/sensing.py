@@ -21,6 +21,8 @@ from scipy.spatial import cKDTree
 from schemas._base import PROTOCOL_VERSION
 from schemas.world import Neighbour, Sensing, Target
 
+from . import kernels
+
 M = TypeVar("M", bound=BaseModel)
 
 #: Above this many (robot, circle) pairs, candidate pairs come from a k-d tree
@@ -85,9 +87,20 @@ def _rects(ox: np.ndarray, oy: np.ndarray, reach: np.ndarray, dirs: np.ndarray,
         return
     x0, y0, x1, y1 = (np.ascontiguousarray(rects[:, k]) for k in range(4))
     # Cull: a rect matters only if its nearest point is within the robot's range.
-    gx = np.maximum(np.maximum(x0[None, :] - ox[:, None], 0.0), ox[:, None] - x1[None, :])
-    gy = np.maximum(np.maximum(y0[None, :] - oy[:, None], 0.0), oy[:, None] - y1[None, :])
-    ri, ki = np.nonzero(gx * gx + gy * gy <= (reach * reach)[:, None])
+    if len(ox) * len(rects) <= _DENSE_PAIRS_MAX:
+        gx = np.maximum(np.maximum(x0[None, :] - ox[:, None], 0.0), ox[:, None] - x1[None, :])
+        gy = np.maximum(np.maximum(y0[None, :] - oy[:, None], 0.0), oy[:, None] - y1[None, :])
+        ri, ki = np.nonzero(gx * gx + gy * gy <= (reach * reach)[:, None])
+    else:
+        # Many robots and rects: candidates from a tree over each rect's bounding
+        # circle (a superset), then the same nearest-point test on those pairs only,
+        # so the pairs kept are exactly the dense test's.
+        centre = np.column_stack([(x0 + x1) / 2, (y0 + y1) / 2])
+        ri, ki = _pairs_within(np.column_stack([ox, oy]), reach, centre, np.hypot(x1 - x0, y1 - y0) / 2)
+        gx = np.maximum(np.maximum(x0[ki] - ox[ri], 0.0), ox[ri] - x1[ki])
+        gy = np.maximum(np.maximum(y0[ki] - oy[ri], 0.0), oy[ri] - y1[ki])
+        keep = gx * gx + gy * gy <= reach[ri] * reach[ri]
+        ri, ki = ri[keep], ki[keep]
     if len(ri) == 0:
         return
     px, py = ox[ri][:, None], oy[ri][:, None]
@@ -123,7 +136,10 @@ def _circle_pairs(origins: np.ndarray, reach: np.ndarray, circles: np.ndarray,
                   self_index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pairs (robot ``i``, circle ``c != self_index[i]``) that may block a ray: all with
     ``|o_i - c| <= reach_i + r_c``, and possibly a few more."""
-    if len(origins) * len(circles) > _DENSE_PAIRS_MAX and np.all(self_index >= 0):
+    # Only when the origins are most of the discs: for a share of them (a
+    # sensing shard's rows) the pairs among the others would be wasted work.
+    if (len(origins) * len(circles) > _DENSE_PAIRS_MAX and 2 * len(origins) > len(circles)
+            and np.all(self_index >= 0)):
         # Every origin is itself one of the circles (the usual case): one tree
         # over the circles finds each unordered pair once; orient it both ways.
         owner = np.full(len(circles), -1, dtype=np.intp)
@@ -194,7 +210,23 @@ def _circles(origins: np.ndarray, reach: np.ndarray, dirs: np.ndarray, bodies: n
 
 def cast_rays(origins: np.ndarray, max_range: np.ndarray, dirs: np.ndarray, geometry: StaticGeometry,
               bodies: np.ndarray, self_index: np.ndarray) -> np.ndarray:
-    """Free distance along every ray of every robot.
+    """Free distance along every ray of every robot: the compiled grid kernel
+    (:mod:`world_server.kernels`) when numba is installed, else :func:`cast_rays_numpy`.
+
+    Same arguments, result and tolerance to pymunk's segment queries either way.
+    """
+    if kernels.AVAILABLE:
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
+        return kernels.cast_rays(origins, np.asarray(max_range, dtype=np.float64).reshape(-1), dirs,
+                                 geometry.width, geometry.height, geometry.rects, geometry.circles,
+                                 np.asarray(bodies, dtype=np.float64).reshape(-1, 3),
+                                 np.asarray(self_index, dtype=np.intp).reshape(-1))
+    return cast_rays_numpy(origins, max_range, dirs, geometry, bodies, self_index)
+
+
+def cast_rays_numpy(origins: np.ndarray, max_range: np.ndarray, dirs: np.ndarray, geometry: StaticGeometry,
+                    bodies: np.ndarray, self_index: np.ndarray) -> np.ndarray:
+    """Free distance along every ray of every robot, in batched numpy (candidate pairs, then exact tests).
 
     Args:
         origins: ``(N, 2)`` ray origins (robot centres), m.
@@ -233,9 +265,15 @@ def radio_neighbours(positions: np.ndarray, radio_range: np.ndarray, observers: 
     Returns:
         ``(indptr, indices)``: observer ``k`` hears robots
         ``indices[indptr[k]:indptr[k+1]]``, nearest first (equal distances in
-        a deterministic but unspecified order).
+        a deterministic but unspecified order: by row in the compiled kernel
+        of :mod:`world_server.kernels`, used when numba is installed; this
+        k-d tree otherwise).
     """
     observers = np.asarray(observers, dtype=np.intp)
+    if kernels.AVAILABLE:
+        no_deaf = np.zeros(len(observers), dtype=bool)
+        return kernels.radio_neighbours(positions, radio_range, observers, np.asarray(audible, dtype=bool), limit,
+                                        no_deaf if deaf is None else np.asarray(deaf, dtype=bool))
     pool = np.flatnonzero(audible)
     if len(observers) == 0 or len(pool) == 0 or limit <= 0:
         return np.zeros(len(observers) + 1, dtype=np.intp), np.zeros(0, dtype=np.intp)

@@ -33,7 +33,7 @@ from schemas._base import PROTOCOL_VERSION
 from schemas.codec import RemoteInputError, decode, encode
 from schemas.world import VelocityCommand
 
-from . import sensing as S
+from . import kernels, sensing
 
 # --- Sensing -----------------------------------------------------------------------
 
@@ -43,9 +43,18 @@ _SENSING = (b'{"kind":"sensing","v":' + str(PROTOCOL_VERSION).encode() + b',"rob
 _NEIGHBOUR = b'{"id":%s,"x":%s,"y":%s,"vx":%s,"vy":%s}'
 _TARGET = b'{"id":%s,"kind":%s,"x":%s,"y":%s,"vx":%s,"vy":%s}'
 _BOOL = (b"false", b"true")
+#: The constant parts around each field, for the compiled assembler (:func:`world_server.kernels.assemble_sensing`),
+#: then the separator between neighbour entries.
+_SENSING_PIECES = re.split(rb"%[sd]", _SENSING) + [b","]
+_NEIGHBOUR_PIECES = re.split(rb"%[sd]", _NEIGHBOUR)
 
 _quoted: dict[str, bytes] = {}  #: id -> its JSON string literal (ids repeat every tick)
 _QUOTED_MAX = 1 << 16
+
+
+def quote(s: str) -> bytes:
+    """``s`` as a JSON string literal, the way ``codec.encode`` writes it."""
+    return to_json(s)
 
 
 def _q(s: str) -> bytes:
@@ -70,6 +79,23 @@ def _floats(a: np.ndarray) -> list[bytes]:
     return to_json(flat.tolist())[1:-1].split(b",")
 
 
+def _columns(a: np.ndarray) -> list[list[bytes]]:
+    """The spelled floats of each column of ``a`` ``(n, k)``, as ``k`` lists of ``n``."""
+    n = a.shape[0]
+    f = _floats(a.T)
+    return [f[c * n:(c + 1) * n] for c in range(a.shape[1])]
+
+
+def _rows(a: np.ndarray) -> list[bytes]:
+    """Each row of ``a`` ``(n, k)`` as the comma-separated spelled floats inside its JSON array."""
+    n, k = a.shape
+    if n == 0:
+        return []
+    if k == 0:
+        return [b""] * n
+    return to_json(np.ascontiguousarray(a, dtype=np.float64).tolist())[2:-2].split(b"],[")
+
+
 class EncodedSensing(NamedTuple):
     """One tick of sensing as wire bytes, aligned with the robot ids asked for."""
 
@@ -83,11 +109,13 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
                    radio_ok: np.ndarray, rays: np.ndarray, ray_max: np.ndarray,
                    neighbours: tuple[np.ndarray, np.ndarray], all_pos: np.ndarray, targets: list[list[int]],
                    target_ids: list[str], target_pos: np.ndarray, target_vel: np.ndarray,
-                   target_kinds: list[str] | None = None) -> EncodedSensing:
+                   target_kinds: list[str] | None = None, quoted_ids: list[bytes] | None = None) -> EncodedSensing:
     """JSON bytes of one :class:`~schemas.world.Sensing` per row of ``rows``.
 
     Same arguments and meaning as :func:`world_server.sensing.build_sensing`;
     ``codec.decode`` of each payload equals the model that function builds.
+    ``quoted_ids``, if given, is each of ``ids`` as its JSON string literal
+    (the world keeps them, so ids are not re-quoted every tick).
 
     Raises:
         pydantic.ValidationError: a value is not finite (the validated path
@@ -102,24 +130,17 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
             and (n == 0 or int(seq[rows].min()) >= 0) and (n_rays == 0 or n == 0 or float(rays.min()) >= 0.0)
             and (n == 0 or float(ray_max[rows].min()) >= 0.0)):
         # Let pydantic name the bad field (it raises); never write it by hand.
-        models = S.build_sensing(t=t, rows=rows, ids=ids, seq=seq, pose=pose, vel=vel, battery=battery,
+        models = sensing.build_sensing(t=t, rows=rows, ids=ids, seq=seq, pose=pose, vel=vel, battery=battery,
                                  actuator_ok=actuator_ok, sensor_ok=sensor_ok, radio_ok=radio_ok, rays=rays,
                                  ray_max=ray_max, neighbours=neighbours, all_pos=all_pos, targets=targets,
                                  target_ids=target_ids, target_pos=target_pos, target_vel=target_vel,
                                  target_kinds=target_kinds, validate=True)
         return EncodedSensing(robots, [encode(s) for s in models], len(heard))
-    # Neighbour entries: one JSON object per heard robot, shared by every listener this tick.
+    quoted = [_q(r) for r in ids] if quoted_ids is None else quoted_ids
     heard_l = heard.tolist()
-    frag: dict[int, bytes] = {}
-    if heard_l:
-        hr = np.unique(heard)
-        f = _floats(np.column_stack([all_pos[hr], vel[hr]]))
-        fmt = _NEIGHBOUR
-        frag = {j: fmt % (_q(ids[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
-                for k, j in enumerate(hr.tolist())}
-    heard_s = list(map(frag.__getitem__, heard_l))
-    ptr = indptr.tolist()
-    nb_s = [b",".join(heard_s[a:b]) for a, b in zip(ptr, ptr[1:])]
+    mark = np.zeros(len(ids), dtype=bool)
+    mark[heard] = True  # cheaper than np.unique for row indices
+    hr = np.flatnonzero(mark)  # the robots heard this tick: each one's entry is written once
     seen = sorted({j for js in targets for j in js})
     tg_s = [b""] * n
     if seen:
@@ -128,25 +149,44 @@ def encode_sensing(*, t: float, rows: np.ndarray, ids: list[str], seq: np.ndarra
         tg_frag = {j: _TARGET % (_q(target_ids[j]), _q(kinds[j]), f[4 * k], f[4 * k + 1], f[4 * k + 2], f[4 * k + 3])
                    for k, j in enumerate(seen)}
         tg_s = [b",".join([tg_frag[j] for j in js]) if js else b"" for js in targets]
-    # Per robot, in one row: t, x, y, vx, vy, battery, ray_max, rays...
-    w = 7 + n_rays
-    table = np.empty((n, w))
-    table[:, 0] = t
-    table[:, 1:3] = pose
-    table[:, 3:5] = vel[rows]
-    table[:, 5] = np.clip(battery[rows], 0.0, 1.0)
-    table[:, 6] = ray_max[rows]
-    table[:, 7:] = rays
-    f = _floats(table)
-    join = b",".join
-    B = _BOOL
-    fmt = _SENSING
-    payloads = [
-        (fmt % (rid, sq, f[k], f[k + 1], f[k + 2], f[k + 3], f[k + 4], f[k + 5], B[act], B[sen], B[rad], nb, tg,
-                join(f[k + 7:k + w]), f[k + 6]))
-        for rid, sq, k, act, sen, rad, nb, tg in zip(
-            [_q(r) for r in robots], seq[rows].tolist(), range(0, n * w, w), actuator_ok[rows].tolist(),
-            sensor_ok[rows].tolist(), radio_ok[rows].tolist(), nb_s, tg_s)]
+    # Per robot: x, y, vx, vy, battery, ray_max, then its rays.
+    table = np.empty((n, 6 + n_rays))
+    table[:, 0:2] = pose
+    table[:, 2:4] = vel[rows]
+    table[:, 4] = np.clip(battery[rows], 0.0, 1.0)
+    table[:, 5] = ray_max[rows]
+    table[:, 6:] = rays
+    if kernels.AVAILABLE and n:
+        # Every float spelled by pydantic-core in one call; the compiled assembler only copies bytes.
+        heard_at = np.full(len(ids), -1, dtype=np.int64)
+        heard_at[hr] = np.arange(len(hr))
+        flat = np.concatenate([table.reshape(-1), np.column_stack([all_pos[hr], vel[hr]]).reshape(-1)])
+        flags = np.column_stack([actuator_ok[rows], sensor_ok[rows], radio_ok[rows]]).astype(np.int64)
+        payloads = kernels.assemble_sensing(
+            floats=to_json(flat.tolist())[1:-1], n=n, n_rays=n_rays, n_floats=len(flat), quoted=quoted, rows=rows,
+            seq=seq[rows], t=to_json(t), flags=flags, indptr=indptr, heard=heard, heard_at=heard_at,
+            targets=tg_s, sensing_pieces=_SENSING_PIECES, neighbour_pieces=_NEIGHBOUR_PIECES, bools=_BOOL)
+        return EncodedSensing(robots, payloads, len(heard_l))
+    # Without numba: every per-message loop below is a map or zip over C-level callables
+    # (``bytes.__mod__``, ``bytes.join``, ``list.__getitem__``): this runs once
+    # per robot per tick, and Python-level indexing per field was most of its cost.
+    frag: list[bytes] = []
+    if heard_l:
+        hr_l = hr.tolist()
+        frag = [b""] * len(ids)
+        xs, ys, vxs, vys = _columns(np.column_stack([all_pos[hr], vel[hr]]))
+        for j, f in zip(hr_l, map(_NEIGHBOUR.__mod__, zip([quoted[j] for j in hr_l], xs, ys, vxs, vys))):
+            frag[j] = f
+    heard_s = list(map(frag.__getitem__, heard_l))
+    ptr = indptr.tolist()
+    nb_s = list(map(b",".join, map(heard_s.__getitem__, map(slice, ptr, ptr[1:]))))
+    xs, ys, vxs, vys, bats, maxes = _columns(table[:, :6])
+    ray_s = _rows(table[:, 6:])
+    t_s = [to_json(t)] * n
+    payloads = list(map(_SENSING.__mod__, zip(
+        [quoted[i] for i in rows.tolist()], seq[rows].tolist(), t_s, xs, ys, vxs, vys, bats,
+        map(_BOOL.__getitem__, actuator_ok[rows].tolist()), map(_BOOL.__getitem__, sensor_ok[rows].tolist()),
+        map(_BOOL.__getitem__, radio_ok[rows].tolist()), nb_s, tg_s, ray_s, maxes)))
     return EncodedSensing(robots, payloads, len(heard_l))
 
 
