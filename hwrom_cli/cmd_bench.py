@@ -52,7 +52,7 @@ def auction(
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/auction.json)")] = None,
 ) -> None:
     """One auction round between real robot processes against the raw Zenoh floor (ratio = median / floor)."""
-    from .bench_auction import run_auction_bench
+    from bench.auction import run_auction_bench
 
     result = run_auction_bench(_counts(robots), rounds=rounds)
     _emit("auction", result, as_json, out, ["median_ms", "p99_ms", "floor_median_ms", "ratio"])
@@ -85,7 +85,7 @@ def formation(
 ) -> None:
     """Formation latency of a 3-level organisation (submit -> every leaf confirmed): real robot
     processes beside the Zenoh floor, and the same core on the simulated network."""
-    from .bench_formation import run_formation_bench
+    from bench.formation import run_formation_bench
 
     real = _counts(robots)
     if any(n > 100 for n in real):
@@ -116,7 +116,7 @@ def quality(
 ) -> None:
     """Allocation quality: the core's awards against the optimal assignment (single level, whole
     hierarchy) and a sequential single-item auction baseline; messages per subtask against N."""
-    from .bench_quality import run_quality_bench
+    from bench.quality import run_quality_bench
 
     result = run_quality_bench(instances=instances, seed=seed)
     table = Table(title="hwrom bench quality (price / optimum)")

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from hwrom_cli.bench_formation import (
+from bench.formation import (
     depth_for,
     real_rounds,
     round_figures,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hwrom_cli.bench_quality import (
+from bench.quality import (
     exhaustive_cost,
     hierarchy_instance,
     leaves_of,

@@ -3,7 +3,7 @@
 One auction round is timed inside the manager (the society leader) from the
 call for proposals it sends to the moment every bid or refusal is in and the
 award goes out. The floor is one publish to N responder processes that each
-decode the same call for proposals and reply (``hwrom_net.floor``).
+decode the same call for proposals and reply (``bench.floor``).
 """
 
 from __future__ import annotations
@@ -15,15 +15,15 @@ from pathlib import Path
 
 import numpy as np
 
-from hwrom_net.floor import measure_floor, summarise
+from .floor import measure_floor, summarise
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
 from schemas import Norms, Task
 from schemas.scenario import Scenario
 
-from .client import SocietyClient
-from .procs import ProcessGroup
-from .run import RunOptions, robot_args, robot_ids
+from hwrom_cli.client import SocietyClient
+from hwrom_cli.procs import ProcessGroup
+from hwrom_cli.run import RunOptions, robot_args, robot_ids
 
 
 def _auction_samples(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, seed: int) -> list[float]:

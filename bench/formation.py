@@ -14,7 +14,7 @@ Two drivers run the same core:
 * real processes: N robot processes with fixed poses (``--fixed-pose``, no
   world: a leaf is done the moment it starts) against an embedded Zenoh
   router; wall-clock ``ts`` of their event files, read after they stop, beside
-  the raw Zenoh floor for N measured in the same run (``hwrom_net.floor``);
+  the raw Zenoh floor for N measured in the same run (``bench.floor``);
 * :class:`~robot_agent.simnet.SimNet`: the simulated network with a manual
   clock, up to 1000 robots; latency in simulated milliseconds, which is only
   the sim's delivery delays (the core's compute takes no simulated time).
@@ -145,9 +145,9 @@ def real_rounds(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, 
     from hwrom_net.transport import NetConfig, Transport
     from schemas.scenario import Scenario
 
-    from .client import SocietyClient
-    from .procs import ProcessGroup
-    from .run import RunOptions, robot_args, robot_ids
+    from hwrom_cli.client import SocietyClient
+    from hwrom_cli.procs import ProcessGroup
+    from hwrom_cli.run import RunOptions, robot_args, robot_ids
 
     society = f"form{n}-{os.getpid()}"
     sc = Scenario(society=society, robots=n, norms=BENCH_NORMS)
@@ -189,7 +189,7 @@ def real_rounds(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, 
 def run_real(robot_counts: list[int], rounds: int = 20, warmup: int = 2, seed: int = 0, depth: int = 1,
              floor_rounds: int | None = None) -> dict:
     """Per N: levels, median_ms, p99_ms, rounds, per_level, floor_median_ms, ratio_per_level."""
-    from hwrom_net.floor import measure_floor, summarise
+    from .floor import measure_floor, summarise
     from hwrom_net.transport import EmbeddedRouter
 
     out: dict = {}

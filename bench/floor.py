@@ -18,11 +18,11 @@ Key expressions, under ``hwrom/<society>/`` (to be listed in ``docs/protocol.md`
 
 Run a responder::
 
-    python -m hwrom_net.floor responder --connect tcp/127.0.0.1:7447 --society S --id ID --lease-ms 1000
+    python -m bench.floor responder --connect tcp/127.0.0.1:7447 --society S --id ID --lease-ms 1000
 
 Measure (an embedded router on loopback unless ``--connect`` is given)::
 
-    python -m hwrom_net.floor measure --n 10 --n 30 --n 60 --rounds 200 --json floor.json
+    python -m bench.floor measure --n 10 --n 30 --n 60 --rounds 200 --json floor.json
 """
 
 from __future__ import annotations
@@ -43,8 +43,8 @@ from typing import IO, Callable, Sequence
 
 from schemas import Bid, CallForProposals, Propose, RemoteInputError, Task, decode, encode
 
-from .keys import Keys, check_ident
-from .transport import EmbeddedRouter, Incoming, NetConfig, Transport, install_stop_handlers
+from hwrom_net.keys import Keys, check_ident
+from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport, install_stop_handlers
 
 log = logging.getLogger(__name__)
 
@@ -170,7 +170,7 @@ def measure_floor(endpoint: str, society: str, n: int, rounds: int, warmup: int 
                   on_ready: Callable[[Sequence[int]], None] | None = None) -> list[float]:
     """Milliseconds from publishing one call for proposals to the last of ``n`` replies, per round.
 
-    Spawns ``n`` responder processes (``sys.executable -m hwrom_net.floor
+    Spawns ``n`` responder processes (``sys.executable -m bench.floor
     responder``) as clients of the router at ``endpoint``, waits until all their
     tokens are alive, runs ``warmup`` unrecorded rounds then ``rounds`` recorded
     ones, one at a time, and always stops every responder by pid (SIGTERM, then
@@ -206,7 +206,7 @@ def measure_floor(endpoint: str, society: str, n: int, rounds: int, warmup: int 
             err = tempfile.TemporaryFile()
             logs.append(err)
             procs.append(subprocess.Popen(
-                [sys.executable, "-m", "hwrom_net.floor", "responder", "--connect", endpoint,
+                [sys.executable, "-m", "bench.floor", "responder", "--connect", endpoint,
                  "--society", society, "--id", rid, "--lease-ms", str(lease_ms)],
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err))
         _wait_alive(inbox, keys, set(ids), procs, logs, time.monotonic() + start_timeout_s)
@@ -330,7 +330,7 @@ def summarise(samples: Sequence[float]) -> dict[str, float | int]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hwrom_net.floor", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m bench.floor", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     resp = sub.add_parser("responder", help="answer calls for proposals until SIGTERM")
     resp.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")
