@@ -1,9 +1,21 @@
-"""Auction latency between real robot processes, beside the raw Zenoh floor of the same run.
+"""Auction latency between real robot processes, beside the raw Zenoh floor, interleaved in one run.
 
-One auction round is timed inside the manager (the society leader) from the
-call for proposals it sends to the moment every bid or refusal is in and the
-award goes out. The floor is one publish to N responder processes that each
-decode the same call for proposals and reply (``bench.floor``).
+What is timed, on the wall clock of the manager's process (``time.perf_counter``):
+a round starts when the society leader's call for proposals is handed to
+Zenoh and ends when the put of its award returns (the agent stamps both: its
+``published`` events). That is what the core's own ``auction_closed`` event
+cannot show: it is recorded before the award goes out. The harness cannot see
+either moment without adding a subscriber to every inbox, which would put one
+more hop into every round, so the leader stamps them and the harness reads its
+event file after the run.
+
+Every round is kept: one that closed at its deadline (the leader's
+``auction_closed`` has ``missing`` > 0) is counted in ``at_deadline`` and keeps
+its slow time. The floor (``bench.floor``: one publish to N responder
+processes that decode the same call and reply) runs in the same run, one floor
+round before each product round, so that whatever loads the machine loads
+both; floor rounds that lost a reply are counted in ``floor_missed``.
+``repeats`` fresh sets of processes give the spread of the ratio.
 """
 
 from __future__ import annotations
@@ -12,62 +24,176 @@ import json
 import random
 import tempfile
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 
-from .floor import measure_floor, summarise
+from hwrom_cli.client import SocietyClient
+from hwrom_cli.procs import ProcessGroup
+from hwrom_cli.run import RunOptions, robot_args, robot_ids
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
 from schemas import Norms, Task
 from schemas.scenario import Scenario
 
-from hwrom_cli.client import SocietyClient
-from hwrom_cli.procs import ProcessGroup
-from hwrom_cli.run import RunOptions, robot_args, robot_ids
+from .floor import FloorRig
+
+#: generous deadlines: a round that still closes at one is counted, never dropped
+BENCH_NORMS = Norms(cfp_timeout_s=5.0, award_timeout_s=5.0)
+TARGET_RATIO = 2.0
+SETTLE_S = 0.01  #: s pumped after every round, so one round's trailing messages do not land in the next
 
 
-def _auction_samples(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, seed: int) -> list[float]:
-    """Run ``n`` contractors plus a leader with fixed poses; submit tasks one after another."""
-    society = f"bench{n}"
-    sc = Scenario(society=society, robots=n + 1, norms=Norms(cfp_timeout_s=5.0, award_timeout_s=5.0))
+# --- reading the rounds from the events (pure) -------------------------------------------------
+
+def read_rounds(event_lines: Iterable[str], task_ids: Iterable[str]) -> dict[str, dict]:
+    """Per task id: ``ms`` from its first call leaving to its award published, and how it closed.
+
+    ``event_lines`` are JSON event lines of any robots (order irrelevant);
+    ``published`` events carry ``sent_at`` / ``out_at`` (perf_counter seconds of
+    the process that put the message). A task gets ``ms`` None if no award for
+    it was published by the process that called for it. A manager that awards a
+    task to itself publishes nothing (the award is handled in-process): its round
+    ends when the close is carried out (``auction_closed``'s ``closed_at``) and
+    ``self_awarded`` is true. ``auctions`` counts the
+    calls it took; ``at_deadline`` is true if any of them closed with a bidder
+    missing; ``core_ms`` is what the manager's ``auction_closed`` said of the
+    last of its calls.
+    """
+    wanted = set(task_ids)
+    first_call: dict[str, tuple[str, float]] = {}  # task -> (robot, sent_at)
+    award: dict[str, tuple[str, float]] = {}
+    auctions_of: dict[str, list[tuple[float, str]]] = {t: [] for t in wanted}  # (sent_at, auction)
+    closed: dict[str, dict] = {}
+    self_award: dict[str, bool] = {}  # task -> the manager awarded it to itself (no put: handled locally)
+    for line in event_lines:
+        ev = json.loads(line)
+        d, robot = ev["data"], ev["robot"]
+        if ev["name"] == "published":
+            for task in d["items"]:
+                if task not in wanted:
+                    continue
+                if d["msg"] == "cfp":
+                    auctions_of[task].append((d["sent_at"], d["auction"]))
+                    if task not in first_call or d["sent_at"] < first_call[task][1]:
+                        first_call[task] = (robot, d["sent_at"])
+                elif d["msg"] == "award":
+                    award[task] = (robot, d["out_at"])
+        elif ev["name"] == "auction_closed":
+            closed[d["auction"]] = {**d, "robot": robot}
+        elif ev["name"] == "awarded" and d["task"] in wanted:
+            self_award[d["task"]] = d["robot"] == robot
+    out: dict[str, dict] = {}
+    for task in wanted:
+        calls = [a for _, a in sorted(auctions_of[task])]
+        ms = None
+        closes = [closed[a] for a in calls if a in closed]
+        caller = first_call[task][0] if task in first_call else None
+        if caller is not None and task in award and award[task][0] == caller:
+            ms = (award[task][1] - first_call[task][1]) * 1e3
+        elif caller is not None and self_award.get(task) and closes and closes[-1]["robot"] == caller:
+            ms = (closes[-1]["closed_at"] - first_call[task][1]) * 1e3
+        out[task] = {"ms": ms, "auctions": len(calls), "self_awarded": bool(self_award.get(task)),
+                     "at_deadline": any(c["missing"] > 0 for c in closes),
+                     "core_ms": closes[-1]["ms"] if closes else None}
+    return out
+
+
+def stats(samples: list[float]) -> dict[str, float | None]:
+    """Median, p99 and max of ``samples`` (ms), rounded; None for an empty list."""
+    if not samples:
+        return {"median_ms": None, "p99_ms": None, "max_ms": None}
+    arr = np.asarray(samples, dtype=np.float64)
+    return {"median_ms": round(float(np.median(arr)), 3), "p99_ms": round(float(np.percentile(arr, 99)), 3),
+            "max_ms": round(float(arr.max()), 3)}
+
+
+# --- one run: product and floor, interleaved ----------------------------------------------------
+
+def _one_run(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, seed: int, tag: str) -> dict:
+    """``n`` contractors plus a leader with fixed poses and ``n`` floor responders, rounds interleaved."""
+    society = f"bench{n}{tag}"
+    sc = Scenario(society=society, robots=n + 1, norms=BENCH_NORMS)
     keys = Keys(society)
     rng = random.Random(seed)
     ids = robot_ids(n + 1)
     opts = RunOptions(lease_ms=2000)
+    floor_ms: list[float | None] = []
+    task_ids: list[str] = []
     with ProcessGroup(log_dir) as group, Transport(NetConfig(connect=(endpoint,))) as t:
         client = SocietyClient(t, keys, "bench")
         for rid in ids:
             group.spawn(rid, robot_args(rid, sc, endpoint, log_dir, opts, (rng.uniform(0, 50), rng.uniform(0, 50))))
-        start_s = 30.0 + 1.0 * len(ids)  # spawning is CPU-bound: about 0.1 s of CPU per process, more under load
-        if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), start_s, poll_s=0.5):
-            raise RuntimeError(f"only {len(client.alive_robots())} of {len(ids)} robots came up")
-        for i in range(warmup + rounds):
-            track = client.submit(Task(id=f"b{i}", kind="visit", params={"x": rng.uniform(0, 50), "y": rng.uniform(0, 50)}))
-            if not client.wait_for(lambda: track.final, 30):
-                raise RuntimeError(f"task b{i} still {track.state} after 30 s")
-        leader = client.leader
+        with FloorRig(endpoint, f"floor{n}{tag}", n, lease_ms=2000) as floor:
+            start_s = 30.0 + 1.0 * len(ids)  # spawning is CPU-bound: about 0.1 s of CPU per process, more under load
+            if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), start_s, poll_s=0.5):
+                raise RuntimeError(f"only {len(client.alive_robots())} of {len(ids)} robots came up")
+            for i in range(warmup + rounds):
+                client.pump(SETTLE_S)
+                floor_ms.append(floor.round(strict=False))
+                client.pump(SETTLE_S)
+                task = Task(id=f"b{i}", kind="visit", params={"x": rng.uniform(0, 50), "y": rng.uniform(0, 50)})
+                track = client.submit(task)
+                task_ids.append(task.id)
+                if not client.wait_for(lambda: track.final, 30):
+                    raise RuntimeError(f"task {task.id} still {track.state} after 30 s")
         group.stop_all()
-    samples = []
-    for line in (log_dir / f"{leader}.events.jsonl").read_text().splitlines():
-        ev = json.loads(line)
-        d = ev["data"]
-        if ev["name"] == "auction_closed" and d["missing"] == 0 and d["bids"] + d["refusals"] == n + 1:
-            samples.append(d["ms"])
-    return samples[warmup:]
+    lines: list[str] = []
+    for f in log_dir.glob("*.events.jsonl"):
+        lines.extend(f.read_text().splitlines())
+    per_task = read_rounds(lines, task_ids)
+    rounds_in_order = [per_task[t] for t in task_ids]
+    recorded = rounds_in_order[warmup:]
+    product = [r["ms"] for r in recorded if r["ms"] is not None]
+    floor = [f for f in floor_ms[warmup:] if f is not None]
+    p, fl = stats(product), stats(floor)
+    return {
+        **p, "rounds": len(recorded), "unawarded": sum(r["ms"] is None for r in recorded),
+        "at_deadline": sum(r["at_deadline"] for r in recorded),
+        "retried": sum(r["auctions"] > 1 for r in recorded),
+        "self_awarded": sum(r["self_awarded"] for r in recorded),
+        "core_median_ms": stats([r["core_ms"] for r in recorded if r["core_ms"] is not None])["median_ms"],
+        "first_round_ms": rounds_in_order[0]["ms"] if rounds_in_order else None,
+        "warmup_max_ms": stats([r["ms"] for r in rounds_in_order[:warmup] if r["ms"] is not None])["max_ms"],
+        "floor_median_ms": fl["median_ms"], "floor_p99_ms": fl["p99_ms"],
+        "floor_missed": sum(f is None for f in floor_ms[warmup:]),
+        "ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
+        "samples_ms": [round(x, 3) for x in product], "floor_samples_ms": [round(x, 3) for x in floor],
+    }
 
 
-def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 20, seed: int = 0) -> dict:
-    """For each N: ``median_ms``, ``p99_ms`` of an auction round, ``floor_median_ms``, and ``ratio``."""
-    out: dict = {"rounds": rounds, "robots": {}}
+def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 20, seed: int = 0,
+                      repeats: int = 3) -> dict:
+    """For each N, ``repeats`` fresh runs: per run the product's and the floor's round times and their ratio.
+
+    The row of N pools every run's samples (``median_ms``, ``p99_ms``,
+    ``floor_median_ms``, ``ratio`` of the pooled medians) and gives the spread
+    of the per-run ratios (``ratio_min``, ``ratio_max``).
+
+    Raises:
+        RuntimeError: robots did not come up, or a task did not finish within 30 s.
+    """
+    out: dict = {"rounds": rounds, "warmup": warmup, "repeats": repeats, "target_ratio": TARGET_RATIO,
+                 "timed": "call put -> award put returned, leader's perf_counter; floor interleaved",
+                 "robots": {}}
     with EmbeddedRouter(lease_ms=2000) as router, tempfile.TemporaryDirectory(prefix="hwrom-bench-") as tmp:
         for n in robot_counts:
-            floor = summarise(measure_floor(router.endpoint, f"floor{n}", n, rounds, warmup))
-            samples = _auction_samples(router.endpoint, n, rounds, warmup, Path(tmp) / f"n{n}", seed)
-            arr = np.asarray(samples)
-            median, p99 = float(np.median(arr)), float(np.percentile(arr, 99))
+            runs = [_one_run(router.endpoint, n, rounds, warmup, Path(tmp) / f"n{n}-{k}", seed + k, f"x{k}")
+                    for k in range(repeats)]
+            product = [x for r in runs for x in r["samples_ms"]]
+            floor = [x for r in runs for x in r["floor_samples_ms"]]
+            p, fl = stats(product), stats(floor)
+            ratios = [r["ratio"] for r in runs if r["ratio"] is not None]
             out["robots"][str(n)] = {
-                "median_ms": round(median, 3), "p99_ms": round(p99, 3), "samples": len(samples),
-                "floor_median_ms": round(floor["median_ms"], 3), "floor_p99_ms": round(floor["p99_ms"], 3),
-                "ratio": round(median / floor["median_ms"], 3),
+                "median_ms": p["median_ms"], "p99_ms": p["p99_ms"], "max_ms": p["max_ms"],
+                "rounds": sum(r["rounds"] for r in runs), "at_deadline": sum(r["at_deadline"] for r in runs),
+                "unawarded": sum(r["unawarded"] for r in runs),
+                "self_awarded": sum(r["self_awarded"] for r in runs),
+                "floor_median_ms": fl["median_ms"], "floor_p99_ms": fl["p99_ms"],
+                "floor_missed": sum(r["floor_missed"] for r in runs),
+                "ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
+                "ratio_min": min(ratios) if ratios else None, "ratio_max": max(ratios) if ratios else None,
+                "target": TARGET_RATIO, "first_round_ms": [r["first_round_ms"] for r in runs],
+                "core_median_ms": [r["core_median_ms"] for r in runs], "runs": runs,
             }
     return out

@@ -164,73 +164,128 @@ def cfp_payload(pinger: str, round_no: int) -> tuple[str, bytes]:
     return auction_id, encode(cfp)
 
 
+class FloorRig:
+    """``n`` responder processes and a pinger, alive together, for rounds run one at a time.
+
+    Use as a context manager; leaving it always stops every responder by pid
+    (SIGTERM, then SIGKILL after ``stop_timeout_s``, default 5 s + 0.1 s per
+    responder) and closes the pinger's session. Interleave :meth:`round` with
+    the product's rounds so that load hits both alike.
+
+    Raises (on entry):
+        ValueError: ``n`` < 1.
+        RuntimeError: a responder exited, or not all were alive within ``start_timeout_s``
+            (default 15 s + 0.5 s per responder: each start imports zenoh and pydantic,
+            about 0.5 s of CPU).
+    """
+
+    def __init__(self, endpoint: str, society: str, n: int, *, lease_ms: int = 1000,
+                 start_timeout_s: float | None = None, stop_timeout_s: float | None = None,
+                 round_timeout_s: float = 2.0) -> None:
+        if n < 1:
+            raise ValueError(f"need n >= 1, got {n}")
+        self.endpoint, self.n, self.lease_ms = endpoint, n, lease_ms
+        self.keys = Keys(society)
+        self.pinger = f"floor-{os.getpid()}-{next(_run_ids)}"
+        self.ids = {f"{self.pinger}-r{i}" for i in range(n)}
+        self.start_timeout_s = 15.0 + 0.5 * n if start_timeout_s is None else start_timeout_s
+        self.stop_timeout_s = 5.0 + 0.1 * n if stop_timeout_s is None else stop_timeout_s
+        self.round_timeout_s = round_timeout_s
+        # SimpleQueue: the cheapest hand-off from zenoh's callback threads, which the
+        # floor pays once per reply.
+        self.inbox: "queue.SimpleQueue[Incoming]" = queue.SimpleQueue()
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self._logs: list[IO[bytes]] = []
+        self._rounds = itertools.count()
+        self.transport: Transport | None = None
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in self.procs]
+
+    def __enter__(self) -> "FloorRig":
+        try:
+            self.transport = Transport(NetConfig(mode="client", connect=(self.endpoint,), lease_ms=self.lease_ms),
+                                       inbox=self.inbox)  # type: ignore[arg-type]  # same put_nowait/get
+            self.transport.subscribe(pong_key(self.keys, self.pinger), "pong")
+            self.transport.watch_alive(alive_all(self.keys), "alive")
+            self.transport.publisher(ping_key(self.keys))  # declared early so routes exist by the first round
+            for rid in sorted(self.ids):
+                err = tempfile.TemporaryFile()
+                self._logs.append(err)
+                self.procs.append(subprocess.Popen(
+                    [sys.executable, "-m", "bench.floor", "responder", "--connect", self.endpoint,
+                     "--society", self.keys.society, "--id", rid, "--lease-ms", str(self.lease_ms)],
+                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err))
+            _wait_alive(self.inbox, self.keys, self.ids, self.procs, self._logs,
+                        time.monotonic() + self.start_timeout_s)
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        stop_processes(self.procs, self.stop_timeout_s)
+        if self.transport is not None:
+            self.transport.close()
+        for f in self._logs:
+            f.close()
+        self._logs.clear()
+
+    def round(self, strict: bool = True) -> float | None:
+        """Milliseconds from publishing one call to the last of the ``n`` replies.
+
+        Returns None if a lax (``strict=False``) round missed a reply within ``round_timeout_s``.
+
+        Raises:
+            TimeoutError: a strict round missed replies.
+            RuntimeError: a responder died during the round.
+        """
+        assert self.transport is not None, "use FloorRig as a context manager"
+        return _one_round(self.transport, self.inbox, self.keys, self.pinger, next(self._rounds), self.ids,
+                          self.round_timeout_s, strict)
+
+    def warm_up(self, rounds: int) -> None:
+        """``rounds`` unrecorded rounds; one that loses a reply while routes settle is tried again.
+
+        Raises:
+            TimeoutError: more than ``max(5, rounds)`` warm-up rounds missed replies.
+        """
+        warmed = misses = 0
+        while warmed < rounds:
+            if self.round(strict=False) is None:
+                misses += 1
+                if misses > max(5, rounds):
+                    raise TimeoutError(f"{misses} warm-up rounds missed replies")
+            else:
+                warmed += 1
+
+
 def measure_floor(endpoint: str, society: str, n: int, rounds: int, warmup: int = 20, *,
                   lease_ms: int = 1000, start_timeout_s: float | None = None,
                   round_timeout_s: float = 2.0, stop_timeout_s: float | None = None,
                   on_ready: Callable[[Sequence[int]], None] | None = None) -> list[float]:
     """Milliseconds from publishing one call for proposals to the last of ``n`` replies, per round.
 
-    Spawns ``n`` responder processes (``sys.executable -m bench.floor
-    responder``) as clients of the router at ``endpoint``, waits until all their
-    tokens are alive, runs ``warmup`` unrecorded rounds then ``rounds`` recorded
-    ones, one at a time, and always stops every responder by pid (SIGTERM, then
-    SIGKILL after ``stop_timeout_s``, default 5 s + 0.1 s per responder).
-    ``on_ready`` gets the responder pids once all are alive.
+    A :class:`FloorRig` run alone: ``warmup`` unrecorded rounds then ``rounds``
+    recorded ones. ``on_ready`` gets the responder pids once all are alive.
 
     Raises:
         ValueError: ``n`` < 1, or ``rounds`` or ``warmup`` negative.
-        RuntimeError: a responder exited, or not all were alive within ``start_timeout_s``
-            (default 15 s + 0.5 s per responder: each start imports zenoh and pydantic,
-            about 0.5 s of CPU).
+        RuntimeError: a responder exited, or not all were alive in time (see :class:`FloorRig`).
         TimeoutError: a recorded round missed replies for ``round_timeout_s``.
     """
     if n < 1 or rounds < 0 or warmup < 0:
         raise ValueError(f"need n >= 1, rounds >= 0, warmup >= 0; got {n}, {rounds}, {warmup}")
-    keys = Keys(society)
-    pinger = f"floor-{os.getpid()}-{next(_run_ids)}"
-    ids = [f"{pinger}-r{i}" for i in range(n)]
-    start_timeout_s = 15.0 + 0.5 * n if start_timeout_s is None else start_timeout_s
-    stop_timeout_s = 5.0 + 0.1 * n if stop_timeout_s is None else stop_timeout_s
-    # SimpleQueue: the cheapest hand-off from zenoh's callback threads, which the
-    # floor pays once per reply.
-    inbox: "queue.SimpleQueue[Incoming]" = queue.SimpleQueue()
-    procs: list[subprocess.Popen[bytes]] = []
-    logs: list[IO[bytes]] = []
-    transport = Transport(NetConfig(mode="client", connect=(endpoint,), lease_ms=lease_ms),
-                          inbox=inbox)  # type: ignore[arg-type]  # same put_nowait/get
-    try:
-        transport.subscribe(pong_key(keys, pinger), "pong")
-        transport.watch_alive(alive_all(keys), "alive")
-        transport.publisher(ping_key(keys))  # declared early so routes exist by the first round
-        for rid in ids:
-            err = tempfile.TemporaryFile()
-            logs.append(err)
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "bench.floor", "responder", "--connect", endpoint,
-                 "--society", society, "--id", rid, "--lease-ms", str(lease_ms)],
-                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err))
-        _wait_alive(inbox, keys, set(ids), procs, logs, time.monotonic() + start_timeout_s)
+    with FloorRig(endpoint, society, n, lease_ms=lease_ms, start_timeout_s=start_timeout_s,
+                  stop_timeout_s=stop_timeout_s, round_timeout_s=round_timeout_s) as rig:
         if on_ready is not None:
-            on_ready([p.pid for p in procs])
-        round_no = itertools.count()
-        warmed = misses = 0
-        while warmed < warmup:
-            # A warm-up round may lose a reply while routes settle: it is tried again.
-            if _one_round(transport, inbox, keys, pinger, next(round_no), set(ids), round_timeout_s,
-                          strict=False) is None:
-                misses += 1
-                if misses > max(5, warmup):
-                    raise TimeoutError(f"{misses} warm-up rounds missed replies")
-            else:
-                warmed += 1
-        samples = [_one_round(transport, inbox, keys, pinger, next(round_no), set(ids), round_timeout_s,
-                              strict=True) for _ in range(rounds)]
-        return samples
-    finally:
-        stop_processes(procs, stop_timeout_s)
-        transport.close()
-        for f in logs:
-            f.close()
+            on_ready(rig.pids)
+        rig.warm_up(warmup)
+        return [rig.round(strict=True) for _ in range(rounds)]  # type: ignore[misc]  # strict: never None
 
 
 def _wait_alive(inbox: "queue.SimpleQueue[Incoming]", keys: Keys, want: set[str],

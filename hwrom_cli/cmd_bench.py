@@ -47,15 +47,19 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
 @app.command()
 def auction(
     robots: Annotated[str, typer.Option("--robots", help="Comma-separated robot counts")] = "10,30,60",
-    rounds: Annotated[int, typer.Option("--rounds", min=5, max=100_000)] = 200,
+    rounds: Annotated[int, typer.Option("--rounds", min=5, max=100_000, help="Recorded rounds per run")] = 200,
+    warmup: Annotated[int, typer.Option("--warmup", min=0, max=10_000, help="Unrecorded rounds first")] = 20,
+    repeats: Annotated[int, typer.Option("--repeats", min=1, max=100, help="Fresh runs per count")] = 3,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/auction.json)")] = None,
 ) -> None:
-    """One auction round between real robot processes against the raw Zenoh floor (ratio = median / floor)."""
+    """One auction round between real robot processes (call out -> award published), interleaved with
+    the raw Zenoh floor in the same run (ratio = median / floor median, target <= 2)."""
     from bench.auction import run_auction_bench
 
-    result = run_auction_bench(_counts(robots), rounds=rounds)
-    _emit("auction", result, as_json, out, ["median_ms", "p99_ms", "floor_median_ms", "ratio"])
+    result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats)
+    _emit("auction", result, as_json, out, ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms",
+                                             "floor_missed", "ratio", "ratio_min", "ratio_max", "target"])
 
 
 @app.command()

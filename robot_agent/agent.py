@@ -344,7 +344,19 @@ class RobotAgent:
             key = {"bcast": self.keys.bcast, "status": self.keys.status}.get(eff.channel)
             if key is None:
                 key = self.keys.inbox(eff.to or "")
-            self.transport.put(key, encode(eff.msg))
+            msg = eff.msg
+            if msg.kind != "cfp" and msg.kind != "award":
+                self.transport.put(key, encode(msg))
+                return
+            # A call and an award are stamped on the wall clock around their put, so a round
+            # can be timed from the call leaving to the award published (``hwrom bench auction``);
+            # the core's own ``auction_closed`` is recorded before the award goes out.
+            sent_at = time.perf_counter()
+            self.transport.put(key, encode(msg))
+            out_at = time.perf_counter()
+            items = [t.id for t in msg.items] if msg.kind == "cfp" else [msg.task.id]
+            self.events.write("published", msg.term, msg=msg.kind, auction=msg.auction_id, items=items,
+                              to=eff.to, sent_at=sent_at, out_at=out_at)
         elif isinstance(eff, Execute):
             self._execute(eff.task, now)
         elif isinstance(eff, Abort):
@@ -352,7 +364,10 @@ class RobotAgent:
                 self.task, self.route = None, []
                 self._command(0.0, 0.0)
         elif isinstance(eff, Record):
-            self.events.write(eff.name, eff.term, **eff.data)
+            if eff.name == "auction_closed":  # the end of a round whose award stays in this process
+                self.events.write(eff.name, eff.term, **eff.data, closed_at=time.perf_counter())
+            else:
+                self.events.write(eff.name, eff.term, **eff.data)
 
     def _execute(self, task: Task, now: float) -> None:
         if self.opts.fixed_pose is not None:  # no body: the work is done as soon as it starts
