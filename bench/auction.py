@@ -166,9 +166,9 @@ def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 
                       repeats: int = 3) -> dict:
     """For each N, ``repeats`` fresh runs: per run the product's and the floor's round times and their ratio.
 
-    The row of N pools every run's samples (``median_ms``, ``p99_ms``,
-    ``floor_median_ms``, ``ratio`` of the pooled medians) and gives the spread
-    of the per-run ratios (``ratio_min``, ``ratio_max``).
+    The row of N gives the median of the per-run ratios (``ratio``) and their
+    spread (``ratio_min``, ``ratio_max``), and pools every run's samples
+    (``median_ms``, ``p99_ms``, ``floor_median_ms``, ``pooled_ratio``).
 
     Raises:
         RuntimeError: robots did not come up, or a task did not finish within 30 s.
@@ -191,7 +191,8 @@ def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 
                 "self_awarded": sum(r["self_awarded"] for r in runs),
                 "floor_median_ms": fl["median_ms"], "floor_p99_ms": fl["p99_ms"],
                 "floor_missed": sum(r["floor_missed"] for r in runs),
-                "ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
+                "ratio": round(float(np.median(ratios)), 3) if ratios else None,
+                "pooled_ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
                 "ratio_min": min(ratios) if ratios else None, "ratio_max": max(ratios) if ratios else None,
                 "target": TARGET_RATIO, "first_round_ms": [r["first_round_ms"] for r in runs],
                 "core_median_ms": [r["core_median_ms"] for r in runs], "runs": runs,

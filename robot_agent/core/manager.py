@@ -19,6 +19,7 @@ import enum
 import logging
 from dataclasses import dataclass, field
 
+import lap
 import numpy as np
 
 from schemas import (
@@ -109,16 +110,29 @@ COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after win
 
 
 def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of the assignment with the least total cost (each row and column once).
+    """Rows and columns of the assignment with the least total cost (each row and column at most once).
 
-    scipy is imported on first use: it costs half a second of start-up, and only
-    managers of calls with several goals and bidders need it.
+    ``cost`` is robots x goals, with ``_NO_BID`` where a robot did not bid. As
+    with an exact solver over the raw matrix, the answer first takes as many real
+    bids as possible, then the least total of them; pairs on ``_NO_BID`` may be
+    returned and are the caller's to skip.
+
+    LAPJV (the ``lap`` C extension, imported with this module so that a robot
+    pays for it before it joins, never inside a close). LAPJV loses precision
+    beside 1e12 entries (it then misses the optimum), so a no-bid entry is given
+    the finite price ``(2 * largest |bid| + 1) * (min(robots, goals) + 1)``: more
+    than any two sets of real bids can differ by, which keeps the order above.
     """
     if cost.shape[1] == 1:  # one goal: the cheapest bid
         return np.array([int(np.argmin(cost[:, 0]))]), np.array([0])
-    from scipy.optimize import linear_sum_assignment
-
-    return linear_sum_assignment(cost)
+    real = cost < _NO_BID
+    if not real.any():
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    big = (2.0 * float(np.abs(cost[real]).max()) + 1.0) * (min(cost.shape) + 1)
+    _, x, _ = lap.lapjv(np.where(real, cost, big), extend_cost=True)
+    rows = np.flatnonzero((x >= 0) & (x < cost.shape[1]))
+    return rows, x[rows].astype(np.intp)
 
 
 class Manager:
