@@ -1,4 +1,4 @@
-"""``hwrom bench auction`` and ``hwrom bench world``: numbers printed and written as JSON."""
+"""``hwrom bench ...``: options parsed here, drivers in the ``bench`` package; numbers printed and written as JSON."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
         table.add_column(c)
     for n, row in result["robots"].items():
         table.add_row(str(n), *(str(row.get(c)) for c in columns))
-    err.print(table)
+    err.print(table, width=max(err.width, 200))  # a pipe's 80 columns would cut the figures
     path = out or Path("bench-results") / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
@@ -60,6 +60,27 @@ def auction(
     result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats)
     _emit("auction", result, as_json, out, ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms",
                                              "floor_missed", "ratio", "ratio_min", "ratio_max", "target"])
+
+
+@app.command()
+def startup(
+    robots: Annotated[str, typer.Option("--robots", help="Comma-separated process counts (<= 200)")] = "1,20,100",
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/startup.json)")] = None,
+) -> None:
+    """A robot process's memory and time from spawn to joined, beside a bare Zenoh client started in the
+    same run (targets: <= 45 MB RSS, <= 300 ms to join)."""
+    from bench.startup import run_startup_bench
+
+    counts = _counts(robots)
+    if any(n > 200 for n in counts):
+        raise typer.BadParameter(f"{robots!r}: at most 200 processes", param_hint="--robots")
+    result = run_startup_bench(counts)
+    _emit("startup", result, as_json, out, ["rss_mb", "bare_rss_mb", "pss_mb", "joined_ms", "bare_joined_ms",
+                                             "per_process_ms", "bare_per_process_ms", "rss_met", "joined_met"])
+    imp = result["import_ms"]
+    err.print(f"import before joining: robot {imp['robot']} ms, bare zenoh client {imp['bare']} ms "
+              f"(median of fresh interpreters)")
 
 
 @app.command()

@@ -1,0 +1,142 @@
+"""What a robot process costs to start and to keep, beside a bare Zenoh client measured in the same run.
+
+For each N, two sets of N processes are started at once, one set after the
+other, as clients of one embedded router:
+
+* ``bare``: ``python -m bench.bare_client`` (the transport, a session, a token);
+* ``robot``: ``python -m robot_agent`` with a fixed pose (no world), as
+  ``hwrom bench auction`` starts them.
+
+Measured per process: ``joined_ms``, from just before ``Popen`` to the
+harness seeing its liveliness token (the moment the others can reach it), and,
+1 s after the last joined, its ``rss_mb`` (VmRSS) and ``pss_mb`` (Pss: shared
+pages split between the processes that map them). ``per_process_ms`` is the
+time from the first spawn to the last join divided by N (what a large society
+pays per robot on these cores). ``import_ms`` is the median over
+:data:`IMPORT_SAMPLES` fresh interpreters of importing what each process needs
+before it can join.
+"""
+
+from __future__ import annotations
+
+import queue
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hwrom_cli.procs import ProcessGroup
+from hwrom_cli.run import RunOptions, robot_args, robot_ids
+from hwrom_net.keys import Keys
+from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport
+from schemas import Norms
+from schemas.scenario import Scenario
+
+TARGET_RSS_MB = 45.0
+TARGET_JOINED_MS = 300.0
+IMPORT_SAMPLES = 5
+SETTLE_S = 1.0  #: s after the last join before memory is read (a robot's first heartbeats and election)
+
+#: what each kind of process imports before it joins
+IMPORTS = {"bare": "import hwrom_net.transport",
+           "robot": "import robot_agent.__main__, robot_agent.agent"}
+
+
+def import_ms(kind: str, samples: int = IMPORT_SAMPLES) -> float:
+    """Median milliseconds to import what a ``kind`` process needs, each in a fresh interpreter."""
+    code = f"import time; t = time.perf_counter(); {IMPORTS[kind]}; print((time.perf_counter() - t) * 1e3)"
+    out = [float(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                timeout=120).stdout.strip()) for _ in range(samples)]
+    return round(float(np.median(out)), 1)
+
+
+def memory_mb(pid: int) -> tuple[float, float]:
+    """(RSS, PSS) of a live process in MB (10^6 bytes), from /proc.
+
+    Raises:
+        OSError: the process is gone.
+    """
+    def kb(path: str, field: str) -> float:
+        for line in Path(path).read_text().splitlines():
+            if line.startswith(field + ":"):
+                return float(line.split()[1])
+        raise OSError(f"{field} not in {path}")
+
+    return (round(kb(f"/proc/{pid}/status", "VmRSS") * 1024 / 1e6, 2),
+            round(kb(f"/proc/{pid}/smaps_rollup", "Pss") * 1024 / 1e6, 2))
+
+
+def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dict:
+    """Start ``n`` processes of ``kind`` at once; times to join and memory, then stop them all."""
+    society = f"startup{tag}{kind}"
+    keys = Keys(society)
+    ids = robot_ids(n)
+    sc = Scenario(society=society, robots=max(n, 1), norms=Norms())
+    inbox: "queue.SimpleQueue[Incoming]" = queue.SimpleQueue()
+    joined: dict[str, float] = {}
+    with Transport(NetConfig(connect=(endpoint,)), inbox=inbox) as t, ProcessGroup(log_dir / kind) as group:  # type: ignore[arg-type]
+        t.watch_alive(keys.alive_all, "alive")
+        spawned: dict[str, float] = {}
+        pids: dict[str, int] = {}
+        for i, rid in enumerate(ids):
+            if kind == "robot":
+                args = robot_args(rid, sc, endpoint, log_dir / kind, RunOptions(), (float(i), 0.0))
+            else:
+                args = ["bench.bare_client", "--connect", endpoint, "--society", society, "--id", rid]
+            spawned[rid] = time.perf_counter()
+            pids[rid] = group.spawn(rid, args).popen.pid
+        deadline = time.monotonic() + 30.0 + 1.0 * n
+        while len(joined) < n:
+            if group.exited():
+                names = ", ".join(p.name for p in group.exited())
+                raise RuntimeError(f"{kind} process exited before joining: {names} (logs in {log_dir / kind})")
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise RuntimeError(f"only {len(joined)} of {n} {kind} processes joined in time")
+            try:
+                item = inbox.get(timeout=min(left, 0.2))
+            except queue.Empty:
+                continue
+            rid = Keys.last_segment(item.key)
+            if item.alive and rid in spawned and rid not in joined:
+                joined[rid] = time.perf_counter()
+        time.sleep(SETTLE_S)  # a benchmark may wait: memory after the first heartbeats, not during start
+        mem = [memory_mb(pids[rid]) for rid in ids]
+    joined_ms = [(joined[r] - spawned[r]) * 1e3 for r in ids]
+    rss = [m[0] for m in mem]
+    pss = [m[1] for m in mem]
+    return {
+        "joined_ms_median": round(float(np.median(joined_ms)), 1), "joined_ms_max": round(max(joined_ms), 1),
+        "per_process_ms": round((max(joined.values()) - min(spawned.values())) * 1e3 / n, 1),
+        "rss_mb_median": round(float(np.median(rss)), 2), "rss_mb_max": round(max(rss), 2),
+        "pss_mb_median": round(float(np.median(pss)), 2),
+        "joined_ms": [round(x, 1) for x in joined_ms], "rss_mb": rss, "pss_mb": pss,
+    }
+
+
+def run_startup_bench(robot_counts: list[int]) -> dict:
+    """For each N: the bare clients' and the robots' start and memory, and the robots' import time.
+
+    Raises:
+        RuntimeError: a process exited or did not join within 30 s + 1 s per process.
+    """
+    out: dict = {"targets": {"rss_mb": TARGET_RSS_MB, "joined_ms": TARGET_JOINED_MS},
+                 "import_ms": {kind: import_ms(kind) for kind in IMPORTS}, "robots": {}}
+    with EmbeddedRouter() as router, tempfile.TemporaryDirectory(prefix="hwrom-startup-") as tmp:
+        for n in robot_counts:
+            bare = _start_set("bare", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")
+            robot = _start_set("robot", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")
+            out["robots"][str(n)] = {
+                "rss_mb": robot["rss_mb_median"], "bare_rss_mb": bare["rss_mb_median"],
+                "pss_mb": robot["pss_mb_median"], "bare_pss_mb": bare["pss_mb_median"],
+                "joined_ms": robot["joined_ms_median"], "bare_joined_ms": bare["joined_ms_median"],
+                "joined_ms_max": robot["joined_ms_max"],
+                "per_process_ms": robot["per_process_ms"], "bare_per_process_ms": bare["per_process_ms"],
+                "rss_met": robot["rss_mb_median"] <= TARGET_RSS_MB,
+                "joined_met": robot["joined_ms_median"] <= TARGET_JOINED_MS,
+                "robot": robot, "bare": bare,
+            }
+    return out
