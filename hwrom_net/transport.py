@@ -22,6 +22,9 @@ import zenoh
 
 log = logging.getLogger(__name__)
 
+#: every payload of the product is JSON: declared, so Zenoh tools show it as text, not base64
+JSON = zenoh.Encoding.APPLICATION_JSON
+
 Mode = Literal["client", "peer", "router"]
 
 
@@ -33,6 +36,7 @@ class Incoming(NamedTuple):
     payload: bytes | None = None
     alive: bool | None = None  #: for liveliness items: PUT is True, DELETE is False
     query: Any = None  #: for queryable items: reply with :meth:`Transport.reply`
+    encoding: str | None = None  #: the sample's declared encoding, for subscriptions that ask for it
 
 
 @dataclass(frozen=True)
@@ -123,12 +127,20 @@ class Transport:
         self._lock = threading.Lock()
 
     # --- receiving ------------------------------------------------------------
-    def subscribe(self, key: str, tag: str) -> None:
-        """Deliver every sample on ``key`` to the inbox as ``Incoming(tag, key, payload)``."""
+    def subscribe(self, key: str, tag: str, *, with_encoding: bool = False) -> None:
+        """Deliver every sample on ``key`` to the inbox as ``Incoming(tag, key, payload)``.
+
+        ``with_encoding`` also fills ``Incoming.encoding`` (for tools and tests; the
+        product's loops do not read it, so they do not pay for it).
+        """
         put = self.inbox.put_nowait
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
+        if with_encoding:
+            def on_sample(sample: zenoh.Sample) -> None:
+                put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes(), encoding=str(sample.encoding)))
+        else:
+            def on_sample(sample: zenoh.Sample) -> None:
+                put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
 
         self._entities.append(self._session.declare_subscriber(key, on_sample))
 
@@ -161,7 +173,8 @@ class Transport:
         pub = self._publishers.get(key)
         if pub is None:
             cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
-            pub = Publisher(self._session.declare_publisher(key, congestion_control=cc, express=express))
+            pub = Publisher(self._session.declare_publisher(key, encoding=JSON, congestion_control=cc,
+                                                            express=express))
             self._publishers[key] = pub
         return pub
 
@@ -176,7 +189,7 @@ class Transport:
     @staticmethod
     def reply(query: Any, key: str, data: bytes) -> None:
         try:
-            query.reply(key, data)
+            query.reply(key, data, encoding=JSON)
         except zenoh.ZError as exc:
             log.debug("reply failed: %s", exc)
 
@@ -197,6 +210,7 @@ class Transport:
         replies = self._session.get(
             selector,
             payload=payload,
+            encoding=JSON if payload is not None else None,
             target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout_s,

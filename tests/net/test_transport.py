@@ -89,6 +89,28 @@ def test_pub_sub_delivers_into_the_inbox_with_the_subscription_tag(open_transpor
     assert item.alive is None and item.query is None
 
 
+def test_every_publication_declares_json(open_transport) -> None:
+    a, b = open_transport(), open_transport()
+    b.subscribe("hwrom/t/enc/*", "enc", with_encoding=True)
+    put_until_heard(a, b, "hwrom/t/enc/one")
+    a.put("hwrom/t/enc/one", b'{"kind":"x"}')
+    a.publisher("hwrom/t/enc/two", drop_when_congested=True, express=True).put(b"{}")
+    got = {next_matching(b.inbox, lambda i: i.payload in (b'{"kind":"x"}', b"{}")).key for _ in range(2)}
+    assert got == {"hwrom/t/enc/one", "hwrom/t/enc/two"}
+    drain(b.inbox)
+    a.put("hwrom/t/enc/one", b"[1]")
+    item = next_matching(b.inbox, lambda i: i.payload == b"[1]")
+    assert item.encoding == "application/json"
+
+
+def test_a_subscription_that_does_not_ask_gets_no_encoding(open_transport) -> None:
+    a, b = open_transport(), open_transport()
+    b.subscribe("hwrom/t/enc2", "enc")
+    put_until_heard(a, b, "hwrom/t/enc2")
+    a.put("hwrom/t/enc2", b"{}")
+    assert next_matching(b.inbox, lambda i: i.payload == b"{}").encoding is None
+
+
 def test_liveliness_put_then_delete_when_the_session_closes(open_transport) -> None:
     watcher = open_transport()
     early = open_transport()
