@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
 from rich.table import Table
 
 from .common import err
@@ -26,6 +27,11 @@ def _counts(raw: str) -> list[int]:
     return counts
 
 
+def _wide() -> Console:
+    """stderr for tables: a terminal's own width; in a pipe wide enough that no figure is cut."""
+    return err if err.is_terminal else Console(stderr=True, width=240)
+
+
 def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: list[str]) -> None:
     result = {"benchmark": name, "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
               "python": platform.python_version(), **result}
@@ -35,7 +41,7 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
         table.add_column(c)
     for n, row in result["robots"].items():
         table.add_row(str(n), *(str(row.get(c)) for c in columns))
-    err.print(table, width=max(err.width, 200))  # a pipe's 80 columns would cut the figures
+    _wide().print(table)
     path = out or Path("bench-results") / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
@@ -124,7 +130,7 @@ def formation(
     for n, row in result["sim"]["robots"].items():
         sim_table.add_row(n, *(str(row.get(c)) for c in ("levels", "median_ms", "p99_ms", "rounds",
                                                          "messages_per_subtask", "declines_per_round")))
-    err.print(sim_table)
+    _wide().print(sim_table)
     c = result["check_50"]
     err.print(f"{c['levels']}-level organisation of {c['robots']} processes: median {c['median_ms']} ms "
               f"({'under' if c['under_100_ms'] else 'NOT under'} 100 ms)")
@@ -151,14 +157,14 @@ def quality(
         b = row["baseline"]
         table.add_row(name, str(row["instances"]), str(row["ratio_mean"]), str(row["ratio_worst"]),
                       str(b["ratio_mean"]), str(b["ratio_worst"]), str(row["target"]))
-    err.print(table)
+    _wide().print(table)
     msg_table = Table(title="messages per allocated subtask during formation")
     for c in ("robots", "messages_per_subtask", "target (N + 4)", "deliveries_per_subtask", "subtasks"):
         msg_table.add_column(c)
     for row in result["messages_per_subtask"]:
         msg_table.add_row(str(row["robots"]), str(row["messages_per_subtask"]), str(row["target"]),
                           str(row["deliveries_per_subtask"]), str(row["subtasks"]))
-    err.print(msg_table)
+    _wide().print(msg_table)
     path = out or Path("bench-results") / "quality.json"
     result = {"benchmark": "quality", "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
               "python": platform.python_version(), **result}
