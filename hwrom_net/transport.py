@@ -1,8 +1,9 @@
 """Zenoh transport: the only module in the product that imports zenoh.
 
 Zenoh invokes callbacks on its own threads. Here every callback only puts an
-:class:`Incoming` item on one :class:`queue.Queue`; the process's single loop
-owns all state and does all the zenoh calls (puts, replies).
+:class:`Incoming` item on one queue (a :class:`queue.SimpleQueue` unless the
+owner brings its own); the process's single loop owns all state and does all
+the zenoh calls (puts, replies).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import socket
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Literal, NamedTuple
+from typing import Any, Callable, Literal, NamedTuple, Union
 
 import zenoh
 
@@ -26,6 +27,9 @@ log = logging.getLogger(__name__)
 JSON = zenoh.Encoding.APPLICATION_JSON
 
 Mode = Literal["client", "peer", "router"]
+
+
+Inbox = Union["queue.SimpleQueue[Incoming]", "queue.Queue[Incoming]"]  #: put_nowait, get, get_nowait
 
 
 class Incoming(NamedTuple):
@@ -117,9 +121,13 @@ class Transport:
         zenoh.ZError: the session could not be opened.
     """
 
-    def __init__(self, net: NetConfig, inbox: "queue.Queue[Incoming] | None" = None) -> None:
+    def __init__(self, net: NetConfig, inbox: "Inbox | None" = None) -> None:
         self.net = net
-        self.inbox: "queue.Queue[Incoming]" = inbox if inbox is not None else queue.Queue()
+        # SimpleQueue by default: its put is one C call under the GIL, where queue.Queue's
+        # takes a lock and notifies a Condition, which a profile of a robot through an
+        # auction round showed costing about 30 us per message on zenoh's callback threads.
+        # Its put is also safe from a signal handler.
+        self.inbox: Inbox = inbox if inbox is not None else queue.SimpleQueue()
         self._session = zenoh.open(net.to_zenoh())
         self._entities: list[Any] = []
         self._publishers: dict[str, Publisher] = {}
@@ -127,11 +135,13 @@ class Transport:
         self._lock = threading.Lock()
 
     # --- receiving ------------------------------------------------------------
-    def subscribe(self, key: str, tag: str, *, with_encoding: bool = False) -> None:
+    def subscribe(self, key: str, tag: str, *, with_encoding: bool = False, remote_only: bool = False) -> None:
         """Deliver every sample on ``key`` to the inbox as ``Incoming(tag, key, payload)``.
 
         ``with_encoding`` also fills ``Incoming.encoding`` (for tools and tests; the
-        product's loops do not read it, so they do not pay for it).
+        product's loops do not read it, so they do not pay for it). ``remote_only``
+        leaves out what this session itself publishes on ``key`` (a robot handles
+        its own broadcasts in-process; their echo would only be decoded and dropped).
         """
         put = self.inbox.put_nowait
 
@@ -142,7 +152,8 @@ class Transport:
             def on_sample(sample: zenoh.Sample) -> None:
                 put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        self._entities.append(self._session.declare_subscriber(key, on_sample))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._entities.append(self._session.declare_subscriber(key, on_sample, allowed_origin=origin))
 
     def watch_alive(self, key: str, tag: str) -> None:
         """Deliver liveliness PUT/DELETE of tokens matching ``key``; existing tokens replay as PUT."""

@@ -85,7 +85,10 @@ class RobotAgent:
     def open(self, net: NetConfig) -> None:
         t = self.transport = Transport(net)
         k = self.keys
-        t.subscribe(k.bcast, "proto")
+        # keys of what this robot publishes, built once (check_ident on every put showed in a profile)
+        self._out_keys = {"bcast": k.bcast, "status": k.status}
+        self._inbox_keys: dict[str, str] = {}
+        t.subscribe(k.bcast, "proto", remote_only=True)  # our own broadcasts are handled in-process
         t.subscribe(k.inbox(self.me), "proto")
         t.subscribe(k.submit, "proto")
         t.subscribe(k.sense(self.me), "sense")
@@ -341,9 +344,14 @@ class RobotAgent:
             if not self.radio_ok:
                 self.counters["radio_lost_out"] += 1
                 return
-            key = {"bcast": self.keys.bcast, "status": self.keys.status}.get(eff.channel)
+            key = self._out_keys.get(eff.channel)
             if key is None:
-                key = self.keys.inbox(eff.to or "")
+                to = eff.to or ""
+                key = self._inbox_keys.get(to)
+                if key is None:
+                    if len(self._inbox_keys) >= 1024:  # clients come and go: keep the cache bounded
+                        self._inbox_keys.clear()
+                    key = self._inbox_keys[to] = self.keys.inbox(to)
             msg = eff.msg
             if msg.kind != "cfp" and msg.kind != "award":
                 self.transport.put(key, encode(msg))

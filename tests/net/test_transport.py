@@ -111,6 +111,18 @@ def test_a_subscription_that_does_not_ask_gets_no_encoding(open_transport) -> No
     assert next_matching(b.inbox, lambda i: i.payload == b"{}").encoding is None
 
 
+def test_a_remote_only_subscription_never_hears_its_own_session(open_transport) -> None:
+    me, other = open_transport(), open_transport()
+    me.subscribe("hwrom/t/bcast", "proto", remote_only=True)
+    put_until_heard(other, me, "hwrom/t/bcast")
+    me.put("hwrom/t/bcast", b"mine")
+    other.put("hwrom/t/bcast", b"theirs")
+    # zenoh keeps one publisher's order, not two's: wait for theirs, then give mine as long again
+    assert next_matching(me.inbox, lambda i: i.payload in (b"mine", b"theirs")).payload == b"theirs"
+    other.put("hwrom/t/bcast", b"again")
+    assert next_matching(me.inbox, lambda i: i.payload in (b"mine", b"again")).payload == b"again"
+
+
 def test_liveliness_put_then_delete_when_the_session_closes(open_transport) -> None:
     watcher = open_transport()
     early = open_transport()
