@@ -20,6 +20,7 @@ both; floor rounds that lost a reply are counted in ``floor_missed``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import random
 import tempfile
@@ -110,22 +111,35 @@ def stats(samples: list[float]) -> dict[str, float | None]:
 
 # --- one run: product and floor, interleaved ----------------------------------------------------
 
-def _one_run(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, seed: int, tag: str) -> dict:
-    """``n`` contractors plus a leader with fixed poses and ``n`` floor responders, rounds interleaved."""
+def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_dir: Path, seed: int,
+             tag: str) -> dict:
+    """``n`` contractors plus a leader with fixed poses and ``n`` floor responders, rounds interleaved.
+
+    ``endpoints``: (the leader's router, the bidders' router); the harness and
+    the floor's pinger sit beside the leader, the floor's responders beside the
+    bidders. The leader is the first robot: its profile has the highest
+    leadership score, so the election always picks it.
+    """
+    lead_ep, bid_ep = endpoints
     society = f"bench{n}{tag}"
     sc = Scenario(society=society, robots=n + 1, norms=BENCH_NORMS)
     keys = Keys(society)
     rng = random.Random(seed)
     ids = robot_ids(n + 1)
     opts = RunOptions(lease_ms=2000)
+    leader_profile = sc.profile.model_copy(update={"capability": sc.profile.capability.model_copy(
+        update={"organisation": 1.0, "communication": 1.0, "technical": 1.0})})
     floor_ms: list[float | None] = []
     task_ids: list[str] = []
-    with ProcessGroup(log_dir) as group, Transport(NetConfig(connect=(endpoint,))) as t:
+    with ProcessGroup(log_dir) as group, Transport(NetConfig(connect=(lead_ep,))) as t:
         client = SocietyClient(t, keys, "bench")
-        for rid in ids:
-            group.spawn(rid, robot_args(rid, sc, endpoint, log_dir, opts, (rng.uniform(0, 50), rng.uniform(0, 50))))
-        with FloorRig(endpoint, f"floor{n}{tag}", n, lease_ms=2000) as floor:
-            start_s = 30.0 + 1.0 * len(ids)  # spawning is CPU-bound: about 0.1 s of CPU per process, more under load
+        for i, rid in enumerate(ids):
+            pose = (rng.uniform(0, 50), rng.uniform(0, 50))
+            group.spawn(rid, robot_args(rid, sc, lead_ep if i == 0 else bid_ep, log_dir, opts, pose,
+                                        leader_profile if i == 0 else None))
+        start_s = 60.0 + 1.0 * len(ids)  # spawning is CPU-bound: robots and responders start together
+        with FloorRig(lead_ep, f"floor{n}{tag}", n, lease_ms=2000, responder_endpoint=bid_ep,
+                      start_timeout_s=start_s) as floor:
             if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), start_s, poll_s=0.5):
                 raise RuntimeError(f"only {len(client.alive_robots())} of {len(ids)} robots came up")
             for i in range(warmup + rounds):
@@ -137,6 +151,7 @@ def _one_run(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, see
                 task_ids.append(task.id)
                 if not client.wait_for(lambda: track.final, 30):
                     raise RuntimeError(f"task {task.id} still {track.state} after 30 s")
+            leader = client.leader
         group.stop_all()
     lines: list[str] = []
     for f in log_dir.glob("*.events.jsonl"):
@@ -148,7 +163,7 @@ def _one_run(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, see
     floor = [f for f in floor_ms[warmup:] if f is not None]
     p, fl = stats(product), stats(floor)
     return {
-        **p, "rounds": len(recorded), "unawarded": sum(r["ms"] is None for r in recorded),
+        **p, "leader": leader, "rounds": len(recorded), "unawarded": sum(r["ms"] is None for r in recorded),
         "at_deadline": sum(r["at_deadline"] for r in recorded),
         "retried": sum(r["auctions"] > 1 for r in recorded),
         "self_awarded": sum(r["self_awarded"] for r in recorded),
@@ -162,39 +177,77 @@ def _one_run(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, see
     }
 
 
+def _attempt(*args) -> dict:
+    """One :func:`_one_run`; a run that could not start or whose task stalled is reported as ``error``."""
+    try:
+        return _one_run(*args)
+    except (RuntimeError, TimeoutError) as exc:
+        return {"error": str(exc)}
+
+
+def _row(all_runs: list[dict]) -> dict:
+    """One row of the table from the runs of one configuration (failed runs counted in ``failed_runs``)."""
+    runs = [r for r in all_runs if "error" not in r]
+    if not runs:
+        return {"failed_runs": len(all_runs), "errors": [r["error"] for r in all_runs], "target": TARGET_RATIO}
+    product = [x for r in runs for x in r["samples_ms"]]
+    floor = [x for r in runs for x in r["floor_samples_ms"]]
+    p, fl = stats(product), stats(floor)
+    ratios = [r["ratio"] for r in runs if r["ratio"] is not None]
+    return {
+        "median_ms": p["median_ms"], "p99_ms": p["p99_ms"], "max_ms": p["max_ms"],
+        "rounds": sum(r["rounds"] for r in runs), "at_deadline": sum(r["at_deadline"] for r in runs),
+        "unawarded": sum(r["unawarded"] for r in runs), "self_awarded": sum(r["self_awarded"] for r in runs),
+        "floor_median_ms": fl["median_ms"], "floor_p99_ms": fl["p99_ms"],
+        "floor_missed": sum(r["floor_missed"] for r in runs),
+        "ratio": round(float(np.median(ratios)), 3) if ratios else None,
+        "pooled_ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
+        "ratio_min": min(ratios) if ratios else None, "ratio_max": max(ratios) if ratios else None,
+        "target": TARGET_RATIO, "first_round_ms": [r["first_round_ms"] for r in runs],
+        "core_median_ms": [r["core_median_ms"] for r in runs],
+        "failed_runs": len(all_runs) - len(runs), "errors": [r["error"] for r in all_runs if "error" in r],
+        "runs": runs,
+    }
+
+
 def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 20, seed: int = 0,
-                      repeats: int = 3) -> dict:
+                      repeats: int = 3, routers: int = 1) -> dict:
     """For each N, ``repeats`` fresh runs: per run the product's and the floor's round times and their ratio.
 
-    The row of N gives the median of the per-run ratios (``ratio``) and their
-    spread (``ratio_min``, ``ratio_max``), and pools every run's samples
-    (``median_ms``, ``p99_ms``, ``floor_median_ms``, ``pooled_ratio``).
+    A row gives the median of the per-run ratios (``ratio``) and their spread
+    (``ratio_min``, ``ratio_max``), and pools every run's samples
+    (``median_ms``, ``p99_ms``, ``floor_median_ms``, ``pooled_ratio``). With
+    ``routers`` = 2 the bidders (and the floor's responders) are clients of a
+    second router linked to the leader's, and each N gets a second row,
+    ``"<N> via 2 routers"``, run right after the same N through one router,
+    with ``vs_one_router`` (its median over the one-router median).
+
+    A run whose processes did not come up, or whose task did not finish within
+    30 s, is kept as ``{"error": ...}`` and counted in the row's ``failed_runs``.
 
     Raises:
-        RuntimeError: robots did not come up, or a task did not finish within 30 s.
+        ValueError: ``routers`` is not 1 or 2.
     """
-    out: dict = {"rounds": rounds, "warmup": warmup, "repeats": repeats, "target_ratio": TARGET_RATIO,
+    if routers not in (1, 2):
+        raise ValueError(f"routers must be 1 or 2, got {routers}")
+    out: dict = {"rounds": rounds, "warmup": warmup, "repeats": repeats, "routers": routers,
+                 "target_ratio": TARGET_RATIO,
                  "timed": "call put -> award put returned, leader's perf_counter; floor interleaved",
                  "robots": {}}
-    with EmbeddedRouter(lease_ms=2000) as router, tempfile.TemporaryDirectory(prefix="hwrom-bench-") as tmp:
+    with contextlib.ExitStack() as stack:
+        tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hwrom-bench-")))
+        a = stack.enter_context(EmbeddedRouter(lease_ms=2000))
+        b = stack.enter_context(EmbeddedRouter(lease_ms=2000, connect=(a.endpoint,))) if routers == 2 else None
         for n in robot_counts:
-            runs = [_one_run(router.endpoint, n, rounds, warmup, Path(tmp) / f"n{n}-{k}", seed + k, f"x{k}")
-                    for k in range(repeats)]
-            product = [x for r in runs for x in r["samples_ms"]]
-            floor = [x for r in runs for x in r["floor_samples_ms"]]
-            p, fl = stats(product), stats(floor)
-            ratios = [r["ratio"] for r in runs if r["ratio"] is not None]
-            out["robots"][str(n)] = {
-                "median_ms": p["median_ms"], "p99_ms": p["p99_ms"], "max_ms": p["max_ms"],
-                "rounds": sum(r["rounds"] for r in runs), "at_deadline": sum(r["at_deadline"] for r in runs),
-                "unawarded": sum(r["unawarded"] for r in runs),
-                "self_awarded": sum(r["self_awarded"] for r in runs),
-                "floor_median_ms": fl["median_ms"], "floor_p99_ms": fl["p99_ms"],
-                "floor_missed": sum(r["floor_missed"] for r in runs),
-                "ratio": round(float(np.median(ratios)), 3) if ratios else None,
-                "pooled_ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
-                "ratio_min": min(ratios) if ratios else None, "ratio_max": max(ratios) if ratios else None,
-                "target": TARGET_RATIO, "first_round_ms": [r["first_round_ms"] for r in runs],
-                "core_median_ms": [r["core_median_ms"] for r in runs], "runs": runs,
-            }
+            one = [_attempt((a.endpoint, a.endpoint), n, rounds, warmup, tmp / f"n{n}-{k}", seed + k, f"x{k}")
+                   for k in range(repeats)]
+            out["robots"][str(n)] = _row(one)
+            if b is not None:
+                two = [_attempt((a.endpoint, b.endpoint), n, rounds, warmup, tmp / f"n{n}-r2-{k}", seed + k,
+                                f"y{k}") for k in range(repeats)]
+                row = _row(two)
+                one_median = out["robots"][str(n)].get("median_ms")
+                two_median = row.get("median_ms")
+                row["vs_one_router"] = round(two_median / one_median, 3) if one_median and two_median else None
+                out["robots"][f"{n} via 2 routers"] = row
     return out

@@ -167,7 +167,8 @@ def cfp_payload(pinger: str, round_no: int) -> tuple[str, bytes]:
 class FloorRig:
     """``n`` responder processes and a pinger, alive together, for rounds run one at a time.
 
-    Use as a context manager; leaving it always stops every responder by pid
+    The pinger connects to ``endpoint``, the responders to ``responder_endpoint``
+    (default the same). Use as a context manager; leaving it always stops every responder by pid
     (SIGTERM, then SIGKILL after ``stop_timeout_s``, default 5 s + 0.1 s per
     responder) and closes the pinger's session. Interleave :meth:`round` with
     the product's rounds so that load hits both alike.
@@ -181,10 +182,11 @@ class FloorRig:
 
     def __init__(self, endpoint: str, society: str, n: int, *, lease_ms: int = 1000,
                  start_timeout_s: float | None = None, stop_timeout_s: float | None = None,
-                 round_timeout_s: float = 2.0) -> None:
+                 round_timeout_s: float = 2.0, responder_endpoint: str | None = None) -> None:
         if n < 1:
             raise ValueError(f"need n >= 1, got {n}")
         self.endpoint, self.n, self.lease_ms = endpoint, n, lease_ms
+        self.responder_endpoint = responder_endpoint or endpoint  #: another router: one more hop each way
         self.keys = Keys(society)
         self.pinger = f"floor-{os.getpid()}-{next(_run_ids)}"
         self.ids = {f"{self.pinger}-r{i}" for i in range(n)}
@@ -214,7 +216,7 @@ class FloorRig:
                 err = tempfile.TemporaryFile()
                 self._logs.append(err)
                 self.procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "bench.floor", "responder", "--connect", self.endpoint,
+                    [sys.executable, "-m", "bench.floor", "responder", "--connect", self.responder_endpoint,
                      "--society", self.keys.society, "--id", rid, "--lease-ms", str(self.lease_ms)],
                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err))
             _wait_alive(self.inbox, self.keys, self.ids, self.procs, self._logs,

@@ -56,6 +56,8 @@ def auction(
     rounds: Annotated[int, typer.Option("--rounds", min=5, max=100_000, help="Recorded rounds per run")] = 200,
     warmup: Annotated[int, typer.Option("--warmup", min=0, max=10_000, help="Unrecorded rounds first")] = 20,
     repeats: Annotated[int, typer.Option("--repeats", min=1, max=100, help="Fresh runs per count")] = 3,
+    routers: Annotated[int, typer.Option("--routers", min=1, max=2,
+                                         help="2: also run each count with the bidders behind a second router")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/auction.json)")] = None,
 ) -> None:
@@ -63,9 +65,10 @@ def auction(
     the raw Zenoh floor in the same run (ratio = median / floor median, target <= 2)."""
     from bench.auction import run_auction_bench
 
-    result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats)
-    _emit("auction", result, as_json, out, ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms",
-                                             "floor_missed", "ratio", "ratio_min", "ratio_max", "target"])
+    result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats, routers=routers)
+    columns = ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms", "floor_missed", "ratio",
+               "ratio_min", "ratio_max", "target", "failed_runs"]
+    _emit("auction", result, as_json, out, columns + (["vs_one_router"] if routers == 2 else []))
 
 
 @app.command()

@@ -270,10 +270,13 @@ class EmbeddedRouter:
     """A Zenoh session in router mode on loopback: a local run needs no zenohd."""
 
     def __init__(self, port: int = 0, host: str = "127.0.0.1", lease_ms: int = 1000,
-                 config_file: str | None = None) -> None:
+                 config_file: str | None = None, connect: tuple[str, ...] = ()) -> None:
+        """``connect``: endpoints of other routers to link with (their clients then reach ours)."""
         self.port = port or free_tcp_port(host)
         self.endpoint = f"tcp/{host}:{self.port}"
-        net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file)
+        extra = (("connect/endpoints", json.dumps(list(connect))),) if connect else ()
+        net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file,
+                        extra=extra)
         self._session = zenoh.open(net.to_zenoh())
 
     def close(self) -> None:

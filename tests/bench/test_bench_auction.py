@@ -67,5 +67,19 @@ def test_a_tiny_interleaved_run_reports_every_round_and_the_spread():
     assert row["rounds"] == 10 and len(row["runs"]) == 2
     assert all(len(r["samples_ms"]) == 5 and len(r["floor_samples_ms"]) == 5 for r in row["runs"])
     assert row["unawarded"] == 0 and row["at_deadline"] == 0 and row["floor_missed"] == 0
-    assert row["ratio_min"] <= row["ratio_max"]
+    assert row["ratio_min"] <= row["ratio_max"] and row["failed_runs"] == 0
     assert row["median_ms"] > 0 and row["floor_median_ms"] > 0
+    assert {r["leader"] for r in row["runs"]} == {"r01"}  # the designated leader always wins the election
+
+
+@pytest.mark.processes
+def test_two_routers_give_a_second_row_beside_the_one_router_row():
+    out = run_auction_bench([2], rounds=5, warmup=1, repeats=1, routers=2)
+    assert set(out["robots"]) == {"2", "2 via 2 routers"}
+    two = out["robots"]["2 via 2 routers"]
+    assert two["failed_runs"] == 0 and two["rounds"] == 5 and two["vs_one_router"] > 0
+
+
+def test_routers_other_than_one_or_two_are_refused():
+    with pytest.raises(ValueError, match="routers"):
+        run_auction_bench([2], routers=3)
