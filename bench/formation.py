@@ -16,8 +16,9 @@ Two drivers run the same core:
   router; wall-clock ``ts`` of their event files, read after they stop, beside
   the raw Zenoh floor for N measured in the same run (``bench.floor``);
 * :class:`~robot_agent.simnet.SimNet`: the simulated network with a manual
-  clock, up to 1000 robots; latency in simulated milliseconds, which is only
-  the sim's delivery delays (the core's compute takes no simulated time).
+  clock, up to 1000 robots; latency in simulated milliseconds: the sim's
+  delivery delays plus, in the charged rows (:func:`charged_simnet`), the CPU
+  time each robot's handling of each delivery took on this machine.
 """
 
 from __future__ import annotations
@@ -212,15 +213,81 @@ def run_real(robot_counts: list[int], rounds: int = 20, warmup: int = 2, seed: i
 
 # --- simulated network ------------------------------------------------------------------------
 
+def charged_simnet(seed: int, codec: bool):
+    """A :class:`~robot_agent.simnet.SimNet` whose robots pay for their own computing.
+
+    Each robot is one process with one loop: a delivery waits until its robot
+    is free, and what the robot then does with it (decode, the core, and
+    carrying out its effects, encodes included) takes the simulated time it
+    took on this machine's wall clock, measured around the call. Sends leave
+    when that work is done. A message broadcast to N robots is encoded once, as
+    a real put is. Not charged: timers firing (heartbeats, deadlines) and the
+    network itself (still ``Faults.delay`` per delivery). Sensitive to the
+    machine's load, so not deterministic: the delay-only rows are.
+    """
+    from robot_agent.simnet import SimNet
+    from schemas import decode, encode
+
+    class ChargedSimNet(SimNet):
+        def __init__(self) -> None:
+            super().__init__(seed=seed, codec=codec)
+            self.busy_until: dict[str, float] = {}
+            self.charged_s = 0.0  #: total CPU charged, s
+            self._last: tuple[object, bytes | None] = (None, None)
+
+        def _deliver(self, sender: str, to: str, msg) -> None:  # SimNet's, with the robot's CPU charged
+            f = self.faults
+            if not self._reachable(sender, to) or self.rng.random() < f.drop:
+                return
+            copies = 2 if self.rng.random() < f.duplicate else 1
+            if self._last[0] is msg:
+                payload = self._last[1]
+            else:
+                payload = encode(msg) if self.codec else None
+                self._last = (msg, payload)
+            for _ in range(copies):
+                delay = self.rng.uniform(*f.delay)
+
+                def arrive(payload=payload, msg=msg) -> None:
+                    free = self.busy_until.get(to, 0.0)
+                    if free > self.now:  # still busy with an earlier message: wait in its queue
+                        self.at(free, lambda: arrive(payload, msg))
+                        return
+                    t0 = time.perf_counter()
+                    m = decode(payload) if payload is not None else msg
+                    if to in self.clients:
+                        self.clients[to].append(m)
+                        return
+                    r = self.robots.get(to)
+                    if r is None or not r.alive or not self._reachable(sender, to):
+                        return
+                    self.delivered += 1
+                    r.core.receive(m, self.now)
+                    start = self.now
+                    self.now = start + (time.perf_counter() - t0)  # its sends leave after the work
+                    self._after(to)
+                    used = time.perf_counter() - t0
+                    self.busy_until[to] = start + used
+                    self.charged_s += used
+                    self.now = start
+                self.at(self.now + delay, arrive)
+
+    return ChargedSimNet()
+
+
 def sim_rounds(n: int, rounds: int, depth: int, seed: int = 0, codec: bool | None = None,
-               area: float = 100.0) -> dict:
+               area: float = 100.0, charge_cpu: bool = False) -> dict:
     """``n`` robots on a SimNet (default faults: no loss, per-delivery delay uniform in
-    ``Faults.delay``); one sweep after another, each run until done. Figures in simulated ms."""
+    ``Faults.delay``); one sweep after another, each run until done. Figures in simulated ms.
+
+    ``charge_cpu``: robots pay for their computing (:func:`charged_simnet`); otherwise
+    only the network's delays take simulated time (deterministic for a seed).
+    """
     from robot_agent.simnet import SimNet
 
     codec = n <= SIM_CODEC_UP_TO if codec is None else codec
     rng = random.Random(seed)
-    net = SimNet(seed=seed, codec=codec)
+    net = charged_simnet(seed, codec) if charge_cpu else SimNet(seed=seed, codec=codec)
     wall0 = time.perf_counter()
     width = max(3, len(str(n)))
     for i in range(n):
@@ -267,22 +334,36 @@ def sim_rounds(n: int, rounds: int, depth: int, seed: int = 0, codec: bool | Non
     row["declines_per_round"] = round(float(np.mean(declines)), 2)
     row["boot_wall_s"] = round(boot_wall, 1)
     row["wall_s"] = round(time.perf_counter() - wall0, 1)
+    row["cpu_charged"] = charge_cpu
+    if charge_cpu:
+        row["charged_cpu_s"] = round(net.charged_s, 3)
     return row
 
 
 def run_sim(robot_counts: list[int], rounds: int = 5, seed: int = 0, big_rounds: int = 2,
             big_from: int = 500) -> dict:
     """Per simulated N: a sweep as deep as N allows (``depth_for``); ``big_rounds`` for N >= ``big_from``
-    (each robot's start-up costs O(N) hellos, so 1000 robots take minutes of wall time)."""
+    (each robot's start-up costs O(N) hellos, so 1000 robots take minutes of wall time).
+
+    Each row is the run with every robot's CPU charged (:func:`charged_simnet`);
+    below ``big_from`` the same seed also runs with delays only, in
+    ``delay_only_median_ms`` / ``delay_only_p99_ms``.
+    """
     from robot_agent.simnet import Faults
 
     out = {}
     for n in robot_counts:
-        out[str(n)] = sim_rounds(n, big_rounds if n >= big_from else rounds, depth_for(n), seed)
+        k = big_rounds if n >= big_from else rounds
+        row = sim_rounds(n, k, depth_for(n), seed, charge_cpu=True)
+        if n < big_from:
+            plain = sim_rounds(n, k, depth_for(n), seed)
+            row["delay_only_median_ms"], row["delay_only_p99_ms"] = plain["median_ms"], plain["p99_ms"]
+        out[str(n)] = row
     f = Faults()
     return {"delay_model": f"every delivery delayed uniform({f.delay[0] * 1e3:g}, {f.delay[1] * 1e3:g}) ms, "
-                           f"drawn per delivery (so reordered); no loss, no duplicates; core compute and "
-                           f"encode/decode take no simulated time",
+                           f"drawn per delivery (so reordered); no loss, no duplicates; each robot a single "
+                           f"loop that charges the wall time its decode, core and encodes took here (queued "
+                           f"while busy); timers fire uncharged. delay_only_*: the same without the CPU charge",
             "robots": out}
 
 

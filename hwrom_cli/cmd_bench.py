@@ -127,13 +127,16 @@ def formation(
     result = run_formation_bench(real, _counts(sim_robots), rounds=rounds, seed=seed, sim_rounds_n=sim_rounds)
     _emit("formation", result, False, out, ["levels", "median_ms", "p99_ms", "rounds", "floor_median_ms",
                                              "ratio_per_level"])
-    sim_table = Table(title="hwrom bench formation (simulated network, simulated ms)")
-    for c in ("robots", "levels", "median_ms", "p99_ms", "rounds", "messages_per_subtask", "declines_per_round"):
+    sim_table = Table(title="hwrom bench formation (simulated network, simulated ms: delays + each robot's "
+                            "measured CPU)")
+    sim_cols = ("levels", "median_ms", "p99_ms", "delay_only_median_ms", "rounds", "messages_per_subtask",
+                "declines_per_round")
+    for c in ("robots", *sim_cols):
         sim_table.add_column(c)
     for n, row in result["sim"]["robots"].items():
-        sim_table.add_row(n, *(str(row.get(c)) for c in ("levels", "median_ms", "p99_ms", "rounds",
-                                                         "messages_per_subtask", "declines_per_round")))
+        sim_table.add_row(n, *(str(row.get(c)) for c in sim_cols))
     _wide().print(sim_table)
+    err.print(f"simulated: {result['sim'].get('delay_model', '')}", soft_wrap=True)
     c = result["check_50"]
     err.print(f"{c['levels']}-level organisation of {c['robots']} processes: median {c['median_ms']} ms "
               f"({'under' if c['under_100_ms'] else 'NOT under'} 100 ms)")

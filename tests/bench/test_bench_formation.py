@@ -66,6 +66,15 @@ def test_simulated_rounds_are_positive_three_levels_and_seeded():
     assert {k: v for k, v in a.items() if "wall" not in k} == {k: v for k, v in b.items() if "wall" not in k}
 
 
+def test_charged_rounds_take_at_least_the_delay_only_time_and_count_the_cpu():
+    plain = sim_rounds(10, rounds=2, depth=1, seed=3)
+    charged = sim_rounds(10, rounds=2, depth=1, seed=3, charge_cpu=True)
+    assert charged["cpu_charged"] is True and plain["cpu_charged"] is False
+    assert charged["charged_cpu_s"] > 0 and charged["levels"] == 3 and charged["rounds"] == 2
+    # the CPU charge only ever delays a robot's sends and its next message
+    assert charged["median_ms"] >= plain["median_ms"]
+
+
 def gone(pid: int) -> bool:
     try:
         os.kill(pid, 0)
