@@ -311,17 +311,25 @@ def notes(single: dict, hier: dict) -> str:
     )
 
 
-def run_quality_bench(instances: int = 50, seed: int = 0, message_counts: tuple[int, ...] = (10, 20, 50, 100)) -> dict:
+def run_quality_bench(instances: int = 50, seed: int = 0, message_counts: tuple[int, ...] = (10, 20, 50, 100),
+                      realised_instances: int = 0) -> dict:
+    """Every class; ``realised_instances`` > 0 adds the realised-cost class (:mod:`bench.realised`,
+    about 10 s of CPU per instance: every robot drives to every visit in the physics)."""
     single = single_level(instances, seed)
     single["baseline_vs_core"] = "baseline >= core on every instance" if single["baseline"]["ratio_best"] >= 1.0 - TOL \
         else "baseline below optimum somewhere (a bug)"
     hier = hierarchy(instances, seed)
     msgs = messages_against_n(message_counts, seed)
+    classes = {"single_level": single, "hierarchy": hier}
+    if realised_instances > 0:
+        from .realised import realised_class
+
+        classes["realised"] = realised_class(realised_instances, seed)
     return {
         "instances": instances, "seed": seed, "cost_model": "route_time (trapezoidal profile, default Motion: "
         "1 m/s, 2 m/s^2) from the robot's pose through the task's waypoints (a visit: one point; a sweep leaf: "
         "its lawnmower lanes)",
-        "classes": {"single_level": single, "hierarchy": hier},
+        "classes": classes,
         "baseline": {"single_level": single["baseline"], "hierarchy": hier["baseline"],
                      "rule": "sequential single-item auctions: each task alone, in id order, cheapest free robot"},
         "messages_per_subtask": msgs,

@@ -148,14 +148,17 @@ def formation(
 def quality(
     instances: Annotated[int, typer.Option("--instances", min=1, max=10_000, help="Instances per class")] = 50,
     seed: Annotated[int, typer.Option("--seed")] = 0,
+    realised: Annotated[int, typer.Option("--realised", min=0, max=1000,
+                                          help="Instances of the realised-cost class (physics drives; 0: skip)")] = 10,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/quality.json)")] = None,
 ) -> None:
     """Allocation quality: the core's awards against the optimal assignment (single level, whole
-    hierarchy) and a sequential single-item auction baseline; messages per subtask against N."""
+    hierarchy, and scored on realised physics travel times) and a sequential single-item auction
+    baseline; messages per subtask against N."""
     from bench.quality import run_quality_bench
 
-    result = run_quality_bench(instances=instances, seed=seed)
+    result = run_quality_bench(instances=instances, seed=seed, realised_instances=realised)
     table = Table(title="hwrom bench quality (price / optimum)")
     for c in ("class", "instances", "mean", "worst", "baseline mean", "baseline worst", "target"):
         table.add_column(c)
@@ -164,6 +167,13 @@ def quality(
         table.add_row(name, str(row["instances"]), str(row["ratio_mean"]), str(row["ratio_worst"]),
                       str(b["ratio_mean"]), str(b["ratio_worst"]), str(row["target"]))
     _wide().print(table)
+    if "realised" in result["classes"]:
+        r = result["classes"]["realised"]
+        e = r["cost_model_error"]
+        err.print(f"realised class: awards and optimum scored on the travel times robots needed in the physics "
+                  f"({r['drives']} drives, {r['cut_drives']} cut); cost model error (predicted - realised) / "
+                  f"realised: mean {e['mean']}, mean |.| {e['mean_abs']}, p5 {e['p5']}, p95 {e['p95']}, "
+                  f"worst {e['worst_under']}", soft_wrap=True)
     msg_table = Table(title="messages per allocated subtask during formation")
     for c in ("robots", "messages_per_subtask", "target (N + 4)", "deliveries_per_subtask", "subtasks"):
         msg_table.add_column(c)
