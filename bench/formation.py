@@ -29,6 +29,7 @@ import os
 import random
 import tempfile
 import time
+from collections import deque
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -232,6 +233,8 @@ def charged_simnet(seed: int, codec: bool):
         def __init__(self) -> None:
             super().__init__(seed=seed, codec=codec)
             self.busy_until: dict[str, float] = {}
+            self.queued: dict[str, deque] = {}  #: per robot: arrived, not yet handled (its process's queue)
+            self.draining: set[str] = set()  #: robots with a drain scheduled
             self.charged_s = 0.0  #: total CPU charged, s
             self._last: tuple[object, bytes | None] = (None, None)
 
@@ -247,30 +250,36 @@ def charged_simnet(seed: int, codec: bool):
                 self._last = (msg, payload)
             for _ in range(copies):
                 delay = self.rng.uniform(*f.delay)
+                self.at(self.now + delay, lambda payload=payload, msg=msg: self._arrive(sender, to, payload, msg))
 
-                def arrive(payload=payload, msg=msg) -> None:
-                    free = self.busy_until.get(to, 0.0)
-                    if free > self.now:  # still busy with an earlier message: wait in its queue
-                        self.at(free, lambda: arrive(payload, msg))
-                        return
-                    t0 = time.perf_counter()
-                    m = decode(payload) if payload is not None else msg
-                    if to in self.clients:
-                        self.clients[to].append(m)
-                        return
-                    r = self.robots.get(to)
-                    if r is None or not r.alive or not self._reachable(sender, to):
-                        return
-                    self.delivered += 1
-                    r.core.receive(m, self.now)
-                    start = self.now
-                    self.now = start + (time.perf_counter() - t0)  # its sends leave after the work
-                    self._after(to)
-                    used = time.perf_counter() - t0
-                    self.busy_until[to] = start + used
-                    self.charged_s += used
-                    self.now = start
-                self.at(self.now + delay, arrive)
+        def _arrive(self, sender: str, to: str, payload: bytes | None, msg) -> None:
+            self.queued.setdefault(to, deque()).append((sender, payload, msg))
+            if to not in self.draining:
+                self.draining.add(to)
+                self.at(max(self.now, self.busy_until.get(to, 0.0)), lambda: self._drain(to))
+
+        def _drain(self, to: str) -> None:
+            """Handle the robot's oldest queued message, charging its CPU; then the next when it is free."""
+            sender, payload, msg = self.queued[to].popleft()
+            t0 = time.perf_counter()
+            m = decode(payload) if payload is not None else msg
+            r = self.robots.get(to)
+            if to in self.clients:
+                self.clients[to].append(m)
+            elif r is not None and r.alive and self._reachable(sender, to):
+                self.delivered += 1
+                r.core.receive(m, self.now)
+                start = self.now
+                self.now = start + (time.perf_counter() - t0)  # its sends leave after the work
+                self._after(to)
+                used = time.perf_counter() - t0
+                self.busy_until[to] = start + used
+                self.charged_s += used
+                self.now = start
+            if self.queued[to]:
+                self.at(max(self.now, self.busy_until.get(to, 0.0)), lambda: self._drain(to))
+            else:
+                self.draining.discard(to)
 
     return ChargedSimNet()
 
