@@ -22,9 +22,13 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# Each benchmark prints its figures beside its target and floor and writes bench-results/<name>.json.
 bench: $(STAMP)
-	$(BIN)/hwrom bench auction --robots 10,30,60 --json
-	$(BIN)/hwrom bench world --robots 100,1000 --json
+	$(BIN)/hwrom bench auction --robots 10,30,60
+	$(BIN)/hwrom bench startup --robots 1,20,100
+	$(BIN)/hwrom bench formation
+	$(BIN)/hwrom bench quality
+	$(BIN)/hwrom bench world --robots 100,1000
 
 clean:
 	rm -rf $(VENV) build *.egg-info
