@@ -1,4 +1,4 @@
-"""``hwrom bench auction`` and ``hwrom bench world``: numbers printed and written as JSON."""
+"""``hwrom bench ...``: options parsed here, drivers in the ``bench`` package; numbers printed and written as JSON."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
 from rich.table import Table
 
 from .common import err
@@ -26,6 +27,11 @@ def _counts(raw: str) -> list[int]:
     return counts
 
 
+def _wide() -> Console:
+    """stderr for tables: a terminal's own width; in a pipe wide enough that no figure is cut."""
+    return err if err.is_terminal else Console(stderr=True, width=240)
+
+
 def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: list[str]) -> None:
     result = {"benchmark": name, "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
               "python": platform.python_version(), **result}
@@ -35,7 +41,7 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
         table.add_column(c)
     for n, row in result["robots"].items():
         table.add_row(str(n), *(str(row.get(c)) for c in columns))
-    err.print(table)
+    _wide().print(table)
     path = out or Path("bench-results") / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
@@ -47,15 +53,43 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
 @app.command()
 def auction(
     robots: Annotated[str, typer.Option("--robots", help="Comma-separated robot counts")] = "10,30,60",
-    rounds: Annotated[int, typer.Option("--rounds", min=5, max=100_000)] = 200,
+    rounds: Annotated[int, typer.Option("--rounds", min=5, max=100_000, help="Recorded rounds per run")] = 200,
+    warmup: Annotated[int, typer.Option("--warmup", min=0, max=10_000, help="Unrecorded rounds first")] = 20,
+    repeats: Annotated[int, typer.Option("--repeats", min=1, max=100, help="Fresh runs per count")] = 3,
+    routers: Annotated[int, typer.Option("--routers", min=1, max=2,
+                                         help="2: also run each count with the bidders behind a second router")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/auction.json)")] = None,
 ) -> None:
-    """One auction round between real robot processes against the raw Zenoh floor (ratio = median / floor)."""
-    from .bench_auction import run_auction_bench
+    """One auction round between real robot processes (call out -> award published), interleaved with
+    the raw Zenoh floor in the same run (ratio = median / floor median, target <= 2)."""
+    from bench.auction import run_auction_bench
 
-    result = run_auction_bench(_counts(robots), rounds=rounds)
-    _emit("auction", result, as_json, out, ["median_ms", "p99_ms", "floor_median_ms", "ratio"])
+    result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats, routers=routers)
+    columns = ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms", "floor_missed", "ratio",
+               "ratio_min", "ratio_max", "target", "failed_runs"]
+    _emit("auction", result, as_json, out, columns + (["vs_one_router"] if routers == 2 else []))
+
+
+@app.command()
+def startup(
+    robots: Annotated[str, typer.Option("--robots", help="Comma-separated process counts (<= 200)")] = "1,20,100",
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/startup.json)")] = None,
+) -> None:
+    """A robot process's memory and time from spawn to joined, beside a bare Zenoh client started in the
+    same run (targets: <= 45 MB RSS, <= 300 ms to join)."""
+    from bench.startup import run_startup_bench
+
+    counts = _counts(robots)
+    if any(n > 200 for n in counts):
+        raise typer.BadParameter(f"{robots!r}: at most 200 processes", param_hint="--robots")
+    result = run_startup_bench(counts)
+    _emit("startup", result, as_json, out, ["rss_mb", "bare_rss_mb", "pss_mb", "joined_ms", "bare_joined_ms",
+                                             "per_process_ms", "bare_per_process_ms", "rss_met", "joined_met"])
+    imp = result["import_ms"]
+    err.print(f"import before joining: robot {imp['robot']} ms, bare zenoh client {imp['bare']} ms "
+              f"(median of fresh interpreters)")
 
 
 @app.command()
@@ -85,7 +119,7 @@ def formation(
 ) -> None:
     """Formation latency of a 3-level organisation (submit -> every leaf confirmed): real robot
     processes beside the Zenoh floor, and the same core on the simulated network."""
-    from .bench_formation import run_formation_bench
+    from bench.formation import run_formation_bench
 
     real = _counts(robots)
     if any(n > 100 for n in real):
@@ -93,13 +127,16 @@ def formation(
     result = run_formation_bench(real, _counts(sim_robots), rounds=rounds, seed=seed, sim_rounds_n=sim_rounds)
     _emit("formation", result, False, out, ["levels", "median_ms", "p99_ms", "rounds", "floor_median_ms",
                                              "ratio_per_level"])
-    sim_table = Table(title="hwrom bench formation (simulated network, simulated ms)")
-    for c in ("robots", "levels", "median_ms", "p99_ms", "rounds", "messages_per_subtask", "declines_per_round"):
+    sim_table = Table(title="hwrom bench formation (simulated network, simulated ms: delays + each robot's "
+                            "measured CPU)")
+    sim_cols = ("levels", "median_ms", "p99_ms", "delay_only_median_ms", "rounds", "messages_per_subtask",
+                "declines_per_round")
+    for c in ("robots", *sim_cols):
         sim_table.add_column(c)
     for n, row in result["sim"]["robots"].items():
-        sim_table.add_row(n, *(str(row.get(c)) for c in ("levels", "median_ms", "p99_ms", "rounds",
-                                                         "messages_per_subtask", "declines_per_round")))
-    err.print(sim_table)
+        sim_table.add_row(n, *(str(row.get(c)) for c in sim_cols))
+    _wide().print(sim_table)
+    err.print(f"simulated: {result['sim'].get('delay_model', '')}", soft_wrap=True)
     c = result["check_50"]
     err.print(f"{c['levels']}-level organisation of {c['robots']} processes: median {c['median_ms']} ms "
               f"({'under' if c['under_100_ms'] else 'NOT under'} 100 ms)")
@@ -111,14 +148,17 @@ def formation(
 def quality(
     instances: Annotated[int, typer.Option("--instances", min=1, max=10_000, help="Instances per class")] = 50,
     seed: Annotated[int, typer.Option("--seed")] = 0,
+    realised: Annotated[int, typer.Option("--realised", min=0, max=1000,
+                                          help="Instances of the realised-cost class (physics drives; 0: skip)")] = 10,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/quality.json)")] = None,
 ) -> None:
     """Allocation quality: the core's awards against the optimal assignment (single level, whole
-    hierarchy) and a sequential single-item auction baseline; messages per subtask against N."""
-    from .bench_quality import run_quality_bench
+    hierarchy, and scored on realised physics travel times) and a sequential single-item auction
+    baseline; messages per subtask against N."""
+    from bench.quality import run_quality_bench
 
-    result = run_quality_bench(instances=instances, seed=seed)
+    result = run_quality_bench(instances=instances, seed=seed, realised_instances=realised)
     table = Table(title="hwrom bench quality (price / optimum)")
     for c in ("class", "instances", "mean", "worst", "baseline mean", "baseline worst", "target"):
         table.add_column(c)
@@ -126,14 +166,21 @@ def quality(
         b = row["baseline"]
         table.add_row(name, str(row["instances"]), str(row["ratio_mean"]), str(row["ratio_worst"]),
                       str(b["ratio_mean"]), str(b["ratio_worst"]), str(row["target"]))
-    err.print(table)
+    _wide().print(table)
+    if "realised" in result["classes"]:
+        r = result["classes"]["realised"]
+        e = r["cost_model_error"]
+        err.print(f"realised class: awards and optimum scored on the travel times robots needed in the physics "
+                  f"({r['drives']} drives, {r['cut_drives']} cut); cost model error (predicted - realised) / "
+                  f"realised: mean {e['mean']}, mean |.| {e['mean_abs']}, p5 {e['p5']}, p95 {e['p95']}, "
+                  f"worst {e['worst_under']}", soft_wrap=True)
     msg_table = Table(title="messages per allocated subtask during formation")
     for c in ("robots", "messages_per_subtask", "target (N + 4)", "deliveries_per_subtask", "subtasks"):
         msg_table.add_column(c)
     for row in result["messages_per_subtask"]:
         msg_table.add_row(str(row["robots"]), str(row["messages_per_subtask"]), str(row["target"]),
                           str(row["deliveries_per_subtask"]), str(row["subtasks"]))
-    err.print(msg_table)
+    _wide().print(msg_table)
     path = out or Path("bench-results") / "quality.json"
     result = {"benchmark": "quality", "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
               "python": platform.python_version(), **result}

@@ -1,8 +1,9 @@
 """Zenoh transport: the only module in the product that imports zenoh.
 
 Zenoh invokes callbacks on its own threads. Here every callback only puts an
-:class:`Incoming` item on one :class:`queue.Queue`; the process's single loop
-owns all state and does all the zenoh calls (puts, replies).
+:class:`Incoming` item on one queue (a :class:`queue.SimpleQueue` unless the
+owner brings its own); the process's single loop owns all state and does all
+the zenoh calls (puts, replies).
 """
 
 from __future__ import annotations
@@ -16,13 +17,19 @@ import socket
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Literal, NamedTuple
+from typing import Any, Callable, Literal, NamedTuple, Union
 
 import zenoh
 
 log = logging.getLogger(__name__)
 
+#: every payload of the product is JSON: declared, so Zenoh tools show it as text, not base64
+JSON = zenoh.Encoding.APPLICATION_JSON
+
 Mode = Literal["client", "peer", "router"]
+
+
+Inbox = Union["queue.SimpleQueue[Incoming]", "queue.Queue[Incoming]"]  #: put_nowait, get, get_nowait
 
 
 class Incoming(NamedTuple):
@@ -33,6 +40,7 @@ class Incoming(NamedTuple):
     payload: bytes | None = None
     alive: bool | None = None  #: for liveliness items: PUT is True, DELETE is False
     query: Any = None  #: for queryable items: reply with :meth:`Transport.reply`
+    encoding: str | None = None  #: the sample's declared encoding, for subscriptions that ask for it
 
 
 @dataclass(frozen=True)
@@ -113,9 +121,13 @@ class Transport:
         zenoh.ZError: the session could not be opened.
     """
 
-    def __init__(self, net: NetConfig, inbox: "queue.Queue[Incoming] | None" = None) -> None:
+    def __init__(self, net: NetConfig, inbox: "Inbox | None" = None) -> None:
         self.net = net
-        self.inbox: "queue.Queue[Incoming]" = inbox if inbox is not None else queue.Queue()
+        # SimpleQueue by default: its put is one C call under the GIL, where queue.Queue's
+        # takes a lock and notifies a Condition, which a profile of a robot through an
+        # auction round showed costing about 30 us per message on zenoh's callback threads.
+        # Its put is also safe from a signal handler.
+        self.inbox: Inbox = inbox if inbox is not None else queue.SimpleQueue()
         self._session = zenoh.open(net.to_zenoh())
         self._entities: list[Any] = []
         self._publishers: dict[str, Publisher] = {}
@@ -123,14 +135,25 @@ class Transport:
         self._lock = threading.Lock()
 
     # --- receiving ------------------------------------------------------------
-    def subscribe(self, key: str, tag: str) -> None:
-        """Deliver every sample on ``key`` to the inbox as ``Incoming(tag, key, payload)``."""
+    def subscribe(self, key: str, tag: str, *, with_encoding: bool = False, remote_only: bool = False) -> None:
+        """Deliver every sample on ``key`` to the inbox as ``Incoming(tag, key, payload)``.
+
+        ``with_encoding`` also fills ``Incoming.encoding`` (for tools and tests; the
+        product's loops do not read it, so they do not pay for it). ``remote_only``
+        leaves out what this session itself publishes on ``key`` (a robot handles
+        its own broadcasts in-process; their echo would only be decoded and dropped).
+        """
         put = self.inbox.put_nowait
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
+        if with_encoding:
+            def on_sample(sample: zenoh.Sample) -> None:
+                put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes(), encoding=str(sample.encoding)))
+        else:
+            def on_sample(sample: zenoh.Sample) -> None:
+                put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
 
-        self._entities.append(self._session.declare_subscriber(key, on_sample))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._entities.append(self._session.declare_subscriber(key, on_sample, allowed_origin=origin))
 
     def watch_alive(self, key: str, tag: str) -> None:
         """Deliver liveliness PUT/DELETE of tokens matching ``key``; existing tokens replay as PUT."""
@@ -161,7 +184,8 @@ class Transport:
         pub = self._publishers.get(key)
         if pub is None:
             cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
-            pub = Publisher(self._session.declare_publisher(key, congestion_control=cc, express=express))
+            pub = Publisher(self._session.declare_publisher(key, encoding=JSON, congestion_control=cc,
+                                                            express=express))
             self._publishers[key] = pub
         return pub
 
@@ -176,7 +200,7 @@ class Transport:
     @staticmethod
     def reply(query: Any, key: str, data: bytes) -> None:
         try:
-            query.reply(key, data)
+            query.reply(key, data, encoding=JSON)
         except zenoh.ZError as exc:
             log.debug("reply failed: %s", exc)
 
@@ -197,6 +221,7 @@ class Transport:
         replies = self._session.get(
             selector,
             payload=payload,
+            encoding=JSON if payload is not None else None,
             target=zenoh.QueryTarget.ALL,
             consolidation=zenoh.ConsolidationMode.NONE,
             timeout=timeout_s,
@@ -245,10 +270,13 @@ class EmbeddedRouter:
     """A Zenoh session in router mode on loopback: a local run needs no zenohd."""
 
     def __init__(self, port: int = 0, host: str = "127.0.0.1", lease_ms: int = 1000,
-                 config_file: str | None = None) -> None:
+                 config_file: str | None = None, connect: tuple[str, ...] = ()) -> None:
+        """``connect``: endpoints of other routers to link with (their clients then reach ours)."""
         self.port = port or free_tcp_port(host)
         self.endpoint = f"tcp/{host}:{self.port}"
-        net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file)
+        extra = (("connect/endpoints", json.dumps(list(connect))),) if connect else ()
+        net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file,
+                        extra=extra)
         self._session = zenoh.open(net.to_zenoh())
 
     def close(self) -> None:
