@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import cmd_bench, cmd_components, cmd_org, cmd_task, cmd_up
+from . import cmd_bench, cmd_cluster, cmd_components, cmd_org, cmd_task, cmd_up
 
 app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -16,6 +16,7 @@ app.command()(cmd_components.robot)
 app.command()(cmd_org.org)
 app.add_typer(cmd_task.app, name="task")
 app.add_typer(cmd_bench.app, name="bench")
+app.add_typer(cmd_cluster.app, name="cluster")
 
 if __name__ == "__main__":
     app()

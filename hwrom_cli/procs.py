@@ -1,68 +1,50 @@
-"""Starting and always stopping the processes of a local run (by pid, even on failure)."""
+"""Starting and always stopping the processes of a local run (by pid, even on failure).
+
+A thin face of :class:`hwrom_cli.supervisor.Supervisor` (the one supervisor) for runs
+that start everything at once and stop it at the end: ``hwrom up``, the benchmarks, the
+tests. The supervisor itself is at ``.supervisor`` for callers that want restarts.
+"""
 
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
-import sys
-import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
+from .supervisor import Replica, Spec, Supervisor
 
-@dataclass
-class Proc:
-    name: str
-    popen: subprocess.Popen
-    log_path: Path
+#: a started process: ``.name``, ``.popen`` (subprocess.Popen), ``.log_path``
+Proc = Replica
 
 
-@dataclass
 class ProcessGroup:
     """Child processes started with ``subprocess`` (never fork after zenoh is open).
 
     Use as a context manager: leaving it stops every child, SIGTERM first and
-    SIGKILL after ``grace_s``.
+    SIGKILL after ``grace_s``. Nothing is restarted (policy ``no``).
     """
 
-    log_dir: Path
-    grace_s: float = 5.0
-    procs: list[Proc] = field(default_factory=list)
+    def __init__(self, log_dir: Path, grace_s: float = 5.0) -> None:
+        self.log_dir = log_dir
+        self.supervisor = Supervisor(log_dir, grace_s=grace_s)
+
+    @property
+    def procs(self) -> list[Proc]:
+        return list(self.supervisor.replicas.values())
 
     def spawn(self, name: str, args: list[str], env: dict[str, str] | None = None) -> Proc:
-        """Start ``python -m <args...>`` with stdout and stderr to ``<log_dir>/<name>.log``."""
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        log_path = self.log_dir / f"{name}.log"
-        fh = open(log_path, "ab")
-        try:
-            popen = subprocess.Popen([sys.executable, "-m", *args], stdout=fh, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})})
-        finally:
-            fh.close()
-        proc = Proc(name, popen, log_path)
-        self.procs.append(proc)
-        return proc
+        """Start ``python -m <args...>`` now, stdout and stderr to ``<log_dir>/<name>.log``."""
+        return self.supervisor.add(Spec(name, list(args), dict(env or {})), start=True)
 
     def exited(self) -> list[Proc]:
-        return [p for p in self.procs if p.popen.poll() is not None]
+        return self.supervisor.exited()
 
     def stop(self, proc: Proc, sig: int = signal.SIGTERM) -> None:
-        if proc.popen.poll() is None:
-            proc.popen.send_signal(sig)
+        """Send ``sig`` (SIGTERM, SIGKILL, SIGSTOP...) to one child; it is not restarted."""
+        self.supervisor.signal(proc.name, sig)
 
     def stop_all(self) -> dict[str, int]:
         """Stop every child; returns each one's exit code (negative: killed by that signal)."""
-        for p in self.procs:
-            self.stop(p)
-        deadline = time.monotonic() + self.grace_s
-        for p in self.procs:
-            try:
-                p.popen.wait(max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                p.popen.kill()
-                p.popen.wait()
-        return {p.name: p.popen.returncode for p in self.procs}
+        return self.supervisor.stop_all()
 
     def __enter__(self) -> "ProcessGroup":
         return self

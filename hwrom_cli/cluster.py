@@ -1,0 +1,327 @@
+"""A running cluster: the supervisor loop behind ``hwrom cluster``, and its run directory.
+
+The loop (``python -m hwrom_cli.cluster serve FILE --host H --run-dir D``) runs detached
+from the terminal. Everything another terminal needs is in the run directory:
+
+- ``cluster.json``: the state, rewritten atomically each second (supervisor pid, endpoint,
+  one row per replica: pid, state, health, role, restarts...);
+- ``control.jsonl``: commands appended by ``hwrom cluster scale/stop/start/restart/down``
+  (one JSON object a line; ``O_APPEND`` writes of a line are atomic), read in order;
+- ``supervisor.log`` and ``<replica>.log``: what happened, and each process's output.
+
+Health is read over Zenoh from this loop's own client session: a robot's liveliness token
+``hwrom/<society>/alive/<id>`` and its ``stats/<id>`` queryable (healthy once it knows a
+society leader), the world's snapshots (healthy while their step advances).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+from .cluster_file import ClusterFile, load_cluster, robot_id
+from .supervisor import Spec, Supervisor, same_process
+
+STATE, CONTROL, SUPERVISOR_LOG = "cluster.json", "control.jsonl", "supervisor.log"
+TICK_S = 0.2
+STATE_EVERY_S = 1.0
+
+
+def run_dir_for(runs_dir: Path, cf: ClusterFile, host: str) -> Path:
+    suffix = "" if host == "local" else f"-{host}"
+    return runs_dir / f"cluster-{cf.name}{suffix}"
+
+
+def read_state(run_dir: Path) -> dict | None:
+    try:
+        return json.loads((run_dir / STATE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def supervisor_alive(state: dict | None):
+    """The supervisor's psutil.Process if it still runs, else None."""
+    if not state:
+        return None
+    d = state.get("supervisor", {})
+    return same_process(d.get("pid"), d.get("create_time"))
+
+
+def send(run_dir: Path, op: str, **args: object) -> None:
+    """Append one command for the supervisor of ``run_dir``."""
+    line = json.dumps({"op": op, **args}) + "\n"
+    fd = os.open(run_dir / CONTROL, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, line.encode())
+    finally:
+        os.close(fd)
+
+
+def role_of(rid: str, leader: str | None, nodes: list) -> str:
+    """The robot's place in the organisation, from the org nodes the robots report."""
+    if leader == rid:
+        return "society leader"
+    mine = [n for n in nodes if n.leader == rid and n.level >= 1]
+    if any(n.children for n in mine):
+        return "team leader"
+    if any(n.id_ros.startswith("ros-") for n in mine):
+        return "member (holds " + ",".join(g for n in mine for g in n.goals)[:24] + ")"
+    return "member" if leader else "-"
+
+
+class Cluster:
+    """Builds the replicas of one host of a cluster file and keeps them as asked."""
+
+    def __init__(self, cf: ClusterFile, host: str, run_dir: Path, port: int | None = None) -> None:
+        from hwrom_net.transport import free_tcp_port
+
+        from .run import RunOptions
+        from .scenario import load
+
+        self.cf, self.host, self.run_dir = cf, host, run_dir
+        addr = cf.hosts[host].address if host in cf.hosts else "127.0.0.1"
+        self.port = port or cf.router.port or free_tcp_port(addr)
+        self.address = addr
+        self.endpoint = cf.endpoint(host, self.port)
+        self.sc = load(cf.scenario, society=cf.society, **({"seed": cf.world.seed} if cf.world.seed is not None else {}))
+        self.opts = RunOptions(runs_dir=run_dir.parent, lease_ms=cf.lease_ms)
+        self.sup = Supervisor(run_dir, new_session=True)
+        self.scale: dict[str, int] = {g: grp.replicas for g, grp in cf.robots.items()}
+        self.stop_event = threading.Event()
+        self._control_offset = 0
+        self._log = open(run_dir / SUPERVISOR_LOG, "a", buffering=1)
+
+    def say(self, line: str) -> None:
+        self._log.write(f"{time.strftime('%H:%M:%S')} {line}\n")
+
+    # --- specs --------------------------------------------------------------------
+    def _common(self, svc) -> dict:
+        return dict(env=dict(svc.env), restart=svc.policy(), backoff=svc.backoff.build(),
+                    health=svc.healthcheck.build(), depends_on=dict(svc.depends_on))
+
+    def _router_config(self) -> str | None:
+        """A Zenoh config file connecting this host's router to the other hosts' routers."""
+        if self.cf.router.zenoh_config:  # the user's file names the peers itself (deploy/zenoh/router-*.json5)
+            return self.cf.router.zenoh_config
+        others = [self.cf.endpoint(h) for h in self.cf.host_names() if h != self.host]
+        if not others:
+            return None
+        path = self.run_dir / "router.json5"
+        cfg = {"mode": "router", "connect": {"endpoints": others}, "scouting": {"multicast": {"enabled": False}}}
+        path.write_text(json.dumps(cfg, indent=2) + "\n")
+        return str(path)
+
+    def add_router(self) -> None:
+        args = ["hwrom_cli.main", "router", "--host", self.address, "--port", str(self.port),
+                "--lease-ms", str(self.cf.lease_ms)]
+        cfg = self._router_config()
+        if cfg:
+            args += ["--zenoh-config", cfg]
+        self.sup.add(Spec("router", args, **self._common(self.cf.router)))
+
+    def add_world(self) -> None:
+        from .run import world_args
+
+        w = self.cf.world
+        if not w.enabled or self.cf.host_of(w) != self.host:
+            return
+        args = world_args(self.sc, self.endpoint, self.run_dir, self.opts)
+        if w.zenoh_config:
+            args += ["--zenoh-config", w.zenoh_config]
+        self.sup.add(Spec("world", args, **self._common(w)))
+
+    def add_robot(self, group: str, index: int) -> None:
+        from .run import robot_args
+
+        grp = self.cf.robots[group]
+        if self.cf.robot_host(group, index) != self.host:
+            return
+        rid = robot_id(group, index)
+        pose = None if self.cf.world.enabled else (float(index), float(list(self.cf.robots).index(group)))
+        args = robot_args(rid, self.sc, self.endpoint, self.run_dir, self.opts, pose, grp.profile)
+        if grp.zenoh_config:
+            args += ["--zenoh-config", grp.zenoh_config]
+        spec = Spec(f"{group}.{index}", args, service=group, **self._common(grp))
+        # a dependency on a service that runs on another host is that host's business
+        spec.depends_on = {s: c for s, c in spec.depends_on.items() if self._here(s)}
+        self.sup.add(spec)
+
+    def _here(self, service: str) -> bool:
+        if service == "router":
+            return True
+        if service == "world":
+            return self.cf.world.enabled and self.cf.host_of(self.cf.world) == self.host
+        return any(r.spec.service == service for r in self.sup.replicas.values()) or service in self.cf.robots
+
+    def build(self) -> None:
+        self.add_router()
+        self.add_world()
+        for g, n in self.scale.items():
+            for i in range(1, n + 1):
+                self.add_robot(g, i)
+
+    # --- control --------------------------------------------------------------------
+    def targets(self, what: str) -> list[str]:
+        """Replica names of ``SERVICE`` or ``SERVICE.N``."""
+        if what in self.sup.replicas:
+            return [what]
+        return [n for n, r in self.sup.replicas.items() if r.spec.service == what]
+
+    def apply(self, cmd: dict) -> None:
+        op = cmd.get("op")
+        if op == "down":
+            self.say("down requested")
+            self.stop_event.set()
+        elif op == "scale":
+            g, n = cmd.get("group"), int(cmd.get("n", 0))
+            if g not in self.cf.robots:
+                self.say(f"scale: unknown group {g!r}")
+                return
+            old = self.scale[g]
+            self.scale[g] = n
+            for i in range(old + 1, n + 1):
+                self.add_robot(g, i)
+            for i in range(old, n, -1):
+                self.sup.remove(f"{g}.{i}")
+            self.say(f"scale {g}: {old} -> {n}")
+        elif op in ("stop", "start", "restart"):
+            names = self.targets(str(cmd.get("target")))
+            for name in names:
+                getattr(self.sup, op)(name)
+                self.say(f"{op} {name}")
+            if not names:
+                self.say(f"{op}: no replica {cmd.get('target')!r}")
+        else:
+            self.say(f"unknown command {cmd!r}")
+
+    def read_control(self) -> None:
+        path = self.run_dir / CONTROL
+        try:
+            with open(path, "rb") as fh:
+                fh.seek(self._control_offset)
+                data = fh.read()
+        except FileNotFoundError:
+            return
+        end = data.rfind(b"\n") + 1  # a line still being written waits for the next read
+        self._control_offset += end
+        for line in data[:end].splitlines():
+            try:
+                self.apply(json.loads(line))
+            except (ValueError, TypeError, KeyError) as exc:
+                self.say(f"bad command {line[:80]!r}: {exc}")
+
+    # --- health -----------------------------------------------------------------------
+    def probe(self, client, last_step: dict[int | None, int]) -> None:
+        """Read every replica's health once, over Zenoh; report it to the supervisor."""
+        client.pump(0.0)
+        alive = set(client.alive_robots())
+        stats = client.stats(timeout_s=0.5)
+        nodes = client.org_nodes(timeout_s=0.5)
+        for name, rep in list(self.sup.replicas.items()):
+            if rep.spec.service == "world":
+                # healthy while the step advances; a restarted world counts from its own first step
+                step = client.snapshot.step if client.snapshot is not None else -1
+                seen = last_step.get(rep.pid)
+                ok = seen is not None and step > seen or seen is None and step >= 0 and step not in last_step.values()
+                last_step.clear()
+                last_step[rep.pid] = step
+                self.sup.report_health(name, ok, {"role": f"world step {step}" if step >= 0 else "-"})
+            elif rep.spec.service in self.cf.robots:
+                rid = robot_id(rep.spec.service, int(name.rsplit(".", 1)[1]))
+                st = stats.get(rid, {})
+                leader = st.get("leader")
+                ok = rid in alive and leader is not None
+                self.sup.report_health(name, ok, {"id": rid, "leader": leader, "term": st.get("term", 0),
+                                                  "role": role_of(rid, leader, nodes) if rid in alive else "-"})
+
+    # --- state ---------------------------------------------------------------------------
+    def _order(self, rep) -> tuple[int, int]:
+        """router, world, then the groups in the file's order, replicas by number."""
+        services = ["router", "world", *self.cf.robots]
+        idx = rep.name.rsplit(".", 1)[1] if "." in rep.name else "0"
+        return services.index(rep.spec.service), int(idx)
+
+    def write_state(self, status: str) -> None:
+        import psutil
+
+        me = psutil.Process()
+        state = {"name": self.cf.name, "host": self.host, "society": self.cf.society, "endpoint": self.endpoint,
+                 "status": status, "updated_at": time.time(), "scale": self.scale,
+                 "supervisor": {"pid": me.pid, "create_time": me.create_time()},
+                 "replicas": [r.row() for r in sorted(self.sup.replicas.values(), key=self._order)]}
+        tmp = self.run_dir / (STATE + ".tmp")
+        tmp.write_text(json.dumps(state, indent=1))
+        os.replace(tmp, self.run_dir / STATE)
+
+    def serve(self) -> int:
+        """Run until ``down`` (or SIGTERM/SIGINT); stops every replica before returning."""
+        from hwrom_net.keys import Keys
+        from hwrom_net.transport import NetConfig, Transport, install_stop_handlers
+
+        from .client import SocietyClient
+
+        install_stop_handlers(self.stop_event.set)
+        self.build()
+        self.say(f"up: cluster {self.cf.name} host {self.host}, router {self.endpoint}, run dir {self.run_dir}")
+        transport = client = None
+        last_state = last_probe = 0.0
+        last_step: dict[int | None, int] = {}  #: the world's pid -> its last snapshot step
+        interval = min([s.health.interval_s for s in (r.spec for r in self.sup.replicas.values()) if s.health]
+                       or [1.0])
+        try:
+            self.write_state("starting")
+            while not self.stop_event.is_set():
+                self.read_control()
+                for line in self.sup.tick():
+                    self.say(line)
+                now = time.monotonic()
+                router = self.sup.replicas.get("router")
+                if client is None and router is not None and router.alive() and now - router.started_mono > 0.5:
+                    try:  # our own window on the society, once its router listens
+                        transport = Transport(NetConfig(connect=(self.endpoint,), lease_ms=self.cf.lease_ms))
+                        client = SocietyClient(transport, Keys(self.cf.society), f"cluster-{self.cf.name}-{self.host}")
+                    except Exception as exc:  # the router is not listening yet: try again later
+                        self.say(f"health session not open yet: {exc}")
+                        if transport is not None:
+                            transport.close()
+                        transport = client = None
+                if client is not None and now - last_probe >= interval:
+                    last_probe = now
+                    self.probe(client, last_step)
+                elif client is not None:
+                    client.pump(0.0)
+                if now - last_state >= STATE_EVERY_S:
+                    last_state = now
+                    self.write_state("running")
+                self.stop_event.wait(TICK_S)
+        finally:
+            self.write_state("stopping")
+            codes = self.sup.stop_all(order=["world", "router"])
+            self.say("down: exit codes " + json.dumps(codes))
+            if transport is not None:
+                transport.close()
+            self.write_state("down")
+            self._log.close()
+        return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hwrom_cli.cluster")
+    p.add_argument("command", choices=["serve"])
+    p.add_argument("file", type=Path)
+    p.add_argument("--host", default=None)
+    p.add_argument("--run-dir", type=Path, required=True)
+    p.add_argument("--port", type=int, default=None)
+    a = p.parse_args(argv)
+    cf = load_cluster(a.file)
+    a.run_dir.mkdir(parents=True, exist_ok=True)
+    return Cluster(cf, a.host or cf.host_names()[0], a.run_dir, a.port).serve()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
