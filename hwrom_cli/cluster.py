@@ -216,7 +216,7 @@ class Cluster:
                 self.say(f"bad command {line[:80]!r}: {exc}")
 
     # --- health -----------------------------------------------------------------------
-    def probe(self, client, last_step: dict[int | None, int]) -> None:
+    def probe(self, client, seen: dict) -> None:
         """Read every replica's health once, over Zenoh; report it to the supervisor."""
         client.pump(0.0)
         alive = set(client.alive_robots())
@@ -224,12 +224,11 @@ class Cluster:
         nodes = client.org_nodes(timeout_s=0.5)
         for name, rep in list(self.sup.replicas.items()):
             if rep.spec.service == "world":
-                # healthy while the step advances; a restarted world counts from its own first step
-                step = client.snapshot.step if client.snapshot is not None else -1
-                seen = last_step.get(rep.pid)
-                ok = seen is not None and step > seen or seen is None and step >= 0 and step not in last_step.values()
-                last_step.clear()
-                last_step[rep.pid] = step
+                # healthy while snapshots keep coming: one arrived since the previous probe
+                snap = client.snapshot
+                ok = snap is not None and snap is not seen.get("snapshot")
+                seen["snapshot"] = snap
+                step = snap.step if snap is not None else -1
                 self.sup.report_health(name, ok, {"role": f"world step {step}" if step >= 0 else "-"})
             elif rep.spec.service in self.cf.robots:
                 rid = robot_id(rep.spec.service, int(name.rsplit(".", 1)[1]))
@@ -238,6 +237,16 @@ class Cluster:
                 ok = rid in alive and leader is not None
                 self.sup.report_health(name, ok, {"id": rid, "leader": leader, "term": st.get("term", 0),
                                                   "role": role_of(rid, leader, nodes) if rid in alive else "-"})
+
+    def router_listens(self) -> bool:
+        """The router's health: its port accepts a TCP connection (within 0.2 s)."""
+        import socket
+
+        try:
+            with socket.create_connection((self.address, self.port), timeout=0.2):
+                return True
+        except OSError:
+            return False
 
     # --- state ---------------------------------------------------------------------------
     def _order(self, rep) -> tuple[int, int]:
@@ -269,8 +278,9 @@ class Cluster:
         self.build()
         self.say(f"up: cluster {self.cf.name} host {self.host}, router {self.endpoint}, run dir {self.run_dir}")
         transport = client = None
-        last_state = last_probe = 0.0
-        last_step: dict[int | None, int] = {}  #: the world's pid -> its last snapshot step
+        last_state = last_probe = last_router = 0.0
+        router_every = self.cf.router.healthcheck.interval_s
+        seen: dict = {}  #: the last world snapshot a probe saw
         interval = min([s.health.interval_s for s in (r.spec for r in self.sup.replicas.values()) if s.health]
                        or [1.0])
         try:
@@ -281,7 +291,10 @@ class Cluster:
                     self.say(line)
                 now = time.monotonic()
                 router = self.sup.replicas.get("router")
-                if client is None and router is not None and router.alive() and now - router.started_mono > 0.5:
+                if router is not None and router.alive() and now - last_router >= router_every:
+                    last_router = now
+                    self.sup.report_health("router", self.router_listens())
+                if client is None and router is not None and router.alive() and router.health in ("healthy", "-"):
                     try:  # our own window on the society, once its router listens
                         transport = Transport(NetConfig(connect=(self.endpoint,), lease_ms=self.cf.lease_ms))
                         client = SocietyClient(transport, Keys(self.cf.society), f"cluster-{self.cf.name}-{self.host}")
@@ -292,7 +305,7 @@ class Cluster:
                         transport = client = None
                 if client is not None and now - last_probe >= interval:
                     last_probe = now
-                    self.probe(client, last_step)
+                    self.probe(client, seen)
                 elif client is not None:
                     client.pump(0.0)
                 if now - last_state >= STATE_EVERY_S:

@@ -11,7 +11,7 @@ restart = "always"
 
 [world]
 restart = "on-failure:3"
-depends_on = { router = "started" }
+depends_on = { router = "healthy" }
 
 [robots.scouts]            # a robot group: replicas scouts.1 ... (robot ids scouts-1 ...)
 replicas = 4
@@ -19,18 +19,20 @@ profile = { capability = { max_speed = 1.2 } }
 restart = "on-failure"
 backoff = { initial_s = 0.5, max_s = 10 }
 healthcheck = { interval_s = 1, retries = 3, start_period_s = 20 }
-depends_on = { router = "started", world = "healthy" }
+depends_on = { router = "healthy", world = "healthy" }
 
 [hosts.a]                  # optional: several hosts, one router each, routers connected
 address = "10.0.0.1"
 ```
 
 A robot is healthy when its liveliness token is up and it knows a society leader
-(its ``stats`` queryable names one); the world when its snapshots keep coming.
+(its ``stats`` queryable names one); the world when its snapshots keep coming; the router
+when its port accepts TCP connections.
 """
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Literal
@@ -96,19 +98,20 @@ class ServiceSpec(_Strict):
 class RouterSpec(ServiceSpec):
     restart: str = "always"
     port: int = Field(7447, ge=0, le=65535)  #: 0: pick a free port at ``up``
-    healthcheck: HealthSpec = HealthSpec(disable=True)
+    #: healthy once its port accepts TCP connections
+    healthcheck: HealthSpec = HealthSpec(interval_s=0.2, retries=10, start_period_s=5)
 
 
 class WorldSpec(ServiceSpec):
     enabled: bool = True  #: False: robots hold fixed poses and finish tasks at once
     seed: int | None = None
-    depends_on: dict[str, Condition] = {"router": "started"}
+    depends_on: dict[str, Condition] = {"router": "healthy"}
 
 
 class RobotGroup(ServiceSpec):
     replicas: int = Field(1, ge=0, le=500)
     profile: Profile = Profile()
-    depends_on: dict[str, Condition] = {"router": "started"}
+    depends_on: dict[str, Condition] = {"router": "healthy"}
     #: several hosts: replica i goes to hosts[(i-1) % len(hosts)] when ``host`` is not set
     spread: list[str] = []
 
@@ -210,5 +213,7 @@ def load_cluster(path: Path) -> ClusterFile:
         e = exc.errors()[0]
         where = ".".join(str(p) for p in e["loc"]) or "<file>"
         msg = e["msg"].removeprefix("Value error, ")
+        if where == "<file>" and re.match(r"^[\w.]+: ", msg):  # a check across fields names its field first
+            where, msg = msg.split(": ", 1)
         more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
         raise ClusterFileError(f"{path}: field {where}: {msg}{more}") from None
