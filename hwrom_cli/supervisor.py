@@ -89,7 +89,7 @@ class HealthCheck:
 
 @dataclass
 class Spec:
-    """What one replica runs: ``python -m <argv...>`` with ``env`` added to ours."""
+    """What one replica runs: ``[wrap...] python -m <argv...>`` with ``env`` added to ours."""
 
     name: str  #: unique: "router", "world", "scouts.1"
     argv: list[str]
@@ -100,6 +100,9 @@ class Spec:
     depends_on: dict[str, str] = field(default_factory=dict)  #: service name -> "started" | "healthy"
     service: str = ""  #: the service or group it belongs to (default: its name)
     executable: str = sys.executable
+    #: run through this first, e.g. ``["ip", "netns", "exec", "ns1"]`` (it must exec the command, so the
+    #: pid stays the process's own)
+    wrap: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.service = self.service or self.name.split(".")[0]
@@ -188,7 +191,7 @@ class Supervisor:
         try:
             fh.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} start {rep.name} (restart {rep.restarts})\n".encode())
             fh.flush()
-            rep.popen = subprocess.Popen([rep.spec.executable, "-m", *rep.spec.argv], stdout=fh,
+            rep.popen = subprocess.Popen([*rep.spec.wrap, rep.spec.executable, "-m", *rep.spec.argv], stdout=fh,
                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                          env={**os.environ, **rep.spec.env}, start_new_session=self.new_session)
         finally:
