@@ -1,7 +1,7 @@
 # Rendered by `python deploy/topology.py > deploy/docker-compose.yml`: edit topology.py.
 # Three hosts a, b, c: a Zenoh router each (eclipse/zenoh), the world on a, two robots
 # per host as clients of their host's router. See deploy/README.md.
-name: hwrom
+version: '3.8'
 services:
   router-a:
     image: eclipse/zenoh:1.10.2

@@ -75,7 +75,8 @@ def compose() -> dict:
             "depends_on": [f"router-{c['host']}"] + (["world"] if name.startswith("robot-") else []),
             "restart": "on-failure",
         }
-    return {"name": "hwrom", "services": services, "volumes": {"logs": {}}}
+    # "version" for Debian's docker-compose 1.29; compose v2 ignores it (with a warning)
+    return {"version": "3.8", "services": services, "volumes": {"logs": {}}}
 
 
 if __name__ == "__main__":
