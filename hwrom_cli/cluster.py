@@ -216,9 +216,21 @@ class Cluster:
                 self.say(f"bad command {line[:80]!r}: {exc}")
 
     # --- health -----------------------------------------------------------------------
+    @staticmethod
+    def drain(client, most: int = 5000) -> None:
+        """Handle everything the client received (``pump(0)`` takes one message; task status can flood)."""
+        for _ in range(most):
+            if client.t.inbox.empty():
+                break
+            client.pump(0.0)
+        # a cluster lives long: keep none of the history a run's client keeps for its report
+        client.statuses.clear()
+        client.world_events.clear()
+        client.discovered.clear()
+
     def probe(self, client, seen: dict) -> None:
         """Read every replica's health once, over Zenoh; report it to the supervisor."""
-        client.pump(0.0)
+        self.drain(client)
         alive = set(client.alive_robots())
         stats = client.stats(timeout_s=0.5)
         nodes = client.org_nodes(timeout_s=0.5)
@@ -307,7 +319,7 @@ class Cluster:
                     last_probe = now
                     self.probe(client, seen)
                 elif client is not None:
-                    client.pump(0.0)
+                    self.drain(client)
                 if now - last_state >= STATE_EVERY_S:
                     last_state = now
                     self.write_state("running")

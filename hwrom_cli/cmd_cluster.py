@@ -286,8 +286,9 @@ def scale(
             return False
         for g, n in wanted.items():
             rows = [r for r in s["replicas"] if r["service"] == g]
-            ready = [r for r in rows if r["state"] == "running" and r["health"] in ("healthy", "-")]
-            if s["scale"].get(g) != n or len(rows) != n or len(ready) != n:
+            wanted_up = [r for r in rows if r["want_running"]]  # a replica the user stopped stays stopped
+            ready = [r for r in wanted_up if r["state"] == "running" and r["health"] in ("healthy", "-")]
+            if s["scale"].get(g) != n or len(rows) != n or len(ready) != len(wanted_up):
                 return False
         return True
 
