@@ -8,6 +8,7 @@ so they work from another terminal and after the launching one is gone.
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 import time
@@ -123,6 +124,12 @@ def up(
             fail(f"not every replica was healthy within {timeout_s:.0f} s (the cluster stays up: "
                  f"`hwrom cluster ps`, `hwrom cluster logs`)", 1)
         return
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    # Ctrl-C (or a SIGTERM) takes the cluster down, even where the shell started us with SIGINT ignored
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     _follow(run_dir, None, proc, stop_on_interrupt=True)
 
 
@@ -163,7 +170,10 @@ def _follow(run_dir: Path, service: str | None, proc: subprocess.Popen | None, s
             err.print("stopping the cluster (Ctrl-C again to leave it running)")
             send(run_dir, "down")
             if proc is not None:
-                proc.wait()
+                try:
+                    proc.wait()
+                except KeyboardInterrupt:
+                    err.print(f"left running: `hwrom cluster down` stops it (run dir {run_dir})")
 
 
 @app.command()
