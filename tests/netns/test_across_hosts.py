@@ -197,7 +197,8 @@ def test_cutting_a_host_off_and_healing_it(society):
     unfinished = sorted(t for t, state in end["tasks"].items() if state != "done")
     if unfinished:
         # Seen on this branch: after the heal the new leader (the isolated side's, higher term) re-awards a
-        # task the old leader had awarded, and neither holder finishes it. The lead is hardening exactly this
+        # task the old leader had awarded; the first holder's `done` goes to the old leader, who no longer
+        # manages, so the client never hears it (docs/cluster.md). The lead is hardening exactly this
         # (society book replication); the invariants above hold meanwhile.
         pytest.xfail(f"still held, not done, {end['duration_s']} s after submission: {unfinished} "
                      f"(holders: {sorted(held_at_stop(events))})")
