@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -105,6 +106,10 @@ def up(
     if (sup := supervisor_alive(state)) is not None:
         fail(f"cluster {cf.name} is already running (supervisor pid {sup.pid}, run dir {run_dir}); "
              f"see `hwrom cluster ps -f {file}`", 1)
+    addr = cf.hosts[h].address if h in cf.hosts else "127.0.0.1"
+    port = (cf.hosts[h].port if h in cf.hosts else None) or cf.router.port
+    if port and not _port_free(addr, port):
+        fail(f"{file}: field router.port: {addr}:{port} is in use (another router?); set port = 0 for a free one")
     run_dir.mkdir(parents=True, exist_ok=True)
     for stale in (STATE, CONTROL):
         (run_dir / stale).unlink(missing_ok=True)
@@ -131,6 +136,15 @@ def up(
     signal.signal(signal.SIGINT, interrupt)
     signal.signal(signal.SIGTERM, interrupt)
     _follow(run_dir, None, proc, stop_on_interrupt=True)
+
+
+def _port_free(address: str, port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((address, port))
+            return True
+        except OSError:
+            return False
 
 
 def _log_files(run_dir: Path, state: dict | None, service: str | None) -> list[tuple[str, Path]]:

@@ -89,3 +89,16 @@ def test_verbs_on_a_cluster_that_is_not_running_say_so(tmp_path):
         assert r.exit_code == 1 and "is not running" in r.output, (verb, r.output)
     r = runner.invoke(app, ["cluster", "scale", "nobody=3", "-f", str(f), "--runs-dir", str(tmp_path)])
     assert r.exit_code == 2 and "not a robot group" in r.output
+
+
+def test_up_refuses_a_router_port_in_use(tmp_path):
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        f = write(tmp_path, GOOD + f"[router]\nport = {port}\n")
+        r = runner.invoke(app, ["cluster", "up", "-f", str(f), "-d", "--runs-dir", str(tmp_path / "runs")])
+    assert r.exit_code == 2 and "field router.port" in r.output and "in use" in r.output
+    assert not (tmp_path / "runs").exists()

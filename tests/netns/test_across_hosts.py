@@ -166,7 +166,7 @@ def test_society_across_three_hosts_completes_the_scenario(society):
 
 
 def test_cutting_a_host_off_and_healing_it(society):
-    society.start(client_timeout_s=45)
+    society.start(client_timeout_s=35)
     assert society.wait(lambda: "submitted" in society.client_lines(), 90), society.logs()
     before = society.leaders("a")
     assert len(before) == len(topo.ROBOTS), before
