@@ -156,7 +156,9 @@ class Cluster:
             return True
         if service == "world":
             return self.cf.world.enabled and self.cf.host_of(self.cf.world) == self.host
-        return any(r.spec.service == service for r in self.sup.replicas.values()) or service in self.cf.robots
+        if service in self.cf.robots:  # a group counts here when one of its replicas is placed here
+            return any(self.cf.robot_host(service, i) == self.host for i in range(1, self.scale[service] + 1))
+        return False
 
     def build(self) -> None:
         self.add_router()
