@@ -1,0 +1,267 @@
+"""The invariants a run's history must hold, as pure functions over its events (no I/O, no clock).
+
+Each check takes the events ordered by ``ts`` (see :func:`hwrom_net.eventlog.read_run`) and
+returns :class:`Violation` s, each with the events that witness it:
+
+* ``one_leader_per_term``: at most one leader per team and team term, and per society term
+  (two leaders of one term whose leaderships overlap in time; a term number reused after every
+  robot that knew it has gone is not a second leader);
+* ``terms_monotonic``: the society term a robot accepts, and the term of each team it leads,
+  never go backwards at that robot;
+* ``single_holder``: no task actively held by two live robots for longer than ``settle_s``
+  (a frozen robot holds nothing actively while frozen);
+* ``no_task_lost``: every task the society accepted ends ``done`` or ``failed`` with a reason;
+* ``orphans_reawarded``: every orphaned task is re-awarded, handed over, taken up again or made
+  moot (it, or a task it is part of, ended or was decomposed afresh) within ``reaward_s``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+from .history import (
+    FINAL,
+    INF,
+    Lives,
+    ancestors,
+    data,
+    holdings,
+    lives,
+    own_events,
+    parents,
+    society_leaderships,
+    subtract,
+    team_leaderships,
+)
+
+INVARIANTS = ("one_leader_per_term", "terms_monotonic", "single_holder", "no_task_lost", "orphans_reawarded")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Bounds of the time-bounded invariants, seconds."""
+
+    settle_s: float = 2.0  #: two live holders of one task are tolerated this long (a withdrawn award settling)
+    reaward_s: float = 5.0  #: an orphaned task must be taken up again within this
+
+    def __post_init__(self) -> None:
+        if not (self.settle_s >= 0 and self.reaward_s > 0):
+            raise ValueError("settle_s must be >= 0 and reaward_s > 0")
+
+
+@dataclass
+class Violation:
+    invariant: str
+    at: float  #: ts of the first witness, s
+    message: str
+    witnesses: list[dict] = field(default_factory=list)
+
+    def to_json(self, t0: float = 0.0) -> dict:
+        return {"invariant": self.invariant, "at_s": round(self.at - t0, 4), "message": self.message,
+                "witnesses": self.witnesses}
+
+
+def _rel(t: float, t0: float) -> str:
+    return "end" if t == INF else f"+{t - t0:.3f} s"
+
+
+# --- at most one leader per term ---------------------------------------------------------------
+
+def one_leader_per_term(events: list[dict], lv: Lives | None = None) -> list[Violation]:
+    lv = lv or lives(events)
+    t0 = float(events[0]["ts"]) if events else 0.0
+    out = []
+    scopes = [(("society", term), spans) for term, spans in society_leaderships(events, lv).items()]
+    scopes += [((f"team {team}", term), spans) for (team, term), spans in team_leaderships(events, lv).items()]
+    for (scope, term), spans in scopes:
+        for a, b in itertools.combinations(spans, 2):
+            if a.who == b.who:
+                continue
+            lo, hi = max(a.start, b.start), min(a.end, b.end)
+            if lo < hi or a.start == b.start:
+                out.append(Violation(
+                    "one_leader_per_term", lo,
+                    f"{scope} term {term}: {a.who} and {b.who} both led from {_rel(lo, t0)} to {_rel(hi, t0)}",
+                    a.witnesses() + b.witnesses()))
+    return out
+
+
+# --- terms never go backwards ----------------------------------------------------------------------
+
+def terms_monotonic(events: list[dict]) -> list[Violation]:
+    out = []
+    for robot, own in own_events(events).items():
+        highest: dict[str, dict] = {}  #: scope -> the event of the highest term seen so far
+        for e in own:
+            name, d = e.get("name"), data(e)
+            if name == "elected":
+                scope = "society"
+            elif isinstance(name, str) and name.startswith("team_") and isinstance(d.get("team"), str):
+                scope = f"team {d['team']}"
+            else:
+                continue
+            term = int(e.get("term") or 0)
+            top = highest.get(scope)
+            if top is not None and term < int(top.get("term") or 0):
+                out.append(Violation("terms_monotonic", float(e["ts"]),
+                                     f"{robot}: {scope} term went back from {top.get('term')} to {term}", [top, e]))
+            elif top is None or term > int(top.get("term") or 0):
+                highest[scope] = e
+    return out
+
+
+# --- one live holder per task ------------------------------------------------------------------------
+
+def single_holder(events: list[dict], limits: Limits = Limits(), lv: Lives | None = None) -> list[Violation]:
+    lv = lv or lives(events)
+    t0 = float(events[0]["ts"]) if events else 0.0
+    out = []
+    for task, spans in holdings(events, lv).items():
+        for a, b in itertools.combinations(spans, 2):
+            if a.who == b.who:
+                continue
+            lo, hi = max(a.start, b.start), min(a.end, b.end)
+            if lo >= hi:
+                continue
+            pieces = subtract(lo, hi, lv.frozen(a.who) + lv.frozen(b.who))
+            if not pieces:
+                continue
+            p0, p1 = max(pieces, key=lambda p: p[1] - p[0])
+            if p1 - p0 > limits.settle_s:
+                held = "to the end" if p1 == INF else f"for {p1 - p0:.3f} s"
+                out.append(Violation(
+                    "single_holder", p0,
+                    f"task {task}: held by {a.who} and {b.who} at once from {_rel(p0, t0)} {held} "
+                    f"(settling allows {limits.settle_s:g} s)", a.witnesses() + b.witnesses()))
+    return out
+
+
+# --- no accepted task lost ---------------------------------------------------------------------------
+
+def accepted_tasks(events: list[dict]) -> dict[str, dict]:
+    """Task id -> the first ``goal_accepted`` of it by the society (``team == "society"``)."""
+    out: dict[str, dict] = {}
+    for e in events:
+        d = data(e)
+        if e.get("name") == "goal_accepted" and d.get("team") == "society" and isinstance(d.get("task"), str):
+            out.setdefault(d["task"], e)
+    return out
+
+
+def no_task_lost(events: list[dict]) -> list[Violation]:
+    accepted = accepted_tasks(events)
+    managers: dict[str, set[str]] = defaultdict(set)  #: task -> robots that accepted it as its manager
+    ends: dict[str, list[dict]] = defaultdict(list)
+    for e in events:
+        d, name = data(e), e.get("name")
+        task = d.get("task")
+        if name == "goal_accepted" and isinstance(task, str):
+            managers[task].add(e.get("robot"))
+        elif name in ("goal_done", "failed") and task in accepted and e.get("robot") in managers[task]:
+            ends[task].append(e)
+    out = []
+    for task, acc in accepted.items():
+        done = [e for e in ends[task] if e["name"] == "goal_done"]
+        failed = [e for e in ends[task] if e["name"] == "failed"]
+        if done:
+            continue
+        if failed and any(str(data(e).get("reason") or "").strip() for e in failed):
+            continue
+        if failed:
+            out.append(Violation("no_task_lost", float(failed[0]["ts"]),
+                                 f"task {task}: failed without a reason", [acc, failed[0]]))
+        else:
+            out.append(Violation("no_task_lost", float(acc["ts"]),
+                                 f"task {task}: accepted by {acc.get('robot')} but never done or failed", [acc]))
+    return out
+
+
+# --- orphans taken up again ---------------------------------------------------------------------------
+
+#: events (about the task itself, ``data.task``) that take an orphaned task up again or end it
+TAKEN_UP = {"awarded", "handed_over", "confirmed", "organising", "adopted"} | FINAL
+#: events about a team (``data.team``) that make its goals' orphans the level above's business
+TEAM_GONE = {"team_done", "team_failed", "team_dissolved", "manager_stopped"}
+
+
+def orphans_reawarded(events: list[dict], limits: Limits = Limits()) -> tuple[list[Violation], int]:
+    """Violations, and how many orphans were too close to the history's end to be judged."""
+    parent = parents(events)
+    end_ts = float(events[-1]["ts"]) if events else 0.0
+    by_task: dict[str, list[dict]] = defaultdict(list)  #: task -> events that may resolve it, in order
+    for e in events:
+        d, name = data(e), e.get("name")
+        if name in TAKEN_UP and isinstance(d.get("task"), str):
+            by_task[d["task"]].append(e)
+        if name in TEAM_GONE | {"team_formed"} and isinstance(d.get("team"), str):
+            by_task[d["team"]].append(e)
+    out, pending = [], 0
+    for e in events:
+        d = data(e)
+        task = d.get("task")
+        if e.get("name") != "orphaned" or not isinstance(task, str):
+            continue
+        t, deadline = float(e["ts"]), float(e["ts"]) + limits.reaward_s
+        if _resolved(task, t, deadline, by_task, parent):
+            continue
+        if deadline > end_ts:
+            pending += 1
+            continue
+        who = f"holder {d['holder']}" if "holder" in d else f"manager {d.get('manager')}"
+        out.append(Violation("orphans_reawarded", t,
+                             f"task {task} orphaned at {e.get('robot')} ({who} lost) was not taken up again "
+                             f"within {limits.reaward_s:g} s", [e]))
+    return out, pending
+
+
+def _resolved(task: str, t: float, deadline: float, by_task: dict[str, list[dict]], parent: dict[str, str]) -> bool:
+    def within(x: dict) -> bool:
+        return t < float(x["ts"]) <= deadline or (float(x["ts"]) == t and x.get("name") != "orphaned")
+
+    if any(within(x) and x.get("name") in TAKEN_UP for x in by_task.get(task, [])):
+        return True
+    team = parent.get(task)
+    if team is not None and any(within(x) and x.get("name") in TEAM_GONE for x in by_task.get(team, [])):
+        return True  # its team was given up: taking the team's task up again is the level above's business
+    for anc in ancestors(task, parent):
+        for x in by_task.get(anc, []):
+            if not within(x):
+                continue
+            n = x.get("name")
+            if n in FINAL | {"team_done", "team_failed"}:
+                return True  # the work it was part of is over
+            if n == "team_formed" and task not in (data(x).get("goals") or ()):
+                return True  # decomposed afresh: this piece no longer exists
+    return False
+
+
+# --- everything --------------------------------------------------------------------------------------
+
+@dataclass
+class CheckResult:
+    violations: list[Violation]
+    pending_orphans: int
+    t0: float
+
+    @property
+    def counts(self) -> dict[str, int]:
+        c = {name: 0 for name in INVARIANTS}
+        for v in self.violations:
+            c[v.invariant] += 1
+        return c
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+
+def check(events: list[dict], limits: Limits = Limits()) -> CheckResult:
+    """Every invariant over ``events`` (ordered by ``ts``); violations ordered by time."""
+    lv = lives(events)
+    orphans, pending = orphans_reawarded(events, limits)
+    found = (one_leader_per_term(events, lv) + terms_monotonic(events) + single_holder(events, limits, lv)
+             + no_task_lost(events) + orphans)
+    found.sort(key=lambda v: v.at)
+    return CheckResult(found, pending, float(events[0]["ts"]) if events else 0.0)

@@ -1,0 +1,66 @@
+"""``hwrom check RUN_DIR``: check a run's history against the harness's invariants."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from harness.check import Limits
+from harness.report import history_report
+from hwrom_net.eventlog import event_files, read_run, MERGED
+
+from .common import err, fail
+
+
+def witness_line(e: dict, t0: float) -> str:
+    d = e.get("data") or {}
+    brief = " ".join(f"{k}={d[k]}" for k in ("task", "team", "leader", "holder", "manager", "robot", "action",
+                                             "target", "reason") if k in d)
+    return f"+{float(e['ts']) - t0:.3f} s {e.get('robot')} {e.get('name')} term {e.get('term', 0)} {brief}".rstrip()
+
+
+def print_report(report: dict, t0: float) -> None:
+    """The report for a person, on stderr."""
+    status = "[green]ok[/]" if report["ok"] else f"[red]{report['violations_total']} violation(s)[/]"
+    err.print(f"{report['events']} events from {len(report['sources'])} sources over {report['span_s']:.1f} s: "
+              f"{status}", highlight=False)
+    for name, n in report["violations"].items():
+        err.print(f"  {name:22} {n}", highlight=False)
+    for v in report["violation_details"]:
+        err.print(f"[red]{v['invariant']}[/] at +{v['at_s']:.3f} s: {v['message']}", highlight=False)
+        for w in v["witnesses"]:
+            err.print(f"    {witness_line(w, t0)}", highlight=False)
+    for f in report["faults"]:
+        det = "not detected" if f["detect_s"] is None else f"detected in {f['detect_s'] * 1e3:.1f} ms"
+        rec = "not recovered" if f["recover_s"] is None else f"recovered in {f['recover_s'] * 1e3:.1f} ms"
+        roles = f["roles"]
+        what = ", ".join([f"society leader" for _ in roles["society_leader_terms"][:1]] +
+                         [f"leads {t}" for t in roles["teams"]] + [f"holds {t}" for t in roles["held"]]) or "idle"
+        err.print(f"fault at +{f['at_s']:.3f} s: {f['action']} {f['target']} ({what}): {det}, {rec}", highlight=False)
+
+
+def check(
+    run_dir: Annotated[Path, typer.Argument(help="A run directory (runs/<time>/) with *.events.jsonl files")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON on stdout")] = False,
+    settle_s: Annotated[float, typer.Option("--settle-s", min=0.0, help="Two live holders of a task tolerated "
+                                            "this long, s")] = Limits.settle_s,
+    reaward_s: Annotated[float, typer.Option("--reaward-s", min=0.001, help="An orphaned task must be taken up "
+                                             "again within this, s")] = Limits.reaward_s,
+) -> None:
+    """Check a run's history (every process's events, and the faults the harness injected): exit 1 on a violation."""
+    if not run_dir.is_dir():
+        fail(f"run directory {run_dir}: no such directory")
+    if not event_files(run_dir) and not (run_dir / MERGED).is_file():
+        fail(f"run directory {run_dir}: no *.events.jsonl files (is it a run directory?)")
+    events = read_run(run_dir)
+    report = history_report(events, Limits(settle_s=settle_s, reaward_s=reaward_s))
+    report["run_dir"] = str(run_dir)
+    if as_json:
+        print(json.dumps(report, indent=2))
+    else:
+        print_report(report, float(events[0]["ts"]) if events else 0.0)
+    if not report["ok"]:
+        raise typer.Exit(1)

@@ -1,0 +1,218 @@
+"""Each invariant on a synthetic history that violates it and on one that does not."""
+
+from __future__ import annotations
+
+import pytest
+
+from harness.check import (
+    Limits,
+    check,
+    no_task_lost,
+    one_leader_per_term,
+    orphans_reawarded,
+    single_holder,
+    terms_monotonic,
+)
+
+from .histories import ev, fault, ordered, tick
+
+
+# --- one leader per term -----------------------------------------------------------------------
+
+def test_two_society_leaders_of_one_term_alive_together_are_a_violation():
+    h = ordered(ev(0, "r01", "elected", 2, leader="r01"), ev(0.1, "r02", "elected", 2, leader="r02"),
+                *tick("r03", 3))
+    (v,) = one_leader_per_term(h)
+    assert "society term 2" in v.message and {w["robot"] for w in v.witnesses} >= {"r01", "r02"}
+
+
+def test_successive_leaders_in_rising_terms_are_fine():
+    h = ordered(ev(0, "r01", "elected", 1, leader="r01"), ev(0, "r02", "elected", 1, leader="r01"),
+                fault(1, "kill", "r01"), ev(1.2, "r02", "elected", 2, leader="r02"), *tick("r02", 3))
+    assert one_leader_per_term(h) == []
+
+
+def test_a_term_number_reused_after_its_leader_died_is_not_a_second_leader():
+    h = ordered(ev(0, "r01", "elected", 1, leader="r01"), ev(0.5, "r01", "stopped", 1),
+                ev(1, "r02", "elected", 1, leader="r02"))
+    assert one_leader_per_term(h) == []
+
+
+def test_two_team_leaders_of_one_team_term_are_a_violation():
+    h = ordered(ev(0, "r02", "team_elected", 2, team="area.1", leader="r02", previous="r01"),
+                ev(0.01, "r03", "team_elected", 2, team="area.1", leader="r03", previous="r01"), *tick("r04", 2))
+    (v,) = one_leader_per_term(h)
+    assert "team area.1 term 2" in v.message
+
+
+def test_a_team_formed_again_after_its_leader_was_killed_is_fine():
+    h = ordered(ev(0, "r01", "team_formed", 1, team="area.1", goals=["area.1.1"], parent="r09"),
+                fault(1, "kill", "r01"),
+                ev(1.1, "r02", "team_formed", 1, team="area.1", goals=["area.1.1"], parent="r09"), *tick("r02", 3))
+    assert one_leader_per_term(h) == []
+
+
+def test_a_team_leader_still_alive_when_a_second_forms_the_same_team_is_a_violation():
+    # the double award of issue 8: both robots confirmed the team task and both formed the team
+    h = ordered(ev(0, "r01", "team_formed", 1, team="area.1", goals=[], parent="r09"),
+                ev(0.005, "r02", "team_formed", 1, team="area.1", goals=[], parent="r09"), *tick("r01", 2))
+    assert len(one_leader_per_term(h)) == 1
+
+
+# --- terms never go backwards ----------------------------------------------------------------------
+
+def test_a_society_term_going_back_at_one_robot_is_a_violation():
+    h = ordered(ev(0, "r02", "elected", 3, leader="r03"), ev(1, "r02", "elected", 2, leader="r01"))
+    (v,) = terms_monotonic(h)
+    assert "r02" in v.message and "from 3 to 2" in v.message
+
+
+def test_rising_and_repeated_terms_are_fine_and_scopes_are_apart():
+    h = ordered(ev(0, "r02", "elected", 1, leader="r01"), ev(1, "r02", "elected", 2, leader="r03"),
+                ev(2, "r02", "team_formed", 1, team="t"),  # a team's term is its own scope
+                ev(3, "r02", "team_elected", 2, team="t", leader="r02"), ev(4, "r02", "team_done", 2, team="t"),
+                ev(5, "r02", "candidacy", 1))  # a candidacy is not an accepted term
+    assert terms_monotonic(h) == []
+
+
+def test_a_team_term_going_back_is_a_violation():
+    h = ordered(ev(0, "r02", "team_elected", 3, team="t", leader="r02"), ev(1, "r02", "team_dissolved", 2, team="t"))
+    assert len(terms_monotonic(h)) == 1
+
+
+# --- one live holder ------------------------------------------------------------------------------
+
+def test_two_live_holders_past_the_settling_time_are_a_violation():
+    h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"),
+                ev(0.005, "r02", "confirmed", 1, task="a.1", manager="r09"), *tick("r09", 5))
+    (v,) = single_holder(h, Limits(settle_s=2.0))
+    assert "task a.1" in v.message and "r01" in v.message and "r02" in v.message
+
+
+def test_a_withdrawn_award_released_within_settling_is_fine():
+    h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"),
+                ev(0.005, "r02", "confirmed", 1, task="a.1", manager="r09"),
+                ev(0.6, "r02", "released", 1, task="a.1", reason="cancelled: award withdrawn"), *tick("r09", 5))
+    assert single_holder(h, Limits(settle_s=2.0)) == []
+    assert len(single_holder(h, Limits(settle_s=0.1))) == 1  # the bound is what decides
+
+
+def test_a_killed_holder_holds_nothing_so_its_successor_is_alone():
+    h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"), fault(1, "kill", "r01"),
+                ev(1.05, "r09", "orphaned", 1, task="a.1", holder="r01"),
+                ev(1.1, "r02", "confirmed", 1, task="a.1", manager="r09"), *tick("r09", 6))
+    assert single_holder(h) == []
+
+
+def test_a_frozen_holder_holds_nothing_actively_until_it_runs_again():
+    base = [ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"), fault(1, "pause", "r01"),
+            ev(1.1, "r02", "confirmed", 1, task="a.1", manager="r09"), *tick("r09", 12)]
+    resumed_and_released = base + [fault(8, "resume", "r01"), ev(8.01, "r01", "released", 1, task="a.1",
+                                                                   reason="stale term")]
+    assert single_holder(ordered(*resumed_and_released)) == []
+    resumed_and_kept = base + [fault(8, "resume", "r01"), ev(8.01, "r01", "bid", 1)]
+    (v,) = single_holder(ordered(*resumed_and_kept))
+    assert "r01" in v.message  # it went on holding after it resumed: double execution
+
+
+def test_an_old_run_robot_that_went_silent_after_member_down_is_taken_for_dead():
+    h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"), ev(0.5, "r01", "bid", 1),
+                ev(1.0, "r09", "member_down", 1, robot="r01"),
+                ev(1.1, "r02", "confirmed", 1, task="a.1", manager="r09"), *tick("r09", 6))
+    assert single_holder(h) == []
+
+
+def test_a_restarted_robot_holds_nothing_of_its_previous_life():
+    h = ordered(ev(0, "r01", "started"), ev(0.1, "r01", "confirmed", 1, task="a.1", manager="r09"),
+                ev(1, "r01", "started"), ev(1.1, "r02", "confirmed", 1, task="a.1", manager="r09"),
+                *tick("r01", 6, start=1.2))
+    assert single_holder(h) == []
+
+
+def test_a_hand_over_moves_the_holding():
+    h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"),
+                ev(1, "r09", "handed_over", 1, task="a.1", holder="r02", previous="r01"), *tick("r01", 6))
+    assert single_holder(h) == []
+
+
+# --- no task lost ---------------------------------------------------------------------------------
+
+def test_an_accepted_task_never_finished_is_lost():
+    h = ordered(ev(0, "r01", "goal_accepted", 1, task="area", team="society"), *tick("r01", 3))
+    (v,) = no_task_lost(h)
+    assert "area" in v.message and "never done or failed" in v.message
+
+
+def test_a_task_failed_without_a_reason_is_a_violation():
+    h = ordered(ev(0, "r01", "goal_accepted", 1, task="area", team="society"),
+                ev(2, "r01", "failed", 1, task="area", reason=""))
+    (v,) = no_task_lost(h)
+    assert "without a reason" in v.message
+
+
+def test_done_tasks_and_failed_with_a_reason_are_not_lost():
+    h = ordered(ev(0, "r01", "goal_accepted", 1, task="a", team="society"),
+                ev(0, "r01", "goal_accepted", 1, task="b", team="society"),
+                ev(1, "r01", "goal_done", 1, task="a", robot="r02"),
+                ev(2, "r01", "failed", 1, task="b", reason="no bidder after 3 rounds"),
+                ev(0, "r03", "goal_accepted", 1, task="a.1", team="a"))  # a team goal is not the society's
+    assert no_task_lost(h) == []
+
+
+def test_a_task_finished_by_a_new_leader_is_not_lost():
+    h = ordered(ev(0, "r01", "goal_accepted", 1, task="a", team="society"), fault(1, "kill", "r01"),
+                ev(1.3, "r02", "goal_accepted", 2, task="a", team="society"),
+                ev(4, "r02", "goal_done", 2, task="a", robot="r03"))
+    assert no_task_lost(h) == []
+
+
+# --- orphans re-awarded -----------------------------------------------------------------------------
+
+def test_an_orphan_never_taken_up_is_a_violation_and_one_near_the_end_is_pending():
+    h = ordered(ev(0, "r09", "orphaned", 1, task="a.1", holder="r01"), *tick("r09", 10))
+    vs, pending = orphans_reawarded(h, Limits(reaward_s=5))
+    assert len(vs) == 1 and pending == 0 and "a.1" in vs[0].message
+    vs, pending = orphans_reawarded(h, Limits(reaward_s=20))
+    assert vs == [] and pending == 1
+
+
+def test_an_orphan_re_awarded_in_time_is_fine_and_one_too_late_is_not():
+    h = ordered(ev(0, "r09", "orphaned", 1, task="a.1", holder="r01"),
+                ev(0.8, "r09", "awarded", 1, task="a.1", robot="r02"), *tick("r09", 10))
+    assert orphans_reawarded(h, Limits(reaward_s=1))[0] == []
+    assert len(orphans_reawarded(h, Limits(reaward_s=0.5))[0]) == 1
+
+
+def test_an_orphan_made_moot_by_its_team_ending_or_re_forming_differently_is_fine():
+    form = ev(0, "r05", "team_formed", 1, team="a", goals=["a.1", "a.2"], parent="r09")
+    orphan = ev(1, "r02", "orphaned", 1, task="a.1", manager="r05")
+    moot = [ev(2, "r09", "failed", 1, task="a", reason="replanned"),
+            ev(2, "r06", "team_formed", 1, team="a", goals=["a.r1", "a.r2"], parent="r09"),
+            ev(2, "r05", "team_dissolved", 1, team="a", reason="cancelled")]
+    for m in moot:
+        assert orphans_reawarded(ordered(form, orphan, m, *tick("r09", 10)))[0] == [], m["name"]
+    # re-formed with the same goals: the orphan itself must be awarded again
+    same = ev(2, "r06", "team_formed", 1, team="a", goals=["a.1", "a.2"], parent="r09")
+    assert len(orphans_reawarded(ordered(form, orphan, same, *tick("r09", 10)))[0]) == 1
+
+
+# --- all together ---------------------------------------------------------------------------------
+
+def test_check_orders_violations_and_counts_each_invariant():
+    h = ordered(ev(0, "r01", "goal_accepted", 1, task="x", team="society"),
+                ev(1, "r01", "elected", 2, leader="r01"), ev(1, "r02", "elected", 2, leader="r02"),
+                ev(2, "r02", "elected", 1, leader="r01"), *tick("r03", 10))
+    res = check(h)
+    assert not res.ok
+    assert res.counts == {"one_leader_per_term": 1, "terms_monotonic": 1, "single_holder": 0,
+                          "no_task_lost": 1, "orphans_reawarded": 0}
+    assert [v.at for v in res.violations] == sorted(v.at for v in res.violations)
+
+
+def test_an_empty_history_holds_every_invariant():
+    assert check([]).ok
+
+
+def test_limits_are_validated():
+    with pytest.raises(ValueError):
+        Limits(settle_s=-1)
