@@ -53,9 +53,13 @@ class EventLog:
 
     def write(self, name: str, term: int = 0, **data: Any) -> None:
         """Record one event now (wall-clock ``ts``); it is in the file when this returns."""
+        self.write_at(time.time(), name, term, **data)
+
+    def write_at(self, ts: float, name: str, term: int = 0, **data: Any) -> None:
+        """Record one event that happened at wall-clock ``ts`` (s), e.g. just before a signal was sent."""
         if self._fd is None and self._publish is None:
             return
-        raw = encode(Event(ts=time.time(), robot=self.source, term=term, name=name, data=data))
+        raw = encode(Event(ts=ts, robot=self.source, term=term, name=name, data=data))
         if self._fd is not None:
             line = raw + b"\n"
             # a regular file takes the whole line in one write; loop only for the pathological case
