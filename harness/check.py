@@ -4,8 +4,8 @@ Each check takes the events ordered by ``ts`` (see :func:`hwrom_net.eventlog.rea
 returns :class:`Violation` s, each with the events that witness it:
 
 * ``one_leader_per_term``: at most one leader per team and team term, and per society term
-  (two leaders of one term whose leaderships overlap in time; a term number reused after every
-  robot that knew it has gone is not a second leader);
+  (two leaders of one term whose leaderships overlap in time, a frozen leader's freeze left out;
+  a term number reused after every robot that knew it has gone is not a second leader);
 * ``terms_monotonic``: the society term a robot accepts, and the term of each team it leads,
   never go backwards at that robot;
 * ``single_holder``: no task actively held by two live robots for longer than ``settle_s``
@@ -80,7 +80,10 @@ def one_leader_per_term(events: list[dict], lv: Lives | None = None) -> list[Vio
             if a.who == b.who:
                 continue
             lo, hi = max(a.start, b.start), min(a.end, b.end)
-            if lo < hi or a.start == b.start:
+            # a frozen leader leads nobody while frozen; what it does once it runs again counts
+            pieces = subtract(lo, hi, lv.frozen(a.who) + lv.frozen(b.who)) if lo < hi else []
+            if pieces or a.start == b.start:
+                lo, hi = pieces[0] if pieces else (lo, hi)
                 out.append(Violation(
                     "one_leader_per_term", lo,
                     f"{scope} term {term}: {a.who} and {b.who} both led from {_rel(lo, t0)} to {_rel(hi, t0)}",
@@ -186,8 +189,15 @@ TAKEN_UP = {"awarded", "handed_over", "confirmed", "organising", "adopted"} | FI
 TEAM_GONE = {"team_done", "team_failed", "team_dissolved", "manager_stopped"}
 
 
-def orphans_reawarded(events: list[dict], limits: Limits = Limits()) -> tuple[list[Violation], int]:
-    """Violations, and how many orphans were too close to the history's end to be judged."""
+def orphans_reawarded(events: list[dict], limits: Limits = Limits(), lv: Lives | None = None
+                      ) -> tuple[list[Violation], int]:
+    """Violations, and how many orphans were too close to the history's end to be judged.
+
+    An orphan is also no orphan when, as it is recorded, another robot already holds the task
+    (a robot that was frozen or cut off learns late that its work went to someone else).
+    """
+    lv = lv or lives(events)
+    held = holdings(events, lv)
     parent = parents(events)
     end_ts = float(events[-1]["ts"]) if events else 0.0
     by_task: dict[str, list[dict]] = defaultdict(list)  #: task -> events that may resolve it, in order
@@ -204,6 +214,8 @@ def orphans_reawarded(events: list[dict], limits: Limits = Limits()) -> tuple[li
         if e.get("name") != "orphaned" or not isinstance(task, str):
             continue
         t, deadline = float(e["ts"]), float(e["ts"]) + limits.reaward_s
+        if any(s.who != e.get("robot") and s.start <= t < s.end for s in held.get(task, [])):
+            continue
         if _resolved(task, t, deadline, by_task, parent):
             continue
         if deadline > end_ts:
@@ -260,7 +272,7 @@ class CheckResult:
 def check(events: list[dict], limits: Limits = Limits()) -> CheckResult:
     """Every invariant over ``events`` (ordered by ``ts``); violations ordered by time."""
     lv = lives(events)
-    orphans, pending = orphans_reawarded(events, limits)
+    orphans, pending = orphans_reawarded(events, limits, lv)
     found = (one_leader_per_term(events, lv) + terms_monotonic(events) + single_holder(events, limits, lv)
              + no_task_lost(events) + orphans)
     found.sort(key=lambda v: v.at)

@@ -105,7 +105,7 @@ def lives(events: list[dict]) -> Lives:
             continue
         if r in (HARNESS, WORLD) or not isinstance(r, str):
             continue
-        if r in open_pause and name != "started":  # it records again: it runs again
+        if r in open_pause and name not in ("started", "frozen") and t > open_pause[r]:  # it records again: it runs
             out.pauses[r].append((open_pause.pop(r), t))
         if name == "started":
             if r in last_own:
@@ -135,6 +135,8 @@ def holdings(events: list[dict], lv: Lives) -> dict[str, list[Span]]:
     to its end, its process's end, or the history's end)."""
     out: dict[str, list[Span]] = defaultdict(list)
     open_: dict[tuple[str, str], Span] = {}
+    team_of = parents(events)
+    dissolved: dict[tuple[str, str], dict] = {}  #: (manager, team) -> its team_dissolved, until formed again
 
     def close(key: tuple[str, str], t: float, e: dict | None) -> None:
         s = open_.pop(key, None)
@@ -156,12 +158,23 @@ def holdings(events: list[dict], lv: Lives) -> dict[str, list[Span]]:
         task = d.get("task")
         if name in HOLD_START and isinstance(task, str) and isinstance(r, str):
             start(r, task, t, e)
+            gone = dissolved.get((d.get("manager"), team_of.get(task)))
+            if gone is not None:  # confirmed an award of a team already dissolved: the cancel is on its way
+                close((r, task), t, gone)
         elif name == "handed_over" and isinstance(task, str) and isinstance(d.get("holder"), str):
             if isinstance(d.get("previous"), str):
                 close((d["previous"], task), t, e)
             start(d["holder"], task, t, e)
         elif name in HOLD_END and isinstance(task, str):
             close((r, task), t, e)
+        elif name == "team_formed" and isinstance(d.get("team"), str):
+            dissolved.pop((r, d["team"]), None)
+        elif name == "team_dissolved" and isinstance(d.get("team"), str):
+            dissolved[(r, d["team"])] = e
+            # its manager cancels every member's contract (histories from before ``released`` show no end)
+            for key in [k for k, s in open_.items() if team_of.get(k[1]) == d["team"]
+                        and data(s.opened or {}).get("manager") == r]:
+                close(key, t, e)
         elif name == "started":  # a new process holds nothing
             for key in [k for k in open_ if k[0] == r]:
                 close(key, t, e)

@@ -9,7 +9,8 @@ some teams, holder of some tasks) decides what recovery means:
   (a world fault it senses itself) its own ``withdrew``/``released``;
 * recovered: every one of these done: a new society leader elected in a higher term (if it
   led the society); each team it led led again by another robot or its task ended; each task
-  it held awarded to, handed over to or confirmed by another robot, or ended.
+  it held awarded to, handed over to or confirmed by another robot, or ended. A target that led
+and held nothing has recovered when it is noticed (0 if it never is: nothing was lost).
 
 Times are seconds from the fault's event. ``None``: not seen in the history.
 """
@@ -95,8 +96,8 @@ def fault_metrics(events: list[dict], lv: Lives | None = None) -> list[dict]:
                 continue
             needs[f"task {task}"] = _first(events, i, lambda e, task=task: _task_taken(e, task, target))
         times = {k: (round(float(e["ts"]) - t0, 4) if e is not None else None) for k, e in needs.items()}
-        if not needs:
-            recover = detect  # nothing it led or held: recovered once noticed
+        if not needs:  # it led and held nothing: recovered once noticed, or at once if nobody needed to
+            recover = detect if detect is not None else 0.0
         elif all(v is not None for v in times.values()):
             recover = max(times.values())
         else:

@@ -17,6 +17,7 @@ def history_report(events: list[dict], limits: Limits = Limits(), max_witnesses:
     return {
         "ok": result.ok,
         "events": len(events),
+        "start_ts": t0,  #: ts of the first event: every ``at_s`` counts from it
         "sources": sources,
         "span_s": round(float(events[-1]["ts"]) - t0, 3) if events else 0.0,
         "limits": {"settle_s": limits.settle_s, "reaward_s": limits.reaward_s},

@@ -22,8 +22,9 @@ def witness_line(e: dict, t0: float) -> str:
     return f"+{float(e['ts']) - t0:.3f} s {e.get('robot')} {e.get('name')} term {e.get('term', 0)} {brief}".rstrip()
 
 
-def print_report(report: dict, t0: float) -> None:
+def print_report(report: dict) -> None:
     """The report for a person, on stderr."""
+    t0 = report.get("start_ts", 0.0)
     status = "[green]ok[/]" if report["ok"] else f"[red]{report['violations_total']} violation(s)[/]"
     err.print(f"{report['events']} events from {len(report['sources'])} sources over {report['span_s']:.1f} s: "
               f"{status}", highlight=False)
@@ -61,6 +62,6 @@ def check(
     if as_json:
         print(json.dumps(report, indent=2))
     else:
-        print_report(report, float(events[0]["ts"]) if events else 0.0)
+        print_report(report)
     if not report["ok"]:
         raise typer.Exit(1)

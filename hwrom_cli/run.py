@@ -90,6 +90,9 @@ def merge_events(run_dir: Path) -> list[dict]:
 
 
 Progress = Callable[[SocietyClient, str], None]
+#: called on every turn of the run's loop once the tasks are submitted, and once more with
+#: ``ending=True`` when the loop ends (before the processes stop): the fault harness's hook
+Tick = Callable[..., None]  # (client, group, run_dir, ending: bool = False) -> None
 ORG_EVERY_S = 1.0  #: how often a run samples the organisation tree for its history
 
 
@@ -107,7 +110,8 @@ def _record_org(client: SocietyClient, history: list[dict]) -> None:
 SNAPSHOT_WAIT_PERIODS = 1.5
 
 
-def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None) -> dict:
+def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None,
+                 tick: Tick | None = None) -> dict:
     """Run ``sc`` to the end; returns the report (also written to ``<run dir>/report.json``).
 
     The report's ``result`` is ``"ok"`` only when every task is done.
@@ -159,10 +163,14 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
                 last_org = 0.0
                 while not finished() and time.monotonic() < deadline:
                     client.pump(0.1)
+                    if tick is not None:
+                        tick(client, group, run_dir)
                     say(client, "running")
                     if time.monotonic() - last_org >= ORG_EVERY_S:
                         last_org = time.monotonic()
                         _record_org(client, org_history)
+                if tick is not None:
+                    tick(client, group, run_dir, ending=True)
                 say(client, "finished")
                 if opts.with_world:  # the report shows the world as it ended, not as it was up to a snapshot ago
                     last = client.snapshot.step if client.snapshot is not None else -1

@@ -216,3 +216,41 @@ def test_an_empty_history_holds_every_invariant():
 def test_limits_are_validated():
     with pytest.raises(ValueError):
         Limits(settle_s=-1)
+
+
+def test_an_orphan_recorded_late_by_a_robot_whose_task_already_went_to_another_is_fine():
+    # a frozen holder resumes and only then learns its manager was lost; its task is held elsewhere
+    h = ordered(ev(0, "r04", "confirmed", 1, task="wp3", manager="r01"), fault(1, "pause", "r04"),
+                ev(2.0, "r01", "orphaned", 1, task="wp3", holder="r04"),
+                ev(2.5, "r01", "awarded", 1, task="wp3", robot="r02"),
+                ev(2.6, "r02", "confirmed", 1, task="wp3", manager="r01"),
+                fault(3, "resume", "r04"), ev(3.1, "r04", "orphaned", 1, task="wp3", manager="r01"), *tick("r01", 12))
+    assert orphans_reawarded(h)[0] == []
+    assert single_holder(h) == []
+
+
+def test_a_frozen_team_leader_replaced_in_the_same_term_is_a_violation_only_if_it_leads_on_after_resuming():
+    base = [ev(0, "r06", "team_formed", 1, team="crate", goals=["crate.0"], parent="r01"), fault(1, "pause", "r06"),
+            ev(2.3, "r07", "team_formed", 1, team="crate", goals=["crate.0"], parent="r01"), fault(3, "resume", "r06"),
+            *tick("r01", 6)]
+    stepped_aside = ev(3.0, "r06", "team_dissolved", 1, team="crate", reason="manager r01 lost")
+    assert one_leader_per_term(ordered(*base, stepped_aside)) == []
+    led_on = ev(4.0, "r06", "team_dissolved", 1, team="crate", reason="later")
+    (v,) = one_leader_per_term(ordered(*base, led_on))
+    assert "r06 and r07" in v.message or "r07 and r06" in v.message
+
+
+def test_a_dissolved_team_releases_its_members_holdings():
+    h = ordered(ev(0, "r06", "team_formed", 1, team="crate", goals=["crate.2"], parent="r01"),
+                ev(0.1, "r04", "confirmed", 1, task="crate.2", manager="r06"),
+                ev(3.0, "r06", "team_dissolved", 1, team="crate", reason="manager r01 lost"),
+                ev(3.0, "r05", "confirmed", 1, task="crate.2", manager="r07"), *tick("r01", 10))
+    assert single_holder(h) == []
+
+
+def test_a_late_confirmation_of_a_dissolved_teams_award_is_no_holding():
+    h = ordered(ev(0, "r06", "team_formed", 1, team="crate", goals=["crate.2"], parent="r01"),
+                ev(3.0, "r06", "team_dissolved", 1, team="crate", reason="manager r01 lost"),
+                ev(3.001, "r04", "confirmed", 1, task="crate.2", manager="r06"),
+                ev(3.0, "r05", "confirmed", 1, task="crate.2", manager="r07"), *tick("r01", 10))
+    assert single_holder(h) == []

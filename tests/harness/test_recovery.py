@@ -48,6 +48,8 @@ def test_ending_a_fault_is_not_a_fault_and_an_idle_target_recovers_when_noticed(
                 fault(4, "radio", "r05", active=False), *tick("r01", 5))
     (m,) = fault_metrics(h)
     assert m["action"] == "pause" and m["recover_s"] == m["detect_s"] == pytest.approx(1.0, abs=1e-6)
+    (m,) = fault_metrics(ordered(fault(1, "radio", "r05", active=True), *tick("r01", 5)))
+    assert m["detect_s"] is None and m["recover_s"] == 0.0  # nobody noticed, but nothing was lost
 
 
 def test_the_report_counts_violations_and_lists_faults():

@@ -1,0 +1,226 @@
+"""The same nemesis on the simulated network (:class:`robot_agent.simnet.SimNet`): many seeds, same checker.
+
+A scenario's robots run the real sans-IO core in one process on a manual clock; bodies are
+kinematic (a task with a route takes its travel time). Faults map onto what the simulated
+network offers:
+
+* ``kill`` -> ``SimNet.crash``; a kill with a duration, and ``restart``, add the robot again
+  with the same id and profile (a fresh core, as a new process has);
+* ``pause`` -> the robot frozen (:class:`HarnessSimNet`): it receives nothing, its timers and
+  its body stop; its peers see its liveliness go after ``lease_s``; on resume it sees its own
+  session's peers go and come back (as a real SIGSTOP past the lease does) and its body goes on;
+* ``radio`` -> nothing reaches the robot and nothing it sends gets out, clients included; its
+  liveliness stays (as the world's radio model does: only heartbeats can tell);
+* ``actuator`` / ``battery`` -> the core's ``update_body`` with the actuator broken or the
+  battery at ``value``; ``sensor`` is not simulated (there is no sensing) and is logged so.
+
+Evaders are sighted once by a seeded robot at the start (the simulation has no sensing).
+The simulated log and the faults become one history with wall-clock-like ``ts`` (``SIM_EPOCH``
+plus simulated seconds), checked by :func:`harness.report.history_report`.
+"""
+
+from __future__ import annotations
+
+import random
+import statistics
+from typing import Iterable
+
+from hwrom_cli.org import assemble
+from hwrom_cli.run import robot_ids
+from robot_agent.simnet import LogEntry, SimNet
+from schemas import CooperativeRobot, Interface
+from schemas.scenario import Scenario
+
+from .check import Limits
+from .driver import Driver
+from .faults import SOURCE
+from .nemesis import Nemesis, OrgView, org_view
+from .report import history_report
+
+SIM_EPOCH = 1_700_000_000.0  #: ts of simulated time 0
+WARM_UP_S = 2.0  #: simulated seconds for the society to elect its leader before the tasks
+SIM_TIME_FACTOR = 10.0  #: a simulated run may last this many times the scenario's timeout (sim bodies are slow)
+
+
+class HarnessSimNet(SimNet):
+    """:class:`SimNet` with a frozen robot and a silent radio, which the fault harness needs.
+
+    Both are built on SimNet's internals (``alive``, ``armed``, ``_reachable``, ``_membership``);
+    they belong in SimNet itself, where they would need none of that.
+    """
+
+    def __init__(self, *args, lease_s: float = 1.0, **kw) -> None:
+        super().__init__(*args, **kw)
+        self.lease_s = lease_s
+        self.silent: set[str] = set()  #: robots whose radio is cut
+        self.frozen: dict[str, float] = {}  #: robot -> when it was frozen
+
+    def _reachable(self, a: str, b: str) -> bool:
+        if a != b and (a in self.silent or b in self.silent):
+            return False
+        return super()._reachable(a, b)
+
+    def pause(self, robot_id: str) -> None:
+        r = self.robots[robot_id]
+        if not r.alive or robot_id in self.frozen:
+            return
+        r.alive = False  # deliveries, timers and its body's progress all skip a robot that is not alive
+        self.frozen[robot_id] = self.now
+        self.log.append(LogEntry(self.now, robot_id, "frozen", r.core.society.term, {}))
+        for other_id, other in self.robots.items():
+            if other.alive:
+                self._membership(other_id, robot_id, False, self.lease_s)
+
+    def resume(self, robot_id: str) -> None:
+        since = self.frozen.pop(robot_id, None)
+        if since is None:
+            return
+        r = self.robots[robot_id]
+        r.alive, r.armed = True, None
+        if self.now - since >= self.lease_s:  # its session expired: it sees everyone go, then come back
+            for other_id, other in self.robots.items():
+                if other_id != robot_id and other.alive:
+                    self._membership(robot_id, other_id, False)
+                    self._membership(robot_id, other_id, True)
+                    self._membership(other_id, robot_id, True)
+        r.executing.clear()
+        h = next((h for h in r.core.contractor.held if not h.leading), None)
+        if h is not None:  # its body goes on with what it was doing
+            self._execute(robot_id, h.task)
+        self._after(robot_id)
+
+    def body(self, robot_id: str, battery: float, actuator_ok: bool) -> None:
+        """The robot's body reports a changed battery level or actuator."""
+        r = self.robots[robot_id]
+        if r.alive:
+            r.core.update_body(r.pose, battery, actuator_ok, self.now)
+            self._after(robot_id)
+
+
+class SimNemesis:
+    """Drives one :class:`SimNet` under a nemesis and records the faults as harness events."""
+
+    def __init__(self, net: HarnessSimNet, profiles: dict[str, CooperativeRobot], poses: dict[str, tuple[float, float]],
+                 nemesis: Nemesis, seed: int, horizon_s: float) -> None:
+        self.net = net
+        self.profiles = profiles
+        self.poses = poses
+        self.driver = Driver(nemesis, seed, horizon_s)
+        self.faults: list[dict] = []
+
+    def view(self) -> OrgView:
+        live = [rid for rid, r in self.net.robots.items() if r.alive]
+        tree = assemble([n for rid in live for n in self.net.robots[rid].core.org_nodes()])
+        return org_view(tree, live)
+
+    def _record(self, **data: object) -> None:
+        self.faults.append({"kind": "event", "ts": SIM_EPOCH + self.net.now, "robot": SOURCE, "term": 0,
+                            "name": "fault", "data": data})
+
+    def do(self, action: str, robot: str, active: bool, value: float | None) -> None:
+        net = self.net
+        if robot not in net.robots:
+            raise ValueError(f"unknown robot {robot}")
+        r = net.robots[robot]
+        self._record(action=action, target=robot, active=active, value=value)
+        if action in ("kill", "restart"):
+            net.resume(robot)  # a frozen robot can be killed too
+            if r.alive:
+                net.crash(robot)
+            if action == "restart":
+                self._start(robot)
+        elif action == "start":
+            self._start(robot)
+        elif action == "pause":
+            net.pause(robot)
+        elif action == "resume":
+            net.resume(robot)
+        elif action == "radio":
+            (net.silent.add if active else net.silent.discard)(robot)
+        elif action == "actuator":
+            net.body(robot, 1.0, not active)
+        elif action == "battery":
+            net.body(robot, (0.0 if value is None else value) if active else 1.0, True)
+        elif action == "sensor":
+            self.faults[-1]["data"]["note"] = "not simulated"
+
+    def _start(self, robot: str) -> None:
+        self.net.add_robot(robot, self.net.robots[robot].pose, profile=self.profiles[robot])
+
+
+def build(sc: Scenario, seed: int) -> tuple[HarnessSimNet, dict[str, CooperativeRobot], dict[str, tuple[float, float]]]:
+    """The scenario's society on a simulated network seeded by ``seed`` (robots at seeded spawn poses)."""
+    rng = random.Random(seed)
+    net = HarnessSimNet(seed=seed, norms=sc.norms)
+    x0, y0, x1, y1 = sc.world.spawn_area or (0.0, 0.0, sc.world.width, sc.world.height)
+    profiles, poses = {}, {}
+    for rid in robot_ids(sc.robots):
+        profiles[rid] = CooperativeRobot(id=rid, capability=sc.profile.capability, resource=sc.profile.resource,
+                                         interface=Interface(key_prefix=f"hwrom/{sc.society}/inbox/{rid}"))
+        poses[rid] = (rng.uniform(x0, x1), rng.uniform(y0, y1))
+        net.add_robot(rid, poses[rid], profile=profiles[rid])
+    return net, profiles, poses
+
+
+def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()) -> dict:
+    """One seeded simulated run under ``nemesis``: ``finished``, simulated seconds, the check."""
+    net, profiles, poses = build(sc, seed)
+    net.run_for(WARM_UP_S)
+    rng = random.Random(seed + 1)
+    ids = sorted(net.robots)
+    for task in sc.tasks:
+        net.submit(task)
+    for ev in sc.world.evaders:
+        net.sight(rng.choice(ids), ev.id, ev.x, ev.y)
+    wanted = [t.id for t in sc.tasks] + [f"capture-{ev.id}" for ev in sc.world.evaders]
+
+    def finished() -> bool:
+        return all(net.task_state(t) in ("done", "failed") for t in wanted)
+
+    horizon = sc.timeout_s * SIM_TIME_FACTOR
+    nem = SimNemesis(net, profiles, poses, nemesis, seed, horizon)
+    t_start = net.now
+    while not finished() and net.now < t_start + horizon:
+        due = nem.driver.next_due()
+        until = t_start + horizon if due is None else min(t_start + due, t_start + horizon)
+        net.run_until(finished, until)
+        if due is not None and net.now >= t_start + due and not finished():
+            nem.driver.step(net.now - t_start, nem.view, nem.do)
+    nem.driver.end_all(nem.do)
+    net.run_for(0.5)  # let the ends of the faults settle into the log
+    # a fault first, then what it caused at the same simulated instant (the sort is stable)
+    events = nem.faults + [{"kind": "event", "ts": SIM_EPOCH + e.t, "robot": e.robot, "term": e.term,
+                            "name": e.name, "data": dict(e.data)} for e in net.log]
+    events.sort(key=lambda e: e["ts"])
+    check = history_report(events, limits, max_witnesses=5)
+    return {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3),
+            "states": {t: net.task_state(t) for t in wanted}, "fired": nem.driver.log,
+            "violations": check["violations"], "violation_details": check["violation_details"],
+            "faults": check["faults"], "ok": finished() and check["ok"]}
+
+
+def run_seeds(sc: Scenario, nemesis: Nemesis, seeds: Iterable[int], limits: Limits = Limits()) -> dict:
+    """Many seeded simulated runs: per-invariant totals, failing seeds, and per-action fault times."""
+    runs = [run_sim(sc, nemesis, s, limits) for s in seeds]
+    totals = {k: sum(r["violations"][k] for r in runs) for k in (runs[0]["violations"] if runs else {})}
+    by_action: dict[str, dict[str, list[float]]] = {}
+    for r in runs:
+        for f in r["faults"]:
+            row = by_action.setdefault(f["action"], {"detect_s": [], "recover_s": [], "none": [], "n": []})
+            row["n"].append(r["seed"])
+            for k in ("detect_s", "recover_s"):
+                if f[k] is not None:
+                    row[k].append(f[k])
+            if f["recover_s"] is None:
+                row["none"].append(r["seed"])
+    faults = {a: {"faults": len(v["n"]),
+                  "detect_median_s": round(statistics.median(v["detect_s"]), 4) if v["detect_s"] else None,
+                  "recover_median_s": round(statistics.median(v["recover_s"]), 4) if v["recover_s"] else None,
+                  "recover_max_s": round(max(v["recover_s"]), 4) if v["recover_s"] else None,
+                  "not_recovered": len(v["none"])} for a, v in sorted(by_action.items())}
+    failing = [r["seed"] for r in runs if not r["ok"]]
+    return {"scenario": sc.name, "nemesis": nemesis.name, "runs": len(runs),
+            "finished": sum(r["finished"] for r in runs), "violations": totals, "failing_seeds": failing,
+            "faults": faults, "ok": not failing,
+            "examples": [{"seed": r["seed"], "finished": r["finished"], "states": r["states"],
+                          "violation_details": r["violation_details"][:3]} for r in runs if not r["ok"]][:5]}

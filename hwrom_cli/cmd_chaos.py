@@ -1,0 +1,87 @@
+"""``hwrom chaos``: run a scenario under a nemesis (real processes, or ``--sim``), check the history."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from harness.check import Limits
+from harness.nemesis import NemesisError, load as load_nemesis
+
+from .cmd_check import print_report
+from .common import LeaseMs, ZenohConfig, err, fail, setup_logging
+from .run import RunOptions
+from .scenario import ScenarioError, load
+
+
+def chaos(
+    scenario: Annotated[str, typer.Option("--scenario", "-s", help="Scenario TOML file or built-in name")] = "sweep",
+    nemesis: Annotated[str | None, typer.Option("--nemesis", help="Nemesis TOML file or built-in name "
+                                                "(default: the scenario's own, e.g. sweep)")] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of the nemesis's target picks (and, with --sim, "
+                                             "of the network); default: the nemesis file's")] = None,
+    robots: Annotated[int | None, typer.Option("--robots", "-n", min=1, max=1000, help="Robots (overrides the file)")] = None,
+    timeout_s: Annotated[float | None, typer.Option("--timeout-s", min=1.0, help="Give up after this, s "
+                                                    "(overrides the scenario)")] = None,
+    sim: Annotated[bool, typer.Option("--sim", help="On the simulated network (robot_agent.simnet), no processes")] = False,
+    seeds: Annotated[int, typer.Option("--seeds", min=1, max=100_000, help="--sim: this many seeds, from --seed")] = 1,
+    settle_s: Annotated[float, typer.Option("--settle-s", min=0.0, help="Two live holders tolerated this long, s")]
+    = Limits.settle_s,
+    reaward_s: Annotated[float, typer.Option("--reaward-s", min=0.001, help="Orphans taken up again within, s")]
+    = Limits.reaward_s,
+    as_json: Annotated[bool, typer.Option("--json", help="Print only the report on stdout")] = False,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run directories go")] = Path("runs"),
+    lease_ms: LeaseMs = 1000,
+    zenoh_config: ZenohConfig = None,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+) -> None:
+    """Run a scenario while a nemesis injects faults; check the merged history; exit 1 on any violation."""
+    setup_logging(verbose)
+    try:
+        sc = load(scenario, robots=robots, timeout_s=timeout_s)
+    except ScenarioError as exc:
+        fail(str(exc))
+    try:
+        nem = load_nemesis(nemesis or sc.name)
+    except NemesisError as exc:
+        fail(str(exc))
+    seed = nem.seed if seed is None else seed
+    limits = Limits(settle_s=settle_s, reaward_s=reaward_s)
+    if sim:
+        from harness.sim import run_seeds
+
+        err.print(f"[bold]hwrom chaos --sim[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: "
+                  f"{sc.robots} robots, seeds {seed}..{seed + seeds - 1}")
+        summary = run_seeds(sc, nem, range(seed, seed + seeds), limits)
+        if as_json:
+            print(json.dumps(summary, indent=2))
+        v = summary["violations"]
+        err.print(f"{summary['runs']} runs: {summary['finished']} finished, {sum(v.values())} violations "
+                  f"({', '.join(f'{k} {n}' for k, n in v.items())}); failing seeds: {summary['failing_seeds'][:20]}",
+                  highlight=False)
+        if not summary["ok"]:
+            raise typer.Exit(1)
+        return
+    from harness.chaos import run_chaos
+
+    err.print(f"[bold]hwrom chaos[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: {sc.robots} robots, "
+              f"{len(nem.fault)} fault lines, seed {seed}")
+    report = run_chaos(sc, nem, seed, RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config),
+                       limits)
+    for f in report["nemesis"]["fired"]:
+        what = f.get("skipped") or ", ".join(f["targets"]) + (f" (errors: {'; '.join(f['errors'])})"
+                                                               if f.get("errors") else "")
+        err.print(f"  +{f['t_s']:.1f} s {f['action']} {f.get('role', '')}: {what}", highlight=False)
+    if as_json:
+        print(json.dumps(report, indent=2))
+    check = report["check"]
+    print_report(check)
+    err.print(f"{report['tasks_done']}/{report['tasks_total']} tasks done in {report['duration_s']:.1f} s; "
+              f"run dir {report['run_dir']}", highlight=False)
+    if not report["ok"]:
+        err.print(f"[red]failed:[/] {report['reason'] or 'invariant violations'}", highlight=False)
+        raise typer.Exit(1)
+    err.print("[green]every task done, no violation[/]")
