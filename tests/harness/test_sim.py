@@ -1,0 +1,73 @@
+"""The nemesis on the simulated network: seeded, replayable, checked by the same checker."""
+
+from __future__ import annotations
+
+import pytest
+
+from harness.nemesis import FaultSpec, Nemesis, load as load_nemesis
+from harness.sim import HarnessSimNet, run_seeds, run_sim
+from hwrom_cli.scenario import load
+from robot_agent.simnet import make_profile
+
+
+def test_the_sweep_nemesis_on_many_seeds_finishes_every_sweep_with_no_violation():
+    summary = run_seeds(load("sweep"), load_nemesis("sweep"), range(1, 13))
+    assert summary["runs"] == 12 and summary["finished"] == 12
+    assert summary["failing_seeds"] == [], summary["examples"]
+    assert set(summary["faults"]) == {"kill", "pause", "actuator", "radio"}
+    assert summary["faults"]["kill"]["not_recovered"] == 0
+
+
+def test_a_seed_replays_the_same_faults_and_the_same_history():
+    sc, nem = load("sweep"), load_nemesis("sweep")
+    a, b = run_sim(sc, nem, 5), run_sim(sc, nem, 5)
+    assert a["fired"] == b["fired"] and a["faults"] == b["faults"] and a["sim_s"] == b["sim_s"]
+    assert run_sim(sc, nem, 6)["fired"] != a["fired"]
+
+
+def test_a_kill_in_the_sim_is_detected_and_its_work_taken_up():
+    nem = Nemesis(fault=(FaultSpec(action="kill", target="member", at_s=3.0),))
+    r = run_sim(load("visit"), nem, 2)
+    (f,) = r["faults"]
+    assert f["action"] == "kill" and f["detect_s"] is not None
+    assert r["finished"] and r["ok"], r["violation_details"]
+
+
+def sim(n: int = 3) -> HarnessSimNet:
+    net = HarnessSimNet(seed=1, lease_s=1.0)
+    for i in range(n):
+        net.add_robot(f"r{i}", (float(i), 0.0), profile=make_profile(f"r{i}"))
+    net.run_for(3.0)
+    return net
+
+
+def test_a_frozen_robot_does_nothing_and_its_peers_see_it_go_after_the_lease():
+    net = sim()
+    n_before = sum(e.robot == "r2" for e in net.log)
+    net.pause("r2")
+    net.run_for(0.5)
+    assert not any(e.name == "member_down" for e in net.log if e.t > net.now - 0.5)
+    net.run_for(1.0)
+    assert {e.robot for e in net.log if e.name == "member_down" and e.data.get("robot") == "r2"} == {"r0", "r1"}
+    assert sum(e.robot == "r2" for e in net.log) == n_before + 1  # only the "frozen" marker
+    net.resume("r2")
+    net.run_for(1.0)
+    assert any(e.name == "member_up" and e.data.get("robot") == "r2" for e in net.log)
+
+
+def test_a_silent_radio_hears_nothing_but_keeps_its_liveliness():
+    net = sim()
+    net.silent.add("r0")
+    sent = net.delivered
+    net.run_for(2.0)
+    assert not any(e.name == "member_down" for e in net.log if e.t > net.now - 2.0)
+    assert net.delivered >= sent  # others still talk to each other, r0 hears none of it
+    assert not net._reachable("r0", "r1") and net._reachable("r1", "r2")
+
+
+@pytest.mark.parametrize("scenario", ["pursuit", "transport"])
+def test_the_other_shipped_nemesis_files_run_on_the_sim(scenario):
+    r = run_sim(load(scenario), load_nemesis(scenario), 1)
+    assert r["fired"] and all("errors" not in f for f in r["fired"])
+    assert set(r["violations"]) == {"one_leader_per_term", "terms_monotonic", "single_holder", "no_task_lost",
+                                    "orphans_reawarded"}
