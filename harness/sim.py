@@ -31,7 +31,7 @@ from robot_agent.simnet import LogEntry, SimNet
 from schemas import CooperativeRobot, Interface
 from schemas.scenario import Scenario
 
-from .check import Limits
+from .check import INVARIANTS, Limits
 from .driver import Driver
 from .faults import SOURCE
 from .nemesis import Nemesis, OrgView, org_view
@@ -201,8 +201,15 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
 
 def run_seeds(sc: Scenario, nemesis: Nemesis, seeds: Iterable[int], limits: Limits = Limits()) -> dict:
     """Many seeded simulated runs: per-invariant totals, failing seeds, and per-action fault times."""
-    runs = [run_sim(sc, nemesis, s, limits) for s in seeds]
-    totals = {k: sum(r["violations"][k] for r in runs) for k in (runs[0]["violations"] if runs else {})}
+    runs = []
+    for s in seeds:
+        try:
+            runs.append(run_sim(sc, nemesis, s, limits))
+        except Exception as exc:  # noqa: BLE001 - a core that raises is a finding, reported with its seed
+            runs.append({"seed": s, "finished": False, "ok": False, "states": {}, "faults": [], "fired": [],
+                         "violations": {k: 0 for k in INVARIANTS}, "violation_details": [],
+                         "error": f"{type(exc).__name__}: {exc}"})
+    totals = {k: sum(r["violations"][k] for r in runs) for k in INVARIANTS}
     by_action: dict[str, dict[str, list[float]]] = {}
     for r in runs:
         for f in r["faults"]:
@@ -219,8 +226,10 @@ def run_seeds(sc: Scenario, nemesis: Nemesis, seeds: Iterable[int], limits: Limi
                   "recover_max_s": round(max(v["recover_s"]), 4) if v["recover_s"] else None,
                   "not_recovered": len(v["none"])} for a, v in sorted(by_action.items())}
     failing = [r["seed"] for r in runs if not r["ok"]]
+    errors = {r["seed"]: r["error"] for r in runs if "error" in r}
     return {"scenario": sc.name, "nemesis": nemesis.name, "runs": len(runs),
             "finished": sum(r["finished"] for r in runs), "violations": totals, "failing_seeds": failing,
+            "errors": errors,
             "faults": faults, "ok": not failing,
-            "examples": [{"seed": r["seed"], "finished": r["finished"], "states": r["states"],
+            "examples": [{"seed": r["seed"], "finished": r["finished"], "states": r["states"], "error": r.get("error"),
                           "violation_details": r["violation_details"][:3]} for r in runs if not r["ok"]][:5]}

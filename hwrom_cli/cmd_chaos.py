@@ -62,6 +62,8 @@ def chaos(
         err.print(f"{summary['runs']} runs: {summary['finished']} finished, {sum(v.values())} violations "
                   f"({', '.join(f'{k} {n}' for k, n in v.items())}); failing seeds: {summary['failing_seeds'][:20]}",
                   highlight=False)
+        for seed_, error in list(summary["errors"].items())[:5]:
+            err.print(f"[red]seed {seed_}: the core raised[/] {error}", highlight=False)
         if not summary["ok"]:
             raise typer.Exit(1)
         return
