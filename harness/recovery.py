@@ -12,7 +12,8 @@ some teams, holder of some tasks) decides what recovery means:
   it held awarded to, handed over to or confirmed by another robot, or ended. A target that led
 and held nothing has recovered when it is noticed (0 if it never is: nothing was lost).
 
-Times are seconds from the fault's event. ``None``: not seen in the history.
+Times are seconds from the fault's event. ``None``: not seen before the run ended (its first
+graceful ``stopped``: what peers see while a run shuts down is not detection).
 """
 
 from __future__ import annotations
@@ -81,20 +82,24 @@ def fault_metrics(events: list[dict], lv: Lives | None = None) -> list[dict]:
         led_terms = sorted(term for term, spans in soc.items() if any(during(s) for s in spans))
         led_teams = sorted({team for (team, _), spans in teams.items() if any(during(s) for s in spans)})
         held_tasks = sorted({task for task, spans in held.items() if any(during(s) for s in spans)})
-        noticed = _first(events, i, lambda e: _noticed(e, target))
+        # the window ends when the run does (its first graceful ``stopped``): peers seeing everyone go then
+        # is shutdown, not detection
+        end = next((j for j in range(i + 1, len(events)) if events[j].get("name") == "stopped"), len(events))
+        window = events[:end]
+        noticed = _first(window, i, lambda e: _noticed(e, target))
         detect = float(noticed["ts"]) - t0 if noticed is not None else None
 
         needs: dict[str, dict | None] = {}
         if action in DISRUPTIVE and led_terms:
             old = led_terms[-1]
-            needs["society leader"] = _first(events, i, lambda e: e.get("name") == "elected" and
+            needs["society leader"] = _first(window, i, lambda e: e.get("name") == "elected" and
                                              int(e.get("term") or 0) > old and data(e).get("leader") != target)
         for team in (led_teams if action in DISRUPTIVE else []):
-            needs[f"team {team}"] = _first(events, i, lambda e, team=team: _team_taken(e, team, target))
+            needs[f"team {team}"] = _first(window, i, lambda e, team=team: _team_taken(e, team, target))
         for task in held_tasks:
             if task in needs or f"team {task}" in needs:
                 continue
-            needs[f"task {task}"] = _first(events, i, lambda e, task=task: _task_taken(e, task, target))
+            needs[f"task {task}"] = _first(window, i, lambda e, task=task: _task_taken(e, task, target))
         times = {k: (round(float(e["ts"]) - t0, 4) if e is not None else None) for k, e in needs.items()}
         if not needs:  # it led and held nothing: recovered once noticed, or at once if nobody needed to
             recover = detect if detect is not None else 0.0

@@ -58,3 +58,10 @@ def test_the_report_counts_violations_and_lists_faults():
     assert r["ok"] is False and r["violations"]["no_task_lost"] == 1 and r["violations_total"] == 1
     assert len(r["faults"]) == 1 and r["faults"][0]["detect_s"] is None
     assert r["violation_details"][0]["witnesses"][0]["name"] == "goal_accepted"
+
+
+def test_what_peers_see_while_the_run_shuts_down_is_not_detection():
+    h = ordered(fault(1, "actuator", "r05", active=True), ev(50, "r01", "stopped", 1),
+                ev(50.01, "r02", "member_down", 1, robot="r05"), ev(50.02, "r05", "stopped", 1))
+    (m,) = fault_metrics(h)
+    assert m["detect_s"] is None
