@@ -153,8 +153,18 @@ def accepted_tasks(events: list[dict]) -> dict[str, dict]:
     return out
 
 
-def no_task_lost(events: list[dict]) -> list[Violation]:
+def no_task_lost(events: list[dict], lv: Lives | None = None) -> list[Violation]:
+    """A lost task's witnesses: its acceptance, and the pieces of it still held when the run ended
+    (the holdings that never finished are where to look)."""
     accepted = accepted_tasks(events)
+    lv = lv or lives(events)
+    parent = parents(events)
+    run_end = next((float(e["ts"]) for e in events if e.get("name") == "stopped"), INF)
+    stuck: dict[str, list] = defaultdict(list)  #: accepted task -> spans of it or its pieces open at the end
+    for task, spans in holdings(events, lv).items():
+        for root in [task] + ancestors(task, parent):
+            if root in accepted:
+                stuck[root] += [s for s in spans if s.end >= run_end]
     managers: dict[str, set[str]] = defaultdict(set)  #: task -> robots that accepted it as its manager
     ends: dict[str, list[dict]] = defaultdict(list)
     for e in events:
@@ -176,8 +186,14 @@ def no_task_lost(events: list[dict]) -> list[Violation]:
             out.append(Violation("no_task_lost", float(failed[0]["ts"]),
                                  f"task {task}: failed without a reason", [acc, failed[0]]))
         else:
+            open_ = sorted(stuck[task], key=lambda sp: sp.start)
+            t0 = float(events[0]["ts"])
+            where = "; still held at the end: " + ", ".join(
+                f"{data(sp.opened).get('task')} by {sp.who} since +{sp.start - t0:.1f} s" for sp in open_[-6:]
+            ) if open_ else ""
             out.append(Violation("no_task_lost", float(acc["ts"]),
-                                 f"task {task}: accepted by {acc.get('robot')} but never done or failed", [acc]))
+                                 f"task {task}: accepted by {acc.get('robot')} but never done or failed{where}",
+                                 [acc] + [sp.opened for sp in open_[-6:]]))
     return out
 
 
@@ -274,6 +290,6 @@ def check(events: list[dict], limits: Limits = Limits()) -> CheckResult:
     lv = lives(events)
     orphans, pending = orphans_reawarded(events, limits, lv)
     found = (one_leader_per_term(events, lv) + terms_monotonic(events) + single_holder(events, limits, lv)
-             + no_task_lost(events) + orphans)
+             + no_task_lost(events, lv) + orphans)
     found.sort(key=lambda v: v.at)
     return CheckResult(found, pending, float(events[0]["ts"]) if events else 0.0)

@@ -254,3 +254,16 @@ def test_a_late_confirmation_of_a_dissolved_teams_award_is_no_holding():
                 ev(3.001, "r04", "confirmed", 1, task="crate.2", manager="r06"),
                 ev(3.0, "r05", "confirmed", 1, task="crate.2", manager="r07"), *tick("r01", 10))
     assert single_holder(h) == []
+
+
+def test_a_lost_task_names_the_pieces_still_held_when_the_run_ended():
+    h = ordered(ev(0, "r01", "goal_accepted", 1, task="area", team="society"),
+                ev(0.1, "r02", "confirmed", 1, task="area", manager="r01"),
+                ev(0.2, "r02", "team_formed", 1, team="area", goals=["area.1", "area.2"], parent="r01"),
+                ev(0.3, "r03", "confirmed", 1, task="area.1", manager="r02"),
+                ev(0.3, "r04", "confirmed", 1, task="area.2", manager="r02"),
+                ev(5, "r04", "done", 1, task="area.2"),
+                ev(60, "r01", "stopped", 1), ev(60, "r02", "stopped", 1), ev(60, "r03", "stopped", 1))
+    (v,) = no_task_lost(h)
+    assert "area.1 by r03 since +0.3 s" in v.message and "area.2" not in v.message.split("end:")[1]
+    assert {w["robot"] for w in v.witnesses} == {"r01", "r02", "r03"}
