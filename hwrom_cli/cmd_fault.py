@@ -17,6 +17,7 @@ app = typer.Typer(help="Inject a fault into a running society: a signal to a rob
                   no_args_is_help=True)
 
 Robot = Annotated[str, typer.Argument(help="Robot id, e.g. r03")]
+#: without --connect (and HWROM_CONNECT), a robot running on this machine is reached through its own router
 RunDir = Annotated[Path | None, typer.Option("--run-dir", help="Record the fault in this run directory "
                                              "(default: the robot's --log-dir, when it has one)")]
 
@@ -24,19 +25,29 @@ RunDir = Annotated[Path | None, typer.Option("--run-dir", help="Record the fault
 def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms: int, zenoh_config: str | None,
             run_dir: Path | None, active: bool = True, value: float | None = None) -> None:
     keys = keys_for(society)
+    found = find_robot_processes(robot, keys.society)
+    if not connect and found and found[0].option("--connect"):
+        connect = [found[0].option("--connect")]  # the router the robot itself uses (an `hwrom up` run's)
     if run_dir is None:
-        found = find_robot_processes(robot, keys.society)
         log_dir = found[0].option("--log-dir") if found else None
         run_dir = Path(found[0].cwd or ".", log_dir) if log_dir else None
     if run_dir is not None and not run_dir.is_dir():
         raise typer.BadParameter(f"{run_dir} is not a directory", param_hint="--run-dir")
+    if not connect and not found:
+        fail(f"unknown robot {robot} in society {keys.society}: no process `python -m robot_agent --id {robot} "
+             f"--society {keys.society}` on this machine (give --connect to reach a society's router)")
+    net = net_for(connect, lease_ms, zenoh_config)
+    try:
+        transport = Transport(net)
+    except Exception as exc:  # noqa: BLE001 - the transport's own error type stays inside hwrom_net
+        fail(f"cannot reach a router at {', '.join(net.connect)}: {str(exc).splitlines()[0]}")
     log = EventLog(run_dir, "harness") if run_dir is not None else None
     try:
-        with Transport(net_for(connect, lease_ms, zenoh_config)) as t:
-            info = Injector(t, keys, log).inject(action, robot, active=active, value=value)
+        info = Injector(transport, keys, log).inject(action, robot, active=active, value=value)
     except FaultError as exc:
         fail(str(exc))
     finally:
+        transport.close()
         if log is not None:
             log.close()
     what = {"kill": "SIGKILL sent", "pause": "SIGSTOP sent", "resume": "SIGCONT sent"}.get(action)
