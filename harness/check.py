@@ -117,7 +117,10 @@ def terms_monotonic(events: list[dict]) -> list[Violation]:
 
 # --- one live holder per task ------------------------------------------------------------------------
 
-def single_holder(events: list[dict], limits: Limits = Limits(), lv: Lives | None = None) -> list[Violation]:
+def single_holder(events: list[dict], limits: Limits = Limits(), lv: Lives | None = None,
+                  settled: list[Violation] | None = None) -> list[Violation]:
+    """Violations; ``settled``, if given, also gets every shorter double holding (within the settling
+    time: not a violation, but a double award all the same, which a report should show)."""
     lv = lv or lives(events)
     t0 = float(events[0]["ts"]) if events else 0.0
     out = []
@@ -132,6 +135,9 @@ def single_holder(events: list[dict], limits: Limits = Limits(), lv: Lives | Non
             if not pieces:
                 continue
             p0, p1 = max(pieces, key=lambda p: p[1] - p[0])
+            if p1 - p0 <= limits.settle_s and settled is not None:
+                settled.append(Violation("single_holder", p0, f"task {task}: held by {a.who} and {b.who} at once "
+                                         f"for {p1 - p0:.3f} s, then settled", a.witnesses() + b.witnesses()))
             if p1 - p0 > limits.settle_s:
                 held = "to the end" if p1 == INF else f"for {p1 - p0:.3f} s"
                 out.append(Violation(
@@ -272,6 +278,7 @@ class CheckResult:
     violations: list[Violation]
     pending_orphans: int
     t0: float
+    settled: list[Violation] = field(default_factory=list)  #: double holdings within the settling time
 
     @property
     def counts(self) -> dict[str, int]:
@@ -289,7 +296,8 @@ def check(events: list[dict], limits: Limits = Limits()) -> CheckResult:
     """Every invariant over ``events`` (ordered by ``ts``); violations ordered by time."""
     lv = lives(events)
     orphans, pending = orphans_reawarded(events, limits, lv)
-    found = (one_leader_per_term(events, lv) + terms_monotonic(events) + single_holder(events, limits, lv)
+    settled: list[Violation] = []
+    found = (one_leader_per_term(events, lv) + terms_monotonic(events) + single_holder(events, limits, lv, settled)
              + no_task_lost(events, lv) + orphans)
     found.sort(key=lambda v: v.at)
-    return CheckResult(found, pending, float(events[0]["ts"]) if events else 0.0)
+    return CheckResult(found, pending, float(events[0]["ts"]) if events else 0.0, sorted(settled, key=lambda v: v.at))

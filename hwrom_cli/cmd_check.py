@@ -34,6 +34,13 @@ def print_report(report: dict) -> None:
         err.print(f"[red]{v['invariant']}[/] at +{v['at_s']:.3f} s: {v['message']}", highlight=False)
         for w in v["witnesses"]:
             err.print(f"    {witness_line(w, t0)}", highlight=False)
+    if report.get("settled_double_holdings"):
+        err.print(f"{report['settled_double_holdings']} double holding(s) settled within {report['limits']['settle_s']:g} s "
+                  "(no violation; a task awarded twice):", highlight=False)
+        for v in report["settled_details"][:5]:
+            err.print(f"  at +{v['at_s']:.3f} s: {v['message']}", highlight=False)
+    if report.get("orphans_pending_at_end"):
+        err.print(f"{report['orphans_pending_at_end']} orphan(s) too close to the end to judge", highlight=False)
     for f in report["faults"]:
         det = "not detected" if f["detect_s"] is None else f"detected in {f['detect_s'] * 1e3:.1f} ms"
         rec = "not recovered" if f["recover_s"] is None else f"recovered in {f['recover_s'] * 1e3:.1f} ms"

@@ -93,8 +93,12 @@ def test_a_withdrawn_award_released_within_settling_is_fine():
     h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"),
                 ev(0.005, "r02", "confirmed", 1, task="a.1", manager="r09"),
                 ev(0.6, "r02", "released", 1, task="a.1", reason="cancelled: award withdrawn"), *tick("r09", 5))
-    assert single_holder(h, Limits(settle_s=2.0)) == []
+    settled: list = []
+    assert single_holder(h, Limits(settle_s=2.0), settled=settled) == []
+    (s,) = settled  # not a violation, but shown: the task was awarded twice
+    assert "a.1" in s.message and "settled" in s.message
     assert len(single_holder(h, Limits(settle_s=0.1))) == 1  # the bound is what decides
+    assert check(h).settled and check(h).ok
 
 
 def test_a_killed_holder_holds_nothing_so_its_successor_is_alone():
