@@ -63,7 +63,6 @@ class Lives:
     """When each robot's processes ended and when they were frozen."""
 
     deaths: dict[str, list[tuple[float, dict]]] = field(default_factory=lambda: defaultdict(list))
-    births: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     pauses: dict[str, list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))
 
     def end_after(self, robot: str, t: float) -> tuple[float, dict | None]:
@@ -89,7 +88,6 @@ def lives(events: list[dict]) -> Lives:
     """
     out = Lives()
     last_own: dict[str, float] = {}
-    own_times: dict[str, list[float]] = defaultdict(list)
     downs: dict[str, list[tuple[float, dict]]] = defaultdict(list)
     open_pause: dict[str, float] = {}
     for e in events:
@@ -110,13 +108,11 @@ def lives(events: list[dict]) -> Lives:
         if name == "started":
             if r in last_own:
                 out.deaths[r].append((t, e))  # the previous process of this id is gone
-            out.births[r].append(t)
         elif name in ("stopped", "crashed"):
             out.deaths[r].append((t, e))
         elif name == "member_down" and isinstance(d.get("robot"), str):
             downs[d["robot"]].append((t, e))
         last_own[r] = t
-        own_times[r].append(t)
     for r, t in open_pause.items():
         out.pauses[r].append((t, INF))
     for r, ds in downs.items():
