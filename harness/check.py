@@ -4,8 +4,9 @@ Each check takes the events ordered by ``ts`` (see :func:`hwrom_net.eventlog.rea
 returns :class:`Violation` s, each with the events that witness it:
 
 * ``one_leader_per_term``: at most one leader per team and team term, and per society term
-  (two leaders of one term whose leaderships overlap in time, a frozen leader's freeze left out;
-  a term number reused after every robot that knew it has gone is not a second leader);
+  (two leaders of one term whose leaderships overlap in time, a frozen leader's freeze left out
+  and, once it runs again, ``settle_s`` for it to learn of its successor; a term number reused
+  after every robot that knew it has gone is not a second leader);
 * ``terms_monotonic``: the society term a robot accepts, and the term of each team it leads,
   never go backwards at that robot;
 * ``single_holder``: no task actively held by two live robots for longer than ``settle_s``
@@ -69,7 +70,11 @@ def _rel(t: float, t0: float) -> str:
 
 # --- at most one leader per term ---------------------------------------------------------------
 
-def one_leader_per_term(events: list[dict], lv: Lives | None = None) -> list[Violation]:
+def one_leader_per_term(events: list[dict], lv: Lives | None = None, limits: Limits = Limits(),
+                        settled: list[Violation] | None = None) -> list[Violation]:
+    """Violations; a leader that was frozen is stale once it runs again and has ``settle_s`` to learn
+    of its successor (those overlaps go to ``settled``, if given); two leaders neither of which was
+    frozen are a violation however short their overlap."""
     lv = lv or lives(events)
     t0 = float(events[0]["ts"]) if events else 0.0
     out = []
@@ -81,13 +86,21 @@ def one_leader_per_term(events: list[dict], lv: Lives | None = None) -> list[Vio
                 continue
             lo, hi = max(a.start, b.start), min(a.end, b.end)
             # a frozen leader leads nobody while frozen; what it does once it runs again counts
-            pieces = subtract(lo, hi, lv.frozen(a.who) + lv.frozen(b.who)) if lo < hi else []
-            if pieces or a.start == b.start:
-                lo, hi = pieces[0] if pieces else (lo, hi)
-                out.append(Violation(
-                    "one_leader_per_term", lo,
-                    f"{scope} term {term}: {a.who} and {b.who} both led from {_rel(lo, t0)} to {_rel(hi, t0)}",
-                    a.witnesses() + b.witnesses()))
+            freezes = lv.frozen(a.who) + lv.frozen(b.who)
+            pieces = subtract(lo, hi, freezes) if lo < hi else []
+            if not pieces and a.start != b.start:
+                continue
+            lo, hi = max(pieces, key=lambda p: p[1] - p[0]) if pieces else (lo, hi)
+            stale = any(f0 < hi and f1 > max(a.start, b.start) - limits.settle_s for f0, f1 in freezes)
+            v = Violation("one_leader_per_term", lo,
+                          f"{scope} term {term}: {a.who} and {b.who} both led from {_rel(lo, t0)} to {_rel(hi, t0)}",
+                          a.witnesses() + b.witnesses())
+            if stale and hi - lo <= limits.settle_s:
+                if settled is not None:
+                    v.message += " (a leader that had been frozen, settled)"
+                    settled.append(v)
+                continue
+            out.append(v)
     return out
 
 
@@ -278,7 +291,8 @@ class CheckResult:
     violations: list[Violation]
     pending_orphans: int
     t0: float
-    settled: list[Violation] = field(default_factory=list)  #: double holdings within the settling time
+    #: double holdings, and a frozen leader's overlap with its successor, within the settling time
+    settled: list[Violation] = field(default_factory=list)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -297,7 +311,7 @@ def check(events: list[dict], limits: Limits = Limits()) -> CheckResult:
     lv = lives(events)
     orphans, pending = orphans_reawarded(events, limits, lv)
     settled: list[Violation] = []
-    found = (one_leader_per_term(events, lv) + terms_monotonic(events) + single_holder(events, limits, lv, settled)
+    found = (one_leader_per_term(events, lv, limits, settled) + terms_monotonic(events) + single_holder(events, limits, lv, settled)
              + no_task_lost(events, lv) + orphans)
     found.sort(key=lambda v: v.at)
     return CheckResult(found, pending, float(events[0]["ts"]) if events else 0.0, sorted(settled, key=lambda v: v.at))

@@ -26,7 +26,7 @@ def history_report(events: list[dict], limits: Limits = Limits(), max_witnesses:
         "violations_total": len(result.violations),
         "orphans_pending_at_end": result.pending_orphans,
         "violation_details": [v.to_json(t0) for v in result.violations[:max_witnesses]],
-        #: two holders of one task that settled within ``settle_s``: no violation, but a double award
+        #: two holders of one task, or a frozen leader and its successor, that settled within ``settle_s``
         "settled_double_holdings": len(result.settled),
         "settled_details": [v.to_json(t0) for v in result.settled[:max_witnesses]],
         "faults": faults,

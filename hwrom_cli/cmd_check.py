@@ -35,8 +35,8 @@ def print_report(report: dict) -> None:
         for w in v["witnesses"]:
             err.print(f"    {witness_line(w, t0)}", highlight=False)
     if report.get("settled_double_holdings"):
-        err.print(f"{report['settled_double_holdings']} double holding(s) settled within {report['limits']['settle_s']:g} s "
-                  "(no violation; a task awarded twice):", highlight=False)
+        err.print(f"{report['settled_double_holdings']} overlap(s) settled within {report['limits']['settle_s']:g} s "
+                  "(no violation: a task awarded twice, or a stale leader that learned):", highlight=False)
         for v in report["settled_details"][:5]:
             err.print(f"  at +{v['at_s']:.3f} s: {v['message']}", highlight=False)
     if report.get("orphans_pending_at_end"):

@@ -239,9 +239,17 @@ def test_a_frozen_team_leader_replaced_in_the_same_term_is_a_violation_only_if_i
             *tick("r01", 6)]
     stepped_aside = ev(3.0, "r06", "team_dissolved", 1, team="crate", reason="manager r01 lost")
     assert one_leader_per_term(ordered(*base, stepped_aside)) == []
-    led_on = ev(4.0, "r06", "team_dissolved", 1, team="crate", reason="later")
+    learned_soon = ev(3.014, "r06", "team_dissolved", 1, team="crate", reason="manager r01 lost")
+    settled: list = []
+    assert one_leader_per_term(ordered(*base, learned_soon), settled=settled) == []
+    assert len(settled) == 1 and "settled" in settled[0].message
+    led_on = ev(6.0, "r06", "team_dissolved", 1, team="crate", reason="later")
     (v,) = one_leader_per_term(ordered(*base, led_on))
     assert "r06 and r07" in v.message or "r07 and r06" in v.message
+    # neither frozen: however short, two leaders of one term are a violation
+    h = ordered(ev(0, "r01", "team_formed", 1, team="t", goals=[]), ev(0.5, "r02", "team_formed", 1, team="t", goals=[]),
+                ev(0.51, "r01", "team_dissolved", 1, team="t", reason="x"), *tick("r03", 3))
+    assert len(one_leader_per_term(h)) == 1
 
 
 def test_a_dissolved_team_releases_its_members_holdings():
