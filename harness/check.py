@@ -183,7 +183,7 @@ def no_task_lost(events: list[dict], lv: Lives | None = None) -> list[Violation]
     for task, spans in holdings(events, lv).items():
         for root in [task] + ancestors(task, parent):
             if root in accepted:
-                stuck[root] += [s for s in spans if s.end >= run_end]
+                stuck[root] += [s for s in spans if s.end >= run_end > s.start]
     managers: dict[str, set[str]] = defaultdict(set)  #: task -> robots that accepted it as its manager
     ends: dict[str, list[dict]] = defaultdict(list)
     for e in events:

@@ -82,12 +82,12 @@ class Driver:
         return added
 
     def _end(self, p: Planned, do: Do) -> list[dict]:
-        action = END_OF[p.spec.action]
+        action = "start" if p.spec.action == "kill" else END_OF[p.spec.action]  # a killed robot comes back
         entry = {"t_s": round(p.t, 3), "fault": p.index, "action": action, "end_of": p.spec.action,
                  "targets": list(p.targets)}
         for robot in p.targets:
             try:
-                do("start" if p.spec.action == "kill" else action, robot, False, None)
+                do(action, robot, False, None)
             except Exception as exc:  # noqa: BLE001
                 entry.setdefault("errors", []).append(f"{robot}: {exc}")
             self.down.discard(robot)

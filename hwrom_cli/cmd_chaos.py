@@ -76,7 +76,8 @@ def chaos(
     for f in report["nemesis"]["fired"]:
         what = f.get("skipped") or ", ".join(f["targets"]) + (f" (errors: {'; '.join(f['errors'])})"
                                                                if f.get("errors") else "")
-        err.print(f"  +{f['t_s']:.1f} s {f['action']} {f.get('role', '')}: {what}", highlight=False)
+        role = f"end of {f['end_of']}" if "end_of" in f else f["role"] + (f" {f['level']}" if f.get("level") else "")
+        err.print(f"  +{f['t_s']:.1f} s {f['action']} ({role}): {what}", highlight=False)
     if as_json:
         print(json.dumps(report, indent=2))
     check = report["check"]
