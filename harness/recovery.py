@@ -99,7 +99,7 @@ def fault_metrics(events: list[dict], lv: Lives | None = None) -> list[dict]:
         for task in held_tasks:
             if task in needs or f"team {task}" in needs:
                 continue
-            needs[f"task {task}"] = _first(window, i, lambda e, task=task: _task_taken(e, task, target))
+            needs[f"task {task}"] = _first(window, i, lambda e, task=task: _task_taken(e, task, target, action))
         times = {k: (round(float(e["ts"]) - t0, 4) if e is not None else None) for k, e in needs.items()}
         if not needs:  # it led and held nothing: recovered once noticed, or at once if nobody needed to
             recover = detect if detect is not None else 0.0
@@ -130,10 +130,12 @@ def _team_taken(e: dict, team: str, target: str) -> bool:
     return _task_taken(e, team, target)
 
 
-def _task_taken(e: dict, task: str, target: str) -> bool:
+def _task_taken(e: dict, task: str, target: str, action: str = "kill") -> bool:
     d, name = data(e), e.get("name")
     if d.get("task") != task:
         return False
+    if action in DISRUPTIVE and e.get("robot") == target:
+        return False  # what a robot cut off or frozen records of its own task reaches nobody
     if name == "awarded":
         return d.get("robot") != target
     if name == "handed_over":

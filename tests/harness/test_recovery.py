@@ -65,3 +65,11 @@ def test_what_peers_see_while_the_run_shuts_down_is_not_detection():
                 ev(50.01, "r02", "member_down", 1, robot="r05"), ev(50.02, "r05", "stopped", 1))
     (m,) = fault_metrics(h)
     assert m["detect_s"] is None
+
+
+def test_a_radio_cut_holder_finishing_its_own_task_is_no_recovery_until_its_manager_hears():
+    h = ordered(ev(0, "r03", "confirmed", 1, task="a.1", manager="r09"), fault(2, "radio", "r03", active=True),
+                ev(3, "r03", "done", 1, task="a.1"), fault(6, "radio", "r03", active=False),
+                ev(6.2, "r09", "goal_done", 1, task="a.1", robot="r03"), *tick("r09", 8))
+    (m,) = fault_metrics(h)
+    assert m["recover_s"] == pytest.approx(4.2, abs=1e-6)
