@@ -73,6 +73,7 @@ def chaos(
               f"{len(nem.fault)} fault lines, seed {seed}")
     report = run_chaos(sc, nem, seed, RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config),
                        limits)
+    err.print("faults fired (s after the tasks were submitted):")
     for f in report["nemesis"]["fired"]:
         what = f.get("skipped") or ", ".join(f["targets"]) + (f" (errors: {'; '.join(f['errors'])})"
                                                                if f.get("errors") else "")

@@ -26,6 +26,7 @@ def print_report(report: dict) -> None:
     """The report for a person, on stderr."""
     t0 = report.get("start_ts", 0.0)
     status = "[green]ok[/]" if report["ok"] else f"[red]{report['violations_total']} violation(s)[/]"
+    # every "+N s" below counts from the history's first event
     err.print(f"{report['events']} events from {len(report['sources'])} sources over {report['span_s']:.1f} s: "
               f"{status}", highlight=False)
     for name, n in report["violations"].items():
