@@ -4,8 +4,8 @@ A fault is a harness event (``robot == "harness"``, ``name == "fault"``, ``data.
 ``data.target``). What the target was at the fault's time (society leader, leader of
 some teams, holder of some tasks) decides what recovery means:
 
-* detected: the first sign anyone noticed: a peer's ``member_down`` about it, ``leader_lost``
-  of it, an ``orphaned`` naming it holder or manager, a successor naming it ``previous``, or
+* detected: the first sign anyone noticed: a peer's ``member_down`` about it, ``leader_lost`` or
+  ``team_leader_lost`` of it, an ``orphaned`` or ``manager_lost`` naming it holder or manager, a successor naming it ``previous``, or
   (a world fault it senses itself) its own ``withdrew``/``released``;
 * recovered: every one of these done: a new society leader elected in a higher term (if it
   led the society); each team it led led again by another robot or its task ended; each task
@@ -49,9 +49,9 @@ def _noticed(e: dict, target: str) -> bool:
         return False
     if name in ("member_down", "suspected") and d.get("robot") == target and r != target:
         return True
-    if name == "leader_lost" and d.get("leader") == target:
+    if name in ("leader_lost", "team_leader_lost") and d.get("leader") == target:
         return True
-    if name == "orphaned" and target in (d.get("holder"), d.get("manager")):
+    if name in ("orphaned", "manager_lost") and target in (d.get("holder"), d.get("manager")):
         return True
     if name in ("team_elected", "handed_over") and d.get("previous") == target:
         return True

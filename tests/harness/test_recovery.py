@@ -73,3 +73,12 @@ def test_a_radio_cut_holder_finishing_its_own_task_is_no_recovery_until_its_mana
                 ev(6.2, "r09", "goal_done", 1, task="a.1", robot="r03"), *tick("r09", 8))
     (m,) = fault_metrics(h)
     assert m["recover_s"] == pytest.approx(4.2, abs=1e-6)
+
+
+def test_a_members_suspicion_of_its_team_leader_is_detection():
+    h = ordered(ev(0, "r01", "team_formed", 1, team="a", goals=["a.1"], parent="r09"), fault(1, "pause", "r01"),
+                ev(1.4, "r02", "team_leader_lost", 1, team="a", leader="r01", why="silent"),
+                ev(1.5, "r02", "team_elected", 2, team="a", leader="r02", previous="r01"), fault(3, "resume", "r01"),
+                *tick("r02", 4))
+    (m,) = fault_metrics(h)
+    assert m["detect_s"] == pytest.approx(0.4, abs=1e-6) and m["recover_s"] == pytest.approx(0.5, abs=1e-6)
