@@ -192,7 +192,7 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
     events = nem.faults + [{"kind": "event", "ts": SIM_EPOCH + e.t, "robot": e.robot, "term": e.term,
                             "name": e.name, "data": dict(e.data)} for e in net.log]
     events.sort(key=lambda e: e["ts"])
-    check = history_report(events, limits, max_witnesses=5)
+    check = history_report(events, limits, max_witnesses=20)
     return {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3),
             "states": {t: net.task_state(t) for t in wanted}, "fired": nem.driver.log,
             "violations": check["violations"], "violation_details": check["violation_details"],
