@@ -23,7 +23,6 @@ Two drivers run the same core:
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import random
@@ -35,6 +34,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from hwrom_net.eventlog import read_run
 from schemas import Norms, Task
 
 #: m^2; the default of ``sweep``: an area up to this is swept by one robot
@@ -118,18 +118,6 @@ def summarise_rounds(figs: list[dict], depth: int) -> dict:
             "per_level": per_level}
 
 
-def read_events(log_dir: Path) -> list[dict]:
-    """Every robot's events of a run (lines a killed process left half-written are skipped)."""
-    out = []
-    for f in sorted(log_dir.glob("*.events.jsonl")):
-        for line in f.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                continue
-    return out
-
-
 # --- real processes ---------------------------------------------------------------------------
 
 def real_rounds(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, seed: int = 0,
@@ -180,7 +168,7 @@ def real_rounds(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, 
                 raise RuntimeError(f"task {name} {track.state}: {track.reason}")
         leader = client.leader
         group.stop_all()
-    events = read_events(log_dir)
+    events = read_run(log_dir)
     figs, failed = [], []
     for name in names[warmup:]:
         f = round_figures(events, name, depth)

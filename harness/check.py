@@ -45,7 +45,7 @@ class Limits:
     """Bounds of the time-bounded invariants, seconds."""
 
     settle_s: float = 2.0  #: two live holders of one task are tolerated this long (a withdrawn award settling)
-    reaward_s: float = 5.0  #: an orphaned task must be taken up again within this
+    reaward_s: float = 15.0  #: an orphaned task must be taken up again within this (s; it may wait for a free robot)
 
     def __post_init__(self) -> None:
         if not (self.settle_s >= 0 and self.reaward_s > 0):

@@ -37,6 +37,9 @@ class TaskTrack:
         return self.rejected is not None or self.state in FINAL_STATES
 
 
+PUMP_MAX = 10_000  #: messages one pump handles at most
+
+
 class SocietyClient:
     """Submits tasks (at least once, idempotent by task id) and tracks their status.
 
@@ -99,17 +102,16 @@ class SocietyClient:
         track.last_submit = self.elapsed()
 
     def pump(self, timeout_s: float) -> None:
-        """Handle what arrives for up to ``timeout_s`` seconds; resubmit what needs it."""
+        """Handle what arrives for up to ``timeout_s`` seconds (0: everything already queued, without
+        waiting); resubmit what needs it."""
         deadline = time.monotonic() + timeout_s
-        while True:
+        for _ in range(PUMP_MAX):  # a flood cannot keep the caller here for ever
             remaining = deadline - time.monotonic()
             try:
-                item = self.t.inbox.get(timeout=max(0.0, remaining))
+                item = self.t.inbox.get(timeout=remaining) if remaining > 0 else self.t.inbox.get_nowait()
             except queue.Empty:
                 break
             self._handle(item)
-            if remaining <= 0:
-                break
         now = self.elapsed()
         for track in self.tracks.values():
             every = self.refresh_s if track.accepted else self.resubmit_s

@@ -100,10 +100,14 @@ def world(
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/world.json)")] = None,
 ) -> None:
     """Real-time factor of the world server: 60 Hz physics, 20 Hz sensing with rays, scripted commands."""
-    from world_server.bench import run_world_bench
+    from world_server.bench import report_lines, run_world_bench
 
     result = run_world_bench(_counts(robots), sim_seconds=seconds)
-    _emit("world", result, as_json, out, ["real_time_factor", "physics_ms_per_step", "sense_ms_per_tick"])
+    _emit("world", result, as_json, out, ["real_time_factor", "real_time_factor_cpu", "target_real_time_factor",
+                                          "target_met", "ticks_over_target", "sensing_shard_real_time_factor",
+                                          "physics_ms_per_step", "sense_ms_per_tick"])
+    for line in report_lines(result):
+        err.print(line, soft_wrap=True)
 
 
 @app.command()

@@ -36,6 +36,8 @@ def world(
     lease_ms: LeaseMs = 1000,
     zenoh_config: ZenohConfig = None,
     log_dir: Annotated[Path | None, typer.Option("--log-dir")] = None,
+    sensing_shard: Annotated[bool, typer.Option("--sensing-shard", help="Sense part of the robots in a second "
+                                                "process (pays only with a free core)")] = False,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Run the world server (pymunk physics, sensing, faults) until Ctrl-C."""
@@ -55,7 +57,7 @@ def world(
     stop = threading.Event()
     install_stop_handlers(stop.set)
     raise typer.Exit(run_world(spec, seed if seed is not None else sc_seed, net_for(connect, lease_ms, zenoh_config),
-                               keys_for(society), stop=stop, log_dir=log_dir))
+                               keys_for(society), stop=stop, log_dir=log_dir, sensing_shard=sensing_shard))
 
 
 def robot(ctx: typer.Context) -> None:

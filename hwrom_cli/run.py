@@ -13,6 +13,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
+from hwrom_net.eventlog import write_merged
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
 from schemas import Profile
@@ -71,22 +72,6 @@ def world_args(sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions) -> 
     args = ["world_server", "--connect", endpoint, "--society", sc.society, "--seed", str(sc.seed),
             "--spec-json", sc.world.model_dump_json(), "--log-dir", str(run_dir), "--lease-ms", str(opts.lease_ms)]
     return args
-
-
-def merge_events(run_dir: Path) -> list[dict]:
-    """Every process's events, ordered by wall-clock time, written to ``events.jsonl``."""
-    events = []
-    for f in sorted(run_dir.glob("*.events.jsonl")):
-        for line in f.read_text().splitlines():
-            try:
-                events.append(json.loads(line))
-            except ValueError:
-                continue  # a process killed mid-line
-    events.sort(key=lambda e: e.get("ts", 0.0))
-    with open(run_dir / "events.jsonl", "w") as fh:
-        for e in events:
-            fh.write(json.dumps(e, separators=(",", ":")) + "\n")
-    return events
 
 
 Progress = Callable[[SocietyClient, str], None]
@@ -195,7 +180,7 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
                 exit_codes = group.stop_all()
         finally:
             transport.close()
-    events = merge_events(run_dir)
+    events = write_merged(run_dir)  # every process's events, ordered by time, into events.jsonl
     report = build_report(sc, run_dir, started, time.monotonic() - t0, result, reason, client, org, stats,
                           events, exit_codes)
     report["organisation_history"] = org_history

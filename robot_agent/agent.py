@@ -272,10 +272,16 @@ class RobotAgent:
 
     # --- effects ----------------------------------------------------------------------
     def _apply(self, now: float) -> None:
+        """Carry out the core's effects: messages and body orders first, then the event records, so no
+        disk write stands between a close and its award leaving."""
         assert self.transport is not None
         while effects := self.core.drain():
             for eff in effects:
-                self._carry_out(eff, now)
+                if not isinstance(eff, Record):
+                    self._carry_out(eff, now)
+            for eff in effects:
+                if isinstance(eff, Record):
+                    self._carry_out(eff, now)
 
     def _carry_out(self, eff: Send | Execute | Abort | Record, now: float) -> None:
         if isinstance(eff, Send):

@@ -75,6 +75,8 @@ class Award(_Protocol):
     price: NonNegFloat
     norms: Norms = Norms()
     relations: tuple[Relation, ...] = ()
+    #: the least term a team formed for ``task`` starts in: above every earlier team's for the same task
+    team_term: int = Field(default=1, ge=1, le=2**31)
 
 
 class Reject(_Protocol):

@@ -42,7 +42,7 @@ from .plugins import KindGuard, KindRefused
 #: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
 MAX_TERM_AHEAD = 16
 #: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
-ORPHAN_GRACE_S = 3.0
+ORPHAN_GRACE_S = 1.5
 
 
 @dataclass
@@ -59,6 +59,7 @@ class Held:
     relations: tuple[Relation, ...] = ()
     leading: bool = False  #: decomposed: this robot leads a team for it instead of doing it
     orphaned_at: float | None = None  #: its manager was lost then; the work goes on while a successor may come
+    team_term: int = 1  #: a team formed for it starts in this term at least (the award says)
 
 
 @dataclass
@@ -166,6 +167,7 @@ class Contractor:
             return
         if not self._fresh(msg, remember=False):
             return
+        self._release_superseded(msg, now)
         head = self._reply_header(msg)
         if self.busy_for(msg.team) and not msg.bid_while_busy:
             self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy"), "inbox", msg.sender)
@@ -187,6 +189,15 @@ class Contractor:
             return
         self.port.send(Propose(**head, auction_id=msg.auction_id, bids=tuple(bids)), "inbox", msg.sender)
         self.port.record("bid", msg.term, auction=msg.auction_id, bids={b.task_id: b.price for b in bids})
+
+    def _release_superseded(self, msg: CallForProposals, now: float) -> None:
+        """A call that offers again a task we hold while waiting for our lost manager's successor: the
+        team formed again without us, so our copy of the work stops now (one holder per task)."""
+        offered = {t.id for t in msg.items}
+        for i in reversed(range(len(self.held))):
+            h = self.held[i]
+            if h.orphaned_at is not None and h.task.id in offered and h.team == msg.team:
+                self._release(i, f"offered again by {msg.sender}: the team formed without us", now)
 
     def on_reject(self, msg: Reject, now: float) -> None:
         """A lost call: nothing to undo (a bid binds nobody until an award)."""
@@ -227,7 +238,8 @@ class Contractor:
         if why is not None:
             self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)
             return
-        h = Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price, msg.norms, msg.relations)
+        h = Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price, msg.norms, msg.relations,
+                 team_term=msg.team_term)
         self.held.append(h)
         self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
         self.port.record("confirmed", msg.term, task=msg.task.id, manager=msg.sender, price=msg.price)
@@ -248,7 +260,9 @@ class Contractor:
             self.port.refuse("not_addressed", msg)
             return
         for i, h in enumerate(self.held):
-            if h.task.id == msg.task_id and h.manager == msg.sender and h.team == msg.team:
+            # from its manager; or, while we wait for a lost manager's successor, from whoever leads the team now
+            ours = h.manager == msg.sender or h.orphaned_at is not None
+            if h.task.id == msg.task_id and ours and h.team == msg.team:
                 if not self._fresh(msg):
                     return
                 self._release(i, f"cancelled: {msg.reason}", now)

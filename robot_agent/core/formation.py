@@ -70,12 +70,15 @@ class Formation:
             return False
         team_id = held.task.id
         norms = held.norms.combine(plan.norms) if plan.norms is not None else held.norms
-        m = Manager(self.port, team_id, 1, norms, plan.relations)
+        # above every earlier team for this task: the parent's word, and what this robot itself has seen
+        assert self.contractor is not None
+        term = max(held.team_term, self.contractor.terms.get(team_id, 0) + 1)
+        m = Manager(self.port, team_id, term, norms, plan.relations)
         m.members = set(self.alive)
         self.managers[team_id] = m
         self.teams[team_id] = Team(held, plan)
         self._open[team_id] = None
-        self.port.record("team_formed", 1, team=team_id, level=held.task.level + 1,
+        self.port.record("team_formed", term, team=team_id, level=held.task.level + 1,
                          goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id)
         for sub in plan.subtasks:
             m.add_goal(sub, now, announce=False)

@@ -3,7 +3,7 @@
 One call for proposals offers every pending goal of the team at once; the
 selection rule (least reward) is applied jointly: the assignment of bidders to
 goals with the least total price, each bidder winning at most one goal per
-call (scipy's ``linear_sum_assignment`` over the bid matrix, imported on first use).
+call (LAPJV, the ``lap`` extension, over the bid matrix; imported with the module, before a robot joins).
 
 States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 
@@ -95,6 +95,7 @@ class Goal:
     result: dict = field(default_factory=dict)
     #: the holder's team (its TeamState's members): who may take the goal over if the holder is lost
     team: frozenset[str] = frozenset()
+    team_term: int = 0  #: the highest term heard of a team formed for this goal (a new one starts above)
     lost_holder: str | None = None  #: the holder lost last, and at what price it held the goal
     lost_price: float | None = None
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
@@ -502,7 +503,8 @@ class Manager:
     def _send_award(self, goal: Goal) -> None:
         assert goal.holder is not None and goal.price is not None
         self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
-                             price=goal.price, norms=self.norms, relations=self.relations), "inbox", goal.holder)
+                             price=goal.price, norms=self.norms, relations=self.relations,
+                             team_term=goal.team_term + 1), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
@@ -597,6 +599,7 @@ class Manager:
             deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
             goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason)
             self.goals[r.task.id] = goal
+            self.port.record("goal_accepted", self.term, task=r.task.id, team=self.team, taken_over_from=lost)
             if r.state in ("done", "failed"):
                 goal.state = GoalState(r.state)
                 goal.holder, goal.price, goal.finished_at = r.holder, r.price, now
@@ -620,6 +623,9 @@ class Manager:
         if goal is None or goal.state in FINAL:
             self.port.drop("late", msg)
             return
+        goal.team_term = max(goal.team_term, msg.term)
+        if goal.holder is None and goal.handover_until is not None and msg.sender in goal.team:
+            return  # the lost holder's successor, its hand-over on the way
         if goal.holder != msg.sender:
             # a deposed team leader (frozen, resumed): the goal has another holder now
             self.port.drop("not_holder", msg)
@@ -627,6 +633,7 @@ class Manager:
                                   reason=f"award withdrawn: held by {goal.holder}"), "inbox", msg.sender)
             return
         goal.team = frozenset(msg.members)
+        goal.team_term = max(goal.team_term, msg.term)
         goal.last_heard = now  # the team's heartbeat says its leader is on it
 
     def _on_handover(self, msg: Handover, now: float) -> None:
@@ -634,13 +641,16 @@ class Manager:
         if goal is None or goal.state in FINAL or msg.sender not in goal.team:
             self.port.refuse("handover", msg)
             return
+        goal.team_term = max(goal.team_term, msg.team_term)
         if goal.state is GoalState.PENDING and goal.lost_holder == msg.previous:
             price = goal.lost_price if goal.lost_price is not None else 0.0
         elif goal.state in (GoalState.CONFIRMED, GoalState.AWARDED) and goal.holder == msg.previous:
             price = goal.price or 0.0  # the hand-over came before we saw the loss
             self._move(goal, GoalState.PENDING, now, f"holder {msg.previous} lost")
-        else:
+        else:  # the task went elsewhere meanwhile: the successor's team must not go on beside the new one
             self.port.drop("late", msg)
+            self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task_id,
+                                  reason=f"award withdrawn: held by {goal.holder or 'nobody yet'}"), "inbox", msg.sender)
             return
         goal.handover_until = None
         goal.holder, goal.price = msg.sender, price

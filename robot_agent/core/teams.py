@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from typing import Callable
 
 from schemas import Candidacy, Elected, TeamState, Vote
 
@@ -27,6 +28,7 @@ from .outbox import Outbox
 from .society import ElectionTimes, Society, _rank
 
 MAX_REPLICAS = 32  #: teams whose state one robot keeps (the oldest are forgotten)
+MAX_TRIES = 4  #: elections a member stands in for one team before it lets the level above decide
 
 
 @dataclass
@@ -40,13 +42,15 @@ class TeamReplicas:
     """The replicated states of the teams this robot is a member of, and their successions."""
 
     def __init__(self, port: Outbox, society: Society, formation: Formation, alive: set[str],
-                 times: ElectionTimes) -> None:
+                 times: ElectionTimes, holds_in: Callable[[str], bool] = lambda team: True) -> None:
         self.port = port
         self.me = port.me
         self.society = society
         self.formation = formation
         self.alive = alive
         self.times = times
+        self.holds_in = holds_in  #: do we still hold work in this team (only such members stand)?
+        self.tries: dict[str, int] = {}
         self.states: OrderedDict[str, TeamState] = OrderedDict()  #: team -> its leader's latest state
         self.heard: dict[str, float] = {}  #: team -> when its leader was last heard
         self.lost: dict[str, tuple[str, float]] = {}  #: team -> the leader being replaced, and since when
@@ -106,6 +110,7 @@ class TeamReplicas:
             self.left[msg.team] = key
 
     def _forget(self, team: str) -> None:
+        self.tries.pop(team, None)
         self.states.pop(team, None)
         self.heard.pop(team, None)
         self.lost.pop(team, None)
@@ -129,6 +134,11 @@ class TeamReplicas:
 
     def _stand(self, team: str, term: int, now: float) -> None:
         st = self.states[team]
+        self.tries[team] = self.tries.get(team, 0) + 1
+        if not self.holds_in(team) or self.tries[team] > MAX_TRIES:
+            self._forget(team)  # nothing of ours to carry on, or no majority answers: the parent re-auctions
+            self.left[team] = (st.term, st.version)
+            return
         e = self.elections[team] = _Election(term, {self.me}, now + self.times.window_s + self.times.patience_s)
         self.voted[(team, term)] = self.me
         self.port.record("candidacy", term, team=team, score=self._score(self.me))

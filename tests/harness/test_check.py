@@ -197,7 +197,7 @@ def test_an_orphan_made_moot_by_its_team_ending_or_re_forming_differently_is_fin
         assert orphans_reawarded(ordered(form, orphan, m, *tick("r09", 10)))[0] == [], m["name"]
     # re-formed with the same goals: the orphan itself must be awarded again
     same = ev(2, "r06", "team_formed", 1, team="a", goals=["a.1", "a.2"], parent="r09")
-    assert len(orphans_reawarded(ordered(form, orphan, same, *tick("r09", 10)))[0]) == 1
+    assert len(orphans_reawarded(ordered(form, orphan, same, *tick("r09", 10)), Limits(reaward_s=5.0))[0]) == 1
 
 
 # --- all together ---------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from hwrom_cli.run import merge_events
+from hwrom_net.eventlog import write_merged
 from hwrom_cli.supervisor import Backoff, RestartPolicy, Spec, Supervisor
 
 from .hosts import Hosts, skip_reason
@@ -91,7 +91,7 @@ class Society:
     def events(self) -> list[dict]:
         """Every process's events: robots buffer theirs, so only once every process is stopped."""
         self.sup.stop_all(order=["world", "router-c", "router-b", "router-a"])
-        return merge_events(self.log_dir)
+        return write_merged(self.log_dir)
 
     def leaders(self, host: str) -> dict[str, list]:
         """``{robot: [leader, term]}`` of the robots reachable from ``host`` now (their stats queryables)."""
