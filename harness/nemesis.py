@@ -24,13 +24,14 @@ Example (times in seconds from the tasks' submission)::
 from __future__ import annotations
 
 import random
-import tomllib
 from importlib import resources
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from hwrom_cli import tomlfile
 
 Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio"]
 Role = Literal["random", "member", "team_leader", "society_leader", "minority", "majority", "robot"]
@@ -97,12 +98,7 @@ def builtin_names() -> list[str]:
 
 
 def resolve(ref: str | Path) -> Path:
-    p = Path(ref)
-    if p.is_file():
-        return p
-    if p.suffix == "" and (BUILTIN / f"{p.name}.toml").is_file():
-        return BUILTIN / f"{p.name}.toml"
-    raise NemesisError(f"nemesis {ref}: no such file (built-in: {', '.join(builtin_names())})")
+    return tomlfile.resolve(ref, BUILTIN, "nemesis", NemesisError)
 
 
 def load(ref: str | Path) -> Nemesis:
@@ -112,18 +108,7 @@ def load(ref: str | Path) -> Nemesis:
         NemesisError: missing file, bad TOML, or a field that does not validate (named).
     """
     path = resolve(ref)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise NemesisError(f"{path}: not valid TOML: {exc}") from None
-    try:
-        return Nemesis.model_validate(raw)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"]) or "<file>"
-        msg = err["msg"].removeprefix("Value error, ")
-        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise NemesisError(f"{path}: field {where}: {msg}{more}") from None
+    return tomlfile.validate(path, tomlfile.read(path, NemesisError), Nemesis, NemesisError)
 
 
 # --- timing -------------------------------------------------------------------------------------------

@@ -32,16 +32,15 @@ when its port accepts TCP connections.
 
 from __future__ import annotations
 
-import re
-import tomllib
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from hwrom_net.keys import check_ident
 from schemas import Profile
 
+from . import tomlfile
 from .supervisor import Backoff, HealthCheck, RestartPolicy
 
 Condition = Literal["started", "healthy"]
@@ -199,21 +198,5 @@ def load_cluster(path: Path) -> ClusterFile:
     Raises:
         ClusterFileError: missing file, bad TOML, or the first field that does not validate.
     """
-    try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ClusterFileError(f"{path}: cannot read: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ClusterFileError(f"{path}: not valid TOML: {exc}") from None
-    try:
-        return ClusterFile.model_validate(data)
-    except ValidationError as exc:
-        e = exc.errors()[0]
-        where = ".".join(str(p) for p in e["loc"]) or "<file>"
-        msg = e["msg"].removeprefix("Value error, ")
-        if where == "<file>" and re.match(r"^[\w.]+: ", msg):  # a check across fields names its field first
-            where, msg = msg.split(": ", 1)
-        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise ClusterFileError(f"{path}: field {where}: {msg}{more}") from None
+    path = Path(path)
+    return tomlfile.validate(path, tomlfile.read(path, ClusterFileError), ClusterFile, ClusterFileError)

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import threading
-from pathlib import Path
 from typing import Annotated
 
 import typer
-from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for, setup_logging
+
+from .common import LeaseMs, ZenohConfig, err, fail
 from .scenario import ScenarioError, load
 
 
@@ -28,36 +28,32 @@ def router(
             pass
 
 
-def world(
-    scenario: Annotated[str | None, typer.Option("--scenario", "-s", help="Take the world and seed from this scenario")] = None,
-    seed: Annotated[int | None, typer.Option("--seed")] = None,
-    society: Society = "default",
-    connect: Connect = DEFAULT_CONNECT,
-    lease_ms: LeaseMs = 1000,
-    zenoh_config: ZenohConfig = None,
-    log_dir: Annotated[Path | None, typer.Option("--log-dir")] = None,
-    sensing_shard: Annotated[bool, typer.Option("--sensing-shard", help="Sense part of the robots in a second "
-                                                "process (pays only with a free core)")] = False,
-    verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
-) -> None:
-    """Run the world server (pymunk physics, sensing, faults) until Ctrl-C."""
-    from world_server.server import run_world
-    from schemas.scenario import WorldSpec
+def world(ctx: typer.Context) -> None:
+    """Run the world server until Ctrl-C (the options of ``python -m world_server``, plus ``--scenario``:
+    take the world and seed from a scenario file or built-in name; --help lists them)."""
+    from world_server.__main__ import main, parser
 
-    setup_logging(verbose)
-    spec, sc_seed = WorldSpec(), 0
-    if scenario is not None:
-        try:
-            sc = load(scenario)
-        except ScenarioError as exc:
-            fail(str(exc))
-        spec, sc_seed = sc.world, sc.seed
-    from hwrom_net.transport import install_stop_handlers
-
-    stop = threading.Event()
-    install_stop_handlers(stop.set)
-    raise typer.Exit(run_world(spec, seed if seed is not None else sc_seed, net_for(connect, lease_ms, zenoh_config),
-                               keys_for(society), stop=stop, log_dir=log_dir, sensing_shard=sensing_shard))
+    args = list(ctx.args)
+    if any(a in ("-h", "--help") for a in args):
+        p = parser()
+        p.prog = "hwrom world"
+        p.add_argument("--scenario", "-s", help="take the world and seed from this scenario (file or built-in name)")
+        typer.echo(p.format_help())
+        raise typer.Exit(0)
+    for flag in ("--scenario", "-s"):
+        if flag in args:
+            i = args.index(flag)
+            if i + 1 >= len(args):
+                fail(f"{flag} needs a scenario file or built-in name")
+            try:
+                sc = load(args[i + 1])
+            except ScenarioError as exc:
+                fail(str(exc))
+            args[i:i + 2] = ["--spec-json", sc.world.model_dump_json()]
+            if "--seed" not in args:
+                args += ["--seed", str(sc.seed)]
+            break
+    raise typer.Exit(main(args))
 
 
 def robot(ctx: typer.Context) -> None:

@@ -11,7 +11,8 @@ app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_ar
 app.command()(cmd_up.up)
 app.command()(cmd_up.demo)
 app.command()(cmd_components.router)
-app.command()(cmd_components.world)
+app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
+                               "help_option_names": []})(cmd_components.world)
 app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
                                "help_option_names": []})(cmd_components.robot)
 app.command()(cmd_org.org)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
-
-from pydantic import ValidationError
 
 from robot_agent.kinds import kind_of
 from schemas.scenario import Scenario
+
+from . import tomlfile
 
 BUILTIN = Path(__file__).parent / "scenarios"
 
@@ -23,12 +22,7 @@ def builtin_names() -> list[str]:
 
 def resolve(ref: str | Path) -> Path:
     """A path to a scenario file, or the name of a built-in one (``visit``)."""
-    p = Path(ref)
-    if p.is_file():
-        return p
-    if p.suffix == "" and (BUILTIN / f"{p.name}.toml").is_file():
-        return BUILTIN / f"{p.name}.toml"
-    raise ScenarioError(f"scenario {ref}: no such file (built-in scenarios: {', '.join(builtin_names())})")
+    return tomlfile.resolve(ref, BUILTIN, "scenario", ScenarioError)
 
 
 def load(ref: str | Path, **overrides: object) -> Scenario:
@@ -38,18 +32,9 @@ def load(ref: str | Path, **overrides: object) -> Scenario:
         ScenarioError: missing file, bad TOML, or a field that does not validate.
     """
     path = resolve(ref)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    data = tomlfile.read(path, ScenarioError)
     data.update({k: v for k, v in overrides.items() if v is not None})
-    try:
-        scenario = Scenario.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"]) or "<file>"
-        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
-        raise ScenarioError(f"{path}: field {where}: {err['msg']}{more}") from None
+    scenario = tomlfile.validate(path, data, Scenario, ScenarioError)
     if not scenario.tasks and not scenario.world.evaders:
         raise ScenarioError(f"{path}: field tasks: a scenario needs tasks or world.evaders, or nothing would finish")
     tasks = []

@@ -341,7 +341,8 @@ class SimNet:
         try:
             route = r.core.kinds.route(task) or [r.pose]
         except KindRefused as exc:
-            self.at(self.now, lambda: self._finish_failed(robot_id, task.id, str(exc)))
+            why = str(exc)
+            self.at(self.now, lambda: self._finish_failed(robot_id, task.id, why))
             return
         duration = route_time(r.pose, route, r.core.profile.capability.motion) + 0.01
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 import threading
 from pathlib import Path
@@ -23,21 +24,27 @@ from schemas.scenario import WorldSpec
 from .server import run_world
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+def parser() -> argparse.ArgumentParser:
+    """The one definition of the world process's options (``hwrom world`` passes its own through here)."""
+    env = os.environ.get
     p = argparse.ArgumentParser(prog="python -m world_server", description=__doc__.splitlines()[0])
     p.add_argument("--connect", action="append", default=None,
-                   help="Zenoh endpoint to connect to (repeatable; default tcp/127.0.0.1:7447)")
+                   help="Zenoh endpoint to connect to (repeatable; default $HWROM_CONNECT or tcp/127.0.0.1:7447)")
     p.add_argument("--mode", choices=("client", "peer"), default="client")
-    p.add_argument("--society", default="default")
+    p.add_argument("--society", default=env("HWROM_SOCIETY", "default"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--spec-json", default=None, help="WorldSpec as JSON (default: WorldSpec())")
     p.add_argument("--log-dir", type=Path, default=None, help="write world.events.jsonl here")
-    p.add_argument("--lease-ms", type=int, default=1000, help="Zenoh link lease, ms")
-    p.add_argument("--zenoh-config", default=None, help="Zenoh JSON5 config file (or ZENOH_CONFIG)")
+    p.add_argument("--lease-ms", type=int, default=int(env("HWROM_LEASE_MS", "1000")), help="Zenoh link lease, ms")
+    p.add_argument("--zenoh-config", default=env("ZENOH_CONFIG"), help="Zenoh JSON5 config file (or ZENOH_CONFIG)")
     p.add_argument("--sensing-shard", action="store_true",
                    help="sense part of the robots in a second process (worth it from about 500 robots)")
     p.add_argument("--log-level", default="INFO")
-    return p.parse_args(argv)
+    return p
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    return parser().parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValidationError, ValueError) as exc:
         print(f"world_server: bad arguments: {exc}", file=sys.stderr)
         return 2
-    net = NetConfig.from_env(mode=args.mode, connect=tuple(args.connect or ("tcp/127.0.0.1:7447",)),
+    connect = args.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
+    net = NetConfig.from_env(mode=args.mode, connect=tuple(connect),
                              lease_ms=args.lease_ms, config_file=args.zenoh_config)
     stop = threading.Event()
     install_stop_handlers(stop.set)
