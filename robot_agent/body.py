@@ -209,15 +209,14 @@ class BodyExecutor:
         target = self.kinds.target(task)
         seen = next((tg for tg in s.targets if tg.id == target), None)
         heard = sightings.get(target) if target is not None else None
-        anchor = self.kinds.kind(task).anchor(task) or (s.x, s.y)
         if seen is not None:
             where = Seen(seen.x, seen.y, seen.vx, seen.vy)
         elif heard is not None and (not kind.target_moves or now - heard[4] <= SIGHTING_FRESH_S):
             where = Seen(*heard[:4])
         elif not kind.target_moves:  # never seen yet: it is where the task says
-            where = Seen(*anchor)
+            where = Seen(*(kind.anchor(task) or (s.x, s.y)))
         else:
-            return self._search(s, (heard[0], heard[1]) if heard is not None else anchor)
+            return self._search(s, (heard[0], heard[1]) if heard is not None else kind.anchor(task) or (s.x, s.y))
         self._roam_to = None
         try:
             steer = kind.steer(task, s, where, self.profile)

@@ -80,7 +80,9 @@ class RobotCore:
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found)
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
-                                  holds_in=lambda team: any(h.team == team for h in self.contractor.held))
+                                  holds_in=lambda team: any(h.team == team for h in self.contractor.held),
+                                  managed_by=lambda team, robot: any(h.team == team and h.manager == robot
+                                                                     for h in self.contractor.held))
         self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
         self._book_sent = -1  #: the version of our own book (as leader) last broadcast
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()

@@ -56,10 +56,15 @@ class Outbox:
         log.debug("%s dropped %s %s from %s", self.me, why, msg.kind, msg.sender)
 
     def refuse(self, why: str, msg: ProtocolMessage) -> None:
-        """Count and log a message refused as hostile or unauthorised (wrong sender, ``to`` or term)."""
-        self.stats[f"refused.{why}"] += 1
+        """Count and log a message refused as hostile or unauthorised (wrong sender, ``to`` or term).
+
+        The log is rate-limited per reason (the first three, then every hundredth): a flood of forged
+        messages must not turn into a flood of disk writes; the counters keep every one.
+        """
+        n = self.stats[f"refused.{why}"] = self.stats[f"refused.{why}"] + 1
         self.stats["refused"] += 1
-        log.info("%s refused %s from %s: %s", self.me, msg.kind, msg.sender, why)
+        level = logging.INFO if n <= 3 or n % 100 == 0 else logging.DEBUG
+        log.log(level, "%s refused %s from %s: %s (%d so far)", self.me, msg.kind, msg.sender, why, n)
 
     def drain(self) -> list[Effect]:
         out, self.effects = self.effects, []

@@ -42,7 +42,8 @@ class TeamReplicas:
     """The replicated states of the teams this robot is a member of, and their successions."""
 
     def __init__(self, port: Outbox, society: Society, formation: Formation, alive: set[str],
-                 times: ElectionTimes, holds_in: Callable[[str], bool] = lambda team: True) -> None:
+                 times: ElectionTimes, holds_in: Callable[[str], bool] = lambda team: True,
+                 managed_by: Callable[[str, str], bool] = lambda team, robot: True) -> None:
         self.port = port
         self.me = port.me
         self.society = society
@@ -50,6 +51,8 @@ class TeamReplicas:
         self.alive = alive
         self.times = times
         self.holds_in = holds_in  #: do we still hold work in this team (only such members stand)?
+        self.managed_by = managed_by  #: does this robot manage work we hold in this team?
+        self.elected: dict[str, tuple[str, int]] = {}  #: team -> the successor that told us it won, and its term
         self.tries: dict[str, int] = {}
         self.states: OrderedDict[str, TeamState] = OrderedDict()  #: team -> its leader's latest state
         self.heard: dict[str, float] = {}  #: team -> when its leader was last heard
@@ -80,8 +83,21 @@ class TeamReplicas:
         return len(self._candidates(st)) // 2 + 1
 
     # --- the leader's state ----------------------------------------------------------------
+    def _vouched(self, msg: TeamState) -> bool:
+        """Is the sender the team's leader as far as we know: the one whose state we keep, the one that
+        manages work we hold in the team, or a successor we voted for or that told us it won?"""
+        old = self.states.get(msg.team)
+        return ((old is not None and old.sender == msg.sender) or self.managed_by(msg.team, msg.sender)
+                or self.voted.get((msg.team, msg.term)) == msg.sender
+                or self.elected.get(msg.team) == (msg.sender, msg.term))
+
     def on_team_state(self, msg: TeamState, now: float) -> None:
-        """The leader's latest state (newest by term, then version: deliveries may be reordered)."""
+        """The leader's latest state (newest by term, then version: deliveries may be reordered). Only the
+        team's leader may say it: a forged state would make us take over a team that does not exist."""
+        if not self._vouched(msg):
+            if self.me in msg.members:
+                self.port.refuse("not_team_leader", msg)
+            return
         key = (msg.term, msg.version)
         old = self.states.get(msg.team)
         if old is not None and key == (old.term, old.version) and msg.sender == old.sender:
@@ -111,6 +127,7 @@ class TeamReplicas:
 
     def _forget(self, team: str) -> None:
         self.tries.pop(team, None)
+        self.elected.pop(team, None)
         self.states.pop(team, None)
         self.heard.pop(team, None)
         self.lost.pop(team, None)
@@ -187,9 +204,10 @@ class TeamReplicas:
 
     def on_elected(self, msg: Elected, now: float) -> None:
         st = self.states.get(msg.team)
-        if st is None or msg.term <= st.term:
+        if st is None or msg.term <= st.term or msg.sender not in st.members:
             self.port.drop("stale", msg)
             return
+        self.elected[msg.team] = (msg.sender, msg.term)
         self.elections.pop(msg.team, None)
         self.heard[msg.team] = now  # its state follows
 

@@ -12,7 +12,7 @@ from robot_agent.core import Execute, Record
 from robot_agent.core.claims import MAX_SIGHTINGS
 from robot_agent.kinds import MAX_LANES, Plan, TaskKind, Visit, VisitParams, KindRegistry, DEFAULT_KINDS, kind_of
 from robot_agent.simnet import Faults, SimNet
-from schemas import Award, CallForProposals, Sighting, Task, TaskSubmit
+from schemas import Award, CallForProposals, Sighting, Task, TaskSubmit, TeamState
 
 
 
@@ -208,3 +208,18 @@ def test_a_misbehaving_kind_is_never_executed_as_something_else() -> None:
     net.run_for(1.0)
     assert {m.kind for m in answers(net, "s")} == {"rejected"}
     assert "unknown task kind 'sweep'" in answers(net, "s")[0].reason
+
+
+def test_a_forged_team_state_is_refused_and_never_taken_over() -> None:
+    net = society(3, seed=11)
+    first_leader(net)
+    forged = TeamState(msg_id="mallory:1", sender="r3", term=1, team="ghost", to="r2", version=1,
+                       task=Task(id="ghost", kind="visit", params={"x": 1.0, "y": 1.0}), parent="r1",
+                       parent_team="society", parent_term=1, auction_id="a", price=1.0, members=("r2", "r3"))
+    net.inject(forged, to="r2", sender="r3")
+    net.run_for(0.1)
+    net.crash("r3")  # the "leader" of the forged team goes: nobody may take the team over
+    net.run_for(5.0)
+    r2 = net.robots["r2"].core
+    assert r2.stats["refused.not_team_leader"] == 1 and "ghost" not in r2.teams.states
+    assert not any(e.name == "team_elected" for e in net.log)
