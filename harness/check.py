@@ -269,6 +269,8 @@ def _resolved(task: str, t: float, deadline: float, by_task: dict[str, list[dict
 
     if any(within(x) and x.get("name") in TAKEN_UP for x in by_task.get(task, [])):
         return True
+    if any(float(x["ts"]) <= t and x.get("name") in FINAL for x in by_task.get(task, [])):
+        return True  # it ended before: the orphan is a stale view (a deposed manager's, resumed)
     team = parent.get(task)
     if team is not None and any(within(x) and x.get("name") in TEAM_GONE for x in by_task.get(team, [])):
         return True  # its team was given up: taking the team's task up again is the level above's business

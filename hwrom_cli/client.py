@@ -152,6 +152,8 @@ class SocietyClient:
                 self.leader, self.term = msg.sender, msg.term
                 if not first:
                     self._leader_changed()
+            if msg.team == "society" and msg.term < self.term:
+                return  # a deposed leader's view (frozen, resumed): the current leader's is the one
             track = self.tracks.get(msg.task_id)
             if track is None and msg.team == "society" and msg.task_kind:
                 # a task the robots raised themselves (an evader found): follow it too

@@ -233,11 +233,16 @@ class SimNet:
         self.at(self.now + delay, fire)
 
     def task_state(self, task_id: str) -> str | None:
-        """The last state published for ``task_id``."""
-        for s in reversed(self.status):
-            if getattr(s, "task_id", None) == task_id:
-                return s.state
-        return None
+        """The state published for ``task_id`` as a client follows it: a final state sticks, and a manager of
+        an older term of the goal's team (a deposed leader, resumed) is not believed."""
+        state, term = None, 0
+        for s in self.status:
+            if getattr(s, "task_id", None) != task_id or s.term < term:
+                continue
+            state, term = s.state, s.term
+            if state in ("done", "failed"):
+                break
+        return state
 
     def leader_overlaps(self) -> list[tuple[int, str, str]]:
         """(term, a, b) for every two robots that led the same term while both were alive.

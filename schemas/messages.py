@@ -243,6 +243,8 @@ class GoalRecord(Frozen):
     price: NonNegFloat | None = None
     auction_id: str | None = Field(default=None, max_length=128)
     reason: str = Field(default="", max_length=1000)
+    #: the holder's team, as its leader last replicated it: who may hand the goal over if the holder is lost
+    team: tuple[RobotId, ...] = Field(default=(), max_length=256)
 
 
 class TeamState(_Protocol):

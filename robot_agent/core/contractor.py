@@ -60,6 +60,8 @@ class Held:
     leading: bool = False  #: decomposed: this robot leads a team for it instead of doing it
     orphaned_at: float | None = None  #: its manager was lost then; the work goes on while a successor may come
     team_term: int = 1  #: a team formed for it starts in this term at least (the award says)
+    #: taken over as a lost leader's successor: the parent manager has not answered the hand-over yet
+    awaiting_parent: bool = False
 
 
 @dataclass
@@ -221,6 +223,7 @@ class Contractor:
                     self.port.record("followed", msg.term, task=h.task.id, manager=msg.sender, previous=h.manager)
                     h.manager, h.team, h.term, h.auction_id = msg.sender, msg.team, msg.term, msg.auction_id
                 h.orphaned_at = None
+                h.awaiting_parent = False
                 self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
                 return
         if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
@@ -376,6 +379,22 @@ class Contractor:
 
     def next_timer(self) -> float | None:
         return min((h.orphaned_at + ORPHAN_GRACE_S for h in self.held if h.orphaned_at is not None), default=None)
+
+    def superseded(self, team: str, state, now: float) -> None:
+        """We led ``team`` and a successor leads it now (``state``, its TeamState): the team's task is the
+        successor's (no report: the successor reports it); our own share of the team follows the successor
+        if its state still counts us as the holder, else it stops."""
+        holders = {g.task.id: g.holder for g in state.goals}
+        for i in reversed(range(len(self.held))):
+            h = self.held[i]
+            if h.task.id == team:
+                self._release(i, None, now)
+            elif h.team == team and holders.get(h.task.id) == self.port.me:
+                h.manager, h.term = state.sender, state.term
+                self.terms[team] = max(self.terms.get(team, 0), state.term)
+                self.port.record("followed", state.term, task=h.task.id, manager=state.sender, previous=self.port.me)
+            elif h.team == team:
+                self._release(i, f"superseded: {state.sender} leads the team in term {state.term}", now)
 
     def take_over(self, h: Held) -> None:
         """Hold a team's task as its elected successor (its team is already formed)."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import zlib
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Callable
 
 from schemas import CooperativeRobot, Handover, Relation, TeamState
 
@@ -39,6 +40,12 @@ class Team:
     sent_version: int = -1  #: the manager's version last replicated to the members
     sent_to: frozenset[str] = frozenset()  #: who got it: a member dropped from the team is told once more
     next_beat: float = 0.0  #: when the team's state is sent again even if unchanged (its heartbeat)
+    #: as an elected successor: the leader we replaced (told our state while it lives, so that a frozen
+    #: one that resumes steps down), and the hand-over re-sent to the parent until the parent answers
+    previous: str | None = None
+    handover: Handover | None = None
+    #: every robot our state ever named a member (who may be elected our successor)
+    known: frozenset[str] = frozenset()
 
 
 class Formation:
@@ -54,6 +61,10 @@ class Formation:
         self.alive = alive
         self.heartbeat_s = heartbeat_s
         self.contractor: Contractor | None = None
+        #: told when this robot starts leading a team in a term (the node forgets older replicas of it)
+        self.on_lead: Callable[[str, int], None] = lambda team, term: None
+        #: who manages a held task's team now, and in which term (the society's team: its current leader)
+        self.parent_of: Callable[[Held], tuple[str | None, int]] = lambda h: (h.manager, h.term)
         self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
         self._finished: OrderedDict[str, None] = OrderedDict()  #: reported teams, oldest first
         #: those not yet reported up, checked after every input (a dict: ordered, so runs repeat)
@@ -77,6 +88,7 @@ class Formation:
         m.members = set(self.alive)
         self.managers[team_id] = m
         self.teams[team_id] = Team(held, plan)
+        self.on_lead(team_id, term)
         self._open[team_id] = None
         self.port.record("team_formed", term, team=team_id, level=held.task.level + 1,
                          goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id)
@@ -196,10 +208,15 @@ class Formation:
                 continue
             team.sent_version, team.next_beat = m.version, now + self.heartbeat_s
             h = team.held
+            self._send_handover(team)
             members = sorted({g.holder for g in m.goals.values() if g.holder is not None} | {self.port.me})
             goals = m.records()
             told, team.sent_to = team.sent_to, frozenset(members) | {h.manager}
-            for to in sorted((team.sent_to | told) - {self.port.me}):
+            team.known |= frozenset(members)
+            previous = {team.previous} if team.previous is not None else set()
+            # to ourselves only as our own parent manager (the society leader leading a team of its own)
+            ours = {self.port.me} if h.manager == self.port.me else set()
+            for to in sorted((team.sent_to | told | previous) - {self.port.me} | ours):
                 if to not in self.alive:
                     continue
                 self.port.send(TeamState(
@@ -207,6 +224,57 @@ class Formation:
                     version=m.version, task=h.task, parent=h.manager, parent_team=h.team, parent_term=h.term,
                     auction_id=h.auction_id, price=h.price, goals=goals, relations=m.relations, norms=m.norms,
                     members=tuple(members)), "inbox", to)
+
+    def _send_handover(self, team: Team) -> None:
+        """Tell the parent manager (as it is now: a lost society leader's successor) that we hold the team's
+        task; again on every heartbeat until its award (the receipt) makes the contractor follow it."""
+        h = team.held
+        if team.handover is None or not h.awaiting_parent:
+            team.handover = None
+            return
+        parent, term = self.parent_of(h)
+        if parent is None or (parent not in self.alive and parent != self.port.me):
+            return  # the parent's successor is not known yet: the next heartbeat tries again
+        team.handover = team.handover.model_copy(update={"msg_id": self.port.new_id(), "to": parent, "term": term})
+        self.port.send(team.handover, "inbox", parent)
+
+    def member_up(self, robot: str, now: float) -> None:
+        """A robot (re)appeared: a leader we replaced hears our state at once (it steps down)."""
+        for team_id in self._open:
+            if self.teams[team_id].previous == robot:
+                self.teams[team_id].next_beat = now
+
+    def parent_changed(self, now: float) -> None:
+        """The society has a new leader: hand-overs waiting for it go out at once."""
+        for team_id in self._open:
+            if self.teams[team_id].handover is not None:
+                self.teams[team_id].next_beat = now
+
+    def step_down(self, state: TeamState, now: float) -> bool:
+        """A successor leads our team in a newer term (we were frozen or cut off and were replaced): stop
+        leading it without undoing the successor's work. Awards of ours that the successor does not know
+        (made while we were cut off) are cancelled; our own share follows the successor if it still counts us
+        as its holder, else stops. False if ``state`` does not come from a robot that may succeed us."""
+        assert self.contractor is not None
+        team_id = state.team
+        team, m = self.teams.get(team_id), self.managers.get(team_id)
+        if team is None or m is None or team_id not in self._open or state.term <= m.term:
+            return False
+        if state.sender not in team.known or state.auction_id != team.held.auction_id:
+            return False  # not one of our members, or not our award: a successor must be both
+        holders = {g.task.id: g.holder for g in state.goals}
+        for goal in m.active.values():
+            holder = goal.holder
+            if holder is None or holder == self.port.me or holders.get(goal.task.id) == holder:
+                continue
+            if goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
+                m.cancel_one(goal, f"superseded: {state.sender} leads the team in term {state.term}", now)
+        self.teams.pop(team_id)
+        self._open.pop(team_id, None)
+        self.managers.pop(team_id)
+        self.port.record("stepped_down", m.term, team=team_id, successor=state.sender, successor_term=state.term)
+        self.contractor.superseded(team_id, state, now)
+        return True
 
     def next_timer(self) -> float | None:
         times = [self.teams[t].next_beat for t in self._open]
@@ -225,15 +293,19 @@ class Formation:
         m = Manager(self.port, team_id, term, state.norms, state.relations)
         m.members = set(self.alive)
         self.managers[team_id] = m
-        self.teams[team_id] = Team(held, Plan(tuple(g.task for g in state.goals), state.relations))
+        handover = Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,
+                            team=state.parent_team, to=state.parent, task_id=state.task.id,
+                            previous=state.sender, team_term=term)
+        self.teams[team_id] = Team(held, Plan(tuple(g.task for g in state.goals), state.relations),
+                                   previous=state.sender, handover=handover)
         self._open[team_id] = None
+        self.on_lead(team_id, term)
+        held.awaiting_parent = True
         self.contractor.take_over(held)
         self.port.record("team_elected", term, team=team_id, leader=self.port.me, previous=state.sender,
                          level=state.task.level + 1, award=state.auction_id)
         m.load(state.goals, state.sender, now)
-        self.port.send(Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,
-                                team=state.parent_team, to=state.parent, task_id=state.task.id,
-                                previous=state.sender, team_term=term), "inbox", state.parent)
+        self._send_handover(self.teams[team_id])
         m.handle_timer(now)
 
     def _forget_old(self, finished: str) -> None:

@@ -121,6 +121,8 @@ _NO_BID = 1e12
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
+#: s after a goal's adoption in which a lower id's claim may still take it over (two finders at once)
+CLAIM_SETTLE_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
 
 
@@ -281,6 +283,13 @@ class Manager:
                 self._move(goal, GoalState.FAILED, now, reason)
         self.auction = None
 
+    def cancel_one(self, goal: Goal, reason: str, now: float) -> None:
+        """Withdraw ``goal``'s award from its holder (the goal waits for a call again)."""
+        if goal.holder is not None:
+            self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id, reason=reason), "inbox",
+                           goal.holder)
+        self._move(goal, GoalState.PENDING, now, reason)
+
     def adopt(self, task: Task, holder: str, now: float) -> None:
         """A goal a robot found and organises itself (the first finder's rule): held without a call.
 
@@ -292,8 +301,17 @@ class Manager:
             goal = self.goals[task.id]
         elif goal.state in FINAL or (goal.holder is not None and goal.holder <= holder):
             return
+        elif goal.holder is not None and (goal.team_term > 0 or now > (goal.confirmed_at or now) + CLAIM_SETTLE_S):
+            # claims are settled: the holder leads a team for it (a successor, or the first finder), or has
+            # held it longer than finders take to agree; a late or stale claim (a deposed leader's, resumed)
+            # does not take the goal over, and its claimant lets go
+            self.port.stats["dropped.claimed"] += 1
+            self.port.send(Cancel(**self._header(holder), task_id=task.id, reason=f"held by {goal.holder}"),
+                           "inbox", holder)
+            return
         elif goal.state is not GoalState.PENDING:
             self._move(goal, GoalState.PENDING, now, f"claimed by {holder}")
+        goal.handover_until = None
         goal.holder, goal.price = holder, task.reward  # never auctioned: the finder is paid the reward
         goal.auction_id = f"claim:{task.id}"
         goal.confirmed_at = goal.last_heard = now
@@ -587,7 +605,8 @@ class Manager:
         final = sorted((g for g in self.goals.values() if g.state in FINAL), key=lambda g: g.finished_at or 0.0)
         keep = list(self.active.values()) + final[-KEEP_FINAL_RECORDS:]
         return tuple(GoalRecord(task=g.task, state=g.state.value, holder=g.holder, price=g.price,
-                                auction_id=g.auction_id, reason=g.reason[:300]) for g in keep)
+                                auction_id=g.auction_id, reason=g.reason[:300], team=tuple(sorted(g.team)))
+                     for g in keep)
 
     def load(self, records: tuple[GoalRecord, ...], lost: str, now: float) -> None:
         """Take over a lost manager's book (as its successor): finished goals stay finished, a goal held
@@ -597,7 +616,8 @@ class Manager:
             if r.task.id in self.goals:
                 continue
             deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
-            goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason)
+            goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason,
+                        team=frozenset(r.team))
             self.goals[r.task.id] = goal
             self.port.record("goal_accepted", self.term, task=r.task.id, team=self.team, taken_over_from=lost)
             if r.state in ("done", "failed"):
@@ -613,6 +633,8 @@ class Manager:
                 self._send_award(goal)  # the holder follows its new manager (a repeated award)
             elif r.holder == lost:
                 goal.lost_holder, goal.lost_price = lost, r.price
+                if r.state == "confirmed" and (goal.team - {lost}) & self.members:
+                    goal.handover_until = now + HANDOVER_S  # the lost holder's team elects a successor
             self._status(goal, f"taken over from {lost}")
         self.version += 1
         self.port.record("book_loaded", self.term, team=self.team, lost=lost, goals=len(records))
@@ -632,7 +654,9 @@ class Manager:
             self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task.id,
                                   reason=f"award withdrawn: held by {goal.holder}"), "inbox", msg.sender)
             return
-        goal.team = frozenset(msg.members)
+        if goal.team != frozenset(msg.members):
+            goal.team = frozenset(msg.members)
+            self.version += 1  # the book says who may hand the goal over
         goal.team_term = max(goal.team_term, msg.term)
         goal.last_heard = now  # the team's heartbeat says its leader is on it
 
@@ -642,6 +666,9 @@ class Manager:
             self.port.refuse("handover", msg)
             return
         goal.team_term = max(goal.team_term, msg.team_term)
+        if goal.holder == msg.sender and goal.state in (GoalState.CONFIRMED, GoalState.AWARDED):
+            self._send_award(goal)  # already ours (a repeated hand-over, or it came another way): the receipt
+            return
         if goal.state is GoalState.PENDING and goal.lost_holder == msg.previous:
             price = goal.lost_price if goal.lost_price is not None else 0.0
         elif goal.state in (GoalState.CONFIRMED, GoalState.AWARDED) and goal.holder == msg.previous:
@@ -658,6 +685,7 @@ class Manager:
         self._move(goal, GoalState.CONFIRMED, now, f"handed over from {msg.previous} to {msg.sender}")
         self.port.record("handed_over", self.term, task=goal.task.id, holder=msg.sender, previous=msg.previous,
                          team_term=msg.team_term)
+        self._send_award(goal)  # the successor's receipt: it follows us as its manager (and stops re-sending)
 
     # --- time --------------------------------------------------------------------------
     def handle_timer(self, now: float) -> None:
@@ -704,7 +732,7 @@ class Manager:
         if self.retry_at is not None:
             times.append(self.retry_at)
         for goal in self.active.values():
-            if goal.handover_until is not None:
+            if goal.handover_until is not None and goal.state is GoalState.PENDING:
                 times.append(goal.handover_until)
             if goal.state is GoalState.PENDING and goal.understaffed_at is not None:
                 times.append(goal.understaffed_at + self.norms.cfp_timeout_s)

@@ -83,6 +83,9 @@ class RobotCore:
                                   holds_in=lambda team: any(h.team == team for h in self.contractor.held),
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
+        self.formation.on_lead = self.teams.lead
+        self.formation.parent_of = lambda h: ((self.society.leader, self.society.leader_term)
+                                              if h.team == Society.TEAM else (h.manager, h.term))
         self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
         self._book_sent = -1  #: the version of our own book (as leader) last broadcast
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
@@ -131,6 +134,7 @@ class RobotCore:
         self.alive.add(robot)
         self.outbox.record("member_up", self.society.term, robot=robot)
         self.society.member_up(robot, now)
+        self.formation.member_up(robot, now)
         for m in self.managers.values():
             m.member_up(robot, now)
         self._pump(now)
@@ -257,6 +261,8 @@ class RobotCore:
         elif kind == "vote":
             self.society.on_vote(msg, now)
         elif kind == "team_state":
+            if msg.team in self.formation.teams and msg.sender != self.me:
+                self.formation.step_down(msg, now)  # we were replaced while frozen or cut off
             parent = self.managers.get(msg.parent_team)
             if parent is not None and msg.task.id in parent.goals:
                 parent.on_team_state(msg, now)
@@ -287,6 +293,7 @@ class RobotCore:
         team = Society.TEAM
         if new is not None:
             self.claims.leader_changed(new)
+            self.formation.parent_changed(now)
         if new == self.me:
             m = self.managers.get(team)
             if m is None:

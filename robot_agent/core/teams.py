@@ -133,6 +133,14 @@ class TeamReplicas:
         self.lost.pop(team, None)
         self.elections.pop(team, None)
 
+    def lead(self, team: str, term: int) -> None:
+        """We lead ``team`` now, in ``term``: a replica of an earlier instance of it (whose leader we may
+        have followed) is superseded, and its states from now on are stale."""
+        st = self.states.get(team)
+        if st is not None and st.term < term:
+            self._forget(team)
+        self.left[team] = max(self.left.get(team, (-1, -1)), (term - 1, 1 << 62))
+
     def leader_lost(self, robot: str, now: float) -> None:
         """``robot`` is gone: every team it led whose state we hold elects a successor."""
         for team, st in list(self.states.items()):

@@ -79,8 +79,12 @@ def test_a_frozen_team_leader_is_replaced_and_on_resume_its_team_is_not_done_twi
     assert net.run_until(lambda: net.task_state("area") == "done", net.now + 120.0), net.task_state("area")
     net.run_for(5.0)
     one_leader_per_team_term(net)
-    # the resumed leader learnt it lost the team (the parent withdrew the award) and its team broke up
-    assert any(e.robot == leader and e.name == "released" and e.data["task"] == "area" for e in net.log)
+    # the resumed leader learnt it was replaced (its successor's state, or the parent withdrawing the award)
+    # and stopped leading, without cancelling what the successor's members do
+    (down,) = [e for e in net.log if e.robot == leader and (e.name, e.data.get("team", e.data.get("task")))
+               in (("stepped_down", "area"), ("released", "area"))]
+    if down.name == "stepped_down":
+        assert down.data["successor"] == elected.robot and down.data["successor_term"] == 2
     done = [e for e in events(net, "done") if e.data["task"].startswith("area.")]
     assert len({e.data["task"] for e in done}) == len(done) or all(
         e.robot == done[0].robot for e in done if e.data["task"] == done[0].data["task"])
