@@ -12,7 +12,7 @@ the message as stale.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
@@ -51,11 +51,17 @@ class CallForProposals(_Protocol):
     bid_while_busy: bool = False
 
 
+#: an answer to a call says, per item, the highest term of the item's team (a team is named by its task)
+#: the bidder heard of: a team formed for the item anew starts above it (``Award.team_term``)
+KnownTerms = dict[TaskId, Annotated[int, Field(ge=1)]]
+
+
 class Propose(_Protocol):
     kind: Literal["propose"] = "propose"
     to: RobotId
     auction_id: str
     bids: tuple[Bid, ...] = Field(min_length=1)
+    known_terms: KnownTerms = Field(default_factory=dict, max_length=256)
 
 
 class Refuse(_Protocol):
@@ -63,6 +69,7 @@ class Refuse(_Protocol):
     to: RobotId
     auction_id: str
     reason: str = ""
+    known_terms: KnownTerms = Field(default_factory=dict, max_length=256)
 
 
 class Award(_Protocol):
@@ -245,6 +252,7 @@ class GoalRecord(Frozen):
     reason: str = Field(default="", max_length=1000)
     #: the holder's team, as its leader last replicated it: who may hand the goal over if the holder is lost
     team: tuple[RobotId, ...] = Field(default=(), max_length=256)
+    team_term: int = Field(default=0, ge=0)  #: the highest term of that team heard of
 
 
 class TeamState(_Protocol):

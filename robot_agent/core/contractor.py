@@ -34,13 +34,10 @@ from schemas import (
 from ..kinds import DEFAULT_KINDS
 from ..kinds.base import BidContext
 from .effects import Abort, Execute
-from .manager import COMMITTED_ELSEWHERE
+from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
-#: a team term more than this ahead of the highest one seen for the team is refused (terms move by
-#: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
-MAX_TERM_AHEAD = 16
 #: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
 ORPHAN_GRACE_S = 1.5
 
@@ -99,6 +96,8 @@ class Contractor:
         self.stop = stop or self._stop_body
         self.authority = authority or (lambda msg: None)
         self.elected = elected or (lambda msg: False)
+        #: the highest term this robot heard of for a team (its own manager messages, and its replicas)
+        self.known_term: Callable[[str], int] = lambda team: self.terms.get(team, 0)
         self.held: list[Held] = []  #: the first held task that is not led is being executed
         self.terms: dict[str, int] = {}  #: highest manager term seen per team
         self.income = 0.0
@@ -171,6 +170,9 @@ class Contractor:
             return
         self._release_superseded(msg, now)
         head = self._reply_header(msg)
+        known = {t.id: k for t in msg.items for k in (self.known_term(t.id),) if k > 0}
+        if known:
+            head["known_terms"] = known
         if self.busy_for(msg.team) and not msg.bid_while_busy:
             self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy"), "inbox", msg.sender)
             return

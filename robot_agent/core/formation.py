@@ -63,6 +63,8 @@ class Formation:
         self.contractor: Contractor | None = None
         #: told when this robot starts leading a team in a term (the node forgets older replicas of it)
         self.on_lead: Callable[[str, int], None] = lambda team, term: None
+        #: the highest term of a team this robot heard of as a member (its replicas)
+        self.known_term: Callable[[str], int] = lambda team: 0
         #: who manages a held task's team now, and in which term (the society's team: its current leader)
         self.parent_of: Callable[[Held], tuple[str | None, int]] = lambda h: (h.manager, h.term)
         self.teams: dict[str, Team] = {}  #: teams this robot leads, by team id (= the decomposed task's id)
@@ -83,7 +85,9 @@ class Formation:
         norms = held.norms.combine(plan.norms) if plan.norms is not None else held.norms
         # above every earlier team for this task: the parent's word, and what this robot itself has seen
         assert self.contractor is not None
-        term = max(held.team_term, self.contractor.terms.get(team_id, 0) + 1)
+        earlier = self.managers.get(team_id)  # an earlier instance we led (dissolved, or re-awarded to us)
+        term = max(held.team_term, self.contractor.terms.get(team_id, 0) + 1, self.known_term(team_id) + 1,
+                   earlier.term + 1 if earlier is not None else 0)
         m = Manager(self.port, team_id, term, norms, plan.relations)
         m.members = set(self.alive)
         self.managers[team_id] = m

@@ -96,6 +96,7 @@ class Goal:
     #: the holder's team (its TeamState's members): who may take the goal over if the holder is lost
     team: frozenset[str] = frozenset()
     team_term: int = 0  #: the highest term heard of a team formed for this goal (a new one starts above)
+    term_cap: int | None = None  #: how far the bidders' word may raise ``team_term`` (set when first used)
     lost_holder: str | None = None  #: the holder lost last, and at what price it held the goal
     lost_price: float | None = None
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
@@ -121,6 +122,9 @@ _NO_BID = 1e12
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
+#: a team term more than this ahead of the highest one seen for the team is refused (terms move by
+#: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
+MAX_TERM_AHEAD = 16
 #: s after a goal's adoption in which a lower id's claim may still take it over (two finders at once)
 CLAIM_SETTLE_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
@@ -439,6 +443,7 @@ class Manager:
             self.port.drop("late", msg)
             return
         a.bids[msg.sender] = {b.task_id: b.price for b in msg.bids if b.task_id in a.items}
+        self._learn_terms(msg, a)
         self._maybe_close(now)
 
     def _on_refuse(self, msg: Refuse, now: float) -> None:
@@ -447,7 +452,20 @@ class Manager:
             self.port.drop("late", msg)
             return
         a.refusals[msg.sender] = msg.reason
+        self._learn_terms(msg, a)
         self._maybe_close(now)
+
+    def _learn_terms(self, msg: Propose | Refuse, a: Auction) -> None:
+        """What the bidders know of earlier teams for the items (a team formed for one anew must start above
+        them, or their members take it for stale). A hostile bidder's word cannot run the term away: the
+        bidders together raise it at most ``MAX_TERM_AHEAD // 2`` (a member takes a team up to
+        ``MAX_TERM_AHEAD`` ahead of what it saw)."""
+        for task_id, term in msg.known_terms.items():
+            goal = self.goals.get(task_id)
+            if goal is not None and task_id in a.items:
+                if goal.term_cap is None:  # bidders together raise it this far at most, however often they say
+                    goal.term_cap = goal.team_term + MAX_TERM_AHEAD // 2
+                goal.team_term = max(goal.team_term, min(term, goal.term_cap))
 
     def _maybe_close(self, now: float) -> None:
         a = self.auction
@@ -605,7 +623,8 @@ class Manager:
         final = sorted((g for g in self.goals.values() if g.state in FINAL), key=lambda g: g.finished_at or 0.0)
         keep = list(self.active.values()) + final[-KEEP_FINAL_RECORDS:]
         return tuple(GoalRecord(task=g.task, state=g.state.value, holder=g.holder, price=g.price,
-                                auction_id=g.auction_id, reason=g.reason[:300], team=tuple(sorted(g.team)))
+                                auction_id=g.auction_id, reason=g.reason[:300], team=tuple(sorted(g.team)),
+                                team_term=g.team_term)
                      for g in keep)
 
     def load(self, records: tuple[GoalRecord, ...], lost: str, now: float) -> None:
@@ -617,7 +636,7 @@ class Manager:
                 continue
             deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
             goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason,
-                        team=frozenset(r.team))
+                        team=frozenset(r.team), team_term=r.team_term)
             self.goals[r.task.id] = goal
             self.port.record("goal_accepted", self.term, task=r.task.id, team=self.team, taken_over_from=lost)
             if r.state in ("done", "failed"):
@@ -697,6 +716,9 @@ class Manager:
             if goal.state is GoalState.AWARDED and goal.award_until is not None and now >= goal.award_until:
                 if goal.holder:
                     goal.declined.add(goal.holder)
+                    # its confirmation may have been lost, not its award: it must not go on beside the next
+                    self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
+                                          reason="award withdrawn: not confirmed in time"), "inbox", goal.holder)
                 self._next_best(goal, now, f"award to {goal.holder} not confirmed in time")
             if goal.state is GoalState.CONFIRMED and now >= goal.last_heard + self.norms.supervise_s:
                 goal.last_heard = now

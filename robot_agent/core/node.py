@@ -84,6 +84,8 @@ class RobotCore:
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
         self.formation.on_lead = self.teams.lead
+        self.formation.known_term = self.teams.known_term
+        self.contractor.known_term = lambda team: max(self.contractor.terms.get(team, 0), self.teams.known_term(team))
         self.formation.parent_of = lambda h: ((self.society.leader, self.society.leader_term)
                                               if h.team == Society.TEAM else (h.manager, h.term))
         self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
@@ -311,6 +313,11 @@ class RobotCore:
             self.outbox.record("manager_stopped", self.society.term, team=team,
                                unfinished=[g for g, s in self.managers[team].goals.items() if s.state not in FINAL])
             del self.managers[team]
+            # what we awarded ourselves answers to the new leader now: kept while it confirms us (it re-awards
+            # what its book gives us), given up after the grace if it does not, at once if it cancels
+            for h in self.contractor.held:
+                if h.team == team and h.manager == self.me and new is not None:
+                    h.manager, h.term, h.orphaned_at = new, self.society.leader_term, now
 
     def _on_submit(self, msg: TaskSubmit, now: float) -> None:
         if not self.is_leader:

@@ -103,6 +103,8 @@ class TeamReplicas:
         if old is not None and key == (old.term, old.version) and msg.sender == old.sender:
             self.heard[msg.team] = now  # a heartbeat: nothing changed
             return
+        if old is not None and msg.auction_id != old.auction_id and msg.term >= old.term:
+            old = None  # a new instance of the team (its task awarded anew): its versions start again
         if (old is not None and key < (old.term, old.version)) or key <= self.left.get(msg.team, (-1, -1)):
             self.port.drop("stale", msg)  # an older state, or a deposed leader's
             return
@@ -132,6 +134,11 @@ class TeamReplicas:
         self.heard.pop(team, None)
         self.lost.pop(team, None)
         self.elections.pop(team, None)
+
+    def known_term(self, team: str) -> int:
+        """The highest term of ``team`` we heard of as a member (0: none)."""
+        st = self.states.get(team)
+        return max(st.term if st is not None else 0, self.left.get(team, (0, 0))[0])
 
     def lead(self, team: str, term: int) -> None:
         """We lead ``team`` now, in ``term``: a replica of an earlier instance of it (whose leader we may
