@@ -65,11 +65,16 @@ class HarnessSimNet(SimNet):
         if not r.alive or robot_id in self.frozen:
             return
         r.alive = False  # deliveries, timers and its body's progress all skip a robot that is not alive
-        self.frozen[robot_id] = self.now
+        since = self.frozen[robot_id] = self.now
         self.log.append(LogEntry(self.now, robot_id, "frozen", r.core.society.term, {}))
-        for other_id, other in self.robots.items():
-            if other.alive:
-                self._membership(other_id, robot_id, False, self.lease_s)
+
+        def expire() -> None:  # its lease runs out only if it is still frozen (a short stop goes unseen)
+            if self.frozen.get(robot_id) != since:
+                return
+            for other_id, other in self.robots.items():
+                if other.alive:
+                    self._membership(other_id, robot_id, False)
+        self.at(self.now + self.lease_s, expire)
 
     def resume(self, robot_id: str) -> None:
         since = self.frozen.pop(robot_id, None)
@@ -77,11 +82,16 @@ class HarnessSimNet(SimNet):
             return
         r = self.robots[robot_id]
         r.alive, r.armed = True, None
-        if self.now - since >= self.lease_s:  # its session expired: it sees everyone go, then come back
+        if self.now - since >= self.lease_s:  # its session expired: it sees everyone go, the live come back
             for other_id, other in self.robots.items():
-                if other_id != robot_id and other.alive:
-                    self._membership(robot_id, other_id, False)
+                if other_id == robot_id:
+                    continue
+                self._membership(robot_id, other_id, False)
+                # a robot frozen for less than its lease still has its token: we see it come back too
+                present = other.alive or self.now - self.frozen.get(other_id, -1e18) < self.lease_s
+                if present:
                     self._membership(robot_id, other_id, True)
+                if other.alive:
                     self._membership(other_id, robot_id, True)
         r.executing.clear()
         h = next((h for h in r.core.contractor.held if not h.leading), None)

@@ -267,6 +267,9 @@ class Society:
             return
         if self._too_far_ahead(msg):
             return
+        if msg.term < self.leader_term and self.role is not Role.LEADER:
+            self.port.drop("stale", msg)  # a leader older than the last we followed (terms never go back)
+            return
         newer = msg.term > self.leader_term if self.leader is not None else True
         if self.role is Role.LEADER:
             if msg.term > self.leader_term or (

@@ -153,3 +153,30 @@ def test_terms_of_every_team_only_grow_at_every_robot() -> None:
         for terms in per_team.values():
             assert terms == sorted(terms), (rid, terms)
 
+
+
+def test_a_society_leader_that_led_a_team_itself_dies_and_the_new_leader_takes_the_hand_over():
+    """The society leader finds an evader, so it organises the capture team itself (the finder's rule).
+    When it dies, the team elects a successor, which hands the team's task over to whoever leads the society
+    now (re-sent until that leader answers); the new leader waits for it, from the book, and never auctions
+    the task again."""
+    net = society(8, seed=4)
+    (boss,) = net.leaders()
+    net.sight(boss, "e1", 6.0, 5.0)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="capture-e1")) and all(
+        net.task_state(f"capture-e1.{i}") == "confirmed" for i in range(3)), 20.0)
+    assert team_leader_of(net, "capture-e1") == boss
+    net.run_for(1.5)  # the team's state (and the book with the team in it) replicated
+    t_kill = net.now
+    net.crash(boss)
+    assert net.run_until(lambda: bool(events(net, "handed_over", task="capture-e1")), net.now + 10.0)
+    (elected,) = [e for e in events(net, "team_elected", team="capture-e1") if e.t > t_kill]
+    (handed,) = events(net, "handed_over", task="capture-e1")
+    assert handed.data["holder"] == elected.robot and handed.data["previous"] == boss
+    assert net.robots[handed.robot].core.is_leader and handed.robot != boss
+    net.run_for(10.0)
+    assert not [e for e in net.log if e.t > t_kill and e.name in ("awarded", "adopted", "cfp")
+                and "capture-e1" in (e.data.get("task"), *e.data.get("items", ()))]
+    assert {net.robots[r].core.managers["capture-e1"].term for r in net.robots
+            if net.robots[r].alive and "capture-e1" in net.robots[r].core.formation.teams} == {elected.term}
+    one_leader_per_team_term(net)

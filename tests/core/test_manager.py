@@ -296,3 +296,36 @@ def test_joint_award_equals_the_optimal_assignment(n_robots, n_items, data):
     assert len({a.to for a in awards}) == len(awards)  # each robot wins at most one goal per call
     total = sum(a.msg.price for a in awards)
     assert total == pytest.approx(brute_force_min(np.array(prices, dtype=float)))
+
+
+def test_an_award_not_confirmed_in_time_is_withdrawn_from_its_robot():
+    """Its confirmation may be what was lost: the first awardee must not work on beside the next."""
+    m, port = manager()
+    m.add_goal(visit(1), 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    for r, p in [("m", 5.0), ("a", 3.0), ("b", 4.0), ("c", 6.0)]:
+        m.on_message(propose(r, aid, {"t1": p}), 0.1)
+    assert sends(port, "award")[0].to == "a"
+    left(m, port, 0.1)
+    m.handle_timer(0.1 + NORMS.award_timeout_s)
+    (cancel,) = sends(port, "cancel")
+    assert cancel.to == "a" and cancel.msg.task_id == "t1" and "not confirmed in time" in cancel.msg.reason
+    assert sends(port, "award")[0].to == "b"
+
+
+def test_bidders_raise_a_goals_team_term_so_a_new_team_starts_above_every_earlier_one_but_not_far():
+    m, port = manager()
+    m.add_goal(visit(1), 0.0, announce=False)
+    m.add_goal(visit(2), 0.0, announce=False)
+    m.handle_timer(0.0)
+    (cfp,) = sent(port, "cfp")
+    aid = cfp.auction_id
+    m.on_message(Propose(**head("a"), auction_id=aid, bids=(Bid(task_id="t1", price=3.0),),
+                         known_terms={"t1": 4, "elsewhere": 9}), 0.1)
+    m.on_message(Refuse(**head("b"), auction_id=aid, reason="busy", known_terms={"t2": 10 ** 9}), 0.1)
+    assert m.goals["t1"].team_term == 4 and "elsewhere" not in m.goals
+    assert m.goals["t2"].team_term == 8  # a hostile bidder's word raises it at most MAX_TERM_AHEAD // 2
+    for r in ("m", "c"):
+        m.on_message(refuse(r, aid), 0.1)
+    (award,) = [s.msg for s in sends(port, "award") if s.msg.task.id == "t1"]
+    assert award.team_term == 5

@@ -66,8 +66,32 @@ def test_a_silent_radio_hears_nothing_but_keeps_its_liveliness():
 
 
 @pytest.mark.parametrize("scenario", ["pursuit", "transport"])
-def test_the_other_shipped_nemesis_files_run_on_the_sim(scenario):
-    r = run_sim(load(scenario), load_nemesis(scenario), 1)
-    assert r["fired"] and all("errors" not in f for f in r["fired"])
-    assert set(r["violations"]) == {"one_leader_per_term", "terms_monotonic", "single_holder", "no_task_lost",
-                                    "orphans_reawarded"}
+def test_the_other_shipped_nemesis_files_on_many_seeds_finish_with_no_violation(scenario):
+    summary = run_seeds(load(scenario), load_nemesis(scenario), range(1, 13))
+    assert summary["finished"] == 12 and summary["errors"] == {}
+    assert summary["failing_seeds"] == [], summary["examples"]
+
+
+def test_a_stop_shorter_than_the_lease_goes_unseen():
+    net = sim()
+    net.pause("r2")
+    net.run_for(0.6)
+    net.resume("r2")
+    net.run_for(2.0)
+    assert not any(e.name in ("member_down", "member_up") and e.data.get("robot") == "r2" for e in net.log
+                   if e.t > 3.0)
+
+
+def test_a_robot_resumed_after_its_lease_sees_who_is_still_there_and_who_is_gone():
+    net = sim(4)
+    net.pause("r3")
+    net.run_for(1.5)  # r3's lease ran out
+    net.crash("r0")
+    net.pause("r1")  # frozen, but its token is still up when r3 comes back
+    net.run_for(0.3)
+    net.resume("r3")
+    net.resume("r1")
+    net.run_for(0.5)
+    seen = {(e.name, e.data["robot"]) for e in net.log if e.robot == "r3" and e.t > 4.5
+            and e.name in ("member_down", "member_up")}
+    assert ("member_up", "r1") in seen and ("member_up", "r2") in seen and ("member_up", "r0") not in seen

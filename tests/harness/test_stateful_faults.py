@@ -1,6 +1,7 @@
 """Hypothesis drives the core on the simulated network through kills, freezes, radio silence,
 partitions, drops, duplicates and delays; the harness's checker judges the history.
-(Only the crash part runs until the core passes the rest: see ``Crashes``.)
+(Radio silence, and newcomers joining beside frozen robots, are left out until the core passes them:
+see the skipped class at the end.)
 
 After every step: the safety invariants (one leader per term, terms never go back). At the
 end, every fault healed and time given: every invariant, the time-bounded ones included.
@@ -23,7 +24,9 @@ class FaultySociety(RuleBasedStateMachine):
     #: freezes, radio silence and partitions, and dropped messages, on or off: the core does not pass
     #: with them yet
     FREEZES = True
+    SILENCE = True  #: radio silence (partitions of one)
     DROPS = True
+    JOINS = True  #: newcomers join while others are frozen or silent
     EXEMPT: frozenset[str] = frozenset()  #: invariants not judged at the end
 
     @initialize(seed=st.integers(0, 10_000), drop=st.sampled_from([0.0, 0.02]), dup=st.sampled_from([0.0, 0.1]))
@@ -77,7 +80,7 @@ class FaultySociety(RuleBasedStateMachine):
         self._record("resume", rid)
         self.net.resume(rid)
 
-    @precondition(lambda self: self.FREEZES)
+    @precondition(lambda self: self.SILENCE)
     @rule(which=st.integers(0, 100), on=st.booleans())
     def radio(self, which, on):
         ids = sorted(self.net.robots)
@@ -85,6 +88,7 @@ class FaultySociety(RuleBasedStateMachine):
         self._record("radio", rid, active=on)
         (self.net.silent.add if on else self.net.silent.discard)(rid)
 
+    @precondition(lambda self: self.JOINS or not self.FREEZES)
     @rule()
     def join(self):
         self._add()
@@ -126,17 +130,10 @@ class FaultySociety(RuleBasedStateMachine):
 
 
 class Crashes(FaultySociety):
-    """Kills, joins, duplicates and delays; every invariant but ``single_holder`` (see ``EXEMPT``).
-
-    Left out until the core passes them (hypothesis finds each within seconds):
-    freezes and partitions (a resumed stale holder keeps executing what was re-awarded meanwhile;
-    a minority elects its own leader in the same term), radio silence (a newcomer that cannot hear
-    the silent leader elects itself in the same term; a robot accepts a lower term after the
-    radio returns), and dropped messages (a lost confirmation makes the manager award again at its
-    award timeout without cancelling the first awardee: both execute).
-    """
+    """Kills, joins, duplicates and delays; every invariant but ``single_holder`` (see ``EXEMPT``)."""
 
     FREEZES = False
+    SILENCE = False
     DROPS = False
     #: an award that reaches its contractor just after its manager crashed is confirmed and held
     #: (and executed) beside the new leader's award of the same task
@@ -148,9 +145,24 @@ Crashes.TestCase.settings = settings(max_examples=50, stateful_step_count=25, de
 test_crashes_joins_duplicates_and_delays = Crashes.TestCase
 
 
-@pytest.mark.skip(reason="issue 8, core: a frozen holder that resumes keeps executing a task re-awarded meanwhile; "
-                         "a minority, or a newcomer beside a silent leader, elects a leader in the same term; a "
-                         "lost confirmation gets a task executed twice (see Crashes); remove once the core is fixed")
+class FreezesAndDrops(FaultySociety):
+    """Kills, freezes past the lease and back, dropped, duplicated and delayed messages: every invariant.
+
+    Newcomers do not join while robots are frozen, and no radio goes silent: see the skipped class below.
+    """
+
+    SILENCE = False
+    JOINS = False
+
+
+FreezesAndDrops.TestCase.settings = settings(max_examples=40, stateful_step_count=25, deadline=None,
+                                             suppress_health_check=[HealthCheck.too_slow])
+test_kills_freezes_drops_duplicates_and_delays = FreezesAndDrops.TestCase
+
+
+@pytest.mark.skip(reason="issue 8, core: membership is not fixed, so a majority is of the robots one sees: newcomers "
+                         "beside a frozen or silent leader elect a leader in the same term, and a robot cut off by "
+                         "its radio elects itself and goes on working; needs a quorum over a known membership")
 class TestFreezesSilencePartitionsAndDrops(FaultySociety.TestCase):
     settings = settings(max_examples=40, stateful_step_count=25, deadline=None,
                         suppress_health_check=[HealthCheck.too_slow])
