@@ -130,14 +130,11 @@ class FaultySociety(RuleBasedStateMachine):
 
 
 class Crashes(FaultySociety):
-    """Kills, joins, duplicates and delays; every invariant but ``single_holder`` (see ``EXEMPT``)."""
+    """Kills, joins, duplicates and delays: every invariant."""
 
     FREEZES = False
     SILENCE = False
     DROPS = False
-    #: an award that reaches its contractor just after its manager crashed is confirmed and held
-    #: (and executed) beside the new leader's award of the same task
-    EXEMPT = frozenset({"single_holder"})
 
 
 Crashes.TestCase.settings = settings(max_examples=50, stateful_step_count=25, deadline=None,
