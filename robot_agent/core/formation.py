@@ -19,7 +19,7 @@ from schemas import CooperativeRobot, Handover, Relation, TeamState
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
-from .manager import FINAL, GoalState, Manager
+from .manager import FINAL, MAX_TERM_AHEAD, GoalState, Manager
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
@@ -264,8 +264,11 @@ class Formation:
         team, m = self.teams.get(team_id), self.managers.get(team_id)
         if team is None or m is None or team_id not in self._open or state.term <= m.term:
             return False
-        if state.sender not in team.known or state.auction_id != team.held.auction_id:
-            return False  # not one of our members, or not our award: a successor must be both
+        if (state.sender not in team.known or state.auction_id != team.held.auction_id
+                or state.term > m.term + MAX_TERM_AHEAD):
+            # not one of our members, not our award, or a term no election could have reached yet
+            self.port.refuse("not_successor", state)
+            return False
         holders = {g.task.id: g.holder for g in state.goals}
         for goal in m.active.values():
             holder = goal.holder

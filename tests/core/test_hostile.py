@@ -223,3 +223,26 @@ def test_a_forged_team_state_is_refused_and_never_taken_over() -> None:
     r2 = net.robots["r2"].core
     assert r2.stats["refused.not_team_leader"] == 1 and "ghost" not in r2.teams.states
     assert not any(e.name == "team_elected" for e in net.log)
+
+
+def test_a_team_leader_is_not_deposed_by_a_state_from_outside_its_team_or_for_another_award() -> None:
+    net = society(4, seed=11)
+    first_leader(net)
+    net.submit(Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 8, "y1": 8, "max_area_alone": 16}))
+    assert net.run_until(lambda: any(e.name == "team_formed" and e.data["team"] == "area" for e in net.log), 10.0)
+    net.run_for(1.0)  # its members hold their leaves and have its state
+    (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
+    boss = net.robots[formed.robot].core
+    outsider = "r9"  # never a member of the team
+    member = next(r for r in boss.formation.teams["area"].known if r != formed.robot)
+    head = dict(team="area", to=formed.robot, version=0, task=boss.formation.teams["area"].held.task,
+                parent="r1", parent_team="society", parent_term=1, price=1.0, members=(outsider,))
+    net.inject(TeamState(msg_id="mallory:1", sender=outsider, term=formed.term + 1, auction_id=formed.data["award"],
+                         **head), to=formed.robot, sender=outsider)
+    net.inject(TeamState(msg_id="mallory:2", sender=member, term=formed.term + 1, auction_id="another", **head),
+               to=formed.robot, sender=member)
+    net.inject(TeamState(msg_id="mallory:3", sender=member, term=formed.term + 100, auction_id=formed.data["award"],
+                         **head), to=formed.robot, sender=member)
+    net.run_for(0.2)
+    assert boss.stats["refused.not_successor"] == 3
+    assert "area" in boss.formation.teams and not any(e.name == "stepped_down" for e in net.log)
