@@ -27,6 +27,7 @@ from typing import Iterable
 
 from hwrom_cli.org import assemble
 from hwrom_cli.run import robot_ids
+from robot_agent.core import ElectionTimes
 from robot_agent.simnet import LogEntry, SimNet
 from schemas import CooperativeRobot, Interface
 from schemas.scenario import Scenario
@@ -151,7 +152,9 @@ class SimNemesis:
 def build(sc: Scenario, seed: int) -> tuple[HarnessSimNet, dict[str, CooperativeRobot], dict[str, tuple[float, float]]]:
     """The scenario's society on a simulated network seeded by ``seed`` (robots at seeded spawn poses)."""
     rng = random.Random(seed)
-    net = HarnessSimNet(seed=seed, norms=sc.norms)
+    fd = sc.failure_detection
+    net = HarnessSimNet(seed=seed, norms=sc.norms,
+                        times=ElectionTimes(heartbeat_s=fd.heartbeat_s, suspect_s=fd.suspect_s))
     x0, y0, x1, y1 = sc.world.spawn_area or (0.0, 0.0, sc.world.width, sc.world.height)
     profiles, poses = {}, {}
     for rid in robot_ids(sc.robots):

@@ -12,7 +12,7 @@ from harness.check import Limits
 from harness.nemesis import NemesisError, load as load_nemesis
 
 from .cmd_check import print_report
-from .common import LeaseMs, ZenohConfig, err, fail, setup_logging
+from .common import HeartbeatS, LeaseMs, SuspectS, ZenohConfig, err, fail, given, setup_logging
 from .run import RunOptions
 from .scenario import ScenarioError, load
 
@@ -35,15 +35,18 @@ def chaos(
     as_json: Annotated[bool, typer.Option("--json", help="Print only the report on stdout")] = False,
     runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run directories go")] = Path("runs"),
     lease_ms: LeaseMs = 1000,
+    heartbeat_s: HeartbeatS = None,
+    suspect_s: SuspectS = None,
     zenoh_config: ZenohConfig = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Run a scenario while a nemesis injects faults; check the merged history; exit 1 on any violation."""
     setup_logging(verbose)
     try:
-        sc = load(scenario, robots=robots, timeout_s=timeout_s)
+        sc = load(scenario, robots=robots, timeout_s=timeout_s,
+                  failure_detection={"heartbeat_s": heartbeat_s, "suspect_s": suspect_s})
     except ScenarioError as exc:
-        fail(str(exc))
+        fail(str(exc) + given(heartbeat_s=heartbeat_s, suspect_s=suspect_s))
     try:
         nem = load_nemesis(nemesis or sc.name)
     except NemesisError as exc:

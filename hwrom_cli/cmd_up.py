@@ -11,7 +11,7 @@ from rich.live import Live
 from rich.table import Table
 
 from .client import SocietyClient
-from .common import LeaseMs, ZenohConfig, err, fail, setup_logging
+from .common import HeartbeatS, LeaseMs, SuspectS, ZenohConfig, err, fail, given, setup_logging
 from .org import as_rich
 from .run import RunOptions, run_scenario
 from .scenario import ScenarioError, load
@@ -33,12 +33,14 @@ def _progress_table(client: SocietyClient, phase: str) -> Table:
 
 
 def run_and_report(scenario: str, robots: int | None, seed: int | None, society: str | None, as_json: bool,
-                   runs_dir: Path, lease_ms: int, zenoh_config: str | None, verbose: bool) -> None:
+                   runs_dir: Path, lease_ms: int, zenoh_config: str | None, verbose: bool,
+                   heartbeat_s: float | None = None, suspect_s: float | None = None) -> None:
     setup_logging(verbose)
     try:
-        sc = load(scenario, robots=robots, seed=seed, society=society)
+        sc = load(scenario, robots=robots, seed=seed, society=society,
+                  failure_detection={"heartbeat_s": heartbeat_s, "suspect_s": suspect_s})
     except ScenarioError as exc:
-        fail(str(exc))
+        fail(str(exc) + given(heartbeat_s=heartbeat_s, suspect_s=suspect_s))
     opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config)
     evaders = f", {len(sc.world.evaders)} evaders" if sc.world.evaders else ""
     err.print(f"[bold]hwrom up[/] scenario [cyan]{sc.name}[/]: {sc.robots} robots, {len(sc.tasks)} tasks{evaders}, "
@@ -90,11 +92,14 @@ def up(
     as_json: Annotated[bool, typer.Option("--json", help="Print only the report on stdout")] = False,
     runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run directories go")] = Path("runs"),
     lease_ms: LeaseMs = 1000,
+    heartbeat_s: HeartbeatS = None,
+    suspect_s: SuspectS = None,
     zenoh_config: ZenohConfig = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Start a router, the world and N robots; run the scenario's tasks; write runs/<time>/report.json."""
-    run_and_report(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, verbose)
+    run_and_report(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, verbose,
+                   heartbeat_s, suspect_s)
 
 
 def demo(

@@ -22,7 +22,21 @@ ZenohConfig = Annotated[str | None, typer.Option("--zenoh-config", envvar="ZENOH
                                                  help="Zenoh JSON5 config file; its settings are the base")]
 LeaseMs = Annotated[int, typer.Option("--lease-ms", min=100, max=600_000, envvar="HWROM_LEASE_MS",
                                       help="Zenoh link lease (ms): how fast a frozen peer is noticed")]
+#: the scenario's ``[failure_detection]`` norms, overridden for one run (``hwrom up``, ``hwrom chaos``)
+HeartbeatS = Annotated[float | None, typer.Option(
+    "--heartbeat-s", min=0.01, max=60.0, help="Leaders tell their members they are there this often, s "
+    "(overrides the scenario's failure_detection.heartbeat_s; default 1)")]
+SuspectS = Annotated[float | None, typer.Option(
+    "--suspect-s", min=0.01, max=600.0, help="A leader not heard this long is suspected and replaced, s "
+    "(overrides failure_detection.suspect_s; default 3; must exceed the heartbeat)")]
 DEFAULT_CONNECT = ["tcp/127.0.0.1:7447"]
+
+
+def given(**flags: object) -> str:
+    """`` (with --heartbeat-s 4)``: the command-line overrides an error about the file may be due to."""
+    shown = " ".join(f"--{k.replace('_', '-')} {v:g}" if isinstance(v, float) else f"--{k.replace('_', '-')} {v}"
+                     for k, v in flags.items() if v is not None)
+    return f" (with {shown})" if shown else ""
 
 
 def fail(message: str, code: int = 2) -> NoReturn:

@@ -54,7 +54,9 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
     args = ["robot_agent", "--id", robot_id, "--society", sc.society, "--connect", endpoint,
             "--lease-ms", str(opts.lease_ms), "--log-dir", str(run_dir),
             "--profile", (profile or sc.profile).model_dump_json(),
-            "--norms", sc.norms.model_dump_json()]
+            "--norms", sc.norms.model_dump_json(),
+            "--heartbeat-s", repr(sc.failure_detection.heartbeat_s),
+            "--suspect-s", repr(sc.failure_detection.suspect_s)]
     if opts.zenoh_config:
         args += ["--zenoh-config", opts.zenoh_config]
     if fixed_pose is not None:

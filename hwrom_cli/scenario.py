@@ -26,15 +26,33 @@ def resolve(ref: str | Path) -> Path:
 
 
 def load(ref: str | Path, **overrides: object) -> Scenario:
-    """Read, parse and validate a scenario; ``overrides`` (not None) replace top-level fields.
+    """Read, parse and validate a scenario; ``overrides`` (not None) replace top-level fields, and a
+    dict overrides a table key by key (``failure_detection={"suspect_s": 0.5}`` keeps the file's
+    ``heartbeat_s``; None values in it are left out).
 
     Raises:
         ScenarioError: missing file, bad TOML, or a field that does not validate.
     """
     path = resolve(ref)
     data = tomlfile.read(path, ScenarioError)
-    data.update({k: v for k, v in overrides.items() if v is not None})
-    scenario = tomlfile.validate(path, data, Scenario, ScenarioError)
+    for key, value in overrides.items():
+        if isinstance(value, dict):
+            given = {k: v for k, v in value.items() if v is not None}
+            if given and isinstance(data.get(key, {}), dict):  # a non-table stays, for the error to name
+                data[key] = data.get(key, {}) | given
+        elif value is not None:
+            data[key] = value
+    return from_data(data, path)
+
+
+def from_data(data: dict, path: str | Path = "<scenario>") -> Scenario:
+    """A scenario from its parsed TOML (a dict), validated as a file's is (``path`` names it in errors);
+    each task completed and checked by its kind.
+
+    Raises:
+        ScenarioError: a field that does not validate.
+    """
+    scenario = tomlfile.validate(Path(path), data, Scenario, ScenarioError)
     if not scenario.tasks and not scenario.world.evaders:
         raise ScenarioError(f"{path}: field tasks: a scenario needs tasks or world.evaders, or nothing would finish")
     tasks = []

@@ -49,12 +49,14 @@ def read(path: Path, error: type[ValueError]) -> dict:
 
 def first_error(exc: ValidationError) -> tuple[str, str]:
     """(the field, what is wrong with it) of a validation error's first complaint; a check across fields
-    that names its field first (``field.path: why``) is credited to that field."""
+    that names its field first (``field.path: why``) is credited to that field (inside the table the
+    check belongs to: ``failure_detection.suspect_s``)."""
     err = exc.errors()[0]
     where = ".".join(str(p) for p in err["loc"]) or "<file>"
     msg = err["msg"].removeprefix("Value error, ")
-    if where == "<file>" and re.match(r"^[\w.]+: ", msg):
-        where, msg = msg.split(": ", 1)
+    if err["type"] == "value_error" and re.match(r"^[\w.]+: ", msg):
+        field, msg = msg.split(": ", 1)
+        where = field if where == "<file>" else f"{where}.{field}"
     return where, msg
 
 

@@ -3,7 +3,7 @@
 This is the one definition of a robot process's command line: ``hwrom robot``
 passes its arguments here unchanged. Settings that may come from the
 environment: ``HWROM_SOCIETY``, ``HWROM_CONNECT`` (comma-separated),
-``HWROM_LEASE_MS``, ``ZENOH_CONFIG``.
+``HWROM_LEASE_MS``, ``HWROM_HEARTBEAT_S``, ``HWROM_SUSPECT_S``, ``ZENOH_CONFIG``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig
 from schemas import CooperativeRobot, Interface, Norms, Profile
+from schemas.scenario import FailureDetection
 
 from .agent import AgentOptions, run_robot
 from .core import ElectionTimes
@@ -80,6 +81,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", type=Path, default=None, help="write <id>.events.jsonl here")
     p.add_argument("--fixed-pose", default=None, help="x,y: run without a world (tasks finish at once)")
     p.add_argument("--election-grace-s", type=float, default=ElectionTimes.grace_s)
+    p.add_argument("--heartbeat-s", type=float, default=env("HWROM_HEARTBEAT_S", str(ElectionTimes.heartbeat_s)),
+                   help="as society or team leader, tell the members we are there this often (s)")
+    p.add_argument("--suspect-s", type=float, default=env("HWROM_SUSPECT_S", str(ElectionTimes.suspect_s)),
+                   help="suspect a leader (society or team) not heard for this long, and elect another (s); "
+                        "must exceed --heartbeat-s")
     p.add_argument("--capture-pursuers", type=int, default=Discovery.pursuers, help="ring size of a capture")
     p.add_argument("--capture-ring-m", type=float, default=Discovery.ring_m, help="ring radius, m")
     p.add_argument("--wander", default=None, help="x0,y0,x1,y1: idle robots roam this box")
@@ -110,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError("--capture-pursuers takes 1..16 and --capture-ring-m a positive number")
         if not 100 <= a.lease_ms <= 600_000:
             raise ValueError(f"--lease-ms takes 100..600000, got {a.lease_ms}")
+        detection = _detection(a.heartbeat_s, a.suspect_s)
     except ValidationError as exc:
         print(f"error: robot {a.id}: {_first_error(exc)}", file=sys.stderr)
         return 2
@@ -118,10 +125,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     connect = a.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
     net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config)
-    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=ElectionTimes(grace_s=a.election_grace_s),
+    times = ElectionTimes(grace_s=a.election_grace_s, heartbeat_s=detection.heartbeat_s,
+                          suspect_s=detection.suspect_s)
+    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=times,
                         discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m, bounds=arena),
                         wander=wander)
     return run_robot(profile, net, keys, norms, opts, install_signals=True)
+
+
+def _detection(heartbeat_s: float, suspect_s: float) -> FailureDetection:
+    """The failure-detection norms, checked as a scenario's ``[failure_detection]`` is.
+
+    Raises:
+        ValueError: naming the flag (``--suspect-s: must exceed heartbeat_s (1 s), got 0.5 s``).
+    """
+    try:
+        return FailureDetection(heartbeat_s=heartbeat_s, suspect_s=suspect_s)
+    except ValidationError as exc:
+        e = exc.errors()[0]
+        field, msg = ".".join(str(x) for x in e["loc"]), e["msg"].removeprefix("Value error, ")
+        if not field:  # the check across both fields names its field first
+            field, msg = msg.split(": ", 1)
+        raise ValueError(f"--{field.replace('_', '-')}: {msg}") from None
 
 
 def _box(flag: str, arg: str | None) -> tuple[float, float, float, float] | None:

@@ -94,6 +94,28 @@ class WorldSpec(Frozen):
         return self
 
 
+class FailureDetection(Frozen):
+    """How soon a silent leader is suspected: norms every robot of a society runs with, seconds.
+
+    The society leader re-announces itself, and every team leader sends its team's state to its
+    members, every ``heartbeat_s``; a follower or member that hears nothing from its leader for
+    ``suspect_s`` suspects it (frozen, cut off, radio gone: its liveliness token lingers until the
+    Zenoh lease ends) and elects a successor. A crash is seen sooner, when the token goes. The
+    defaults are the core's (``robot_agent.core.ElectionTimes``).
+    """
+
+    heartbeat_s: float = Field(default=1.0, ge=0.01, le=60.0, allow_inf_nan=False)
+    suspect_s: float = Field(default=3.0, gt=0.0, le=600.0, allow_inf_nan=False)
+
+    @model_validator(mode="after")
+    def _suspect_after_heartbeat(self) -> "FailureDetection":
+        if not self.suspect_s > self.heartbeat_s:
+            # a follower would suspect a live leader between two of its heartbeats
+            raise ValueError(f"suspect_s: must exceed heartbeat_s ({self.heartbeat_s:g} s), "
+                             f"got {self.suspect_s:g} s")
+        return self
+
+
 class Scenario(Frozen):
     """One run: ``hwrom up --scenario FILE`` validates this before starting any process."""
 
@@ -105,6 +127,8 @@ class Scenario(Frozen):
     profile: Profile = Profile()
     world: WorldSpec = WorldSpec()
     norms: Norms = Norms()
+    #: ``[failure_detection]``: the heartbeat and suspicion timeout of team and society leaders
+    failure_detection: FailureDetection = FailureDetection()
     tasks: tuple[Task, ...] = ()
     #: what a robot with nothing to do does: stand still, or roam the arena (to find evaders)
     idle: Literal["hold", "wander"] = "hold"

@@ -23,6 +23,9 @@ BAD = [
     ('[[tasks]]\nid = "a"\nkind = "visit"\nparams = { x = 1, y = 1 }\n[[tasks]]\nid = "a"\nkind = "visit"\n'
      'params = { x = 1, y = 1 }\n', "duplicate task id"),
     ("surprise = 1\n", "field surprise"),
+    ("[failure_detection]\nheartbeat_s = 1.0\nsuspect_s = 0.5\n", "field failure_detection.suspect_s: must exceed"),
+    ("[failure_detection]\nsuspect_s = 1.0\n", "field failure_detection.suspect_s: must exceed"),  # heartbeat 1 s
+    ("[failure_detection]\nheartbeat_s = 0\n", "field failure_detection.heartbeat_s"),
     ("robots = [\n", "not valid TOML"),
 ]
 
@@ -77,3 +80,43 @@ def test_robot_with_a_bad_profile_names_the_field_and_starts_nothing(tmp_path: P
     f.write_text("[capability.motion]\nmax_speed = -1\n")
     r = runner.invoke(app, ["robot", "--id", "r1", "--profile", str(f)])
     assert r.exit_code == 2 and "capability.motion.max_speed" in r.output
+
+
+def test_failure_detection_norms_reach_every_robots_command_line():
+    from hwrom_cli.run import RunOptions, robot_args
+
+    sc = load("visit", failure_detection={"suspect_s": 2.5, "heartbeat_s": None})
+    assert (sc.failure_detection.heartbeat_s, sc.failure_detection.suspect_s) == (1.0, 2.5)
+    args = robot_args("r01", sc, "tcp/127.0.0.1:1", Path("/tmp"), RunOptions())
+    assert args[args.index("--heartbeat-s") + 1] == "1.0" and args[args.index("--suspect-s") + 1] == "2.5"
+
+
+def test_the_defaults_are_the_cores():
+    from robot_agent.core import ElectionTimes
+    from schemas.scenario import FailureDetection
+
+    d, t = FailureDetection(), ElectionTimes()
+    assert (d.heartbeat_s, d.suspect_s) == (t.heartbeat_s, t.suspect_s)
+
+
+@pytest.mark.parametrize("command", [["up"], ["chaos", "--sim"]])
+def test_an_override_that_breaks_the_norms_is_refused_naming_the_field_and_the_flag(tmp_path: Path, command):
+    r = runner.invoke(app, [*command, "--scenario", "visit", "--heartbeat-s", "4", "--runs-dir", str(tmp_path / "r")])
+    assert r.exit_code == 2, r.output
+    assert "field failure_detection.suspect_s: must exceed heartbeat_s (4 s)" in r.output and "--heartbeat-s 4" in r.output
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_robot_command_line_sets_and_checks_heartbeat_and_suspicion(monkeypatch, capsys):
+    import robot_agent.__main__ as robot_main
+
+    got = []
+    monkeypatch.setattr(robot_main, "run_robot", lambda profile, net, keys, norms, opts, **kw: got.append(opts) or 0)
+    assert robot_main.main(["--id", "r1", "--heartbeat-s", "0.1", "--suspect-s", "0.5"]) == 0
+    (opts,) = got
+    assert (opts.times.heartbeat_s, opts.times.suspect_s) == (0.1, 0.5)
+    monkeypatch.setenv("HWROM_SUSPECT_S", "0.4")
+    assert robot_main.main(["--id", "r1", "--heartbeat-s", "0.1"]) == 0 and got[1].times.suspect_s == 0.4
+    assert robot_main.main(["--id", "r1", "--suspect-s", "0.5"]) == 2  # the heartbeat is 1 s by default
+    assert "error: robot r1: --suspect-s: must exceed heartbeat_s (1 s), got 0.5 s" in capsys.readouterr().err
+    assert len(got) == 2  # nothing started

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from harness.nemesis import FaultSpec, Nemesis, load as load_nemesis
-from harness.sim import HarnessSimNet, run_seeds, run_sim
+from harness.sim import HarnessSimNet, build, run_seeds, run_sim
 from hwrom_cli.scenario import load
 from robot_agent.simnet import make_profile
 
@@ -71,3 +71,10 @@ def test_the_other_shipped_nemesis_files_run_on_the_sim(scenario):
     assert r["fired"] and all("errors" not in f for f in r["fired"])
     assert set(r["violations"]) == {"one_leader_per_term", "terms_monotonic", "single_holder", "no_task_lost",
                                     "orphans_reawarded"}
+
+
+def test_the_simulated_robots_run_with_the_scenarios_failure_detection_norms():
+    net, _, _ = build(load("visit", failure_detection={"heartbeat_s": 0.2, "suspect_s": 0.7}), 1)
+    for r in net.robots.values():
+        t = r.core.society.times
+        assert (t.heartbeat_s, t.suspect_s) == (0.2, 0.7) and r.core.formation.heartbeat_s == 0.2
