@@ -10,7 +10,7 @@ Example (times in seconds from the tasks' submission)::
     name = "sweep-leaders"
     [[fault]]
     action = "kill"          # kill | pause | restart | actuator | sensor | battery | radio
-    target = "team_leader"   # random | member | team_leader | society_leader | minority | majority | robot
+    target = "team_leader"   # random | member | holder | team_leader | society_leader | minority | majority | robot
     level = 2                # team_leader: the level of the team whose leader is hit
     at_s = 4.0               # once, at this time ...
     [[fault]]
@@ -34,7 +34,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from hwrom_cli import tomlfile
 
 Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio"]
-Role = Literal["random", "member", "team_leader", "society_leader", "minority", "majority", "robot"]
+#: ``member``: a robot that leads no team; ``holder``: a member that holds a task (it has work to lose)
+Role = Literal["random", "member", "holder", "team_leader", "society_leader", "minority", "majority", "robot"]
 #: what ending a fault of each action means (none: it ends by itself, or never)
 END_OF = {"pause": "resume", "kill": "restart", "actuator": "actuator", "sensor": "sensor", "battery": "battery",
           "radio": "radio"}
@@ -152,6 +153,7 @@ class OrgView:
     alive: tuple[str, ...]
     society_leader: str | None = None
     team_leaders: dict[int, tuple[str, ...]] = field(default_factory=dict)  #: level -> leaders of teams there
+    holders: tuple[str, ...] = ()  #: robots that hold a leaf of the organisation (a task done alone)
 
     @property
     def leaders(self) -> set[str]:
@@ -161,16 +163,19 @@ class OrgView:
 def org_view(tree, alive: list[str]) -> OrgView:
     """An :class:`OrgView` from an assembled :class:`schemas.OrgNode` tree (or None) and the live robots."""
     teams: dict[int, set[str]] = {}
+    holders: set[str] = set()
 
     def walk(n) -> None:
         if n.level >= 1 and n.children and n.leader:
             teams.setdefault(n.level, set()).add(n.leader)
+        elif n.level >= 1 and n.leader:
+            holders.add(n.leader)
         for c in n.children:
             walk(c)
     if tree is not None:
         walk(tree)
     return OrgView(tuple(sorted(alive)), tree.leader if tree is not None else None,
-                   {k: tuple(sorted(v)) for k, v in teams.items()})
+                   {k: tuple(sorted(v)) for k, v in teams.items()}, tuple(sorted(holders)))
 
 
 def pick(spec: FaultSpec, view: OrgView, rng: random.Random, exclude: set[str] = frozenset()) -> tuple[str, ...]:
@@ -190,8 +195,8 @@ def pick(spec: FaultSpec, view: OrgView, rng: random.Random, exclude: set[str] =
     if spec.target == "team_leader":
         cands = [r for r in view.team_leaders.get(spec.level or 0, ()) if r in alive]
         return (rng.choice(cands),) if cands else ()
-    if spec.target == "member":
-        cands = [r for r in alive if r not in view.leaders]
+    if spec.target in ("member", "holder"):
+        cands = [r for r in alive if r not in view.leaders and (spec.target == "member" or r in view.holders)]
         return (rng.choice(cands),) if cands else ()
     n = len(view.alive)
     size = max(1, (n - 1) // 2) if spec.target == "minority" else n // 2 + 1

@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from harness.driver import Driver
-from harness.nemesis import FaultSpec, Nemesis, NemesisError, OrgView, builtin_names, load, pick, plan
+from harness.nemesis import FaultSpec, Nemesis, NemesisError, OrgView, builtin_names, load, org_view, pick, plan
 from hwrom_cli.main import app
 
 runner = CliRunner()
@@ -129,3 +129,19 @@ def test_chaos_with_a_bad_nemesis_is_a_one_line_error(tmp_path: Path):
     assert r.exit_code == 2 and "field fault.0.action" in r.output and "Traceback" not in r.output
     r = runner.invoke(app, ["chaos", "-s", "visit", "--nemesis", "nope"])
     assert r.exit_code == 2 and "no such file" in r.output
+
+
+def test_a_holder_is_a_member_that_holds_a_leaf_of_the_organisation():
+    from schemas import OrgNode
+
+    leaf = lambda ros, robot: OrgNode(id_ros=ros, leader=robot, level=2, goals=(ros,))  # noqa: E731
+    team = OrgNode(id_ros="ros-a", leader="r02", level=1, children=(leaf("a.1", "r02"), leaf("a.2", "r03")))
+    tree = OrgNode(id_ros="society", leader="r01", level=0, children=(team,))
+    view = org_view(tree, ["r01", "r02", "r03", "r04"])
+    assert view.holders == ("r02", "r03") and view.team_leaders == {1: ("r02",)}
+    holder = FaultSpec(action="kill", at_s=0, target="holder")
+    # r02 holds a leaf but leads the team, r04 holds nothing: only r03 is a holder
+    assert {pick(holder, view, random.Random(i)) for i in range(20)} == {("r03",)}
+    assert pick(holder, view, random.Random(1), exclude={"r03"}) == ()
+    member = FaultSpec(action="kill", at_s=0, target="member")
+    assert {pick(member, view, random.Random(i)) for i in range(30)} == {("r03",), ("r04",)}
