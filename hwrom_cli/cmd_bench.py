@@ -33,8 +33,6 @@ def _wide() -> Console:
 
 
 def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: list[str]) -> None:
-    result = {"benchmark": name, "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
-              "python": platform.python_version(), **result}
     table = Table(title=f"hwrom bench {name}")
     table.add_column("robots")
     for c in columns:
@@ -42,6 +40,14 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
     for n, row in result["robots"].items():
         table.add_row(str(n), *(str(row.get(c)) for c in columns))
     _wide().print(table)
+    _write(name, result, as_json, out)
+
+
+def _write(name: str, result: dict, as_json: bool, out: Path | None) -> None:
+    """The result, stamped with the benchmark, time, host and Python, to ``out`` (default
+    ``bench-results/<name>.json``), and to stdout with ``--json``."""
+    result = {"benchmark": name, "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
+              "python": platform.python_version(), **result}
     path = out or Path("bench-results") / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
@@ -185,11 +191,73 @@ def quality(
         msg_table.add_row(str(row["robots"]), str(row["messages_per_subtask"]), str(row["target"]),
                           str(row["deliveries_per_subtask"]), str(row["subtasks"]))
     _wide().print(msg_table)
-    path = out or Path("bench-results") / "quality.json"
-    result = {"benchmark": "quality", "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
-              "python": platform.python_version(), **result}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2))
-    err.print(f"written {path}")
-    if as_json:
-        print(json.dumps(result, indent=2))
+    _write("quality", result, as_json, out)
+
+
+@app.command()
+def recovery(
+    trials: Annotated[int, typer.Option("--trials", min=1, max=1000, help="Trials per measure (fresh runs)")] = 10,
+    measures: Annotated[str, typer.Option("--measures", help="Comma-separated measures (default: all)")] = "",
+    floor_per_trial: Annotated[int, typer.Option("--floor-per-trial", min=0, max=100,
+                                                 help="Liveliness-floor samples before each trial")] = 3,
+    seed: Annotated[int, typer.Option("--seed", help="First seed (spawn poses and the nemesis's picks)")] = 1,
+    scenarios: Annotated[bool, typer.Option("--scenarios", help="Instead: the built-in scenarios, fault-free "
+                                            "and under one fault every --every-s, makespans compared")] = False,
+    scenario_names: Annotated[str, typer.Option("--scenario-names", help="--scenarios: which")] = "pursuit,sweep",
+    scenario_runs: Annotated[int, typer.Option("--scenario-runs", min=1, max=1000,
+                                               help="--scenarios: seeded runs of each (each twice)")] = 2,
+    scenario_robots: Annotated[int | None, typer.Option("--scenario-robots", min=1, max=1000,
+                                                        help="--scenarios: robots (default: the scenario's)")] = None,
+    every_s: Annotated[float, typer.Option("--every-s", min=1.0, help="--scenarios: one fault every, s")] = 10.0,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where the runs' directories go")]
+    = Path("runs") / "bench-recovery",
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/recovery.json, "
+                                             "recovery-scenarios.json with --scenarios)")] = None,
+) -> None:
+    """Time to recover from a fault on real processes (SIGKILL or SIGSTOP of a team leader, the society
+    leader, a member), median and p99 beside the liveliness floor of the same run; or (--scenarios)
+    pursuit and sweep under one fault every 10 s against fault-free runs of the same seeds."""
+    from bench import recovery_bench as rb
+
+    def say(line: str) -> None:
+        err.print(line, highlight=False, soft_wrap=True)
+
+    if scenarios:
+        names = tuple(n.strip() for n in scenario_names.split(",") if n.strip())
+        result = rb.run_scenarios(names, runs=scenario_runs, seed=seed, robots=scenario_robots, every_s=every_s,
+                                  runs_dir=runs_dir, say=say)
+        table = Table(title=f"hwrom bench recovery --scenarios (one fault every {every_s:g} s)")
+        for c in ("scenario", "robots", "runs", "fault-free ok", "faulted ok", "makespan ratio median", "max",
+                  "target", "over target", "violations (faulted)", "violations (fault-free)"):
+            table.add_column(c)
+        for name, row in result["scenarios"].items():
+            table.add_row(name, str(row["robots"]), str(row["runs"]), str(row["fault_free_ok"]),
+                          str(row["faulted_ok"]), str(row["makespan_ratio_median"]), str(row["makespan_ratio_max"]),
+                          f"<= {row['target_ratio']:g}", str(row["over_target"]),
+                          str(sum(row["violations_faulted"].values())), str(sum(row["violations_fault_free"].values())))
+        name = "recovery-scenarios"
+    else:
+        chosen = tuple(m.strip() for m in measures.split(",") if m.strip()) or rb.MEASURE_NAMES
+        try:
+            result = rb.run_recovery_bench(trials, chosen, floor_per_trial, seed, runs_dir, say)
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--measures") from None
+        table = Table(title=f"hwrom bench recovery ({trials} trials each; ms from the fault to recovered)")
+        for c in ("measure", "target ms", "median ms", "p99 ms", "detect median ms", "floor median ms", "faults",
+                  "missed deadline", "not recovered", "runs not ok", "violations"):
+            table.add_column(c)
+        fl = result["floor"]
+        for mname, row in result["measures"].items():
+            table.add_row(mname, f"< {row['target_ms']:g}", str(row["median_ms"]), str(row["p99_ms"]),
+                          str(row["detect_median_ms"]), str(fl["median_ms"]), f"{row['faults']}/{row['trials']}",
+                          str(row["missed_deadline"]), str(row["not_recovered"]), str(row["runs_not_ok"]),
+                          str(sum(row["violations"].values())))
+        name = "recovery"
+    _wide().print(table)
+    if not scenarios:
+        fl = result["floor"]
+        err.print(f"liveliness floor (SIGKILL of a bare Zenoh client -> its token gone at a subscriber): median "
+                  f"{fl['median_ms']} ms, p99 {fl['p99_ms']} ms over {fl['n']} samples ({fl['missed']} not seen)",
+                  highlight=False, soft_wrap=True)
+    _write(name, result, as_json, out)
