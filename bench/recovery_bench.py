@@ -10,7 +10,7 @@ measure                    fault                                                
 =========================  =====================================================  =========
 ``kill_team_leader``       SIGKILL of the sweep team's leader                     < 50 ms
 ``kill_society_leader``    SIGKILL of the society leader                          < 50 ms
-``kill_member``            SIGKILL of a robot that holds a leaf and leads nothing  < 50 ms
+``kill_member``            SIGKILL of a leaf holder that leads no team            < 50 ms
 ``pause_team_leader``      SIGSTOP (2 s) of the team's leader, heartbeat 0.1 s,   < 600 ms
                            suspicion timeout 0.5 s
 ``pause_society_leader``   the same, of the society leader                        < 600 ms
@@ -30,8 +30,9 @@ until a subscriber of another process sees its token go, on a router of the same
 No detection by the product can beat it; a kill's ``detect`` is this plus a robot's loop.
 
 ``--scenarios`` runs the built-in pursuit and sweep instead, each seed once fault-free and
-once under one fault every 10 s (kill, pause, actuator, radio; aimed at a team or society
-leader every other time), and compares the makespans (tasks submitted to every task final).
+once under one fault every 10 s (kill, pause, actuator, radio in turn; every other one aimed
+at a leader, a level-1 team leader or the society leader), and compares the makespans (tasks
+submitted to every task final).
 """
 
 from __future__ import annotations
@@ -293,23 +294,28 @@ def run_recovery_bench(trials: int = 10, measures: tuple[str, ...] = MEASURE_NAM
 
 # --- scenarios under one fault every 10 s ---------------------------------------------------------
 
-#: the cycle of faults and how long each lasts (a kill's robot is started again after it)
-SCENARIO_FAULTS = (("kill", 5.0), ("pause", 3.0), ("actuator", 5.0), ("radio", 3.0))
-#: every other fault aims at a leader, alternating these roles; the others at a member
-LEADER_ROLES = (("team_leader", 1), ("society_leader", None))
+#: how long each fault lasts (a killed robot is started again after it)
+SCENARIO_DURATION_S = {"kill": 5.0, "pause": 3.0, "actuator": 5.0, "radio": 3.0}
+#: the cycle of (fault, role): every other fault is aimed at a leader, and in each 16 every action hits a
+#: level-1 team leader once, the society leader once and a member twice
+SCENARIO_CYCLE = (
+    ("kill", "team_leader"), ("pause", "member"), ("actuator", "society_leader"), ("radio", "member"),
+    ("kill", "member"), ("pause", "team_leader"), ("actuator", "member"), ("radio", "society_leader"),
+    ("kill", "society_leader"), ("pause", "member"), ("actuator", "team_leader"), ("radio", "member"),
+    ("kill", "member"), ("pause", "society_leader"), ("actuator", "member"), ("radio", "team_leader"),
+)
 
 
 def scenario_nemesis(horizon_s: float, every_s: float = 10.0, seed: int = 1) -> Nemesis:
-    """One fault every ``every_s`` from ``every_s`` on, cycling kill, pause, actuator, radio; the k-th aims
-    at a leader when k is even (a level-1 team leader, then the society leader, in turn), else a member."""
+    """One fault every ``every_s`` from ``every_s`` on, in the order of :data:`SCENARIO_CYCLE`."""
     faults = []
     for k in itertools.count():
         at = every_s * (k + 1)
         if at >= horizon_s:
             break
-        action, duration = SCENARIO_FAULTS[k % len(SCENARIO_FAULTS)]
-        role, level = LEADER_ROLES[(k // 2) % len(LEADER_ROLES)] if k % 2 == 0 else ("member", None)
-        faults.append(FaultSpec(action=action, target=role, level=level, at_s=at, duration_s=duration))
+        action, role = SCENARIO_CYCLE[k % len(SCENARIO_CYCLE)]
+        faults.append(FaultSpec(action=action, target=role, level=1 if role == "team_leader" else None, at_s=at,
+                                duration_s=SCENARIO_DURATION_S[action]))
     return Nemesis(name=f"one-every-{every_s:g}s", seed=seed, fault=tuple(faults))
 
 
@@ -381,6 +387,7 @@ def run_scenarios(names: tuple[str, ...] = ("pursuit", "sweep"), runs: int = 2, 
                                       for k in INVARIANTS},
             "rows": rows,
         }
-    return {"every_s": every_s, "faults": [a for a, _ in SCENARIO_FAULTS], "lease_ms": LEASE_MS,
+    return {"every_s": every_s, "cycle": [list(x) for x in SCENARIO_CYCLE], "durations_s": SCENARIO_DURATION_S,
+            "lease_ms": LEASE_MS,
             "makespan": "the run's tasks submitted -> every task final (and every evader captured), wall clock",
             "scenarios": out, "cpus": os.cpu_count(), "load_avg_after": [round(x, 2) for x in os.getloadavg()]}

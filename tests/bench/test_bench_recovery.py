@@ -23,16 +23,17 @@ from hwrom_cli.main import app
 runner = CliRunner()
 
 
-def test_the_scenario_nemesis_fires_every_10_s_cycling_faults_and_aims_at_leaders_every_other_time():
-    nem = scenario_nemesis(horizon_s=85.0, every_s=10.0, seed=3)
+def test_the_scenario_nemesis_fires_every_10_s_and_aims_each_fault_at_leaders_half_the_time():
+    nem = scenario_nemesis(horizon_s=165.0, every_s=10.0, seed=3)
     assert nem.seed == 3
-    assert [f.at_s for f in nem.fault] == [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0]
+    assert [f.at_s for f in nem.fault] == [10.0 * k for k in range(1, 17)]
     assert [f.action for f in nem.fault[:4]] == ["kill", "pause", "actuator", "radio"]
-    assert [(f.target, f.level) for f in nem.fault[:4]] == [("team_leader", 1), ("member", None),
-                                                            ("society_leader", None), ("member", None)]
-    leaders = [f for f in nem.fault if f.target in ("team_leader", "society_leader")]
-    assert len(leaders) == len(nem.fault) // 2
+    for action in ("kill", "pause", "actuator", "radio"):
+        roles = sorted(f.target for f in nem.fault if f.action == action)
+        assert roles == ["member", "member", "society_leader", "team_leader"], action
+    assert all(f.level == (1 if f.target == "team_leader" else None) for f in nem.fault)
     assert all(f.duration_s is not None for f in nem.fault)  # each ends: a killed robot is started again
+    assert len(scenario_nemesis(horizon_s=85.0).fault) == 8
 
 
 def test_the_trials_run_with_the_measures_detection_norms():
