@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from harness.nemesis import FaultSpec, Nemesis, load as load_nemesis
-from harness.sim import HarnessSimNet, run_seeds, run_sim
+from harness.sim import HarnessSimNet, build, run_seeds, run_sim
 from hwrom_cli.scenario import load
 from robot_agent.simnet import make_profile
 
@@ -95,3 +95,10 @@ def test_a_robot_resumed_after_its_lease_sees_who_is_still_there_and_who_is_gone
     seen = {(e.name, e.data["robot"]) for e in net.log if e.robot == "r3" and e.t > 4.5
             and e.name in ("member_down", "member_up")}
     assert ("member_up", "r1") in seen and ("member_up", "r2") in seen and ("member_up", "r0") not in seen
+
+
+def test_the_simulated_robots_run_with_the_scenarios_failure_detection_norms():
+    net, _, _ = build(load("visit", failure_detection={"heartbeat_s": 0.2, "suspect_s": 0.7}), 1)
+    for r in net.robots.values():
+        t = r.core.society.times
+        assert (t.heartbeat_s, t.suspect_s) == (0.2, 0.7) and r.core.formation.heartbeat_s == 0.2
