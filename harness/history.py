@@ -24,7 +24,7 @@ HOLD_START = {"confirmed", "organising"}
 #: a contractor's holding ends (``failed``/``orphaned`` are also manager events: the robot then holds none)
 HOLD_END = {"done", "failed", "withdrew", "orphaned", "released"}
 #: a team leader stops leading that team (data ``team``)
-TEAM_END = {"team_dissolved", "team_done", "team_failed", "manager_stopped"}
+TEAM_END = {"team_dissolved", "team_done", "team_failed", "manager_stopped", "stepped_down"}
 #: a task is over for good (its manager reports it, or its holder finished it)
 FINAL = {"goal_done", "done", "failed"}
 

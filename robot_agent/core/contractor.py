@@ -389,8 +389,9 @@ class Contractor:
         holders = {g.task.id: g.holder for g in state.goals}
         for i in reversed(range(len(self.held))):
             h = self.held[i]
-            if h.task.id == team:
+            if h.task.id == team:  # no abort: the team goes on under the successor
                 self._release(i, None, now)
+                self.port.record("released", h.term, task=team, reason=f"superseded: {state.sender} leads the team")
             elif h.team == team and holders.get(h.task.id) == self.port.me:
                 h.manager, h.term = state.sender, state.term
                 self.terms[team] = max(self.terms.get(team, 0), state.term)

@@ -155,16 +155,6 @@ kind = "sweep"
 params = { x0 = 12.0, y0 = 1.0, x1 = 20.0, y1 = 9.0, lane_m = 2.0, max_area_alone = 16.0, split = 4 }
 """
 FAULT_AT_S = 1.5  #: after the submission: every leaf is held and its holder on its way (8 m from the area)
-#: a known core bug these tests may land on, since who wins the sweep depends on where each robot was
-#: placed (in the order they joined the world): the society leader wins it and leads its team, then is
-#: killed, frozen or cut off. The team elects a successor, whose hand-over goes to the lost society
-#: leader; the new society leader, continuing its book, auctions the sweep again, and two teams sweep
-#: it (single_holder; the run never ends). Seen in `hwrom bench recovery` trials too (docs/performance.md).
-BOTH_LEADERS = ("core (society.py/formation.py): the fault hit the society leader while it led the sweep's "
-                "team; the new society leader auctions the sweep again instead of taking the team "
-                "successor's hand-over, and two teams sweep it")
-
-
 def chaos_run(tmp_path: Path, *faults: FaultSpec) -> tuple[dict, list[dict]]:
     """The sweep under ``faults``; its report and merged history, after asserting that every task was done
     and the checker found nothing."""
@@ -174,8 +164,6 @@ def chaos_run(tmp_path: Path, *faults: FaultSpec) -> tuple[dict, list[dict]]:
     assert len(fired) == len(faults) and all(f["targets"] and "errors" not in f for f in fired), fired
     check = report["check"]
     where = f"run dir {report['run_dir']}"
-    if any(f["roles"]["society_leader_terms"] and f["roles"]["teams"] for f in check["faults"]):
-        pytest.xfail(f"{BOTH_LEADERS} ({where})")  # non-strict: only when the auction made it both leaders
     assert report["result"] == "ok", f"{report['reason']} ({where})"
     assert check["violations_total"] == 0, (check["violations"], check["violation_details"][:3], where)
     return report, read_events(Path(report["run_dir"]) / "events.jsonl")
