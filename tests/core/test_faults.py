@@ -81,10 +81,11 @@ def test_a_frozen_team_leader_is_replaced_and_on_resume_its_team_is_not_done_twi
     one_leader_per_team_term(net)
     # the resumed leader learnt it was replaced (its successor's state, or the parent withdrawing the award)
     # and stopped leading, without cancelling what the successor's members do
-    (down,) = [e for e in net.log if e.robot == leader and (e.name, e.data.get("team", e.data.get("task")))
-               in (("stepped_down", "area"), ("released", "area"))]
-    if down.name == "stepped_down":
-        assert down.data["successor"] == elected.robot and down.data["successor_term"] == 2
+    down = [e for e in net.log if e.robot == leader and (e.name, e.data.get("team", e.data.get("task")))
+            in (("stepped_down", "area"), ("released", "area"))]
+    assert down and down[-1].name == "released"
+    for e in down[:-1]:
+        assert e.name == "stepped_down" and e.data["successor"] == elected.robot and e.data["successor_term"] == 2
     done = [e for e in events(net, "done") if e.data["task"].startswith("area.")]
     assert len({e.data["task"] for e in done}) == len(done) or all(
         e.robot == done[0].robot for e in done if e.data["task"] == done[0].data["task"])
