@@ -26,6 +26,7 @@ from .messages import (
     Refuse,
     Reject,
     GoalRecord,
+    Free,
     Handover,
     Sighting,
     SocietyBook,
@@ -53,7 +54,7 @@ from .world import (
 )
 
 __all__ = [
-    "IDENT_PATTERN", "GoalRecord", "Handover", "SocietyBook", "TeamState",
+    "IDENT_PATTERN", "GoalRecord", "Free", "Handover", "SocietyBook", "TeamState",
     "PROTOCOL_VERSION", "Frozen", "Message", "ProtocolMessage", "WorldMessage", "RemoteInputError",
     "decode", "encode", "Capability", "CooperativeRobot", "Interface", "Motion", "Profile", "Resource",
     "Norms", "OrgNode", "Relation", "Task", "BodyRequest", "BodyState", "FaultInjection", "Neighbour",

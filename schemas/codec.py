@@ -30,6 +30,7 @@ from .messages import (
     Withdraw,
     Claim,
     GoalRecord,  # noqa: F401
+    Free,
     Handover,
     Sighting,
     SocietyBook,
@@ -58,6 +59,7 @@ ProtocolMessage = Union[
     TeamState,
     SocietyBook,
     Handover,
+    Free,
     TaskSubmit,
     TaskAccepted,
     TaskRejected,

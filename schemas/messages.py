@@ -12,7 +12,7 @@ the message as stale.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
@@ -37,6 +37,15 @@ class Bid(Frozen):
     price: NonNegFloat  #: the bidder's estimated cost (s of work); least wins
 
 
+#: m, a position a robot tells others (its sensed pose); bounded like a task kind's coordinates
+Position = tuple[Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)],
+                 Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)]]
+#: m/s, how fast a robot may move until it speaks again (0: it stays where it is until given work)
+Drift = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]
+#: s, the largest regret an award carries (the awarding team cannot staff its goals without the robot)
+MAX_REGRET_S = 1e9
+
+
 class CallForProposals(_Protocol):
     """Broadcast: the manager offers ``items``; bidders answer within ``deadline_s`` seconds."""
 
@@ -56,6 +65,8 @@ class Propose(_Protocol):
     to: RobotId
     auction_id: str
     bids: tuple[Bid, ...] = Field(min_length=1)
+    at: Position | None = None  #: the bidder's pose when it answered (the manager learns who is near)
+    drift: Drift | None = None  #: how fast it may move from ``at`` until it speaks again; None: its top speed
 
 
 class Refuse(_Protocol):
@@ -63,6 +74,8 @@ class Refuse(_Protocol):
     to: RobotId
     auction_id: str
     reason: str = ""
+    at: Position | None = None  #: as in ``propose``
+    drift: Drift | None = None
 
 
 class Award(_Protocol):
@@ -77,6 +90,9 @@ class Award(_Protocol):
     relations: tuple[Relation, ...] = ()
     #: the least term a team formed for ``task`` starts in: above every earlier team's for the same task
     team_term: int = Field(default=1, ge=1, le=2**31)
+    #: s, how much more the awarding team's assignment costs without the receiver: a robot awarded in two
+    #: calls at once keeps the award with the greater regret and declines the other
+    regret: float = Field(default=0.0, ge=0.0, le=MAX_REGRET_S, allow_inf_nan=False)
 
 
 class Reject(_Protocol):
@@ -145,6 +161,8 @@ class Hello(_Protocol):
     kind: Literal["hello"] = "hello"
     profile: CooperativeRobot
     to: RobotId | None = None
+    at: Position | None = None  #: its pose, if it has one yet (as in ``propose``)
+    drift: Drift | None = None
 
 
 class Candidacy(_Protocol):
@@ -283,6 +301,15 @@ class Handover(_Protocol):
     task_id: TaskId
     previous: RobotId  #: the lost leader
     team_term: int = Field(ge=1)  #: the successor's term in the team
+
+
+class Free(_Protocol):
+    """Broadcast when a robot stops holding anything (its work done, given back or cancelled): it is free
+    again, at ``at``. Managers call by what they know of who is free and where (docs/protocol.md)."""
+
+    kind: Literal["free"] = "free"
+    at: Position | None = None
+    drift: Drift | None = None
 
 
 # --- evidence ---------------------------------------------------------------

@@ -3,6 +3,18 @@
 Bidding rule (a norm): a robot holding a task does not bid for another unless
 the call says ``bid_while_busy``. A robot that was awarded a task after it
 committed elsewhere declines, and the manager awards the next best bid.
+
+Sibling teams call at the same time, so a robot may win two calls at once. An
+award that arrives while another call the robot bid in is still open is held
+(not confirmed) until every such call has decided (its award or its reject
+arrived) or ``HOLD_FRACTION`` of the award's confirmation time has passed;
+then the robot keeps the award with the greatest ``regret`` (what its team
+would pay more without it) and declines the others as committed elsewhere.
+
+Every answer says where the robot is (``at``) and how fast it may move until
+it speaks again (``drift``), and every call and reject it hears tells it who
+holds work: its :class:`~robot_agent.core.directory.Directory`, which its
+managers use to call only the robots that can bid.
 """
 
 from __future__ import annotations
@@ -22,6 +34,7 @@ from schemas import (
     Decline,
     Done,
     Failure,
+    Free,
     Norms,
     Propose,
     Refuse,
@@ -33,6 +46,7 @@ from schemas import (
 
 from ..kinds import DEFAULT_KINDS
 from ..kinds.base import BidContext
+from .directory import Directory
 from .effects import Abort, Execute
 from .manager import COMMITTED_ELSEWHERE
 from .outbox import Outbox
@@ -43,6 +57,12 @@ from .plugins import KindGuard, KindRefused
 MAX_TERM_AHEAD = 16
 #: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
 ORPHAN_GRACE_S = 1.5
+#: an award that waits for the robot's other open calls waits at most this part of its confirmation time
+HOLD_FRACTION = 0.25
+#: m, a sensed pose that moved less than this since the last sensing counts as standing still
+STILL_M = 1e-3
+#: a robot that only leads teams may bid in the calls of the teams its own teams formed (see ``busy_for``)
+LEADERS_WORK_BELOW = True
 
 
 @dataclass
@@ -102,6 +122,16 @@ class Contractor:
         self.income = 0.0
         #: reports (done / failure / withdraw) by (task id, auction id), re-sent when the manager asks again
         self.reports: OrderedDict[tuple[str, str], Done | Failure | Withdraw] = OrderedDict()
+        #: what this robot knows of the others (its managers call by it); the node gives it the society's frames
+        self.directory = Directory(port.me, self.kinds, {port.me: profile})
+        #: calls we bid in that have not decided yet: auction id -> (manager, until when it may still decide)
+        self.open_bids: dict[str, tuple[str, float]] = {}
+        #: awards waiting for our other open calls to decide (task id -> award), and until when at most
+        self.waiting: dict[str, Award] = {}
+        self.wait_until: float | None = None
+        self._idle_moving = False  #: the body moved while it held nothing (it roams): drift at top speed
+        #: is ``team``'s task a goal of a team this robot leads? (the node asks its formation)
+        self.leads_parent_of: Callable[[str], bool] = lambda team: False
 
     # --- helpers ---------------------------------------------------------------
     def _fresh(self, msg: CallForProposals | Award | Cancel | Reject, remember: bool = True) -> bool:
@@ -137,17 +167,30 @@ class Contractor:
             committed_route=self.kinds.committed_route(doing),
         )
 
+    def whereabouts(self) -> dict:
+        """``at`` and ``drift`` for our answers and hellos: where we are and how fast we may move until we
+        speak again (0 while we hold nothing and stand still: we stay put until given work)."""
+        if self.body.pose is None:
+            return {}
+        still = not self.held and not self._idle_moving
+        return {"at": self.body.pose, "drift": 0.0 if still else self.profile.capability.motion.max_speed}
+
     def _reply_header(self, msg: CallForProposals | Award) -> dict:
         return dict(msg_id=self.port.new_id(), sender=self.port.me, term=msg.term, team=msg.team, to=msg.sender)
 
     def busy_for(self, team: str) -> bool:
-        """Busy, for the bidding rule: holding body work, or leading a team other than ``team``.
+        """Busy, for the bidding rule: holding body work, or leading teams none of which is ``team`` or
+        the team ``team``'s task is a goal of.
 
-        A team leader may still take one goal of its own team (it also does work).
+        A team leader may still take one goal of its own team, or of a team its own team formed (leaders
+        also work: leading takes no body). If ``LEADERS_WORK_BELOW`` is off, only of its own team, and only
+        while it leads no other.
         """
         if any(not h.leading for h in self.held):
             return True
-        return any(h.task.id != team for h in self.held)
+        if not LEADERS_WORK_BELOW:
+            return any(h.task.id != team for h in self.held)
+        return bool(self.held) and not (any(h.task.id == team for h in self.held) or self.leads_parent_of(team))
 
     def _executing(self) -> Held | None:
         return next((h for h in self.held if not h.leading), None)
@@ -163,14 +206,17 @@ class Contractor:
 
     # --- manager messages --------------------------------------------------------
     def on_cfp(self, msg: CallForProposals, now: float) -> None:
+        if msg.team != "society" and self.authority(msg) is None:
+            self.directory.heard_call(msg.sender, msg.team, msg.items, now)  # its leader holds the team's task
         if msg.bidders and self.port.me not in msg.bidders:
             return
         if not self._fresh(msg, remember=False):
             return
         self._release_superseded(msg, now)
         head = self._reply_header(msg)
+        where = self.whereabouts()
         if self.busy_for(msg.team) and not msg.bid_while_busy:
-            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy"), "inbox", msg.sender)
+            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy", **where), "inbox", msg.sender)
             return
         ctx = self._ctx()
         bids, reasons = [], []
@@ -185,10 +231,12 @@ class Contractor:
                 reasons.append(why)
         if not bids:
             reason = "; ".join(sorted(set(reasons)))[:1000] or "cannot"
-            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason=reason), "inbox", msg.sender)
+            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason=reason, **where), "inbox", msg.sender)
             return
-        self.port.send(Propose(**head, auction_id=msg.auction_id, bids=tuple(bids)), "inbox", msg.sender)
+        self.port.send(Propose(**head, auction_id=msg.auction_id, bids=tuple(bids), **where), "inbox", msg.sender)
         self.port.record("bid", msg.term, auction=msg.auction_id, bids={b.task_id: b.price for b in bids})
+        # an award or the reject decides it; past the call's deadline and an award's confirmation time, it cannot
+        self.open_bids[msg.auction_id] = (msg.sender, now + 2.0 * msg.deadline_s)
 
     def _release_superseded(self, msg: CallForProposals, now: float) -> None:
         """A call that offers again a task we hold while waiting for our lost manager's successor: the
@@ -200,7 +248,16 @@ class Contractor:
                 self._release(i, f"offered again by {msg.sender}: the team formed without us", now)
 
     def on_reject(self, msg: Reject, now: float) -> None:
-        """A lost call: nothing to undo (a bid binds nobody until an award)."""
+        """A call closed: the robots it awarded hold work now. If we bid in it and are not named, we lost it
+        (a bid binds nobody until an award), so an award we hold back for it may be decided."""
+        if self.authority(msg) is not None:
+            return
+        for robot in msg.awarded:
+            self.directory.busy(robot, now)
+        bid = self.open_bids.get(msg.auction_id)
+        if bid is not None and bid[0] == msg.sender and self.port.me not in msg.awarded:
+            del self.open_bids[msg.auction_id]
+            self._settle(now)
 
     def on_award(self, msg: Award, now: float) -> None:
         if msg.to != self.port.me:
@@ -223,6 +280,47 @@ class Contractor:
                 h.orphaned_at = None
                 self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
                 return
+        bid = self.open_bids.get(msg.auction_id)
+        if bid is not None and bid[0] == msg.sender:
+            del self.open_bids[msg.auction_id]
+        if self.waiting or self._others_open(msg, now):
+            # another call we bid in has not decided: wait for it, then keep the award with the greater regret
+            if msg.task.id not in self.waiting:
+                until = now + HOLD_FRACTION * msg.norms.award_timeout_s
+                self.wait_until = until if self.wait_until is None else min(self.wait_until, until)
+                self.port.record("award_held", msg.term, task=msg.task.id, regret=msg.regret,
+                                 open=sorted(self.open_bids))
+            self.waiting[msg.task.id] = msg
+            self._settle(now)
+            return
+        self._take(msg, now)
+
+    def _others_open(self, msg: Award, now: float) -> bool:
+        return (not self.busy_for(msg.team) or msg.norms.bid_while_busy) and any(
+            until > now for aid, (_, until) in self.open_bids.items() if aid != msg.auction_id)
+
+    def _settle(self, now: float) -> None:
+        """Decide the awards held back, once no other call we bid in is open (or we waited long enough):
+        keep the one whose team loses most without us, decline the rest as committed elsewhere."""
+        if not self.waiting:
+            return
+        open_ = any(until > now for _, until in self.open_bids.values())
+        if open_ and self.wait_until is not None and now < self.wait_until:
+            return
+        awards = sorted(self.waiting.values(), key=lambda a: (-a.regret, a.auction_id))
+        self.waiting.clear()
+        self.wait_until = None
+        best, rest = awards[0], awards[1:]
+        for other in rest:
+            self.port.send(Decline(**self._reply_header(other), auction_id=other.auction_id, task_id=other.task.id,
+                                   reason=COMMITTED_ELSEWHERE), "inbox", other.sender)
+            self.port.record("declined", other.term, task=other.task.id, reason=COMMITTED_ELSEWHERE,
+                             regret=other.regret, kept=best.task.id, kept_regret=best.regret)
+        self._take(best, now)
+
+    def _take(self, msg: Award, now: float) -> None:
+        """A new award: confirm and begin it, or decline it (busy elsewhere, or the task is not for us)."""
+        head = self._reply_header(msg)
         if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
             self.port.send(
                 Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=COMMITTED_ELSEWHERE),
@@ -267,6 +365,10 @@ class Contractor:
                     return
                 self._release(i, f"cancelled: {msg.reason}", now)
                 return
+        waiting = self.waiting.get(msg.task_id)
+        if waiting is not None and waiting.sender == msg.sender and waiting.team == msg.team and self._fresh(msg):
+            del self.waiting[msg.task_id]  # withdrawn before we decided
+            return
         self.port.drop("not_held", msg)
 
     def adopt(self, h: Held, now: float) -> None:
@@ -296,11 +398,21 @@ class Contractor:
             self.port.record("orphaned", h.term, task=h.task.id, manager=robot)
 
     # --- own execution -------------------------------------------------------------
-    def _release(self, index: int, abort_reason: str | None, now: float, record: bool = True) -> Held:
+    def _say_free(self) -> None:
+        """Holding nothing any more: say where we are, so that calls find us (nobody goes on believing us
+        busy). After the report that freed us, if there is one."""
+        if not self.held and self.body.pose is not None and self.body.actuator_ok and self.body.battery > 0.05:
+            self.port.send(Free(msg_id=self.port.new_id(), sender=self.port.me, term=0, **self.whereabouts()))
+
+    def _release(self, index: int, abort_reason: str | None, now: float, record: bool = True,
+                 free: bool = True) -> Held:
         """Stop holding ``held[index]``; with an ``abort_reason`` its work stops (and, if ``record``,
-        a ``released`` event says why; callers that record their own event pass False)."""
+        a ``released`` event says why; callers that record their own event pass False). Callers that send
+        a report next pass ``free=False`` and say they are free after it."""
         was_executing = self._executing() is self.held[index]
         h = self.held.pop(index)
+        if free:
+            self._say_free()
         if abort_reason is not None and record:
             self.port.record("released", h.term, task=h.task.id, reason=abort_reason)
         if abort_reason is not None:
@@ -321,7 +433,7 @@ class Contractor:
                 break
         else:
             return
-        h = self._release(i, None, now)
+        h = self._release(i, None, now, free=False)
         head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
         if ok:
             self.income += h.price
@@ -330,6 +442,7 @@ class Contractor:
         else:
             self._report(h, Failure(**head, task_id=task_id, reason=reason))
             self.port.record("failed", h.term, task=task_id, reason=reason)
+        self._say_free()
 
     def _report(self, h: Held, msg: Done | Failure | Withdraw) -> None:
         self.reports[(h.task.id, h.auction_id)] = msg
@@ -339,7 +452,11 @@ class Contractor:
 
     def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
         """New sensing. A robot that broke down withdraws from everything it holds (step 7)."""
+        last = self.body.pose
+        self._idle_moving = not self.held and last is not None and (
+            abs(pose[0] - last[0]) > STILL_M or abs(pose[1] - last[1]) > STILL_M)
         self.body = BodyState(pose, battery, actuator_ok)
+        self.directory.own_pose = pose
         if not self.held:
             return
         why = None if actuator_ok else "actuator fault"
@@ -355,19 +472,24 @@ class Contractor:
                 break
         else:
             return
-        h = self._release(i, f"withdrew: {reason}", now, record=False)
+        h = self._release(i, f"withdrew: {reason}", now, record=False, free=False)
         head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
         self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
         self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
+        self._say_free()
 
     def withdraw_all(self, reason: str, now: float) -> None:
         while self.held:
-            h = self._release(0, f"withdrew: {reason}", now, record=False)
+            h = self._release(0, f"withdrew: {reason}", now, record=False, free=False)
             head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
             self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
             self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
+        self._say_free()
 
     def handle_timer(self, now: float) -> None:
+        for aid in [a for a, (_, until) in self.open_bids.items() if until <= now]:
+            del self.open_bids[aid]
+        self._settle(now)
         for i in reversed(range(len(self.held))):
             h = self.held[i]
             if h.orphaned_at is not None and now >= h.orphaned_at + ORPHAN_GRACE_S:
@@ -375,7 +497,12 @@ class Contractor:
                 self.port.record("orphaned", h.term, task=h.task.id, manager=h.manager)
 
     def next_timer(self) -> float | None:
-        return min((h.orphaned_at + ORPHAN_GRACE_S for h in self.held if h.orphaned_at is not None), default=None)
+        times = [h.orphaned_at + ORPHAN_GRACE_S for h in self.held if h.orphaned_at is not None]
+        if self.wait_until is not None:
+            times.append(self.wait_until)
+        if self.open_bids:
+            times.append(min(until for _, until in self.open_bids.values()))
+        return min(times, default=None)
 
     def take_over(self, h: Held) -> None:
         """Hold a team's task as its elected successor (its team is already formed)."""

@@ -73,7 +73,7 @@ class Formation:
         # above every earlier team for this task: the parent's word, and what this robot itself has seen
         assert self.contractor is not None
         term = max(held.team_term, self.contractor.terms.get(team_id, 0) + 1)
-        m = Manager(self.port, team_id, term, norms, plan.relations)
+        m = Manager(self.port, team_id, term, norms, plan.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m
         self.teams[team_id] = Team(held, plan)
@@ -222,7 +222,7 @@ class Formation:
         team_id = state.team
         held = Held(state.task, state.parent, state.parent_team, state.parent_term, state.auction_id, state.price,
                     state.norms, leading=True)
-        m = Manager(self.port, team_id, term, state.norms, state.relations)
+        m = Manager(self.port, team_id, term, state.norms, state.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m
         self.teams[team_id] = Team(held, Plan(tuple(g.task for g in state.goals), state.relations))

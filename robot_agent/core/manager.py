@@ -5,6 +5,19 @@ selection rule (least reward) is applied jointly: the assignment of bidders to
 goals with the least total price, each bidder winning at most one goal per
 call (LAPJV, the ``lap`` extension, over the bid matrix; imported with the module, before a robot joins).
 
+Who is called (``_callees``): not every live robot, but the robots that can
+bid. From the robot's :class:`~robot_agent.core.directory.Directory` the
+manager bounds from below what each free robot would bid for each goal, and
+names the robots a least-total assignment of those bounds uses, the next
+``MARGIN`` per goal, itself, and every robot it knows nothing of. When every
+named robot has answered, the call is *certified*: the assignment over the
+real bids and the bounds of the robots not asked must use no robot not asked;
+if it does, the call is widened to those robots (same auction id), and the
+last widening names every candidate left. A goal no free robot could take is
+offered, in a widening, to the robots believed busy (the belief may be stale).
+So a call's awards are the ones a call to every free robot would make, as far
+as the bounds are true.
+
 States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 
     pending -> announced -> awarded -> confirmed -> done
@@ -43,6 +56,7 @@ from schemas import (
     Withdraw,
 )
 
+from .directory import Directory
 from .outbox import Outbox
 
 log = logging.getLogger("hwrom.core.manager")
@@ -88,6 +102,7 @@ class Goal:
     award_gen: int | None = None  #: outbox generation of an award whose confirmation time is not armed yet
     declined: set[str] = field(default_factory=set)
     offers: list[tuple[float, str]] = field(default_factory=list)  #: (price, robot) of its last call
+    regret: float = 0.0  #: s, what the team pays more without its holder (sent with the award)
     reason: str = ""
     confirmed_at: float | None = None
     last_heard: float = 0.0  #: when the holder last confirmed; supervision re-asks after norms.supervise_s
@@ -115,6 +130,11 @@ class Auction:
     bids: dict[str, dict[str, float]] = field(default_factory=dict)
     refusals: dict[str, str] = field(default_factory=dict)
     offers: dict[str, list[tuple[float, str]]] = field(default_factory=dict)  #: after close
+    #: free robots not named yet, and the bounds (s) on their bids (rows; columns as ``items``)
+    candidates: list[str] = field(default_factory=list)
+    bounds: np.ndarray | None = None
+    believed_busy: set[str] = field(default_factory=set)  #: members not named because we heard they hold work
+    widenings: int = 0
 
 
 _NO_BID = 1e12
@@ -122,6 +142,17 @@ COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after win
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
+#: s, the deferral of a team's first call per sibling team before it (ranked by id): 0, siblings call at once
+#: and a robot awarded by two keeps the award with the greater regret (``hwrom bench quality`` compares both)
+SIBLING_DEFER_S = 0.0
+#: robots named per goal beyond the bounds' least-total assignment (a winner may have moved or be busy)
+MARGIN = 1
+#: a call is widened at most this many times; the last widening names every candidate left
+MAX_WIDENINGS = 2
+#: s, an award's regret when its team cannot staff its goals without the robot
+MAX_REGRET_S = 1e9
+#: calls with more goals or bidders than this price regret by the runner-up, not by solving again
+EXACT_REGRET_UP_TO = (16, 64)
 
 
 def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -162,8 +193,9 @@ class Manager:
     """
 
     def __init__(self, port: Outbox, team: str, term: int, norms: Norms,
-                 relations: tuple[Relation, ...] = ()) -> None:
+                 relations: tuple[Relation, ...] = (), directory: Directory | None = None) -> None:
         self.port = port
+        self.directory = directory  #: what the robot knows of the others; None: every call names every member
         self.team = team
         self.term = term
         self.first_term = term  #: replies from any term since we took this team are ours
@@ -176,6 +208,7 @@ class Manager:
         self.retry_at: float | None = None
         self.income: dict[str, float] = {}  #: EU paid out per robot
         self.version = 0  #: grows with every change of a goal: the book is replicated when it moves
+        self.called = False  #: has this manager made a call yet (a sibling deferral applies to the first)
 
     # --- helpers -------------------------------------------------------------------
     def _move(self, goal: Goal, new: GoalState, now: float, reason: str = "") -> None:
@@ -236,7 +269,8 @@ class Manager:
         a = self.auction
         if a is not None and a.deadline is None and a.gen < gen:
             a.deadline = now + self.norms.cfp_timeout_s
-            a.opened = now
+            if a.widenings == 0:  # a widening re-arms the deadline; the call's time runs from the first
+                a.opened = now
         for goal in self.active.values():
             if goal.award_gen is not None and goal.award_gen < gen:
                 goal.award_gen = None
@@ -338,20 +372,29 @@ class Manager:
 
     # --- auction ---------------------------------------------------------------------
     def _maybe_announce(self, now: float) -> None:
+        if not self.called and SIBLING_DEFER_S > 0.0 and self.directory is not None and self.retry_at is None:
+            rank = self.directory.sibling_rank(self.team)
+            if rank:  # a sibling team calls first: its awards and reject are heard before ours
+                self.retry_at = now + rank * SIBLING_DEFER_S
+                self.called = True
+                return
         if self.auction is not None or (self.retry_at is not None and now < self.retry_at):
             return
         pending = [g for g in self.active.values() if g.state is GoalState.PENDING and self._ready(g, now)]
         if not pending:
             return
-        bidders = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
-        if not bidders:
+        pool = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
+        if not pool:
             return  # everyone is busy or nobody is here: a freed or new robot triggers the next call
         pending.sort(key=lambda g: (-self._priority(g), g.accepted_at))
         items = tuple(g.task for g in pending[:256])
         auction = Auction(
-            id=self.port.new_id(), items=tuple(t.id for t in items), bidders=set(bidders),
+            id=self.port.new_id(), items=tuple(t.id for t in items), bidders=set(),
             deadline=None, opened=now, gen=self.port.generation,
         )
+        self.called = True
+        self._callees(auction, pool, list(items), now)
+        bidders = auction.bidders
         self.auction = auction
         for g in pending[:256]:
             g.auction_id = auction.id
@@ -362,7 +405,102 @@ class Manager:
             auction_id=auction.id, items=items, deadline_s=self.norms.cfp_timeout_s, round=rnd,
             bidders=tuple(sorted(bidders)), bid_while_busy=self.norms.bid_while_busy,
         ))
-        self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders))
+        self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders),
+                         pool=len(pool))
+
+    def _callees(self, a: Auction, pool: set[str], items: list[Task], now: float) -> None:
+        """Name the robots of ``pool`` the call waits for (``a.bidders``), and keep the others, with the bounds
+        on their bids, for the certificate at its close (see the module's docstring)."""
+        d = self.directory
+        if d is None:
+            a.bidders = set(pool)
+            return
+        me = self.port.me
+        if not self.norms.bid_while_busy:
+            a.believed_busy = {r for r in pool if r != me and d.believed_busy(r, self.team, now)}
+        cands = sorted(pool - a.believed_busy)
+        bound, guess, known = d.lower_bounds(cands, items, now)
+        index = {r: i for i, r in enumerate(cands)}
+        for j, t in enumerate(items):
+            for r in self._forbidden_robots(t.id):
+                if r in index:
+                    bound[index[r], j] = guess[index[r], j] = np.inf
+        cost = np.where(np.isfinite(bound), bound, _NO_BID)
+        likely = np.where(np.isfinite(guess), guess, _NO_BID)
+        named = {r for r, k in zip(cands, known) if not k or r == me}  # nobody knows where: ask
+        if cands:
+            # the assignment the robots' likely bids give, the next MARGIN per goal, and every robot that
+            # may (by its bound) bid below what that assignment pays for a goal: the call is then usually
+            # certified when it closes, without a widening
+            rows, cols = self._solve(likely)
+            for r, c in zip(rows, cols):
+                if likely[r, c] < _NO_BID:
+                    named.add(cands[r])
+                    named |= {cands[i] for i in np.flatnonzero(cost[:, c] < likely[r, c])}
+            for j in range(len(items)):
+                extra = 0
+                for r in np.argsort(likely[:, j], kind="stable"):
+                    if extra >= MARGIN or likely[r, j] >= _NO_BID:
+                        break
+                    if cands[r] not in named:
+                        named.add(cands[r])
+                        extra += 1
+        if not named:  # no free robot's frame says it can: ask them all, their refusals count (step 9)
+            a.bidders = set(pool)
+            a.believed_busy = set()
+            return
+        rest = [i for i, r in enumerate(cands) if r not in named]
+        a.bidders = named
+        a.candidates = [cands[i] for i in rest]
+        a.bounds = cost[rest]
+
+    @staticmethod
+    def _solve(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The least-total assignment of ``cost`` (robots x goals, ``_NO_BID`` where none)."""
+        return _least_total(cost)
+
+    def _widen(self, a: Auction, now: float) -> bool:
+        """Every named robot answered: is the call certified? If not, name more robots (True)."""
+        items = [i for i in a.items if self.goals[i].state is GoalState.ANNOUNCED]
+        if not items:
+            return False
+        col = {item: j for j, item in enumerate(a.items)}
+        left = [(i, r) for i, r in enumerate(a.candidates) if r not in a.bidders and r in self.members]
+        if a.bounds is None:
+            left = []
+        robots = sorted(a.bids)
+        cost = np.full((len(robots) + len(left), len(items)), _NO_BID)
+        for ri, r in enumerate(robots):
+            for ii, item in enumerate(items):
+                if item in a.bids[r] and not self._forbidden(r, item):
+                    cost[ri, ii] = a.bids[r][item]
+        for k, (i, r) in enumerate(left):
+            cost[len(robots) + k] = a.bounds[i, [col[item] for item in items]]
+        rows, cols = self._solve(cost) if cost.size else (np.zeros(0, dtype=np.intp),) * 2
+        real = [(r, c) for r, c in zip(rows, cols) if cost[r, c] < _NO_BID]
+        extra: set[str] = set()
+        if a.widenings < MAX_WIDENINGS and any(r >= len(robots) for r, _ in real):
+            # a robot not asked may bid below what the awards would pay: ask it (the last time, all left)
+            extra = ({r for _, r in left} if a.widenings + 1 >= MAX_WIDENINGS
+                     else {left[r - len(robots)][1] for r, _ in real if r >= len(robots)})
+        elif len(real) < len(items):
+            # a goal no free robot we know of can take: ask those we heard hold work (it may be over)
+            extra = {r for r in a.believed_busy if r in self.members and r not in a.bidders}
+            a.believed_busy = set()
+        if not extra:
+            return False
+        a.widenings += 1
+        a.bidders |= extra
+        a.deadline, a.gen = None, self.port.generation  # armed once the widened call has left
+        tasks = tuple(self.goals[i].task for i in items)
+        self.port.send(CallForProposals(
+            msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
+            auction_id=a.id, items=tasks, deadline_s=self.norms.cfp_timeout_s,
+            round=1 + max(self.goals[i].rounds for i in items), bidders=tuple(sorted(extra)),
+            bid_while_busy=self.norms.bid_while_busy,
+        ))
+        self.port.record("cfp_widened", self.term, auction=a.id, bidders=len(extra), widening=a.widenings)
+        return True
 
     # --- relations C -------------------------------------------------------------------
     def _ready(self, goal: Goal, now: float) -> bool:
@@ -398,6 +536,14 @@ class Manager:
         parallel to it (the structure norm). Waiting would be forever; it is a failed round (step 9)."""
         return bool(self.members) and all(self._forbidden(r, goal.task.id) for r in self.members)
 
+    def _forbidden_robots(self, task_id: str) -> set[str]:
+        """The robots the structure norm keeps from ``task_id`` (see ``_forbidden``)."""
+        if not self.norms.parallel_distinct_robots:
+            return set()
+        held = (GoalState.AWARDED, GoalState.CONFIRMED, GoalState.DONE)
+        return {g.holder for g in (self.goals.get(gid) for gid in self._parallel_siblings(task_id))
+                if g is not None and g.holder is not None and g.state in held}
+
     def _forbidden(self, robot: str, task_id: str) -> bool:
         """Structure norm: a robot holding a goal never also takes one parallel to it."""
         if not self.norms.parallel_distinct_robots:
@@ -421,6 +567,8 @@ class Manager:
             self.port.drop("late", msg)
             return
         a.bids[msg.sender] = {b.task_id: b.price for b in msg.bids if b.task_id in a.items}
+        if self.directory is not None:
+            self.directory.heard(msg.sender, msg.at, msg.drift, now, free=None if self.norms.bid_while_busy else True)
         self._maybe_close(now)
 
     def _on_refuse(self, msg: Refuse, now: float) -> None:
@@ -429,13 +577,18 @@ class Manager:
             self.port.drop("late", msg)
             return
         a.refusals[msg.sender] = msg.reason
+        if self.directory is not None:
+            self.directory.heard(msg.sender, msg.at, msg.drift, now, free=msg.reason != "busy")
         self._maybe_close(now)
 
     def _maybe_close(self, now: float) -> None:
         a = self.auction
         if a is None:
             return
-        if a.answered >= a.bidders or (a.deadline is not None and now >= a.deadline):
+        if a.answered >= a.bidders:
+            if not self._widen(a, now):
+                self._close(a, now)
+        elif a.deadline is not None and now >= a.deadline:
             self._close(a, now)
 
     def _close(self, a: Auction, now: float) -> None:
@@ -447,6 +600,7 @@ class Manager:
             self.goals[item].offers = a.offers[item]
             self.goals[item].declined.clear()
         winners: dict[str, tuple[str, float]] = {}
+        regrets: dict[str, float] = {}
         if robots and items:
             cost = np.full((len(robots), len(items)), _NO_BID)
             for ri, r in enumerate(robots):
@@ -457,12 +611,14 @@ class Manager:
             for ri, ii in zip(rows, cols):
                 if cost[ri, ii] < _NO_BID:
                     winners[items[ii]] = (robots[ri], float(cost[ri, ii]))
+            regrets = self._regrets(cost, rows, cols, items)
         self.port.record("auction_closed", self.term, auction=a.id, bids=len(a.bids), refusals=len(a.refusals),
                          missing=len(a.bidders - a.answered), ms=round((now - a.opened) * 1e3, 3))
         for item in items:
             goal = self.goals[item]
             if item in winners:
                 robot, price = winners[item]
+                goal.regret = regrets.get(item, 0.0)
                 self._award(goal, robot, price, now)
             else:
                 self._no_taker(goal, a, now)
@@ -473,6 +629,30 @@ class Manager:
             self.port.send(Reject(msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
                                   auction_id=a.id, awarded=tuple(sorted(w for w, _ in winners.values()))))
         self._maybe_announce(now)
+
+    def _regrets(self, cost: np.ndarray, rows: np.ndarray, cols: np.ndarray, items: list[str]) -> dict[str, float]:
+        """Per awarded goal: how much more the call's assignment costs without its winner (s), or
+        ``MAX_REGRET_S`` if without it fewer goals are staffed. Large calls: the runner-up's price less
+        the winner's."""
+        won = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _NO_BID]
+        out: dict[str, float] = {}
+        exact = len(items) <= EXACT_REGRET_UP_TO[0] and cost.shape[0] <= EXACT_REGRET_UP_TO[1]
+        total = sum(float(cost[r, c]) for r, c in won)
+        for r, c in won:
+            if exact:
+                sub = np.delete(cost, r, axis=0)
+                if sub.shape[0] == 0:
+                    out[items[c]] = MAX_REGRET_S
+                    continue
+                r2, c2 = self._solve(sub)
+                kept = [float(sub[a, b]) for a, b in zip(r2, c2) if sub[a, b] < _NO_BID]
+                regret = MAX_REGRET_S if len(kept) < len(won) else sum(kept) - total
+            else:
+                others = np.delete(cost[:, c], r)
+                others = others[others < _NO_BID]
+                regret = float(others.min()) - float(cost[r, c]) if others.size else MAX_REGRET_S
+            out[items[c]] = min(MAX_REGRET_S, max(0.0, round(regret, 6)))
+        return out
 
     def _no_taker(self, goal: Goal, a: Auction, now: float) -> None:
         """No bid for this goal: a failed round if someone free could have taken it (step 9)."""
@@ -504,16 +684,19 @@ class Manager:
         assert goal.holder is not None and goal.price is not None
         self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
                              price=goal.price, norms=self.norms, relations=self.relations,
-                             team_term=goal.team_term + 1), "inbox", goal.holder)
+                             team_term=goal.team_term + 1, regret=goal.regret), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
         busy = self.busy_members()
-        for price, robot in goal.offers:
-            if (robot not in goal.declined and robot not in busy and robot in self.members
-                    and not self._forbidden(robot, goal.task.id)):
-                self._award(goal, robot, price, now)
-                return
+        offers = [(price, robot) for price, robot in goal.offers
+                  if robot not in goal.declined and robot not in busy and robot in self.members
+                  and not self._forbidden(robot, goal.task.id)]
+        if offers:
+            price, robot = offers[0]
+            goal.regret = round(offers[1][0] - price, 6) if len(offers) > 1 else MAX_REGRET_S
+            self._award(goal, robot, price, now)
+            return
         self._move(goal, GoalState.PENDING, now, why)
         self._maybe_announce(now)
 
@@ -541,6 +724,8 @@ class Manager:
         goal.declined.add(msg.sender)
         self.port.record("declined", self.term, task=goal.task.id, robot=msg.sender, reason=msg.reason)
         if msg.reason == COMMITTED_ELSEWHERE:
+            if self.directory is not None:
+                self.directory.busy(msg.sender, now)
             # it won in another team's call at the same time: the other bids of our call are as stale,
             # so ask again rather than walk them (that walk cascades through committed robots)
             self._move(goal, GoalState.PENDING, now, f"declined by {msg.sender}: {msg.reason}")
@@ -556,6 +741,8 @@ class Manager:
         if goal.state is GoalState.AWARDED:  # the confirm was lost; the done implies it
             self._move(goal, GoalState.CONFIRMED, now)
         goal.result = dict(msg.result)
+        if self.directory is not None:
+            self.directory.heard(msg.sender, None, None, now, free=True)  # free again, somewhere on its route
         self.income[msg.sender] = self.income.get(msg.sender, 0.0) + (goal.price or 0.0)
         self._move(goal, GoalState.DONE, now)
         self.port.record("goal_done", self.term, task=goal.task.id, robot=msg.sender)

@@ -77,6 +77,11 @@ class RobotCore:
                                      stop=self.formation.stop_team, authority=self._authority,
                                      elected=lambda msg: msg.team == Society.TEAM)
         self.formation.contractor = self.contractor
+        self.directory = self.contractor.directory  #: who is where and who holds work, for local calls
+        self.directory.profiles = self.society.profiles
+        self.society.whereabouts = self.contractor.whereabouts
+        self.contractor.leads_parent_of = lambda team: any(
+            team in self.managers[t].goals for t in self.formation.teams if t in self.managers)
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found)
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
@@ -140,6 +145,7 @@ class RobotCore:
         if robot not in self.alive or robot == self.me:
             return
         self.alive.discard(robot)
+        self.directory.forget(robot)
         self.outbox.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
         self.contractor.manager_lost(robot, now, successor=lambda h: self._successor_expected(h, robot))
@@ -250,6 +256,8 @@ class RobotCore:
             getattr(self.teams, f"on_{kind}")(msg, now)  # a team elects its leader's successor
         elif kind == "hello":
             self.society.on_hello(msg, now)
+            if msg.profile.id == msg.sender:
+                self.directory.heard(msg.sender, msg.at, msg.drift, now)
         elif kind == "candidacy":
             self.society.on_candidacy(msg, now)
         elif kind == "elected":
@@ -264,6 +272,8 @@ class RobotCore:
                 self.teams.on_team_state(msg, now)
         elif kind == "book":
             self._on_book(msg)
+        elif kind == "free":
+            self.directory.heard(msg.sender, msg.at, msg.drift, now, free=True)
         elif kind == "submit":
             self._on_submit(msg, now)
         elif kind == "claim":
@@ -290,7 +300,8 @@ class RobotCore:
         if new == self.me:
             m = self.managers.get(team)
             if m is None:
-                m = self.managers[team] = Manager(self.outbox, team, self.society.leader_term, self.norms)
+                m = self.managers[team] = Manager(self.outbox, team, self.society.leader_term, self.norms,
+                                                  directory=self.directory)
                 m.members = set(self.alive)
                 if self.book is not None and self.book.sender != self.me:
                     # continue every task the last leader accepted: no client has to resubmit it

@@ -82,6 +82,7 @@ class Society:
         self.timer: float | None = None
         self._waited = False
         self.on_change = None  #: set by the node: called with (old_leader, new_leader, now)
+        self.whereabouts = dict  #: set by the node: ``at`` and ``drift`` for our hellos (where we are)
 
     # --- helpers -----------------------------------------------------------------
     def _header(self, term: int, to: str | None = None) -> dict:
@@ -134,7 +135,7 @@ class Society:
 
     # --- life --------------------------------------------------------------------
     def start(self, now: float) -> None:
-        self.port.send(Hello(**self._header(self.term), profile=self.profile))
+        self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
         self.timer = now + self.times.grace_s
 
     def _campaign(self, term: int, now: float) -> None:
@@ -220,7 +221,8 @@ class Society:
             self.term = msg.term  # learn how far terms have gone, so a new election goes beyond
         if msg.to is None:
             # a robot announcing itself: its inbox is surely declared by now, so answer it there
-            self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile), "inbox", msg.sender)
+            self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile, **self.whereabouts()),
+                           "inbox", msg.sender)
             if self.role is Role.LEADER:
                 self._announce(msg.sender)
 

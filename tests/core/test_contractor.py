@@ -9,7 +9,7 @@ import pytest
 from robot_agent.core.contractor import Contractor
 from robot_agent.core.outbox import Outbox
 from robot_agent.simnet import make_profile
-from schemas import Award, CallForProposals, Cancel, Norms, Task
+from schemas import Award, CallForProposals, Cancel, Norms, Reject, Task
 
 from .helpers import clear, executes, sends
 
@@ -39,7 +39,7 @@ def contractor(skills=frozenset({"visit"}), pose=(0.0, 0.0)) -> tuple[Contractor
 
 
 def reply_kind(port: Outbox) -> str:
-    (s,) = sends(port)
+    (s,) = [x for x in sends(port) if x.msg.kind != "free"]  # a robot that holds nothing any more says so
     assert s.channel == "inbox" and s.to == "m"
     return s.msg.kind
 
@@ -82,9 +82,11 @@ def test_reply_table(state, incoming, expected):
 
 def test_bid_price_is_travel_time_and_grows_with_commitments():
     c, port = contractor(pose=(0.0, 0.0))
-    c.on_cfp(cfp(task(1, x=3.0, y=4.0)), 0.0)
+    first = cfp(task(1, x=3.0, y=4.0))
+    c.on_cfp(first, 0.0)
     free_price = sends(port)[0].msg.bids[0].price
     assert free_price > 5.0 / 1.0  # 5 m at 1 m/s, plus the time to speed up and slow down
+    c.on_reject(Reject(msg_id="m:r", sender="m", term=1, auction_id=first.auction_id, awarded=("x",)), 0.0)
     c.on_award(award(task(0, x=-10.0, y=0.0)), 0.0)
     clear(port)
     c.on_cfp(cfp(task(1, x=3.0, y=4.0), bid_while_busy=True), 0.0)

@@ -38,6 +38,7 @@ SAMPLES = [
                 goals=(s.GoalRecord(task=TASK, state="confirmed", holder="r2", price=2.5, auction_id="a"),)),
     s.SocietyBook(**HEAD, version=7, goals=(s.GoalRecord(task=TASK, state="pending"),)),
     s.Handover(**HEAD, to="r0", task_id="t0", previous="r9", team_term=2),
+    s.Free(**HEAD, at=(1.0, 2.0), drift=0.0),
     s.TaskSubmit(**HEAD, task=TASK),
     s.TaskAccepted(**HEAD, to="cli", task_id="t1"),
     s.TaskRejected(**HEAD, to="cli", task_id="t1", reason="unknown kind"),
