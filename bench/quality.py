@@ -22,20 +22,33 @@ Classes of instances (seeded, deterministic):
 ``messages_per_subtask``: every message sent (a broadcast counted once, as one
 publish; status updates included) from a sweep's submission to its last leaf
 confirmed, divided by the subtasks allocated (every task of the tree), against
-N + 4, the cost of one single-item contract-net round per subtask (one call, N
-answers, award, confirm, reject, status).
+the goal of at most ``MESSAGES_GOAL`` at every N (calls that stay local), and
+beside N + 4, the cost of one single-item contract-net round per subtask (one
+call, N answers, award, confirm, reject, status).
+
+``breakdown``: the hierarchy class again under each rule of the core, switched
+one at a time (:func:`rules`): calls to every free robot or only to those that
+can bid (``manager.LOCAL_CALLS``), team leaders that may or may not work in the
+teams their own teams formed (``contractor.LEADERS_WORK_BELOW``), and how sibling
+teams that call at once share a robot: the first award it gets, the award with
+the greater regret (``contractor.HOLD_FRACTION``), or the parent's deferral of
+each sibling's first call (``manager.SIBLING_DEFER_S``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import random
 from collections import Counter
+from typing import Iterator
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from robot_agent.core import contractor as contractor_mod
+from robot_agent.core import manager as manager_mod
 from robot_agent.core.contractor import Contractor
 from robot_agent.core.effects import Send
 from robot_agent.core.manager import Manager
@@ -48,6 +61,11 @@ from schemas import Award, CallForProposals, Motion, Norms, Propose, Refuse, Tas
 MOTION = Motion()  #: every robot's body in these instances (the default profile's)
 ARENA = 50.0  #: m, poses and waypoints uniform in [0, ARENA]^2
 TOL = 1e-6  #: relative; bids are rounded to 6 decimals on the wire
+MESSAGES_GOAL = 12.0  #: messages per allocated subtask, at every N (issue 10: calls that stay local)
+HIERARCHY_GOAL = {"mean": 1.03, "worst": 1.10}  #: whole hierarchy / flat optimum (and below the baseline)
+#: s per earlier sibling in the deferral variant (the parent's call orders its goals): more than one call's round
+#: trip on the simulated network, so a sibling hears the earlier one's awards before it calls
+SIBLING_DEFER_S = 0.005
 
 
 # --- optimum and baseline (pure) ---------------------------------------------------------------
@@ -246,6 +264,56 @@ def hierarchy_instance(seed: int, n: int, split: int, depth: int) -> dict:
             "by_kind": dict(sorted((Counter(net.sent_kinds) - kinds0).items()))}
 
 
+@contextlib.contextmanager
+def rules(local: bool = True, leaders_work_below: bool = True, regret: bool = True,
+          defer_s: float = 0.0) -> Iterator[None]:
+    """Run the core under other rules than it ships with (restored on exit): ``local`` calls only the robots
+    that can bid; ``leaders_work_below`` lets a robot that only leads teams take a goal of the teams its own
+    teams formed; ``regret``: a robot awarded in two calls at once keeps the award whose team loses most
+    without it (else the first); ``defer_s``: each sibling team's first call waits that long per sibling
+    before it."""
+    saved = (manager_mod.LOCAL_CALLS, contractor_mod.LEADERS_WORK_BELOW, contractor_mod.HOLD_FRACTION,
+             manager_mod.SIBLING_DEFER_S)
+    manager_mod.LOCAL_CALLS, contractor_mod.LEADERS_WORK_BELOW = local, leaders_work_below
+    contractor_mod.HOLD_FRACTION = saved[2] if regret else 0.0
+    manager_mod.SIBLING_DEFER_S = defer_s
+    try:
+        yield
+    finally:
+        (manager_mod.LOCAL_CALLS, contractor_mod.LEADERS_WORK_BELOW, contractor_mod.HOLD_FRACTION,
+         manager_mod.SIBLING_DEFER_S) = saved
+
+
+#: the rules compared in ``breakdown``: name -> keyword arguments of :func:`rules`; the last is what ships
+VARIANTS: dict[str, dict] = {
+    "every free robot called, first award kept, leaders work in their own team only (the old rules)":
+        dict(local=False, leaders_work_below=False, regret=False),
+    "local calls": dict(local=True, leaders_work_below=False, regret=False),
+    "local calls, regret": dict(local=True, leaders_work_below=False, regret=True),
+    "local calls, sibling calls deferred": dict(local=True, leaders_work_below=False, regret=False,
+                                                defer_s=SIBLING_DEFER_S),
+    "local calls, leaders work below": dict(local=True, leaders_work_below=True, regret=False),
+    "local calls, leaders work below, sibling calls deferred":
+        dict(local=True, leaders_work_below=True, regret=False, defer_s=SIBLING_DEFER_S),
+    "local calls, leaders work below, deferral and regret":
+        dict(local=True, leaders_work_below=True, regret=True, defer_s=SIBLING_DEFER_S),
+    "local calls, leaders work below, regret (what ships)": dict(local=True, leaders_work_below=True, regret=True),
+}
+
+
+def breakdown(instances: int, seed: int) -> list[dict]:
+    """The hierarchy class under each of ``VARIANTS``, on the same instances."""
+    out = []
+    for name, kw in VARIANTS.items():
+        with rules(**kw):
+            h = hierarchy(instances, seed)
+        out.append({"rules": name, **{k: h[k] for k in ("ratio_mean", "ratio_worst", "instances_over_target",
+                                                        "declines_mean", "formation_sim_ms_median",
+                                                        "proposals_per_leaf")},
+                    "meets_goal": h["meets_goal"]})
+    return out
+
+
 def hierarchy(instances: int, seed: int) -> dict:
     rng = random.Random(seed + 1)
     rows = []
@@ -256,29 +324,41 @@ def hierarchy(instances: int, seed: int) -> dict:
         rows.append(hierarchy_instance(seed * 100_003 + i, n, split, depth))
     ratios = [r["ratio"] for r in rows]
     worst = max(rows, key=lambda r: r["ratio"])
-    return {"instances": len(rows), **_stats(ratios), "target": 1.10,
-            "meets_target": float(np.mean(ratios)) <= 1.10,
+    base = _stats([r["baseline"] for r in rows])
+    mean, top = float(np.mean(ratios)), float(np.max(ratios))
+    return {"instances": len(rows), **_stats(ratios), "target": HIERARCHY_GOAL["worst"],
+            "goal": HIERARCHY_GOAL,
+            "meets_goal": mean <= HIERARCHY_GOAL["mean"] and top <= HIERARCHY_GOAL["worst"]
+            and mean < base["ratio_mean"] and top < base["ratio_worst"],
+            "meets_target": mean <= 1.10,
             "instances_over_target": sum(1 for x in ratios if x > 1.10),
+            "formation_sim_ms_median": round(float(np.median([r["formation_sim_ms"] for r in rows])), 3),
+            "proposals_per_leaf": round(float(np.mean([r["by_kind"].get("propose", 0) / r["leaves"]
+                                                       for r in rows])), 2),
             "exactly_optimal": sum(1 for x in ratios if abs(x - 1.0) <= TOL),
             "declines_mean": round(float(np.mean([r["declines"] for r in rows])), 2),
             "worst_instance": {k: worst[k] for k in ("seed", "robots", "split", "depth", "leaves", "ratio",
                                                      "declines")},
-            "baseline": _stats([r["baseline"] for r in rows]),
+            "baseline": base,
             "shapes": ["split 4, 2 team levels, 16 leaves (4 levels)", "split 2, 3 team levels, 8 leaves (5 levels)"]}
 
 
 # --- messages per subtask against N -------------------------------------------------------------
 
-def messages_against_n(counts: tuple[int, ...] = (10, 20, 50, 100), seed: int = 0) -> list[dict]:
+MESSAGE_COUNTS = (10, 20, 50, 100, 1000)  #: N of ``messages_against_n`` (1000: about 4 min, the hellos of N^2)
+
+
+def messages_against_n(counts: tuple[int, ...] = MESSAGE_COUNTS, seed: int = 0) -> list[dict]:
     rows = []
     for n in counts:
         depth = 1 if n < 30 else 2  # every task of the tree on its own robot
         r = hierarchy_instance(seed * 7919 + n, n, 4, depth)
+        per = r["messages"] / r["subtasks"]
         rows.append({"robots": n, "levels": r["levels"], "subtasks": r["subtasks"],
-                     "messages": r["messages"], "messages_per_subtask": round(r["messages"] / r["subtasks"], 2),
+                     "messages": r["messages"], "messages_per_subtask": round(per, 2),
                      "deliveries_per_subtask": round(r["deliveries"] / r["subtasks"], 2),
-                     "target": n + 4, "within_target": r["messages"] / r["subtasks"] <= n + 4,
-                     "by_kind": r["by_kind"]})
+                     "goal": MESSAGES_GOAL, "meets_goal": per <= MESSAGES_GOAL,
+                     "one_round_per_subtask": n + 4, "by_kind": r["by_kind"]})
     return rows
 
 
@@ -293,12 +373,13 @@ def notes(single: dict, hier: dict) -> str:
         f"{single['ratio_mean']}, worst {single['ratio_worst']}; up to the 6-decimal rounding of bids), "
         f"checked by exhaustive search on {single['exhaustive_checked']} small instances. "
         f"Whole hierarchy: mean {hier['ratio_mean']}, worst {hier['ratio_worst']} against the flat optimum "
-        f"(target mean <= 1.10: {'met' if hier['meets_target'] else 'missed'}; "
-        f"{hier['instances_over_target']} of {hier['instances']} instances above 1.10). Each team optimises "
-        f"only its own goals among the robots still free when its call closes; organisers are chosen for "
-        f"their distance to their part's centre and may then only sweep a leaf of their own team; sibling "
-        f"teams call concurrently, a robot awarded in two calls declines one ({hier['declines_mean']} declines "
-        f"per instance) and the manager gives that goal to its next best bid without re-optimising. "
+        f"(goal mean <= {HIERARCHY_GOAL['mean']}, worst <= {HIERARCHY_GOAL['worst']} and below the baseline: "
+        f"{'met' if hier['meets_goal'] else 'missed'}; {hier['instances_over_target']} of {hier['instances']} "
+        f"instances above 1.10). Each team optimises only its own goals among the robots still free when its "
+        f"call closes; organisers are chosen for their distance to their part's centre, and a robot that only "
+        f"leads teams may still take a goal of the teams its own teams formed; sibling teams call at once, and "
+        f"a robot awarded in two calls keeps the award whose team loses most without it and declines the other "
+        f"({hier['declines_mean']} declines per instance), whose goal is called for again. "
         f"Baseline (sequential single-item auctions, task by task in id order, cheapest free robot): mean "
         f"{sb['ratio_mean']} / worst {sb['ratio_worst']} single level, {hb['ratio_mean']} / {hb['ratio_worst']} "
         f"on the hierarchy's leaves, so the hierarchy is {verdict} the baseline on these instances. "
@@ -311,14 +392,16 @@ def notes(single: dict, hier: dict) -> str:
     )
 
 
-def run_quality_bench(instances: int = 50, seed: int = 0, message_counts: tuple[int, ...] = (10, 20, 50, 100),
-                      realised_instances: int = 0) -> dict:
+def run_quality_bench(instances: int = 50, seed: int = 0, message_counts: tuple[int, ...] = MESSAGE_COUNTS,
+                      realised_instances: int = 0, with_breakdown: bool = True) -> dict:
     """Every class; ``realised_instances`` > 0 adds the realised-cost class (:mod:`bench.realised`,
-    about 10 s of CPU per instance: every robot drives to every visit in the physics)."""
+    about 10 s of CPU per instance: every robot drives to every visit in the physics);
+    ``with_breakdown`` adds the hierarchy under each of ``VARIANTS``."""
     single = single_level(instances, seed)
     single["baseline_vs_core"] = "baseline >= core on every instance" if single["baseline"]["ratio_best"] >= 1.0 - TOL \
         else "baseline below optimum somewhere (a bug)"
     hier = hierarchy(instances, seed)
+    parts = breakdown(instances, seed) if with_breakdown else []
     msgs = messages_against_n(message_counts, seed)
     classes = {"single_level": single, "hierarchy": hier}
     if realised_instances > 0:
@@ -333,5 +416,6 @@ def run_quality_bench(instances: int = 50, seed: int = 0, message_counts: tuple[
         "baseline": {"single_level": single["baseline"], "hierarchy": hier["baseline"],
                      "rule": "sequential single-item auctions: each task alone, in id order, cheapest free robot"},
         "messages_per_subtask": msgs,
+        "breakdown": parts,
         "notes": notes(single, hier),
     }

@@ -154,6 +154,11 @@ def quality(
     seed: Annotated[int, typer.Option("--seed")] = 0,
     realised: Annotated[int, typer.Option("--realised", min=0, max=1000,
                                           help="Instances of the realised-cost class (physics drives; 0: skip)")] = 10,
+    message_robots: Annotated[str, typer.Option("--message-robots",
+                                                help="Comma-separated N for messages per subtask (simulated)")]
+        = "10,20,50,100,1000",
+    breakdown: Annotated[bool, typer.Option("--breakdown/--no-breakdown",
+                                            help="Also run the hierarchy under each rule of the core")] = True,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/quality.json)")] = None,
 ) -> None:
@@ -162,7 +167,8 @@ def quality(
     baseline; messages per subtask against N."""
     from bench.quality import run_quality_bench
 
-    result = run_quality_bench(instances=instances, seed=seed, realised_instances=realised)
+    result = run_quality_bench(instances=instances, seed=seed, realised_instances=realised,
+                               message_counts=tuple(_counts(message_robots)), with_breakdown=breakdown)
     table = Table(title="hwrom bench quality (price / optimum)")
     for c in ("class", "instances", "mean", "worst", "baseline mean", "baseline worst", "target"):
         table.add_column(c)
@@ -178,12 +184,22 @@ def quality(
                   f"({r['drives']} drives, {r['cut_drives']} cut); cost model error (predicted - realised) / "
                   f"realised: mean {e['mean']}, mean |.| {e['mean_abs']}, p5 {e['p5']}, p95 {e['p95']}, "
                   f"worst {e['worst_under']}", soft_wrap=True)
-    msg_table = Table(title="messages per allocated subtask during formation")
-    for c in ("robots", "messages_per_subtask", "target (N + 4)", "deliveries_per_subtask", "subtasks"):
+    if result["breakdown"]:
+        parts = Table(title="the hierarchy under each rule (same instances; the last row is what ships)")
+        for c in ("rules", "mean", "worst", "over 1.10", "declines", "proposals / leaf", "sim ms", "goal met"):
+            parts.add_column(c)
+        for row in result["breakdown"]:
+            parts.add_row(row["rules"], str(row["ratio_mean"]), str(row["ratio_worst"]),
+                          str(row["instances_over_target"]), str(row["declines_mean"]), str(row["proposals_per_leaf"]),
+                          str(row["formation_sim_ms_median"]), "yes" if row["meets_goal"] else "no")
+        _wide().print(parts)
+    msg_table = Table(title="messages per allocated subtask during formation (simulated network)")
+    for c in ("robots", "messages_per_subtask", "goal", "one round per subtask (N + 4)", "deliveries_per_subtask",
+              "subtasks"):
         msg_table.add_column(c)
     for row in result["messages_per_subtask"]:
-        msg_table.add_row(str(row["robots"]), str(row["messages_per_subtask"]), str(row["target"]),
-                          str(row["deliveries_per_subtask"]), str(row["subtasks"]))
+        msg_table.add_row(str(row["robots"]), str(row["messages_per_subtask"]), f"<= {row['goal']:g}",
+                          str(row["one_round_per_subtask"]), str(row["deliveries_per_subtask"]), str(row["subtasks"]))
     _wide().print(msg_table)
     path = out or Path("bench-results") / "quality.json"
     result = {"benchmark": "quality", "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),

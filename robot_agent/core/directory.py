@@ -41,8 +41,10 @@ from .plugins import KindGuard, KindRefused
 #: s a belief that a robot holds work, heard from others (a reject, a team's call), is kept before the
 #: robot counts as free again (wherever it may have driven meanwhile): it answers the next call itself
 HEARSAY_BUSY_S = 30.0
-#: goals whose calling team is remembered (the oldest are forgotten)
+#: goals whose calling team is remembered, and goal shapes kept (the oldest are forgotten)
 MAX_PARENTS = 4096
+MAX_SHAPES = 4096
+_MISSING = object()
 #: relative and absolute slack (s) below a bound: bids are rounded to 6 decimals on the wire
 _SLACK_REL, _SLACK_ABS = 1e-9, 1e-5
 
@@ -74,6 +76,8 @@ class Directory:
         self.known: dict[str, Known] = {}
         self.own_pose: tuple[float, float] | None = None  #: set by the contractor from sensing
         self.parent: dict[str, str] = {}  #: goal (a team it may form) -> the team that called for it
+        #: (task id, what its price depends on) -> where its price route starts and what it costs from there
+        self._shapes: dict[tuple, tuple[tuple[float, float] | None, float] | None] = {}
 
     # --- what we hear ---------------------------------------------------------------
     def heard(self, robot: str, at: tuple[float, float] | None, drift: float | None, now: float,
@@ -131,13 +135,10 @@ class Directory:
         while len(self.parent) > MAX_PARENTS:
             self.parent.pop(next(iter(self.parent)))
 
-    def _radius(self, robot: str, k: Known, now: float) -> float | None:
-        """m: how far ``robot`` may be from ``k.at`` now (None: we do not know where it is)."""
+    @staticmethod
+    def _radius(top: float, k: Known, now: float) -> float | None:
+        """m: how far a robot of top speed ``top`` may be from ``k.at`` now (None: we do not know where)."""
         if k.at is None:
-            return None
-        prof = self.profiles.get(robot)
-        top = prof.capability.motion.max_speed if prof is not None else None
-        if top is None:
             return None
         drift = top if k.drift is None else min(k.drift, top)
         if k.busy_since is not None and k.busy_since >= k.heard:
@@ -156,28 +157,42 @@ class Directory:
         known = np.zeros(n, dtype=bool)
         if n == 0 or k == 0:
             return bound, guess, known
-        xy = np.zeros((n, 2))
-        radius = np.zeros(n)
-        speed = np.ones(n)
-        accel = np.ones(n)
-        groups: dict[object, list[int]] = {}  # robots by CR capability: one shape per goal and group
+        xy_l, radius_l, speed_l, accel_l, known_l = [], [], [], [], []
+        groups: dict[tuple, list[int]] = {}  # robots alike in what prices depend on: one shape per goal and group
+        first: dict[tuple, CooperativeRobot] = {}
         for i, r in enumerate(robots):
             prof = self.profiles.get(r)
-            if prof is None:
-                continue  # no frame heard yet: bound 0, always called
-            groups.setdefault(prof.capability, []).append(i)
-            speed[i], accel[i] = prof.capability.motion.max_speed, prof.capability.motion.max_accel
-            if r == self.me:
-                if self.own_pose is not None:
-                    xy[i], known[i] = self.own_pose, True
-                continue
-            kn = self.known.get(r)
-            rad = self._radius(r, kn, now) if kn is not None else None
-            if rad is not None:
-                xy[i], radius[i], known[i] = kn.at, rad, True
+            at, rad, seen, v, a = (0.0, 0.0), 0.0, False, 1.0, 1.0
+            if prof is not None:  # no frame heard yet: bound 0, always called
+                cap = prof.capability
+                v, a = cap.motion.max_speed, cap.motion.max_accel
+                key = (v, a, cap.organisation, cap.skills)
+                if key in groups:
+                    groups[key].append(i)
+                else:
+                    groups[key], first[key] = [i], prof
+                if r == self.me:
+                    if self.own_pose is not None:
+                        at, seen = self.own_pose, True
+                else:
+                    kn = self.known.get(r)
+                    got = self._radius(v, kn, now) if kn is not None else None
+                    if got is not None:
+                        at, rad, seen = kn.at, got, True
+            xy_l.append(at)
+            radius_l.append(rad)
+            known_l.append(seen)
+            speed_l.append(v)
+            accel_l.append(a)
+        xy, radius, known = np.asarray(xy_l, dtype=float), np.asarray(radius_l), np.asarray(known_l, dtype=bool)
+        speed, accel = np.asarray(speed_l), np.asarray(accel_l)
         for j, task in enumerate(items):
-            for idx in groups.values():
-                shape = self._shape(task, self.profiles[robots[idx[0]]])
+            for key, idx in groups.items():
+                shape = self._shapes.get((task.id, key), _MISSING)
+                if shape is _MISSING:
+                    shape = self._shapes[(task.id, key)] = self._shape(task, first[key])
+                    while len(self._shapes) > MAX_SHAPES:
+                        self._shapes.pop(next(iter(self._shapes)))
                 if shape is None:
                     continue
                 entry, tail = shape

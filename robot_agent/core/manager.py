@@ -142,6 +142,8 @@ COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after win
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
+#: call only the robots that can bid (``_callees``); off: every free member (``hwrom bench quality`` compares)
+LOCAL_CALLS = True
 #: s, the deferral of a team's first call per sibling team before it (ranked by id): 0, siblings call at once
 #: and a robot awarded by two keeps the award with the greater regret (``hwrom bench quality`` compares both)
 SIBLING_DEFER_S = 0.0
@@ -412,7 +414,7 @@ class Manager:
         """Name the robots of ``pool`` the call waits for (``a.bidders``), and keep the others, with the bounds
         on their bids, for the certificate at its close (see the module's docstring)."""
         d = self.directory
-        if d is None:
+        if d is None or not LOCAL_CALLS:
             a.bidders = set(pool)
             return
         me = self.port.me

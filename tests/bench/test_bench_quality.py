@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from bench.quality import (
+    VARIANTS,
     exhaustive_cost,
     hierarchy_instance,
     leaves_of,
     optimal_cost,
+    rules,
     run_quality_bench,
     sequential_cost,
     single_level_instance,
@@ -69,6 +71,31 @@ def test_bench_json_has_every_key_and_is_deterministic():
         assert cls["baseline"]["ratio_mean"] >= 1.0 - 1e-9
     assert hier["ratio_worst"] >= hier["ratio_mean"] >= 1.0 - 1e-9
     m = a["messages_per_subtask"][0]
-    assert m["robots"] == 10 and m["target"] == 14 and m["messages_per_subtask"] > 0
+    assert m["robots"] == 10 and m["goal"] == 12 and m["one_round_per_subtask"] == 14
+    assert m["messages_per_subtask"] > 0
+    shipped = a["breakdown"][-1]
+    assert [r["rules"] for r in a["breakdown"]] == list(VARIANTS) and "ships" in shipped["rules"]
+    assert (shipped["ratio_mean"], shipped["ratio_worst"]) == (hier["ratio_mean"], hier["ratio_worst"])
     assert a["notes"] and isinstance(a["notes"], str)  # prose for people; the numbers above are what is tested
     assert run_quality_bench(instances=2, seed=5, message_counts=(10,)) == a
+
+
+def test_rules_switch_the_core_and_are_restored_even_on_error():
+    from robot_agent.core import contractor, manager
+
+    before = (manager.LOCAL_CALLS, contractor.LEADERS_WORK_BELOW, contractor.HOLD_FRACTION, manager.SIBLING_DEFER_S)
+    with pytest.raises(RuntimeError):
+        with rules(local=False, leaders_work_below=False, regret=False, defer_s=0.01):
+            assert (manager.LOCAL_CALLS, contractor.LEADERS_WORK_BELOW, contractor.HOLD_FRACTION,
+                    manager.SIBLING_DEFER_S) == (False, False, 0.0, 0.01)
+            raise RuntimeError("a failing instance")
+    assert (manager.LOCAL_CALLS, contractor.LEADERS_WORK_BELOW, contractor.HOLD_FRACTION,
+            manager.SIBLING_DEFER_S) == before
+
+
+def test_local_calls_ask_fewer_robots_than_calls_to_every_free_robot():
+    local = hierarchy_instance(3, 40, 4, 2)
+    with rules(local=False):
+        wide = hierarchy_instance(3, 40, 4, 2)
+    assert local["by_kind"]["propose"] < wide["by_kind"]["propose"] / 2
+    assert local["messages"] < wide["messages"]
