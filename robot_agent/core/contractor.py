@@ -58,6 +58,7 @@ MAX_TERM_AHEAD = 16
 #: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
 ORPHAN_GRACE_S = 1.5
 #: an award that waits for the robot's other open calls waits at most this part of its confirmation time
+#: (0: no award waits, the first one is kept)
 HOLD_FRACTION = 0.25
 #: m, a sensed pose that moved less than this since the last sensing counts as standing still
 STILL_M = 1e-3
@@ -283,7 +284,7 @@ class Contractor:
         bid = self.open_bids.get(msg.auction_id)
         if bid is not None and bid[0] == msg.sender:
             del self.open_bids[msg.auction_id]
-        if self.waiting or self._others_open(msg, now):
+        if HOLD_FRACTION > 0.0 and (self.waiting or self._others_open(msg, now)):
             # another call we bid in has not decided: wait for it, then keep the award with the greater regret
             if msg.task.id not in self.waiting:
                 until = now + HOLD_FRACTION * msg.norms.award_timeout_s
