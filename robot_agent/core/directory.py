@@ -56,7 +56,8 @@ class Known:
     at: tuple[float, float] | None = None  #: m, where it said it was
     heard: float = 0.0  #: when it said so (this robot's clock, s)
     drift: float | None = None  #: m/s it said it may move at meanwhile; None: its top speed
-    busy_since: float | None = None  #: it holds work since then (and moves at its top speed)
+    moving_since: float | None = None  #: since then it may have moved at its top speed (it was given work)
+    busy_since: float | None = None  #: we heard it holds work since then
     leads: str | None = None  #: the team it leads (busy for every other team's call)
 
 
@@ -78,6 +79,49 @@ class Directory:
         self.parent: dict[str, str] = {}  #: goal (a team it may form) -> the team that called for it
         #: (task id, what its price depends on) -> where its price route starts and what it costs from there
         self._shapes: dict[tuple, tuple[tuple[float, float] | None, float] | None] = {}
+        # the same knowledge by row, for bounds over many robots at once (kept in step with ``known``)
+        self._row: dict[str, int] = {}
+        self._frame: list[CooperativeRobot | None] = []  #: the CR frame each row's motion and group come from
+        self._groups: dict[tuple, int] = {}  #: what prices depend on -> group id
+        self._group_frame: list[CooperativeRobot] = []
+        self._grow(64)
+
+    def _grow(self, size: int) -> None:
+        old = len(self._frame)
+        pad = size - old
+
+        def more(a: np.ndarray | None, fill, shape=()) -> np.ndarray:
+            extra = np.full((pad, *shape), fill)
+            return extra if a is None else np.concatenate([a, extra])
+        first = old == 0
+        self._at = more(None if first else self._at, 0.0, (2,))
+        self._seen = more(None if first else self._seen, False)
+        self._heard = more(None if first else self._heard, 0.0)
+        self._drift = more(None if first else self._drift, np.nan)
+        self._moving = more(None if first else self._moving, np.nan)
+        self._speed = more(None if first else self._speed, 1.0)
+        self._accel = more(None if first else self._accel, 1.0)
+        self._group = more(None if first else self._group, -1)
+        self._frame += [None] * pad
+
+    def _index(self, robot: str) -> int:
+        i = self._row.get(robot)
+        if i is None:
+            i = self._row[robot] = len(self._row)
+            if i >= len(self._frame):
+                self._grow(2 * len(self._frame))
+        return i
+
+    def _sync(self, robot: str, k: Known | None) -> None:
+        i = self._index(robot)
+        if k is None or k.at is None:
+            self._seen[i] = False
+            return
+        self._at[i] = k.at
+        self._seen[i] = True
+        self._heard[i] = k.heard
+        self._drift[i] = np.nan if k.drift is None else k.drift
+        self._moving[i] = np.nan if k.moving_since is None else k.moving_since
 
     # --- what we hear ---------------------------------------------------------------
     def heard(self, robot: str, at: tuple[float, float] | None, drift: float | None, now: float,
@@ -87,28 +131,34 @@ class Directory:
             return
         k = self.known.setdefault(robot, Known())
         if at is not None:
-            k.at, k.heard, k.drift = (float(at[0]), float(at[1])), now, drift
+            k.at, k.heard, k.drift, k.moving_since = (float(at[0]), float(at[1])), now, drift, None
         if free is True:
-            if at is None and k.busy_since is not None:
-                k.drift = None  # it drove somewhere while it held work: at its top speed since we last knew
-            k.busy_since, k.leads = None, None
+            k.busy_since, k.leads = None, None  # where it drove meanwhile stays in ``moving_since``
         elif free is False:
             k.leads = None  # busy for this call too: more than leading
             if k.busy_since is None:
                 k.busy_since = now
+            if k.moving_since is None and at is None:
+                k.moving_since = now
+        self._sync(robot, k)
 
     def busy(self, robot: str, now: float, leads: str | None = None) -> None:
-        """``robot`` holds work from ``now`` on (an award named it; it leads ``leads``)."""
+        """``robot`` holds work from ``now`` on (an award named it; it leads ``leads``): it may drive."""
         if robot == self.me:
             return
         k = self.known.setdefault(robot, Known())
         if k.busy_since is None or now - k.busy_since > HEARSAY_BUSY_S:
             k.busy_since = now
+        if k.moving_since is None:
+            k.moving_since = now
         if leads is not None:
             k.leads = leads
+        self._sync(robot, k)
 
     def forget(self, robot: str) -> None:
         self.known.pop(robot, None)
+        if robot in self._row:
+            self._sync(robot, None)
 
     # --- what we believe --------------------------------------------------------------
     def believed_busy(self, robot: str, team: str, now: float) -> bool:
@@ -135,15 +185,29 @@ class Directory:
         while len(self.parent) > MAX_PARENTS:
             self.parent.pop(next(iter(self.parent)))
 
-    @staticmethod
-    def _radius(top: float, k: Known, now: float) -> float | None:
-        """m: how far a robot of top speed ``top`` may be from ``k.at`` now (None: we do not know where)."""
-        if k.at is None:
-            return None
-        drift = top if k.drift is None else min(k.drift, top)
-        if k.busy_since is not None and k.busy_since >= k.heard:
-            return drift * (k.busy_since - k.heard) + top * (now - k.busy_since)
-        return drift * max(0.0, now - k.heard)
+    def _rows(self, robots: list[str]) -> np.ndarray:
+        """Row of each robot, its frame's motion and group brought up to date."""
+        idx = np.empty(len(robots), dtype=np.intp)
+        for n, r in enumerate(robots):
+            i = self._row.get(r)
+            if i is None:
+                i = self._index(r)
+            idx[n] = i
+            prof = self.profiles.get(r)
+            if prof is not self._frame[i]:
+                self._frame[i] = prof
+                if prof is None:
+                    self._group[i] = -1
+                    continue
+                cap = prof.capability
+                self._speed[i], self._accel[i] = cap.motion.max_speed, cap.motion.max_accel
+                key = (cap.motion.max_speed, cap.motion.max_accel, cap.organisation, cap.skills)
+                g = self._groups.get(key)
+                if g is None:
+                    g = self._groups[key] = len(self._group_frame)
+                    self._group_frame.append(prof)
+                self._group[i] = g
+        return idx
 
     def lower_bounds(self, robots: list[str], items: list[Task], now: float
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -154,49 +218,35 @@ class Directory:
         """
         n, k = len(robots), len(items)
         bound, guess = np.zeros((n, k)), np.zeros((n, k))
-        known = np.zeros(n, dtype=bool)
         if n == 0 or k == 0:
-            return bound, guess, known
-        xy_l, radius_l, speed_l, accel_l, known_l = [], [], [], [], []
-        groups: dict[tuple, list[int]] = {}  # robots alike in what prices depend on: one shape per goal and group
-        first: dict[tuple, CooperativeRobot] = {}
-        for i, r in enumerate(robots):
-            prof = self.profiles.get(r)
-            at, rad, seen, v, a = (0.0, 0.0), 0.0, False, 1.0, 1.0
-            if prof is not None:  # no frame heard yet: bound 0, always called
-                cap = prof.capability
-                v, a = cap.motion.max_speed, cap.motion.max_accel
-                key = (v, a, cap.organisation, cap.skills)
-                if key in groups:
-                    groups[key].append(i)
+            return bound, guess, np.zeros(n, dtype=bool)
+        idx = self._rows(robots)
+        group, speed, accel = self._group[idx], self._speed[idx], self._accel[idx]
+        known = self._seen[idx] & (group >= 0)
+        xy = self._at[idx]
+        drift = np.where(np.isnan(self._drift[idx]), speed, np.minimum(self._drift[idx], speed))
+        heard, moving = self._heard[idx], self._moving[idx]
+        # within ``drift`` of where it said until it was given work, at its top speed since
+        still_until = np.where(np.isnan(moving), now, np.minimum(moving, now))
+        radius = drift * np.maximum(0.0, still_until - heard) + speed * np.maximum(0.0, now - still_until)
+        if self.me in self._row:
+            mine = np.flatnonzero(idx == self._row[self.me])
+            if mine.size:
+                if self.own_pose is not None:
+                    xy[mine], radius[mine], known[mine] = self.own_pose, 0.0, group[mine] >= 0
                 else:
-                    groups[key], first[key] = [i], prof
-                if r == self.me:
-                    if self.own_pose is not None:
-                        at, seen = self.own_pose, True
-                else:
-                    kn = self.known.get(r)
-                    got = self._radius(v, kn, now) if kn is not None else None
-                    if got is not None:
-                        at, rad, seen = kn.at, got, True
-            xy_l.append(at)
-            radius_l.append(rad)
-            known_l.append(seen)
-            speed_l.append(v)
-            accel_l.append(a)
-        xy, radius, known = np.asarray(xy_l, dtype=float), np.asarray(radius_l), np.asarray(known_l, dtype=bool)
-        speed, accel = np.asarray(speed_l), np.asarray(accel_l)
+                    known[mine] = False
+        groups = {g: np.flatnonzero(group == g) for g in np.unique(group[group >= 0])}
         for j, task in enumerate(items):
-            for key, idx in groups.items():
-                shape = self._shapes.get((task.id, key), _MISSING)
+            for g, rows in groups.items():
+                shape = self._shapes.get((task.id, g), _MISSING)
                 if shape is _MISSING:
-                    shape = self._shapes[(task.id, key)] = self._shape(task, first[key])
+                    shape = self._shapes[(task.id, g)] = self._shape(task, self._group_frame[g])
                     while len(self._shapes) > MAX_SHAPES:
                         self._shapes.pop(next(iter(self._shapes)))
                 if shape is None:
                     continue
                 entry, tail = shape
-                rows = np.asarray(idx)
                 if math.isinf(tail) or entry is None:
                     bound[rows, j] = guess[rows, j] = tail
                     continue

@@ -458,8 +458,16 @@ class Manager:
 
     @staticmethod
     def _solve(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The least-total assignment of ``cost`` (robots x goals, ``_NO_BID`` where none)."""
-        return _least_total(cost)
+        """The least-total assignment of ``cost`` (robots x goals, ``_NO_BID`` where none), as ``_least_total``
+        gives it, solved over the robots among the ``goals`` cheapest for some goal only: an assignment that
+        used another robot for a goal would leave one of those free, and giving it the goal costs no more (so
+        a call of a few goals among a thousand robots solves a few dozen rows, not a thousand square)."""
+        n, k = cost.shape
+        if n <= k * k or k == 0:
+            return _least_total(cost)
+        keep = np.unique(np.argpartition(cost, k - 1, axis=0)[:k].ravel())
+        rows, cols = _least_total(cost[keep])
+        return keep[rows], cols
 
     def _widen(self, a: Auction, now: float) -> bool:
         """Every named robot answered: is the call certified? If not, name more robots (True)."""
