@@ -58,8 +58,13 @@ MAX_TERM_AHEAD = 16
 #: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
 ORPHAN_GRACE_S = 1.5
 #: an award that waits for the robot's other open calls waits at most this part of its confirmation time
-#: (0: no award waits, the first one is kept)
+#: (0: no award waits, the first one is kept), and never longer than ``MAX_HOLD_S``
 HOLD_FRACTION = 0.25
+MAX_HOLD_S = 0.25
+#: open calls (and awards held back) a contractor keeps track of at most: a flood of calls never grows them
+MAX_OPEN_BIDS = 64
+#: s, a call we bid in counts as open at most twice this long (whatever deadline it says)
+MAX_CALL_S = 10.0
 #: m, a sensed pose that moved less than this since the last sensing counts as standing still
 STILL_M = 1e-3
 #: a robot that only leads teams may bid in the calls of the teams its own teams formed (see ``busy_for``)
@@ -237,7 +242,9 @@ class Contractor:
         self.port.send(Propose(**head, auction_id=msg.auction_id, bids=tuple(bids), **where), "inbox", msg.sender)
         self.port.record("bid", msg.term, auction=msg.auction_id, bids={b.task_id: b.price for b in bids})
         # an award or the reject decides it; past the call's deadline and an award's confirmation time, it cannot
-        self.open_bids[msg.auction_id] = (msg.sender, now + 2.0 * msg.deadline_s)
+        self.open_bids[msg.auction_id] = (msg.sender, now + 2.0 * min(msg.deadline_s, MAX_CALL_S))
+        while len(self.open_bids) > MAX_OPEN_BIDS:  # a flood of calls never grows it
+            self.open_bids.pop(next(iter(self.open_bids)))
 
     def _release_superseded(self, msg: CallForProposals, now: float) -> None:
         """A call that offers again a task we hold while waiting for our lost manager's successor: the
@@ -284,10 +291,10 @@ class Contractor:
         bid = self.open_bids.get(msg.auction_id)
         if bid is not None and bid[0] == msg.sender:
             del self.open_bids[msg.auction_id]
-        if HOLD_FRACTION > 0.0 and (self.waiting or self._others_open(msg, now)):
+        if HOLD_FRACTION > 0.0 and len(self.waiting) < MAX_OPEN_BIDS and (self.waiting or self._others_open(msg, now)):
             # another call we bid in has not decided: wait for it, then keep the award with the greater regret
             if msg.task.id not in self.waiting:
-                until = now + HOLD_FRACTION * msg.norms.award_timeout_s
+                until = now + min(HOLD_FRACTION * msg.norms.award_timeout_s, MAX_HOLD_S)
                 self.wait_until = until if self.wait_until is None else min(self.wait_until, until)
                 self.port.record("award_held", msg.term, task=msg.task.id, regret=msg.regret,
                                  open=sorted(self.open_bids))

@@ -75,6 +75,9 @@ class Directory:
         self.kinds = kinds
         self.profiles: dict[str, CooperativeRobot] = profiles if profiles is not None else {}
         self.known: dict[str, Known] = {}
+        #: the live members (the node's): what others say of robots that are not is not kept (a flood of
+        #: forged ids never grows the directory); None: keep everything
+        self.members: set[str] | None = None
         self.own_pose: tuple[float, float] | None = None  #: set by the contractor from sensing
         self.parent: dict[str, str] = {}  #: goal (a team it may form) -> the team that called for it
         #: (task id, what its price depends on) -> where its price route starts and what it costs from there
@@ -127,7 +130,7 @@ class Directory:
     def heard(self, robot: str, at: tuple[float, float] | None, drift: float | None, now: float,
               free: bool | None = None) -> None:
         """``robot`` said where it is (``at``, may be None) and, if ``free`` is not None, whether it is free."""
-        if robot == self.me:
+        if robot == self.me or (self.members is not None and robot not in self.members):
             return
         k = self.known.setdefault(robot, Known())
         if at is not None:
@@ -144,7 +147,7 @@ class Directory:
 
     def busy(self, robot: str, now: float, leads: str | None = None) -> None:
         """``robot`` holds work from ``now`` on (an award named it; it leads ``leads``): it may drive."""
-        if robot == self.me:
+        if robot == self.me or (self.members is not None and robot not in self.members):
             return
         k = self.known.setdefault(robot, Known())
         if k.busy_since is None or now - k.busy_since > HEARSAY_BUSY_S:

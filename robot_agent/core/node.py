@@ -79,6 +79,7 @@ class RobotCore:
         self.formation.contractor = self.contractor
         self.directory = self.contractor.directory  #: who is where and who holds work, for local calls
         self.directory.profiles = self.society.profiles
+        self.directory.members = self.alive
         self.society.whereabouts = self.contractor.whereabouts
         self.contractor.leads_parent_of = lambda team: any(
             team in self.managers[t].goals for t in self.formation.teams if t in self.managers)

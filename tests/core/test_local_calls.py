@@ -7,7 +7,7 @@ import random
 
 from robot_agent.cost import route_time
 from robot_agent.simnet import SimNet, make_profile
-from schemas import Bid, CallForProposals, Motion, Propose, Reject, Task
+from schemas import Bid, CallForProposals, Free, Motion, Propose, Reject, Task
 
 AT = {"r0": (0.0, 0.0), "r1": (10.0, 0.0), "r2": (12.0, 0.0), "r3": (30.0, 0.0), "r4": (40.0, 0.0), "r5": (50.0, 0.0)}
 
@@ -158,3 +158,14 @@ def test_messages_per_subtask_stay_bounded_at_200_robots():
     assert subtasks >= 21
     assert len(sent) / subtasks <= 12.0, {k: sum(1 for m in sent if m.kind == k) for k in {m.kind for m in sent}}
     assert answers / subtasks <= 4.0  # every robot answering every call would be about 200 per call
+
+
+def test_what_strangers_say_of_themselves_or_of_others_is_not_kept():
+    net = line_society()
+    before = {rid: len(r.core.directory.known) for rid, r in net.robots.items()}
+    for i in range(200):
+        net.inject(Free(msg_id=f"x{i}:1", sender=f"x{i}", at=(1.0, 1.0), drift=0.0), sender=f"x{i}")
+        net.inject(Reject(msg_id=f"y{i}:1", sender=f"y{i}", term=1, team="t", auction_id="a", awarded=(f"z{i}",)),
+                   sender=f"y{i}")
+    net.run_for(0.1)
+    assert {rid: len(r.core.directory.known) for rid, r in net.robots.items()} == before

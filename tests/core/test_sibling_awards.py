@@ -164,3 +164,20 @@ def test_on_the_simulated_network_double_awards_are_decided_by_regret():
     assert len({e.robot for e in leaves}) == 8
     first_come = sweep_society(hold=0.0)
     assert not any(e.name == "award_held" for e in first_come.log)  # without the rule nothing is held back
+
+
+def test_a_flood_of_calls_and_awards_grows_nothing_and_holds_nothing_long():
+    port = Outbox("c")
+    c = Contractor(port, make_profile("c"))
+    c.update_body((0.0, 0.0), 1.0, True, 0.0)
+    for i in range(500):
+        forged = call(f"m{i}", f"team{i}", visit(i)).model_copy(update={"deadline_s": 1e9})
+        c.on_cfp(forged, 0.0)
+    assert len(c.open_bids) <= contractor_mod.MAX_OPEN_BIDS
+    assert max(until for _, until in c.open_bids.values()) <= 2 * contractor_mod.MAX_CALL_S
+    greedy = Norms(award_timeout_s=1e6)
+    for i in range(500):
+        a = call(f"m{i}", f"team{i}", visit(i))
+        c.on_award(award(a, visit(1000 + i), regret=1.0).model_copy(update={"norms": greedy}), 0.0)
+    assert len(c.waiting) <= contractor_mod.MAX_OPEN_BIDS
+    assert c.wait_until is not None and c.wait_until <= contractor_mod.MAX_HOLD_S
