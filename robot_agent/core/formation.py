@@ -88,7 +88,7 @@ class Formation:
         earlier = self.managers.get(team_id)  # an earlier instance we led (dissolved, or re-awarded to us)
         term = max(held.team_term, self.contractor.terms.get(team_id, 0) + 1, self.known_term(team_id) + 1,
                    earlier.term + 1 if earlier is not None else 0)
-        m = Manager(self.port, team_id, term, norms, plan.relations)
+        m = Manager(self.port, team_id, term, norms, plan.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m
         self.teams[team_id] = Team(held, plan)
@@ -297,7 +297,7 @@ class Formation:
         team_id = state.team
         held = Held(state.task, state.parent, state.parent_team, state.parent_term, state.auction_id, state.price,
                     state.norms, leading=True)
-        m = Manager(self.port, team_id, term, state.norms, state.relations)
+        m = Manager(self.port, team_id, term, state.norms, state.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m
         handover = Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,

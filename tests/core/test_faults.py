@@ -170,13 +170,17 @@ def test_a_society_leader_that_led_a_team_itself_dies_and_the_new_leader_takes_t
     net.run_for(1.5)  # the team's state (and the book with the team in it) replicated
     t_kill = net.now
     net.crash(boss)
-    assert net.run_until(lambda: bool(events(net, "handed_over", task="capture-e1")), net.now + 10.0)
+    # the successor's hand-over, or its claim as the task's organiser now (whichever reaches the new
+    # leader first): either way the new leader gives the task to the successor, and to nobody else
+    def taken_up() -> list:
+        return [e for e in net.log if e.t > t_kill and e.name in ("handed_over", "adopted")
+                and e.data["task"] == "capture-e1"]
+    assert net.run_until(lambda: bool(taken_up()), net.now + 10.0)
     (elected,) = [e for e in events(net, "team_elected", team="capture-e1") if e.t > t_kill]
-    (handed,) = events(net, "handed_over", task="capture-e1")
-    assert handed.data["holder"] == elected.robot and handed.data["previous"] == boss
-    assert net.robots[handed.robot].core.is_leader and handed.robot != boss
     net.run_for(10.0)
-    assert not [e for e in net.log if e.t > t_kill and e.name in ("awarded", "adopted", "cfp")
+    assert taken_up() and all(e.data["holder"] == elected.robot for e in taken_up())
+    assert all(net.robots[e.robot].core.is_leader and e.robot != boss for e in taken_up())
+    assert not [e for e in net.log if e.t > t_kill and e.name in ("awarded", "cfp")
                 and "capture-e1" in (e.data.get("task"), *e.data.get("items", ()))]
     assert {net.robots[r].core.managers["capture-e1"].term for r in net.robots
             if net.robots[r].alive and "capture-e1" in net.robots[r].core.formation.teams} == {elected.term}
