@@ -52,8 +52,10 @@ def test_sweep_shapes_give_square_leaves(split, depth):
 @pytest.mark.parametrize("seed,split,depth,n", [(1, 4, 2, 24), (2, 2, 3, 14)])
 def test_hierarchy_ratio_is_finite_and_never_below_the_flat_optimum(seed, split, depth, n):
     r = hierarchy_instance(seed, n, split, depth)
-    assert math.isfinite(r["ratio"]) and r["ratio"] >= 1.0 - 1e-9
-    assert r["baseline"] >= 1.0 - 1e-9
+    # bids travel rounded to the microsecond (6 decimals), the optimum is computed unrounded: a hierarchy
+    # that finds the optimum itself may come out below it by that rounding, never by more
+    assert math.isfinite(r["ratio"]) and r["ratio"] >= 1.0 - 1e-6
+    assert r["baseline"] >= 1.0 - 1e-6
     assert r["leaves"] == split ** depth and r["levels"] == depth + 2
     assert r["subtasks"] > r["leaves"] and r["messages"] > 0
     assert hierarchy_instance(seed, n, split, depth) == r  # seeded

@@ -67,8 +67,8 @@ def test_a_silent_radio_hears_nothing_but_keeps_its_liveliness():
 
 @pytest.mark.parametrize("scenario", ["pursuit", "transport"])
 def test_the_other_shipped_nemesis_files_on_many_seeds_finish_with_no_violation(scenario):
-    summary = run_seeds(load(scenario), load_nemesis(scenario), range(1, 13))
-    assert summary["finished"] == 12 and summary["errors"] == {}
+    summary = run_seeds(load(scenario), load_nemesis(scenario), range(1, 9))  # 200 each by hand: docs/harness.md
+    assert summary["finished"] == 8 and summary["errors"] == {}
     assert summary["failing_seeds"] == [], summary["examples"]
 
 

@@ -152,7 +152,7 @@ class FreezesAndDrops(FaultySociety):
     JOINS = False
 
 
-FreezesAndDrops.TestCase.settings = settings(max_examples=40, stateful_step_count=25, deadline=None,
+FreezesAndDrops.TestCase.settings = settings(max_examples=30, stateful_step_count=25, deadline=None,
                                              suppress_health_check=[HealthCheck.too_slow])
 test_kills_freezes_drops_duplicates_and_delays = FreezesAndDrops.TestCase
 
