@@ -75,6 +75,7 @@ class SimNet:
         self.robots: dict[str, SimRobot] = {}
         self.clients: dict[str, list] = {}
         self.status: list = []  #: every TaskStatus published, in delivery order
+        self._followed: dict[str, tuple[str, int]] = {}  #: task -> its state and term as a client follows it
         self.log: list[LogEntry] = []
         self.sent = 0
         self.delivered = 0
@@ -235,14 +236,13 @@ class SimNet:
     def task_state(self, task_id: str) -> str | None:
         """The state published for ``task_id`` as a client follows it: a final state sticks, and a manager of
         an older term of the goal's team (a deposed leader, resumed) is not believed."""
-        state, term = None, 0
-        for s in self.status:
-            if getattr(s, "task_id", None) != task_id or s.term < term:
-                continue
-            state, term = s.state, s.term
-            if state in ("done", "failed"):
-                break
-        return state
+        return self._followed.get(task_id, (None, 0))[0]
+
+    def _follow(self, s) -> None:
+        task_id = getattr(s, "task_id", None)
+        state, term = self._followed.get(task_id, (None, 0))
+        if task_id is not None and state not in ("done", "failed") and s.term >= term:
+            self._followed[task_id] = (s.state, s.term)
 
     def leader_overlaps(self) -> list[tuple[int, str, str]]:
         """(term, a, b) for every two robots that led the same term while both were alive.
@@ -306,6 +306,7 @@ class SimNet:
         self.sent += 1
         if eff.channel == "status":
             self.status.append(eff.msg)
+            self._follow(eff.msg)
             return
         if eff.channel == "inbox":
             assert eff.to is not None
