@@ -83,17 +83,22 @@ class HarnessSimNet(SimNet):
             return
         r = self.robots[robot_id]
         r.alive, r.armed = True, None
-        if self.now - since >= self.lease_s:  # its session expired: it sees everyone go, the live come back
-            for other_id, other in self.robots.items():
-                if other_id == robot_id:
-                    continue
+        expired = self.now - since >= self.lease_s
+        for other_id, other in self.robots.items():
+            if other_id == robot_id:
+                continue
+            # a robot frozen for less than its lease still has its token
+            present = other.alive or self.now - self.frozen.get(other_id, -1e18) < self.lease_s
+            if expired:  # its session expired: it sees everyone go, the present come back, and they see it
                 self._membership(robot_id, other_id, False)
-                # a robot frozen for less than its lease still has its token: we see it come back too
-                present = other.alive or self.now - self.frozen.get(other_id, -1e18) < self.lease_s
-                if present:
-                    self._membership(robot_id, other_id, True)
                 if other.alive:
                     self._membership(other_id, robot_id, True)
+            elif not present:
+                self._membership(robot_id, other_id, False)  # gone meanwhile: Zenoh tells it once it runs
+            if present:
+                # what changed while it was frozen reaches it now (its deliveries were skipped meanwhile);
+                # a robot it already knows is ignored by the core
+                self._membership(robot_id, other_id, True)
         r.executing.clear()
         h = next((h for h in r.core.contractor.held if not h.leading), None)
         if h is not None:  # its body goes on with what it was doing

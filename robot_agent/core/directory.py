@@ -78,6 +78,9 @@ class Directory:
         #: the live members (the node's): what others say of robots that are not is not kept (a flood of
         #: forged ids never grows the directory); None: keep everything
         self.members: set[str] | None = None
+        #: robots suspected by heartbeat silence while their token lingers (frozen, cut off): no call waits
+        #: for them until they are heard again (the node keeps this set)
+        self.suspected: set[str] = set()
         self.own_pose: tuple[float, float] | None = None  #: set by the contractor from sensing
         self.parent: dict[str, str] = {}  #: goal (a team it may form) -> the team that called for it
         #: (task id, what its price depends on) -> where its price route starts and what it costs from there

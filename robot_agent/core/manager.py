@@ -372,23 +372,48 @@ class Manager:
             self.members.add(robot)
             self._maybe_announce(now)
 
+    def _suspected(self) -> set[str]:
+        return self.directory.suspected if self.directory is not None else set()
+
+    def suspect(self, robot: str, now: float) -> None:
+        """``robot``'s heartbeats stopped (its token lingers): the call waits for it no longer, and it is not
+        called or awarded until heard again (what it holds is supervised as before)."""
+        if robot == self.port.me:
+            return
+        a = self.auction
+        if a is not None and robot in a.bidders and robot not in a.answered:
+            a.bidders.discard(robot)
+            self._maybe_close(now)
+        self._orphan_held(robot, now, suspected=True)
+        self._maybe_announce(now)
+
     def member_down(self, robot: str, now: float) -> None:
         self.members.discard(robot)
         a = self.auction
         if a is not None and robot in a.bidders:
             a.bidders.discard(robot)
             self._maybe_close(now)
+        self._orphan_held(robot, now)
+        self._maybe_announce(now)
+
+    def _orphan_held(self, robot: str, now: float, suspected: bool = False) -> None:
+        """What ``robot`` holds goes back to pending (its team, if it led one, may hand it over first). A
+        suspected holder may be frozen, not dead: it is told to stop, so that on resuming it does not go on
+        beside the next holder."""
         for goal in list(self.active.values()):
             if goal.holder == robot and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
-                self.port.record("orphaned", self.term, task=goal.task.id, holder=robot)
+                self.port.record("orphaned", self.term, task=goal.task.id, holder=robot,
+                                 **({"why": "suspected"} if suspected else {}))
+                if suspected:
+                    self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
+                                          reason="holder suspected: its heartbeats stopped"), "inbox", robot)
                 goal.lost_holder, goal.lost_price = robot, goal.price
                 successors = goal.team & self.members - {robot}
-                why = f"holder {robot} lost"
+                why = f"holder {robot} {'suspected' if suspected else 'lost'}"
                 if goal.state is GoalState.CONFIRMED and successors:
                     goal.handover_until = now + HANDOVER_S
                     why += f"; its team ({', '.join(sorted(successors))}) elects a successor"
                 self._move(goal, GoalState.PENDING, now, why)
-        self._maybe_announce(now)
 
     def on_message(self, msg, now: float) -> None:
         self.arm(now)
@@ -411,6 +436,7 @@ class Manager:
         if not pending:
             return
         pool = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
+        pool = pool - (self._suspected() - {self.port.me})
         if not pool:
             return  # everyone is busy or nobody is here: a freed or new robot triggers the next call
         pending.sort(key=lambda g: (-self._priority(g), g.accepted_at))
@@ -500,7 +526,9 @@ class Manager:
         if not items:
             return False
         col = {item: j for j, item in enumerate(a.items)}
-        left = [(i, r) for i, r in enumerate(a.candidates) if r not in a.bidders and r in self.members]
+        suspected = self._suspected()
+        left = [(i, r) for i, r in enumerate(a.candidates)
+                if r not in a.bidders and r in self.members and r not in suspected]
         if a.bounds is None:
             left = []
         robots = sorted(a.bids)
@@ -520,7 +548,7 @@ class Manager:
                      else {left[r - len(robots)][1] for r, _ in real if r >= len(robots)})
         elif len(real) < len(items):
             # a goal no free robot we know of can take: ask those we heard hold work (it may be over)
-            extra = {r for r in a.believed_busy if r in self.members and r not in a.bidders}
+            extra = {r for r in a.believed_busy if r in self.members and r not in a.bidders and r not in suspected}
             a.believed_busy = set()
         if not extra:
             return False
@@ -737,7 +765,7 @@ class Manager:
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
-        busy = self.busy_members()
+        busy = self.busy_members() | self._suspected()
         offers = [(price, robot) for price, robot in goal.offers
                   if robot not in goal.declined and robot not in busy and robot in self.members
                   and not self._forbidden(robot, goal.task.id)]

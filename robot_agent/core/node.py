@@ -89,6 +89,9 @@ class RobotCore:
                                   holds_in=lambda team: any(h.team == team for h in self.contractor.held),
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
+        self.suspected = self.society.suspected  #: silent robots whose tokens linger (see Society.suspected)
+        self.directory.suspected = self.suspected
+        self.society.on_suspect = self.teams.on_suspect = self._suspect
         self.formation.on_lead = self.teams.lead
         self.formation.known_term = self.teams.known_term
         self.contractor.known_term = lambda team: max(self.contractor.terms.get(team, 0), self.teams.known_term(team))
@@ -131,6 +134,7 @@ class RobotCore:
         self._seen[key] = None
         if len(self._seen) > _DEDUP_WINDOW:
             self._seen.popitem(last=False)
+        self.suspected.discard(msg.sender)  # heard again: it may be called and may stand again
         self.outbox.stats[f"recv.{msg.kind}"] += 1
         self._dispatch(msg, now)
         self._pump(now)
@@ -152,6 +156,7 @@ class RobotCore:
         if robot not in self.alive or robot == self.me:
             return
         self.alive.discard(robot)
+        self.suspected.discard(robot)
         self.directory.forget(robot)
         self.outbox.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
@@ -161,6 +166,15 @@ class RobotCore:
         for m in list(self.managers.values()):
             m.member_down(robot, now)
         self._pump(now)
+
+    def _suspect(self, robot: str, now: float) -> None:
+        """A society or team leader's heartbeats stopped while its token lingers."""
+        if robot == self.me:
+            return
+        self.suspected.add(robot)
+        self.outbox.record("suspected", self.society.term, robot=robot)
+        for m in list(self.managers.values()):
+            m.suspect(robot, now)
 
     def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
         self._arm(now)

@@ -6,9 +6,12 @@ ability (:meth:`CooperativeRobot.leadership_score`):
 
 1. A robot that knows no live leader, and no better live robot, broadcasts a
    ``Candidacy`` for a new term (others wait a little longer before they do).
-2. Each robot that hears candidacies for a term waits one voting window, then
-   casts its single ``Vote`` of that term for the best candidate it heard
-   (highest score, ties to the lower id).
+2. Each robot that hears candidacies for a term casts its single ``Vote`` of
+   that term for the best candidate it heard (highest score, ties to the lower
+   id): at once when that candidate is the best live robot it knows (nobody
+   better can still stand), else after one voting window. A candidacy heard
+   while our leader still seems alive is kept for a window and counted as soon
+   as we lose the leader too (followers notice a loss a few ms apart).
 3. A candidate with votes from a majority of the live robots it knows leads the
    term and announces ``Elected``; as leader it re-announces every heartbeat.
 
@@ -81,6 +84,12 @@ class Society:
         self.vote_at: float | None = None
         self.timer: float | None = None
         self._waited = False
+        #: robots whose heartbeats stopped while their liveliness token lingers (frozen, cut off): shared with
+        #: the node, which forgets a robot here as soon as it hears from it again
+        self.suspected: set[str] = set()
+        self.on_suspect = None  #: set by the node: called with (robot, now) when a leader is suspected
+        #: candidacies heard while our leader seemed alive, with when: counted if we lose it within a window
+        self._deferred: dict[str, tuple[Candidacy, float]] = {}
         self.on_change = None  #: set by the node: called with (old_leader, new_leader, now)
         self.whereabouts = dict  #: set by the node: ``at`` and ``drift`` for our hellos (where we are)
 
@@ -93,7 +102,8 @@ class Society:
 
     def _best_known(self) -> str:
         """The best live candidate we know the frame of (maybe ourselves)."""
-        live = [(round(self.profiles[r].leadership_score(), 9), r) for r in self.members if r in self.profiles]
+        live = [(round(self.profiles[r].leadership_score(), 9), r) for r in self.members
+                if r in self.profiles and (r not in self.suspected or r == self.me)]
         return max(live, key=lambda sr: _rank(*sr))[1]
 
     def majority(self) -> int:
@@ -147,6 +157,8 @@ class Society:
         self.port.record("candidacy", term, score=self.score)
         self.vote_at = now + self.times.window_s
         self.timer = now + self.times.window_s + self.times.patience_s
+        # our own vote waits the window: a robot that just started or resumed may know too few members yet,
+        # and a majority of those must not elect it alone (the others' votes are not held back)
 
     def _join_election(self, term: int, now: float) -> None:
         """Candidacies for a new term arrived: vote after the window."""
@@ -238,6 +250,8 @@ class Society:
             return
         if self._leader_alive():
             self.port.drop("leader_alive", msg)  # our leader is alive and answers the candidate
+            if msg.term > self.term:  # unless we lose it too in a moment: then this candidacy counts
+                self._deferred[msg.sender] = (msg, now)
             return
         if msg.term < self.term:
             self.port.drop("stale", msg)
@@ -250,6 +264,8 @@ class Society:
         elif self.vote_at is None and self.term not in self.voted:
             self.vote_at = now + self.times.window_s
         self.candidates[msg.sender] = msg.score
+        if self.vote_at is not None and msg.sender != self.me and self._best_known() == msg.sender:
+            self._cast_vote(now)  # the best live robot we know stands: nobody better can, so vote now
 
     def on_vote(self, msg: Vote, now: float) -> None:
         if msg.to != self.me:
@@ -285,8 +301,10 @@ class Society:
             return
         same_term_better = (msg.term == self.leader_term and self.leader is not None and
                             _rank(msg.score, msg.sender) > _rank(self.leader_score, self.leader))
-        if msg.term > self.term or (msg.term == self.term and (self.leader is None or same_term_better)) or (
+        if msg.term > self.term or (msg.term == self.term and (self.leader is None or same_term_better or newer)) or (
                 newer and not self._leader_alive()):
+            # (a leader of the term we last voted in replaces one of an older term, even one heard again:
+            # a frozen leader that resumed before it heard of its successor)
             self._set_leader(msg.sender, msg.term, msg.score, now)
         else:
             self.port.drop("stale", msg)
@@ -296,14 +314,22 @@ class Society:
         self.port.record("leader_lost", self.term, leader=self.leader, why=why)
         old, self.leader = self.leader, None
         self.role = Role.FOLLOWER
+        if why != "gone" and old is not None and old != self.me:
+            self.suspected.add(old)  # its token lingers: it is no candidate, and no bidder, until heard again
+            if self.on_suspect is not None:
+                self.on_suspect(old, now)
         if self.on_change is not None:
             self.on_change(old, None, now)
+        deferred = [msg for msg, at in self._deferred.values() if now - at <= self.times.window_s + self.times.patience_s]
+        self._deferred.clear()
         if self._best_known() == self.me:
             self._campaign(self.term + 1, now)
-            return
-        # a suspected leader may still count as the best live robot: stand after one patience, not two
-        self._waited = why != "gone"
-        self.timer = now + self.times.patience_s
+        else:
+            self._waited = False
+            self.timer = now + self.times.patience_s
+        for msg in sorted(deferred, key=lambda m: m.term):
+            if msg.sender in self.members:
+                self.on_candidacy(msg, now)  # heard a moment before we noticed the loss ourselves
 
     def member_up(self, robot: str, now: float) -> None:
         # its profile arrives with its Hello; we answer that Hello, not the token, because a

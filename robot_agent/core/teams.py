@@ -61,6 +61,10 @@ class TeamReplicas:
         self.elections: dict[str, _Election] = {}  #: teams we stand in
         #: teams we left or that finished, with the last (term, version) heard: older states are stale
         self.left: dict[str, tuple[int, int]] = {}
+        #: candidacies heard while we still heard the team's leader, with when: members notice a silent
+        #: leader a few ms apart, so one heard just before our own suspicion is answered then
+        self._deferred: dict[tuple[str, str], tuple[Candidacy, float]] = {}
+        self.on_suspect: Callable[[str, float], None] = lambda robot, now: None  #: a silent leader, its token up
 
     # --- helpers -------------------------------------------------------------------------
     def successor_expected(self, team: str, lost: str) -> bool:
@@ -158,8 +162,14 @@ class TeamReplicas:
         st = self.states[team]
         self.lost[team] = (st.sender, now)
         self.port.record("team_leader_lost", st.term, team=team, leader=st.sender, why=why)
+        if why != "gone":
+            self.on_suspect(st.sender, now)
         if self._best(st) == self.me:
             self._stand(team, self._next_term(team, st), now)
+        for key in [k for k in self._deferred if k[0] == team]:
+            msg, at = self._deferred.pop(key)
+            if now - at <= self._patience():
+                self.on_candidacy(msg, now)
 
     def _next_term(self, team: str, st: TeamState) -> int:
         return max(st.term, max((t for (tm, t) in self.voted if tm == team), default=0)) + 1
@@ -203,7 +213,10 @@ class TeamReplicas:
             return
         if msg.team not in self.lost and now - self.heard.get(msg.team, now) < self.times.suspect_s \
                 and st.sender in self.alive:
-            self.port.drop("leader_alive", msg)  # we still hear the leader: no vote against it
+            self.port.drop("leader_alive", msg)  # we still hear the leader: no vote against it (yet)
+            self._deferred[(msg.team, msg.sender)] = (msg, now)
+            while len(self._deferred) > 4 * MAX_REPLICAS:
+                self._deferred.pop(next(iter(self._deferred)))
             return
         self.voted[(msg.team, msg.term)] = msg.sender
         self.port.send(Vote(msg_id=self.port.new_id(), sender=self.me, term=msg.term, team=msg.team, to=msg.sender),

@@ -185,3 +185,118 @@ def test_a_society_leader_that_led_a_team_itself_dies_and_the_new_leader_takes_t
     assert {net.robots[r].core.managers["capture-e1"].term for r in net.robots
             if net.robots[r].alive and "capture-e1" in net.robots[r].core.formation.teams} == {elected.term}
     one_leader_per_team_term(net)
+
+
+# --- how soon: the election's own share of a recovery ------------------------------------------------------
+def _elected_after(net: SimNet, t0: float) -> list:
+    return [e for e in events(net, "elected") if e.t > t0 and e.data["leader"] == e.robot]
+
+
+def test_a_killed_society_leader_is_succeeded_in_a_message_round_not_a_voting_window() -> None:
+    """Voters answer the best live robot's candidacy at once (nobody better can still stand), and a
+    candidacy heard a moment before the voter noticed the loss itself is counted when it does."""
+    for seed in range(4):
+        net = society(7, seed=20 + seed)
+        (boss,) = net.leaders()
+        t_kill = net.now
+        net.crash(boss)
+        assert net.run_until(lambda: bool(_elected_after(net, t_kill)), net.now + 5.0)
+        (won,) = _elected_after(net, t_kill)
+        assert won.robot != boss and won.term == 2
+        assert won.t - t_kill < net.times.window_s / 2, (seed, won.t - t_kill)
+        net.run_for(1.0)
+        assert {r.core.society.leader for r in net.robots.values() if r.alive} == {won.robot}
+
+
+def test_a_frozen_society_leader_is_succeeded_right_after_the_suspicion() -> None:
+    """A frozen leader's token lingers, so it would still rank best: it is suspected, and the next best
+    stands at once (not a patience later)."""
+    net = society(7, seed=24)
+    (boss,) = net.leaders()
+    t_pause = net.now
+    net.pause(boss)
+    assert net.run_until(lambda: bool(_elected_after(net, t_pause)), net.now + 10.0)
+    (won,) = _elected_after(net, t_pause)
+    assert won.robot != boss
+    assert won.t - t_pause < net.times.suspect_s + 0.1, won.t - t_pause
+    net.resume(boss)
+    net.run_for(2.0)
+    assert {r.core.society.leader for r in net.robots.values()} == {won.robot}  # the resumed one follows
+
+
+def test_a_frozen_team_leaders_own_leaf_is_re_awarded_without_waiting_for_its_bid() -> None:
+    """The successor calls for the frozen leader's share; the frozen robot (token still up) is suspected, so
+    the call neither names it nor waits its deadline for it. (Five robots for four leaves: the leader holds
+    one.)"""
+    net = society(5, seed=2)
+    net.submit(AREA)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="area")) and all(
+        net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    (own,) = [e.data["task"] for e in events(net, "confirmed") if e.robot == leader and
+              e.data["task"].startswith("area.")]
+    net.run_for(0.3)
+    t_pause = net.now
+    net.pause(leader)
+    assert net.run_until(lambda: bool([e for e in events(net, "awarded", task=own) if e.t > t_pause]),
+                         net.now + 10.0)
+    (award,) = [e for e in events(net, "awarded", task=own) if e.t > t_pause]
+    assert award.data["robot"] != leader
+    assert award.t - t_pause < net.times.suspect_s + net.norms.cfp_timeout_s / 2, award.t - t_pause
+    calls = [e for e in net.log if e.name == "cfp" and e.t > t_pause and own in e.data["items"]]
+    assert calls and all(leader in net.robots[c.robot].core.suspected for c in calls)
+    assert not [e for e in net.log if e.name == "auction_closed" and e.t > t_pause and e.data.get("missing")]
+    one_leader_per_team_term(net)
+
+
+
+def test_a_team_candidacy_heard_just_before_our_own_suspicion_gets_our_vote_when_we_suspect() -> None:
+    """Members notice a silent team leader a few ms apart: a candidacy that arrives while we still hear the
+    leader is refused then, and answered the moment we suspect the leader too (not a retry later)."""
+    from schemas import Candidacy
+
+    from tests.core.helpers import clear, sent
+
+    net = society(5, seed=2)
+    net.submit(AREA)
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    net.run_for(0.5)  # the team's state replicated to its members
+    leader = team_leader_of(net, "area")
+    st = next(r.core.teams.states["area"] for r in net.robots.values() if "area" in r.core.teams.states)
+    candidate, voter = [m for m in sorted(st.members) if m != leader][:2]
+    core = net.robots[voter].core
+    clear(core.outbox)
+    heard = core.teams.heard["area"]
+    msg = Candidacy(msg_id="c1", sender=candidate, term=st.term + 1, team="area", score=0.5)
+    core.receive(msg, heard + net.times.suspect_s - 0.005)  # we still hear the leader: no vote yet
+    assert not [v for v in sent(core.outbox, "vote") if v.team == "area"]
+    core.handle_timer(heard + net.times.suspect_s + 0.001)  # now we suspect it too
+    (vote,) = [v for v in sent(core.outbox, "vote") if v.team == "area"]
+    assert vote.to == candidate and vote.term == st.term + 1
+    assert leader in core.suspected
+
+
+def test_a_frozen_society_leaders_own_leaf_is_re_awarded_on_suspicion_and_it_stops_it_on_resume() -> None:
+    """Its manager is a member of the society too: it suspects the silent leader, re-awards its leaf without
+    waiting for the Zenoh lease, and tells it to stop, so the resumed robot does not do the leaf twice."""
+    net = society(5, seed=2)
+    (boss,) = net.leaders()
+    net.submit(AREA)
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    mine = [e.data["task"] for e in events(net, "confirmed") if e.robot == boss and e.data["task"].startswith("area.")]
+    assert len(mine) == 1, mine
+    (leaf,) = mine
+    net.run_for(0.3)
+    t_pause = net.now
+    net.pause(boss)
+    assert net.run_until(lambda: bool([e for e in events(net, "awarded", task=leaf) if e.t > t_pause]), net.now + 5.0)
+    (award,) = [e for e in events(net, "awarded", task=leaf) if e.t > t_pause]
+    assert award.data["robot"] != boss and award.t - t_pause < net.times.suspect_s + 0.1, award.t - t_pause
+    net.run_for(0.5)  # resumed before its lease runs out: its token never went
+    t_resume = net.now
+    net.resume(boss)
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 120.0), net.task_state("area")
+    (released,) = [e for e in net.log if e.robot == boss and e.name == "released" and e.data.get("task") == leaf
+                   and e.t > t_pause]
+    assert released.t == t_resume and "suspected" in released.data["reason"]  # the first thing it hears
+    assert {e.robot for e in events(net, "done", task=leaf)} == {award.data["robot"]}
