@@ -68,7 +68,13 @@ class _PushFrame:
         if abs(dx) > p.tolerance_m / 2:
             d, across, half_along, half_across, left = (math.copysign(1.0, dx), 0.0), (0.0, 1.0), p.w / 2, p.h / 2, abs(dx)
         else:
-            d, across, half_along, half_across, left = (0.0, math.copysign(1.0, dy)), (1.0, 0.0), p.h / 2, p.w / 2, abs(dy)
+            # The slots of the y leg run the other way from the face the x leg was pushed on: the pusher
+            # nearest the new face takes its far end and leads the way there, so the team rounds the
+            # corner in file instead of crossing (a pusher behind another cannot get past it: the
+            # controller keeps a clearance between robots, and both wait for good).
+            first = p.gx - p.x
+            sense = -math.copysign(1.0, first) * math.copysign(1.0, dy) if abs(first) > p.tolerance_m / 2 else 1.0
+            d, across, half_along, half_across, left = (0.0, math.copysign(1.0, dy)), (sense, 0.0), p.h / 2, p.w / 2, abs(dy)
         offset = -half_across + 2 * half_across * (slot + 0.5) / p.pushers
         return cls(d, across, half_along, half_across, offset, half_along + radius, left)
 

@@ -133,3 +133,19 @@ def test_a_scenario_task_gets_the_box_place_and_size_from_the_world() -> None:
     wide = Scenario(robots=2, world=WorldSpec(boxes=(BOX.model_copy(update={"w": 3.0, "h": 3.0}),)), tasks=(task,))
     with pytest.raises(ValueError, match="params.pushers: 3 pushers, but the scenario has 2 robots"):
         kind_of(task).complete(task, wide)
+
+
+CHEST = BoxSpec(id="chest", x=10.0, y=14.0, w=1.5, h=1.5, mass=3.0, friction=0.1)  # the transport scenario's
+
+
+def test_after_the_first_leg_the_pushers_round_the_corner_in_file_and_push_the_second() -> None:
+    """The y leg's slots run the other way from the x leg's face: the pusher nearest the new face leads to
+    its far end. Before, the one behind had to get past it and both waited for good (the scenario's chest
+    stopped after its x leg in every real run)."""
+    chest = Task(id="t", kind="transport", reward=40.0, params={
+        "box": "chest", "x": CHEST.x, "y": CHEST.y, "w": CHEST.w, "h": CHEST.h, "gx": 22.0, "gy": 16.0,
+        "pushers": 2})
+    world, left, t = run(chest, [(3.0, 3.0), (3.0, 9.0)], seconds=120.0, box=CHEST)
+    assert left == [] and t is not None
+    bx, by = world.box_position("chest")
+    assert math.hypot(bx - 22.0, by - 16.0) <= 0.5 + 0.15
