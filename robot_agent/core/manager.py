@@ -112,8 +112,9 @@ class Goal:
     team: frozenset[str] = frozenset()
     team_term: int = 0  #: the highest term heard of a team formed for this goal (a new one starts above)
     term_cap: int | None = None  #: how far the bidders' word may raise ``team_term`` (set when first used)
-    lost_holder: str | None = None  #: the holder lost last, and at what price it held the goal
+    lost_holder: str | None = None  #: the holder lost last, at what price and under which award it held the goal
     lost_price: float | None = None
+    lost_auction: str | None = None
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
     understaffed_at: float | None = None  #: when a round last failed because no live robot may ever take it
     waiting_since: float | None = None  #: pending, with nobody holding it, since then
@@ -370,7 +371,40 @@ class Manager:
     def member_up(self, robot: str, now: float) -> None:
         if robot not in self.members:
             self.members.add(robot)
+            self._holder_back(robot, now)
             self._maybe_announce(now)
+
+    def _holder_back(self, robot: str, now: float) -> None:
+        """A holder we lost is back (a partition healed, a radio returned: it may have gone on working).
+        A goal still pending is given back to it under its old award, so it carries on, or reports the done
+        it kept for us; a goal held by another meanwhile is cancelled at the returning robot, so the two
+        settle on one holder."""
+        for goal in list(self.active.values()):
+            if goal.lost_holder != robot:
+                continue
+            if not self._give_back(goal, robot, now) and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED) \
+                    and goal.holder != robot:
+                self._cancel_lost(goal, robot)
+
+    def _give_back(self, goal: Goal, robot: str, now: float) -> bool:
+        """Give a goal that nobody holds now back to ``robot``, the holder we lost, under its old award."""
+        if goal.lost_holder != robot or goal.state not in (GoalState.PENDING, GoalState.ANNOUNCED) \
+                or goal.lost_price is None or goal.handover_until is not None or self._forbidden(robot, goal.task.id):
+            return False
+        if goal.state is GoalState.ANNOUNCED:  # called again meanwhile (another robot came back first)
+            self._move(goal, GoalState.PENDING, now)  # the call's close skips it
+        goal.auction_id = goal.lost_auction or goal.auction_id
+        goal.holder, goal.price = robot, goal.lost_price
+        self._move(goal, GoalState.CONFIRMED, now, f"holder {robot} back")
+        goal.confirmed_at = goal.last_heard = now
+        self.port.record("holder_back", self.term, task=goal.task.id, robot=robot)
+        self._send_award(goal)  # it follows us (a repeated award), or re-sends the report it kept
+        return True
+
+    def _cancel_lost(self, goal: Goal, robot: str) -> None:
+        self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
+                              reason=f"award withdrawn: held by {goal.holder}"), "inbox", robot)
+        goal.lost_holder = None
 
     def _suspected(self) -> set[str]:
         return self.directory.suspected if self.directory is not None else set()
@@ -407,7 +441,7 @@ class Manager:
                 if suspected:
                     self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
                                           reason="holder suspected: its heartbeats stopped"), "inbox", robot)
-                goal.lost_holder, goal.lost_price = robot, goal.price
+                goal.lost_holder, goal.lost_price, goal.lost_auction = robot, goal.price, goal.auction_id
                 successors = goal.team & self.members - {robot}
                 why = f"holder {robot} {'suspected' if suspected else 'lost'}"
                 if goal.state is GoalState.CONFIRMED and successors:
@@ -752,6 +786,8 @@ class Manager:
 
     def _award(self, goal: Goal, robot: str, price: float, now: float) -> None:
         goal.holder, goal.price = robot, price
+        if goal.lost_holder not in (None, robot) and goal.lost_holder in self.members:
+            self._cancel_lost(goal, goal.lost_holder)  # back, and still holding it: it must not go on beside
         goal.award_until, goal.award_gen = None, self.port.generation  # armed once the award has left
         self._move(goal, GoalState.AWARDED, now)
         self._send_award(goal)
@@ -779,6 +815,8 @@ class Manager:
 
     def _on_confirm(self, msg: Confirm, now: float) -> None:
         goal = self.goals.get(msg.task_id)
+        if goal is not None and goal.holder is None and self._give_back(goal, msg.sender, now):
+            return  # a holder we lost says it still holds the goal (it follows a new society leader)
         if goal is None or goal.holder != msg.sender or goal.state is not GoalState.AWARDED:
             if goal is not None and goal.state is GoalState.CONFIRMED and goal.holder == msg.sender:
                 goal.last_heard = now  # the holder answered supervision: still on it
@@ -879,12 +917,40 @@ class Manager:
                 goal.confirmed_at = goal.last_heard = now
                 self._send_award(goal)  # the holder follows its new manager (a repeated award)
             elif r.holder == lost:
-                goal.lost_holder, goal.lost_price = lost, r.price
+                goal.lost_holder, goal.lost_price, goal.lost_auction = lost, r.price, r.auction_id
                 if r.state == "confirmed" and (goal.team - {lost}) & self.members:
                     goal.handover_until = now + HANDOVER_S  # the lost holder's team elects a successor
+            elif r.state in ("confirmed", "awarded") and r.holder is not None and r.price is not None:
+                # a holder we cannot see (cut off on the other side of a partition): it may go on working
+                goal.lost_holder, goal.lost_price, goal.lost_auction = r.holder, r.price, r.auction_id
             self._status(goal, f"taken over from {lost}")
         self.version += 1
         self.port.record("book_loaded", self.term, team=self.team, lost=lost, goals=len(records))
+
+    def merge(self, records: tuple[GoalRecord, ...], sender: str, now: float) -> None:
+        """A leader of an older term stepped down for us (a partition healed: each side went on) and sent
+        its book. What it saw done is done here too (our holder, if another, is told to stop); what it
+        accepted that we never heard of is taken up as on a take-over; the rest is ours already."""
+        merged = 0
+        unknown = tuple(r for r in records if r.task.id not in self.goals)
+        if unknown:
+            self.load(unknown, sender, now)
+        for r in records:
+            goal = self.goals.get(r.task.id)
+            if goal is not None and r not in unknown and goal.state not in FINAL and r.state == "done":
+                if goal.holder is not None and goal.holder != r.holder:
+                    self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
+                                          reason=f"done by {r.holder} under {sender}"), "inbox", goal.holder)
+                if goal.state in (GoalState.ANNOUNCED, GoalState.AWARDED):
+                    self._move(goal, GoalState.PENDING, now)
+                goal.holder, goal.price = r.holder, r.price
+                if goal.state is GoalState.PENDING:
+                    self._move(goal, GoalState.CONFIRMED, now)
+                self._move(goal, GoalState.DONE, now, f"done under {sender}")
+                self.port.record("goal_done", self.term, task=goal.task.id, robot=r.holder, merged_from=sender)
+                merged += 1
+        self.port.record("book_merged", self.term, team=self.team, sender=sender, done=merged, new=len(unknown))
+        self._maybe_announce(now)
 
     def on_team_state(self, msg: TeamState, now: float) -> None:
         """The holder of one of our goals leads a team for it: remember who could succeed it."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections import OrderedDict
 
 from schemas import (
+    Confirm,
     CooperativeRobot,
     SocietyBook,
     Norms,
@@ -294,7 +295,7 @@ class RobotCore:
             if msg.sender != self.me:  # a parent may be a member of the same team too
                 self.teams.on_team_state(msg, now)
         elif kind == "book":
-            self._on_book(msg)
+            self._on_book(msg, now)
         elif kind == "free":
             self.directory.heard(msg.sender, msg.at, msg.drift, now, free=True)
         elif kind == "submit":
@@ -305,7 +306,15 @@ class RobotCore:
             self.claims.on_sighting(msg, now)
         # accepted / rejected / status are for clients and observers
 
-    def _on_book(self, msg: SocietyBook) -> None:
+    def _on_book(self, msg: SocietyBook, now: float) -> None:
+        if self.is_leader and msg.term < self.society.leader_term:
+            # a leader of an older term, stepped down for us: merge what it knew (only from a leadership we
+            # heard announced: anybody else's book could mark our tasks done)
+            if (msg.sender, msg.term) not in self.society.heard_leaders:
+                self.outbox.refuse("not_society_leader", msg)
+                return
+            self.managers[Society.TEAM].merge(msg.goals, msg.sender, now)
+            return
         if msg.sender != self.society.leader or msg.term != self.society.leader_term:
             self.outbox.refuse("not_society_leader", msg)
             return
@@ -336,14 +345,28 @@ class RobotCore:
             m.handle_timer(now)
         elif team in self.managers:
             # no longer the leader: the new leader's clients resubmit what is unfinished
+            m = self.managers[team]
             self.outbox.record("manager_stopped", self.society.term, team=team,
-                               unfinished=[g for g, s in self.managers[team].goals.items() if s.state not in FINAL])
+                               unfinished=[g for g, s in m.goals.items() if s.state not in FINAL])
+            if new is not None:  # what we saw done, or accepted, that the new leader may not know (a partition)
+                self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=m.term,
+                                             version=m.version, goals=m.records()), "inbox", new)
             del self.managers[team]
             # what we awarded ourselves answers to the new leader now: kept while it confirms us (it re-awards
             # what its book gives us), given up after the grace if it does not, at once if it cancels
             for h in self.contractor.held:
                 if h.team == team and h.manager == self.me and new is not None:
                     h.manager, h.term, h.orphaned_at = new, self.society.leader_term, now
+        if new is not None and new != self.me:
+            # what an older society leader awarded us (we heard no loss of it: a partition healed, it was
+            # deposed) answers to the new one: it says whether we keep it (it confirms, or gives it back to
+            # us) or not (it cancels: somebody else holds it now, or it never heard of it)
+            for h in self.contractor.held:
+                if h.team == team and h.manager not in (new, self.me) and h.orphaned_at is None:
+                    h.manager, h.term = new, self.society.leader_term
+                    self.outbox.record("followed", h.term, task=h.task.id, manager=new, previous=old)
+                    self.outbox.send(Confirm(msg_id=self.outbox.new_id(), sender=self.me, term=h.term, team=team,
+                                             to=new, auction_id=h.auction_id, task_id=h.task.id), "inbox", new)
 
     def _on_submit(self, msg: TaskSubmit, now: float) -> None:
         if not self.is_leader:

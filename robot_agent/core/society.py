@@ -24,6 +24,7 @@ newcomer cannot depose a working leader: the leader answers it directly.
 from __future__ import annotations
 
 import enum
+from collections import OrderedDict
 from dataclasses import dataclass
 
 from schemas import Candidacy, CooperativeRobot, Elected, Hello, Vote
@@ -33,6 +34,7 @@ from .outbox import Outbox
 #: a society term more than this ahead of the highest one seen is refused: terms move by elections,
 #: one at a time, and a forged huge term must not become everyone's
 MAX_TERM_AHEAD = 64
+MAX_HEARD_LEADERS = 256  #: leaderships remembered (see ``Society.heard_leaders``)
 
 
 class Role(enum.Enum):
@@ -90,6 +92,9 @@ class Society:
         self.on_suspect = None  #: set by the node: called with (robot, now) when a leader is suspected
         #: candidacies heard while our leader seemed alive, with when: counted if we lose it within a window
         self._deferred: dict[str, tuple[Candidacy, float]] = {}
+        #: (leader, term) of every leadership we heard announced, even one we did not follow (a side of a
+        #: partition): such a leader's book may be merged into ours when it steps down
+        self.heard_leaders: OrderedDict[tuple[str, int], None] = OrderedDict()
         self.on_change = None  #: set by the node: called with (old_leader, new_leader, now)
         self.whereabouts = dict  #: set by the node: ``at`` and ``drift`` for our hellos (where we are)
 
@@ -119,7 +124,13 @@ class Society:
     def _leader_alive(self) -> bool:
         return self.leader is not None and self.leader in self.members
 
+    def _heard_leader(self, leader: str, term: int) -> None:
+        self.heard_leaders[(leader, term)] = None
+        while len(self.heard_leaders) > MAX_HEARD_LEADERS:
+            self.heard_leaders.popitem(last=False)
+
     def _set_leader(self, leader: str, term: int, score: float, now: float) -> None:
+        self._heard_leader(leader, term)
         old = self.leader
         if self.role is Role.LEADER and leader != self.me:
             self.port.record("stepped_down", self.term, because=leader)
@@ -285,6 +296,7 @@ class Society:
             return
         if self._too_far_ahead(msg):
             return
+        self._heard_leader(msg.sender, msg.term)
         if msg.term < self.leader_term and self.role is not Role.LEADER:
             self.port.drop("stale", msg)  # a leader older than the last we followed (terms never go back)
             return

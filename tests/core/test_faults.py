@@ -300,3 +300,59 @@ def test_a_frozen_society_leaders_own_leaf_is_re_awarded_on_suspicion_and_it_sto
                    and e.t > t_pause]
     assert released.t == t_resume and "suspected" in released.data["reason"]  # the first thing it hears
     assert {e.robot for e in events(net, "done", task=leaf)} == {award.data["robot"]}
+
+
+def test_after_a_partition_heals_every_task_is_done_once_by_one_holder() -> None:
+    """Three of eight robots are cut off while six far visits are held; their side elects its own
+    leader (a higher term), takes the book over and gives the other side's tasks to its idle robots.
+    After the heal the higher term leads; a holder from the other side that kept working is given its
+    task back (it was still pending) or told to stop (it went to another robot meanwhile), and the one
+    it follows now hears its `done`: no task is done twice, none is lost."""
+    for seed in range(3):
+        net = society(8, seed=seed)
+        tasks = [Task(id=f"wp{i}", kind="visit", params={"x": 4.0 * i, "y": 20.0}) for i in range(1, 7)]
+        for t in tasks:
+            net.submit(t, tries=0)
+        assert net.run_until(lambda: all(net.task_state(t.id) == "confirmed" for t in tasks), 10.0)
+        ids = sorted(net.robots)
+        cut = set(ids[-3:])
+        t_cut = net.now
+        net.partition(set(ids) - cut, cut)
+        net.run_for(3.0)
+        net.heal()
+        assert net.run_until(lambda: all(net.task_state(t.id) in ("done", "failed") for t in tasks),
+                             net.now + 200.0), (seed, {t.id: net.task_state(t.id) for t in tasks})
+        assert {net.task_state(t.id) for t in tasks} == {"done"}, seed
+        done: dict[str, list[str]] = {}
+        for e in events(net, "done"):
+            done.setdefault(e.data["task"], []).append(e.robot)
+        assert all(len(v) == 1 for v in done.values()), (seed, done)
+        assert [e for e in net.log if e.t > t_cut and e.name == "holder_back"], seed  # the pending ones
+        leaders: dict[int, set[str]] = {}
+        for e in events(net, "elected"):
+            leaders.setdefault(e.term, set()).add(e.data["leader"])
+        assert all(len(v) == 1 for v in leaders.values()), leaders
+
+
+def test_a_leader_that_steps_down_after_a_heal_hands_its_book_to_the_new_one() -> None:
+    """Each side of a 12 s partition goes on: the cut-off side elects its own leader (a higher term) and
+    works the book it took over, the old leader's side finishes tasks meanwhile. When the old leader steps
+    down after the heal it sends its book: what it saw done is done at the new leader too, and the new
+    side's holders of those tasks stop (no `done` after the merge)."""
+    net = society(8, seed=1)
+    ids = sorted(net.robots)
+    cut = set(ids[-3:])
+    tasks = [Task(id=f"wp{i}", kind="visit", params={"x": 1.5 * (i + 1), "y": 12.0}) for i in range(1, 7)]
+    for t in tasks:
+        net.submit(t, tries=0)
+    assert net.run_until(lambda: all(net.task_state(t.id) == "confirmed" for t in tasks), 10.0)
+    net.partition(set(ids) - cut, cut)
+    net.run_for(12.0)
+    net.heal()
+    assert net.run_until(lambda: bool(events(net, "book_merged")), net.now + 10.0)
+    (merge,) = events(net, "book_merged")
+    assert merge.robot in cut and merge.data["sender"] == ids[0] and merge.data["done"] >= 1
+    merged = {e.data["task"] for e in events(net, "goal_done") if e.data.get("merged_from")}
+    assert len(merged) == merge.data["done"]
+    assert net.run_until(lambda: all(net.task_state(t.id) == "done" for t in tasks), net.now + 200.0)
+    assert not [e for e in events(net, "done") if e.t > merge.t and e.data["task"] in merged]

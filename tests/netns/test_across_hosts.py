@@ -194,11 +194,8 @@ def test_cutting_a_host_off_and_healing_it(society):
     events = society.events()
     assert not one_leader_per_term(events)
     assert not lost_tasks(events)
+    # after the heal the higher term leads: a holder from the other side is given its task back or told to
+    # stop, and the leader that stepped down hands its book over (what it saw done is done): every task is
+    # done by the end (it xfailed here before: a done reported to the deposed leader was lost)
     unfinished = sorted(t for t, state in end["tasks"].items() if state != "done")
-    if unfinished:
-        # Seen on this branch: after the heal the new leader (the isolated side's, higher term) re-awards a
-        # task the old leader had awarded; the first holder's `done` goes to the old leader, who no longer
-        # manages, so the client never hears it (docs/cluster.md). The lead is hardening exactly this
-        # (society book replication); the invariants above hold meanwhile.
-        pytest.xfail(f"still held, not done, {end['duration_s']} s after submission: {unfinished} "
-                     f"(holders: {sorted(held_at_stop(events))})")
+    assert not unfinished, (unfinished, sorted(held_at_stop(events)), end["duration_s"])
