@@ -1,8 +1,10 @@
 """Velocity controller of a holonomic disc robot: go to a goal, hold, or follow, without collisions.
 
-Pure numpy: no I/O and no clock (world time comes from ``Sensing.t``). The
-robot sees walls and obstacles only as range-ray hits and other robots as the
-neighbours of its sensing, exactly as a real robot would through a driver.
+Pure Python, the ``math`` module only: the vectors are pairs and the arrays a
+few hundred numbers, so a robot process need not map numpy. No I/O and no
+clock (world time comes from ``Sensing.t``). The robot sees walls and
+obstacles only as range-ray hits and other robots as the neighbours of its
+sensing, exactly as a real robot would through a driver.
 
 How a velocity is chosen (a sampled, reciprocal velocity obstacle):
 
@@ -39,14 +41,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from enum import Enum
-from typing import NamedTuple
-
-import numpy as np
+from typing import NamedTuple, Sequence
 
 from schemas import Motion, Sensing
 
 from .cost import finite_point
 
+Vec = tuple[float, float]  #: a point or a velocity, world axes (m or m/s)
 
 
 class Reason(str, Enum):
@@ -139,15 +140,14 @@ class Controller:
         o = self.options
         self._r_static = motion.radius + o.safety_margin
         self._r_nb = motion.radius + (o.neighbour_radius or motion.radius) + o.robot_margin
-        ang = 2.0 * np.pi * np.arange(o.directions) / o.directions
-        self._dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-        self._speed_fracs = np.array([1.0, 0.7, 0.4, 0.15])
+        self._dirs = _unit_circle(o.directions)
+        self._speed_fracs = (1.0, 0.7, 0.4, 0.15)
         self.reset()
 
     def reset(self) -> None:
         """Forget remembered hits, the current goal, detour and arrival."""
-        self._mem_pts = np.zeros((0, 2))  # remembered ray hits, world frame, m
-        self._mem_t = np.zeros(0)  # world time each was seen, s
+        self._mem_pts: list[Vec] = []  # remembered ray hits, world frame, m
+        self._mem_t: list[float] = []  # world time each was seen, s
         self._goal: tuple[float, float] | None = None
         self._mode = _Mode.DIRECT
         self._side = 0  # +1 counter-clockwise (left), -1 clockwise (right)
@@ -166,10 +166,10 @@ class Controller:
         if self._goal is None or math.hypot(gx - self._goal[0], gy - self._goal[1]) > 1e-9:
             self._goal = (gx, gy)
             self._mode, self._side, self._best_dist, self._arrived = _Mode.DIRECT, 0, _INF, False
-        pos = np.array([sensing.x, sensing.y])
+        pos = (sensing.x, sensing.y)
         static = self._static_points(sensing, pos)
-        to_goal = np.array([gx, gy]) - pos
-        dist = float(np.hypot(*to_goal))
+        tx, ty = gx - pos[0], gy - pos[1]
+        dist = math.hypot(tx, ty)
         o, m = self.options, self.motion
 
         if dist <= o.arrival_radius:
@@ -177,20 +177,19 @@ class Controller:
         elif dist > 2.0 * o.arrival_radius:
             self._arrived = False
         if dist < 1e-9:
-            return self._finish(self._choose(sensing, pos, static, np.zeros(2), None),
-                                True, Reason.ARRIVED)
-        u_goal = to_goal / dist
+            return self._finish(self._choose(sensing, pos, static, (0.0, 0.0), None), True, Reason.ARRIVED)
+        u_goal = (tx / dist, ty / dist)
         speed = min(m.max_speed, math.sqrt(m.max_accel * dist), o.gain * dist)
         if self._arrived:
             # Settle: proportional, never re-planned around, so no hunting at the goal.
             self._mode, self._side = _Mode.DIRECT, 0
-            v = self._choose(sensing, pos, static, u_goal * speed, None)
+            v = self._choose(sensing, pos, static, (u_goal[0] * speed, u_goal[1] * speed), None)
             return self._finish(v, True, Reason.ARRIVED)
 
         u_pref, reason = self._plan(static, u_goal, dist)
-        v_pref = u_pref * speed
+        v_pref = (u_pref[0] * speed, u_pref[1] * speed)
         v = self._choose(sensing, pos, static, v_pref, u_goal if self._mode is _Mode.DETOUR else None)
-        if reason is Reason.MOVING and np.hypot(*(v - v_pref)) > 0.1 * m.max_speed:
+        if reason is Reason.MOVING and math.hypot(v[0] - v_pref[0], v[1] - v_pref[1]) > 0.1 * m.max_speed:
             reason = Reason.AVOIDING
         return self._finish(v, False, reason)
 
@@ -200,16 +199,17 @@ class Controller:
         Raises:
             ValueError: ``velocity`` is not finite.
         """
-        v_des = np.array(finite_point(velocity, "velocity"))
-        norm = float(np.hypot(*v_des))
+        vx, vy = finite_point(velocity, "velocity")
+        norm = math.hypot(vx, vy)
         if norm > self.motion.max_speed:
-            v_des *= self.motion.max_speed / norm
-        pos = np.array([sensing.x, sensing.y])
+            k = self.motion.max_speed / norm
+            vx, vy = vx * k, vy * k
+        pos = (sensing.x, sensing.y)
         static = self._static_points(sensing, pos)
-        return self._finish(self._choose(sensing, pos, static, v_des, None), False, Reason.FOLLOWING)
+        return self._finish(self._choose(sensing, pos, static, (vx, vy), None), False, Reason.FOLLOWING)
 
     # --- planning -----------------------------------------------------------
-    def _plan(self, static: np.ndarray, u_goal: np.ndarray, dist: float) -> tuple[np.ndarray, Reason]:
+    def _plan(self, static: list[Vec], u_goal: Vec, dist: float) -> tuple[Vec, Reason]:
         """Preferred direction and mode: straight, detour to one side, or blocked.
 
         A detour starts when the line to the goal is blocked at the body's
@@ -219,11 +219,11 @@ class Controller:
         o = self.options
         wide = self._r_static + o.detour_clearance
         lookahead = min(dist - o.arrival_radius, self.motion.max_speed * o.horizon_s)
-        free_goal = float(_free_distance(static, u_goal[None, :], self._r_static)[0])
+        free_goal = _free_distance(static, (u_goal,), self._r_static)[0]
         if self._mode is _Mode.DIRECT:
             clear = free_goal >= lookahead
         else:
-            free_wide = float(_free_distance(static, u_goal[None, :], wide)[0])
+            free_wide = _free_distance(static, (u_goal,), wide)[0]
             clear = free_goal >= lookahead and free_wide >= lookahead - 2.0 * wide
         if clear:
             self._mode, self._side, self._best_dist = _Mode.DIRECT, 0, _INF
@@ -237,78 +237,117 @@ class Controller:
             self._mode, self._side = _Mode.BLOCKED, 0
             return u_goal, Reason.BLOCKED
         need = max(2.0 * self._r_static, min(lookahead, self.motion.max_speed * 1.0))
-        ok = _free_distance(static, self._dirs, wide) >= need
-        if not ok.any():
-            ok = _free_distance(static, self._dirs, self._r_static) >= need
+        n = len(self._dirs)
+        ok = [f >= need for f in _time_to_contact_around(static, n, wide)]
+        if not any(ok):
+            ok = [f >= need for f in _time_to_contact_around(static, n, self._r_static)]
         rot = _rotation_to(self._dirs, u_goal)  # signed angle of each direction from the goal's
         if self._side == 0:
             # Go round on the side that needs the smaller turn; ties to the right.
-            left = np.where(ok & (rot >= 0), rot, _INF).min()
-            right = np.where(ok & (rot <= 0), -rot, _INF).min()
+            left = min((r for r, free in zip(rot, ok) if free and r >= 0), default=_INF)
+            right = min((-r for r, free in zip(rot, ok) if free and r <= 0), default=_INF)
             if not math.isfinite(min(left, right)):
                 return u_goal, Reason.DETOUR  # boxed in: let the cost pick a safe velocity
             self._side = 1 if left < right - 1e-9 else -1
-        turn = np.where(ok, np.mod(self._side * rot, 2.0 * np.pi), _INF)
-        k = int(np.argmin(turn))
+        turn = [(self._side * r) % _TAU if free else _INF for r, free in zip(rot, ok)]
+        k = _argmin(turn)
         if not math.isfinite(turn[k]):
             return u_goal, Reason.DETOUR
-        return self._dirs[k].copy(), Reason.DETOUR
+        return self._dirs[k], Reason.DETOUR
 
     # --- choosing a velocity ------------------------------------------------
-    def _candidates(self, v_pref: np.ndarray, v_now: np.ndarray) -> np.ndarray:
-        vmax = self.motion.max_speed
-        speeds = self._speed_fracs * vmax
-        grid = (self._dirs[None, :, :] * speeds[:, None, None]).reshape(-1, 2)
-        s_pref = float(np.hypot(*v_pref))
-        extra = [np.zeros(2), v_pref, v_now]
-        if s_pref > 1e-9:
-            extra += [v_pref * 0.5, v_pref * 0.25]
-            grid = np.concatenate([grid, self._dirs * s_pref])
-        cand = np.concatenate([grid, np.array(extra, dtype=np.float64).reshape(-1, 2)])
-        norm = np.hypot(cand[:, 0], cand[:, 1])
-        over = norm > vmax
-        cand[over] *= (vmax / norm[over])[:, None]
-        return cand
+    def _candidates(self, v_pref: Vec, v_now: Vec) -> tuple[list[Vec], list[float]]:
+        """Candidate velocities, each clipped to the speed limit, and the speed of each row of directions.
 
-    def _choose(self, sensing: Sensing, pos: np.ndarray, static: np.ndarray,
-                v_pref: np.ndarray, u_side: np.ndarray | None) -> np.ndarray:
+        The candidates are every direction at each speed of the returned list
+        (``speeds[0]`` times every direction, then ``speeds[1]`` ...), then
+        rest, ``v_pref``, ``v_now`` and, when ``v_pref`` is not rest, its half and quarter.
+        """
+        vmax = self.motion.max_speed
+        speeds = [f * vmax for f in self._speed_fracs]
+        s_pref = math.hypot(*v_pref)
+        extra = [(0.0, 0.0), v_pref, v_now]
+        if s_pref > 1e-9:
+            speeds.append(s_pref)
+            extra += [(v_pref[0] * 0.5, v_pref[1] * 0.5), (v_pref[0] * 0.25, v_pref[1] * 0.25)]
+        cand = [(dx * s, dy * s) for s in speeds for dx, dy in self._dirs]
+        cand += extra
+        for i, (vx, vy) in enumerate(cand):
+            norm = math.hypot(vx, vy)
+            if norm > vmax:
+                k = vmax / norm
+                cand[i] = (vx * k, vy * k)
+        return cand, [min(s, vmax) for s in speeds]
+
+    def _choose(self, sensing: Sensing, pos: Vec, static: list[Vec], v_pref: Vec, u_side: Vec | None) -> Vec:
         o, m = self.options, self.motion
         vmax, a = m.max_speed, m.max_accel
-        v_now = np.array([sensing.vx, sensing.vy])
-        cand = self._candidates(v_pref, v_now)
-        speed = np.hypot(cand[:, 0], cand[:, 1])
+        v_now = (sensing.vx, sensing.vy)
+        cand, speeds = self._candidates(v_pref, v_now)
+        hypot = math.hypot
+        pvx, pvy = v_pref
 
-        cost = np.hypot(*(cand - v_pref).T) / vmax
+        cost = [hypot(vx - pvx, vy - pvy) / vmax for vx, vy in cand]
         # Pass on the right: a small price for turning left of the preferred heading.
-        s_pref = float(np.hypot(*v_pref))
+        s_pref = hypot(pvx, pvy)
         if s_pref > 1e-9 and o.right_bias > 0:
-            cross = (v_pref[0] * cand[:, 1] - v_pref[1] * cand[:, 0]) / s_pref
-            cost += o.right_bias * np.maximum(cross, 0.0) / vmax
+            bias = o.right_bias
+            for i, (vx, vy) in enumerate(cand):
+                cross = (pvx * vy - pvy * vx) / s_pref
+                if cross > 0.0:
+                    cost[i] += bias * cross / vmax
         if u_side is not None and self._side != 0:
             # Keep to the detour's side of the goal line.
-            cross = u_side[0] * cand[:, 1] - u_side[1] * cand[:, 0]
-            cost += 0.5 * np.maximum(-self._side * cross, 0.0) / vmax
+            ux, uy, side = u_side[0], u_side[1], self._side
+            for i, (vx, vy) in enumerate(cand):
+                off = -side * (ux * vy - uy * vx)
+                if off > 0.0:
+                    cost[i] += 0.5 * off / vmax
 
         # Only hits reachable within the penalised time (1 s) or the stopping time matter here.
         reach = self._r_static + vmax * max(1.0, o.reaction_s + vmax / (2.0 * a))
-        static = static[np.hypot(static[:, 0], static[:, 1]) <= reach]
-        if len(static):
-            tc = _time_to_contact(static, cand, self._r_static)
-            stop_s = o.reaction_s + speed / (2.0 * a)
-            cost += np.where(tc < stop_s, _INFEASIBLE, 0.0)
-            cost += 0.3 * np.maximum(1.0 / np.maximum(tc, 1e-6) - 1.0, 0.0)
+        static = [p for p in static if hypot(p[0], p[1]) <= reach]
+        if static:
+            tcs = self._static_contact(static, cand, speeds)
+            react, brake = o.reaction_s, 2.0 * a
+            for i, (tc, (vx, vy)) in enumerate(zip(tcs, cand)):
+                if tc < react + hypot(vx, vy) / brake:
+                    cost[i] += _INFEASIBLE
+                if tc < 1.0:  # else the penalty below is 0
+                    cost[i] += 0.3 * max(1.0 / max(tc, 1e-6) - 1.0, 0.0)
 
-        nb = self._neighbour_arrays(sensing, pos)
-        if nb is not None:
-            rel_pos, vel = nb
-            # Reciprocal: each robot takes half of the avoidance (relative velocity 2v - v_now - v_j).
-            rel_v = 2.0 * cand[:, None, :] - v_now[None, None, :] - vel[None, :, :]
-            tc = _ttc_pairs(rel_pos, rel_v, self._r_nb).min(axis=1)
-            cost += np.maximum(o.horizon_s / np.maximum(tc, 1e-6) - 1.0, 0.0)
+        nb = self._neighbours(sensing, pos)
+        if nb:
+            horizon = o.horizon_s
+            for i, tc in enumerate(_reciprocal_contact(nb, cand, v_now, self._r_nb)):
+                if tc < horizon:  # else the penalty below is 0
+                    cost[i] += max(horizon / max(tc, 1e-6) - 1.0, 0.0)
 
-        return cand[int(np.argmin(cost))]
+        return cand[_argmin(cost)]
 
-    def _finish(self, v: np.ndarray, arrived: bool, reason: Reason) -> Command:
+    def _static_contact(self, static: list[Vec], cand: list[Vec], speeds: list[float]) -> list[float]:
+        """Time (s) until each candidate velocity touches a static point (``self._r_static``).
+
+        A velocity ``s * d`` meets a point at ``1 / s`` of the time unit
+        velocity ``d`` does, so for the rows of directions each direction is
+        solved once for all its speeds. Points already inside the radius are
+        checked against each velocity itself: whether the body closes in on one
+        moving almost along it is decided by rounding, the same rounding as for
+        the other candidates.
+        """
+        r2 = self._r_static * self._r_static
+        inside = [p for p in static if p[0] * p[0] + p[1] * p[1] - r2 <= 0]
+        outside = [p for p in static if p[0] * p[0] + p[1] * p[1] - r2 > 0] if inside else static
+        per_dir = _time_to_contact_around(outside, len(self._dirs), self._r_static)
+        out = [f / s if s * s > 1e-12 else _INF for s in speeds for f in per_dir]
+        if inside:
+            for i, (vx, vy) in enumerate(cand[:len(out)]):
+                if any(px * vx + py * vy > 0 for px, py in inside):
+                    out[i] = 0.0
+        out += _time_to_contact(static, cand[len(out):], self._r_static)
+        return out
+
+    def _finish(self, v: Vec, arrived: bool, reason: Reason) -> Command:
         vx, vy = float(v[0]), float(v[1])
         if not (math.isfinite(vx) and math.isfinite(vy)):
             vx = vy = 0.0
@@ -321,104 +360,230 @@ class Controller:
         return Command(vx, vy, arrived, reason)
 
     # --- perception ---------------------------------------------------------
-    def _neighbour_arrays(self, sensing: Sensing, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        if not sensing.neighbours:
-            return None
-        arr = np.array([(n.x, n.y, n.vx, n.vy) for n in sensing.neighbours], dtype=np.float64)
-        rel = arr[:, :2] - pos
-        # Only robots that could meet this one within the horizon matter.
-        reach = 2.0 * self.motion.max_speed * self.options.horizon_s + self._r_nb
-        near = np.hypot(rel[:, 0], rel[:, 1]) <= reach + np.hypot(arr[:, 2], arr[:, 3]) * self.options.horizon_s
-        if not near.any():
-            return None
-        return rel[near], arr[near, 2:]
+    def _neighbours(self, sensing: Sensing, pos: Vec) -> list[tuple[float, float, float, float]]:
+        """``(x, y, vx, vy)`` of the robots that could meet this one within the horizon, positions relative."""
+        horizon = self.options.horizon_s
+        reach = 2.0 * self.motion.max_speed * horizon + self._r_nb
+        out = []
+        for n in sensing.neighbours:
+            rx, ry = n.x - pos[0], n.y - pos[1]
+            if math.hypot(rx, ry) <= reach + math.hypot(n.vx, n.vy) * horizon:
+                out.append((rx, ry, n.vx, n.vy))
+        return out
 
-    def _static_points(self, sensing: Sensing, pos: np.ndarray) -> np.ndarray:
+    def _static_points(self, sensing: Sensing, pos: Vec) -> list[Vec]:
         """Ray hits of this and recent sensings, relative to ``pos`` (m), without the robots'.
 
         Only hits the body could reach within the horizon are returned.
         """
         o = self.options
+        px, py = pos
         if sensing.t < self._last_t:
-            self._mem_pts, self._mem_t = np.zeros((0, 2)), np.zeros(0)  # the world restarted
+            self._mem_pts, self._mem_t = [], []  # the world restarted
         self._last_t = sensing.t
-        skip = [(nb.x, nb.y, (o.neighbour_radius or self.motion.radius) + _NEIGHBOUR_TOL)
-                for nb in sensing.neighbours]
-        skip_arr = np.array(skip, dtype=np.float64).reshape(-1, 3)
-        skip_arr[:, :2] -= pos
+        skip_r = (o.neighbour_radius or self.motion.radius) + _NEIGHBOUR_TOL
+        skip = [(nb.x - px, nb.y - py, skip_r) for nb in sensing.neighbours]
 
-        keep = self._mem_t >= sensing.t - o.memory_s
-        old = self._mem_pts[keep] - pos
-        old_t = self._mem_t[keep]
-        rays = np.asarray(sensing.rays, dtype=np.float64)
-        fresh = np.zeros((0, 2))
-        if rays.size and sensing.ray_max > 0:
-            ang = 2.0 * np.pi * np.arange(rays.size) / rays.size
-            dirs = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-            hit = rays < sensing.ray_max - _RAY_EPS
-            fresh = rays[hit, None] * dirs[hit]
-            fresh = fresh[_outside(fresh, skip_arr)]
-            if len(old):
-                # Forget remembered hits this sensing sees through (the obstacle moved).
-                seen = _seen_through(old, dirs, rays)
-                old, old_t = old[~seen], old_t[~seen]
-        if len(old) and len(skip_arr):
-            out = _outside(old, skip_arr)
-            old, old_t = old[out], old_t[out]
+        since = sensing.t - o.memory_s
+        rays = sensing.rays
+        dirs = _unit_circle(len(rays)) if rays and sensing.ray_max > 0 else ()
+        fresh: list[Vec] = []
+        if dirs:
+            limit = sensing.ray_max - _RAY_EPS
+            fresh = [p for p in ((r * dx, r * dy) for r, (dx, dy) in zip(rays, dirs) if r < limit)
+                     if _outside(p, skip)]
+        old: list[Vec] = []
+        old_t: list[float] = []
+        for (mx, my), t in zip(self._mem_pts, self._mem_t):
+            if t < since:
+                continue
+            p = (mx - px, my - py)
+            # Forget remembered hits this sensing sees through (the obstacle moved), and those of robots.
+            if (dirs and _seen_through(p, dirs, rays)) or (skip and not _outside(p, skip)):
+                continue
+            old.append(p)
+            old_t.append(t)
+        pts = old + fresh
         if o.memory_s > 0:
-            cap = max(64, rays.size * _MEMORY_FRAMES)
-            self._mem_pts = np.concatenate([old, fresh])[-cap:] + pos
-            self._mem_t = np.concatenate([old_t, np.full(len(fresh), sensing.t)])[-cap:]
-        pts = np.concatenate([old, fresh])
+            cap = max(64, len(rays) * _MEMORY_FRAMES)
+            self._mem_pts = [(x + px, y + py) for x, y in pts[-cap:]]
+            self._mem_t = (old_t + [sensing.t] * len(fresh))[-cap:]
         reach = self.motion.max_speed * o.horizon_s + self._r_static + o.detour_clearance
-        return pts[np.hypot(pts[:, 0], pts[:, 1]) <= reach]
+        return [p for p in pts if math.hypot(p[0], p[1]) <= reach]
 
 
-def _outside(pts: np.ndarray, discs: np.ndarray) -> np.ndarray:
-    """Mask of ``pts`` outside every disc ``(x, y, r)``."""
-    if len(discs) == 0 or len(pts) == 0:
-        return np.ones(len(pts), dtype=bool)
-    d = np.hypot(pts[:, None, 0] - discs[None, :, 0], pts[:, None, 1] - discs[None, :, 1])
-    return (d > discs[None, :, 2]).all(axis=1)
+_TAU = 2.0 * math.pi
+_CIRCLES: dict[int, tuple[Vec, ...]] = {}
 
 
-def _seen_through(pts: np.ndarray, dirs: np.ndarray, rays: np.ndarray, width: float = 0.05) -> np.ndarray:
-    """Mask of points (relative, m) lying on a ray closer than that ray's hit: free space now."""
-    along = pts @ dirs.T  # (P, R)
-    across = np.abs(pts[:, 0:1] * dirs[None, :, 1] - pts[:, 1:2] * dirs[None, :, 0])
-    return ((along > 0) & (across < width) & (along < rays[None, :] - width)).any(axis=1)
+def _unit_circle(n: int) -> tuple[Vec, ...]:
+    """``n`` unit vectors at angles ``2 pi k / n``, counter-clockwise from +x (the rays' order too)."""
+    dirs = _CIRCLES.get(n)
+    if dirs is None:
+        angles = [2.0 * math.pi * k / n for k in range(n)]
+        dirs = _CIRCLES[n] = tuple((math.cos(a), math.sin(a)) for a in angles)
+    return dirs
 
 
-def _ttc_pairs(rel_pos: np.ndarray, rel_v: np.ndarray, radius: float) -> np.ndarray:
-    """Time until discs touch, ``(K, M)`` s, for relative positions ``(M, 2)`` and velocities ``(K, M, 2)``.
+def _argmin(values: Sequence[float]) -> int:
+    """Index of the first smallest value."""
+    return min(range(len(values)), key=values.__getitem__)
 
-    Bodies already closer than ``radius`` get 0 if closing in, else infinity.
+
+def _outside(p: Vec, discs: Sequence[tuple[float, float, float]]) -> bool:
+    """Whether point ``p`` is outside every disc ``(x, y, r)``."""
+    x, y = p
+    for dx, dy, r in discs:
+        if math.hypot(x - dx, y - dy) <= r:
+            return False
+    return True
+
+
+def _seen_through(p: Vec, dirs: Sequence[Vec], rays: Sequence[float], width: float = 0.05) -> bool:
+    """Whether point ``p`` (relative, m) lies on a ray closer than that ray's hit: free space now.
+
+    Only rays within ``asin(width / |p|)`` of the point's bearing can pass
+    within ``width`` of it, so only those (and one more each side) are tried.
     """
-    px, py = rel_pos[None, :, 0], rel_pos[None, :, 1]
-    vx, vy = rel_v[..., 0], rel_v[..., 1]
-    a = vx * vx + vy * vy
-    b = px * vx + py * vy  # > 0: closing in
-    c = px * px + py * py - radius * radius
-    disc = b * b - a * c
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (b - np.sqrt(np.maximum(disc, 0.0))) / a
-    t = np.where((disc >= 0) & (a > 1e-12) & (b > 0), t, _INF)
-    return np.where(c <= 0, np.where(b > 0, 0.0, _INF), np.maximum(t, 0.0))
+    x, y = p
+    dist = math.hypot(x, y)
+    lo, hi = _window(math.atan2(y, x), 0.5 * math.pi if dist <= width else math.asin(width / dist), len(dirs))
+    n = len(dirs)
+    for j in range(lo, hi):
+        k = j % n
+        dx, dy = dirs[k]
+        along = x * dx + y * dy
+        if along > 0 and abs(x * dy - y * dx) < width and along < rays[k] - width:
+            return True
+    return False
 
 
-def _time_to_contact(points: np.ndarray, cand: np.ndarray, radius: float) -> np.ndarray:
-    """For each candidate velocity ``(K, 2)``, time (s) until the body comes within ``radius`` of a point."""
-    rel_v = np.broadcast_to(cand[:, None, :], (len(cand), len(points), 2))
-    return _ttc_pairs(points, rel_v, radius).min(axis=1)
+def _window(phi: float, half: float, n: int) -> tuple[int, int]:
+    """``lo, hi``: ``k % n`` for ``k`` in ``range(lo, hi)`` are the directions of :func:`_unit_circle` within
+    ``half`` (rad) of bearing ``phi``, and one more each side (each at most once)."""
+    step = 2.0 * math.pi / n
+    lo, hi = math.floor((phi - half) / step) - 1, math.ceil((phi + half) / step) + 2
+    return (0, n) if hi - lo >= n else (lo, hi)
 
 
-def _free_distance(points: np.ndarray, dirs: np.ndarray, radius: float) -> np.ndarray:
+def _time_to_contact(points: Sequence[Vec], cand: Sequence[Vec], radius: float) -> list[float]:
+    """For each velocity of ``cand``, time (s) until the body comes within ``radius`` of one of ``points``.
+
+    Per pair, the smaller root of ``|p - v t| = radius`` (points relative to the
+    body); a point already closer than ``radius`` gives 0 if the body closes in
+    on it, else it is ignored; a point the body moves away from, or passes wide
+    of, gives infinity. The controller's hot loop (candidates x remembered hits),
+    written out rather than a call per pair.
+    """
+    r2 = radius * radius
+    pts = [(px, py, px * px + py * py - r2) for px, py in points]
+    sqrt = math.sqrt
+    out = []
+    for vx, vy in cand:
+        a = vx * vx + vy * vy
+        best = _INF
+        for px, py, c in pts:
+            b = px * vx + py * vy  # > 0: closing in
+            if b <= 0:
+                continue
+            if c <= 0:
+                best = 0.0
+                break
+            if a <= 1e-12:
+                continue
+            disc = b * b - a * c
+            if disc >= 0:
+                t = (b - sqrt(disc)) / a
+                if t < best:
+                    best = t if t > 0.0 else 0.0
+        out.append(best)
+    return out
+
+
+def _time_to_contact_around(points: Sequence[Vec], n: int, radius: float) -> list[float]:
+    """:func:`_time_to_contact` for the ``n`` unit velocities of :func:`_unit_circle`, visiting only the pairs that can meet.
+
+    A point at distance ``|p| > radius`` and bearing ``phi`` can be touched
+    only by a direction within ``asin(radius / |p|)`` of ``phi``; every other
+    direction passes wide of it (infinity). So each point is tried against the
+    directions of that window, one more on each side for rounding, instead of
+    all ``n``: the same minima, for a fraction of the work when the points are
+    the remembered hits of a wall. A point inside the radius is tried against
+    the half circle it lies in (and one direction more each side).
+    """
+    dirs = _unit_circle(n)
+    r2 = radius * radius
+    sqrt = math.sqrt
+    aa = [dx * dx + dy * dy for dx, dy in dirs]
+    best = [_INF] * n
+    for px, py in points:
+        c = px * px + py * py - r2
+        dist = math.hypot(px, py)
+        lo, hi = _window(math.atan2(py, px), 0.5 * math.pi if dist <= radius else math.asin(radius / dist), n)
+        for j in range(lo, hi):
+            k = j % n
+            dx, dy = dirs[k]
+            b = px * dx + py * dy
+            if b <= 0:
+                continue
+            if c <= 0:
+                best[k] = 0.0
+                continue
+            a = aa[k]
+            if a <= 1e-12:
+                continue
+            disc = b * b - a * c
+            if disc >= 0:
+                t = (b - sqrt(disc)) / a
+                if t < best[k]:
+                    best[k] = t if t > 0.0 else 0.0
+    return best
+
+
+def _reciprocal_contact(nb: Sequence[tuple[float, float, float, float]], cand: Sequence[Vec], v_now: Vec,
+                        radius: float) -> list[float]:
+    """For each candidate velocity ``v``, the least time (s) until it touches a neighbour ``(x, y, vx, vy)``.
+
+    Reciprocal: each robot takes half of the avoidance, so the relative velocity
+    is ``2 v - v_now - v_j``. Neighbours already closer than ``radius`` give 0 if
+    closing in. The second hot loop (candidates x neighbours), written out as :func:`_time_to_contact` is.
+    """
+    r2 = radius * radius
+    nbs = [(px, py, vx, vy, px * px + py * py - r2) for px, py, vx, vy in nb]
+    nvx, nvy = v_now
+    sqrt = math.sqrt
+    out = []
+    for cx, cy in cand:
+        wx, wy = 2.0 * cx - nvx, 2.0 * cy - nvy
+        best = _INF
+        for px, py, ux, uy, c in nbs:
+            vx, vy = wx - ux, wy - uy
+            b = px * vx + py * vy
+            if b <= 0:
+                continue
+            if c <= 0:
+                best = 0.0
+                break
+            a = vx * vx + vy * vy
+            if a <= 1e-12:
+                continue
+            disc = b * b - a * c
+            if disc >= 0:
+                t = (b - sqrt(disc)) / a
+                if t < best:
+                    best = t if t > 0.0 else 0.0
+        out.append(best)
+    return out
+
+
+def _free_distance(points: Sequence[Vec], dirs: Sequence[Vec], radius: float) -> list[float]:
     """Distance (m) the body can travel along each unit direction before coming within ``radius`` of a point."""
-    if len(points) == 0:
-        return np.full(len(dirs), _INF)
+    if not points:
+        return [_INF] * len(dirs)
     return _time_to_contact(points, dirs, radius)
 
 
-def _rotation_to(dirs: np.ndarray, u: np.ndarray) -> np.ndarray:
+def _rotation_to(dirs: Sequence[Vec], u: Vec) -> list[float]:
     """Signed angle (rad, counter-clockwise positive) from ``u`` to each of ``dirs``."""
-    return np.arctan2(u[0] * dirs[:, 1] - u[1] * dirs[:, 0], dirs @ u)
+    ux, uy = u
+    return [math.atan2(ux * dy - uy * dx, dx * ux + dy * uy) for dx, dy in dirs]

@@ -17,8 +17,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from robot_agent.control import Command, ControlOptions, Controller, Reason
+from robot_agent.control import (Command, ControlOptions, Controller, Reason, _seen_through, _time_to_contact,
+                                 _time_to_contact_around, _unit_circle)
 from schemas import Motion, Neighbour, Sensing
 
 MOTION = Motion(max_speed=1.0, max_accel=2.0, radius=0.3)
@@ -442,3 +445,69 @@ def test_two_identical_runs_are_equal() -> None:
                          until_all_arrived=False).pos
 
     assert np.array_equal(once(), once())
+
+
+# --- the shortcuts of the pure-Python kernels ----------------------------------
+# The controller visits only the pairs of directions and points that can meet; these check that
+# the shortcuts give what the plain loops over every pair give.
+
+_n_dirs = st.sampled_from([8, 16, 33, 48, 720])
+
+
+@st.composite
+def _points(draw, n: int, radius: float) -> list[tuple[float, float]]:
+    """Points anywhere, exactly on one of the ``n`` directions (as ray hits are), or exactly at ``radius``."""
+    out = []
+    for _ in range(draw(st.integers(0, 25))):
+        d = draw(st.floats(0.0, 6.0))
+        pick = draw(st.integers(0, 2))
+        if pick == 0:
+            out.append((draw(st.floats(-6.0, 6.0)), draw(st.floats(-6.0, 6.0))))
+        elif pick == 1:
+            dx, dy = _unit_circle(n)[draw(st.integers(0, n - 1))]
+            out.append((d * dx, d * dy))
+        else:
+            a = draw(st.floats(-math.pi, math.pi))
+            out.append((radius * math.cos(a), radius * math.sin(a)))
+    return out
+
+
+@settings(max_examples=400, deadline=None)
+@given(data=st.data(), n=_n_dirs, radius=st.floats(0.05, 1.5))
+def test_contact_times_around_the_circle_equal_those_of_every_pair(data, n, radius) -> None:
+    pts = data.draw(_points(n, radius))
+    assert _time_to_contact_around(pts, n, radius) == _time_to_contact(pts, _unit_circle(n), radius)
+
+
+@pytest.mark.parametrize("n", [8, 16, 33, 720])
+def test_a_point_is_seen_through_by_the_same_rays_as_when_every_ray_is_tried(n: int) -> None:
+    rng = random.Random(n)
+    dirs = _unit_circle(n)
+    seen = 0
+    for _ in range(20):
+        # mostly short rays and a few long ones: whether a point is seen through then depends on which rays are tried
+        rays = [rng.uniform(0.0, 6.0) if rng.random() < 0.1 else rng.uniform(0.0, 0.3) for _ in range(n)]
+        pts = [(rng.uniform(-d, d), rng.uniform(-d, d)) for d in (6.0, 0.3) for _ in range(50)]
+        # and points just beside a ray, where the window matters
+        pts += [(d * dx - e * dy, d * dy + e * dx) for (dx, dy) in rng.sample(dirs, min(n, 20))
+                for d, e in [(rng.uniform(0.0, 6.0), rng.uniform(-0.06, 0.06))]]
+        for p in pts:
+            every_ray = any(p[0] * dx + p[1] * dy > 0 and abs(p[0] * dy - p[1] * dx) < 0.05
+                            and p[0] * dx + p[1] * dy < r - 0.05 for (dx, dy), r in zip(dirs, rays))
+            assert _seen_through(p, dirs, rays) == every_ray, p
+            seen += every_ray
+    assert 0 < seen < 20 * (100 + min(n, 20))  # both answers were checked
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_contact_times_of_the_rows_of_speeds_equal_those_of_each_candidate(seed: int) -> None:
+    rng = random.Random(seed)
+    ctl = Controller(MOTION)
+    static = [(rng.uniform(-1.5, 1.5), rng.uniform(-1.5, 1.5)) for _ in range(rng.randint(1, 40))]
+    v_pref = (rng.uniform(-1, 1), rng.uniform(-1, 1))
+    cand, speeds = ctl._candidates(v_pref, (rng.uniform(-1, 1), rng.uniform(-1, 1)))
+    got = ctl._static_contact(static, cand, speeds)
+    want = _time_to_contact(static, cand, ctl._r_static)
+    assert len(got) == len(want) == len(cand)
+    for g, w in zip(got, want):
+        assert g == w or g == pytest.approx(w, rel=1e-9, abs=1e-12)
