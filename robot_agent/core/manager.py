@@ -3,7 +3,7 @@
 One call for proposals offers every pending goal of the team at once; the
 selection rule (least reward) is applied jointly: the assignment of bidders to
 goals with the least total price, each bidder winning at most one goal per
-call (LAPJV, the ``lap`` extension, over the bid matrix; imported with the module, before a robot joins).
+call (``core/assign.py``: a shortest augmenting path solver in plain Python, over the bid matrix).
 
 States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 
@@ -18,9 +18,6 @@ from __future__ import annotations
 import enum
 import logging
 from dataclasses import dataclass, field
-
-import lap
-import numpy as np
 
 from schemas import (
     Award,
@@ -43,6 +40,7 @@ from schemas import (
     Withdraw,
 )
 
+from .assign import NO_BID, least_total
 from .outbox import Outbox
 
 log = logging.getLogger("hwrom.core.manager")
@@ -117,37 +115,10 @@ class Auction:
     offers: dict[str, list[tuple[float, str]]] = field(default_factory=dict)  #: after close
 
 
-_NO_BID = 1e12
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
-
-
-def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of the assignment with the least total cost (each row and column at most once).
-
-    ``cost`` is robots x goals, with ``_NO_BID`` where a robot did not bid. As
-    with an exact solver over the raw matrix, the answer first takes as many real
-    bids as possible, then the least total of them; pairs on ``_NO_BID`` may be
-    returned and are the caller's to skip.
-
-    LAPJV (the ``lap`` C extension, imported with this module so that a robot
-    pays for it before it joins, never inside a close). LAPJV loses precision
-    beside 1e12 entries (it then misses the optimum), so a no-bid entry is given
-    the finite price ``(2 * largest |bid| + 1) * (min(robots, goals) + 1)``: more
-    than any two sets of real bids can differ by, which keeps the order above.
-    """
-    if cost.shape[1] == 1:  # one goal: the cheapest bid
-        return np.array([int(np.argmin(cost[:, 0]))]), np.array([0])
-    real = cost < _NO_BID
-    if not real.any():
-        empty = np.zeros(0, dtype=np.intp)
-        return empty, empty
-    big = (2.0 * float(np.abs(cost[real]).max()) + 1.0) * (min(cost.shape) + 1)
-    _, x, _ = lap.lapjv(np.where(real, cost, big), extend_cost=True)
-    rows = np.flatnonzero((x >= 0) & (x < cost.shape[1]))
-    return rows, x[rows].astype(np.intp)
 
 
 class Manager:
@@ -448,15 +419,10 @@ class Manager:
             self.goals[item].declined.clear()
         winners: dict[str, tuple[str, float]] = {}
         if robots and items:
-            cost = np.full((len(robots), len(items)), _NO_BID)
-            for ri, r in enumerate(robots):
-                for ii, item in enumerate(items):
-                    if item in a.bids[r] and not self._forbidden(r, item):
-                        cost[ri, ii] = a.bids[r][item]
-            rows, cols = _least_total(cost)
-            for ri, ii in zip(rows, cols):
-                if cost[ri, ii] < _NO_BID:
-                    winners[items[ii]] = (robots[ri], float(cost[ri, ii]))
+            cost = [[a.bids[r][item] if item in a.bids[r] and not self._forbidden(r, item) else NO_BID
+                     for item in items] for r in robots]
+            for ri, ii in least_total(cost):
+                winners[items[ii]] = (robots[ri], cost[ri][ii])
         self.port.record("auction_closed", self.term, auction=a.id, bids=len(a.bids), refusals=len(a.refusals),
                          missing=len(a.bidders - a.answered), ms=round((now - a.opened) * 1e3, 3))
         for item in items:

@@ -1,68 +1,58 @@
-"""The robot's assignment solver (LAPJV, ``lap``) against scipy's exact one, the benchmarks' independent optimum.
+"""A robot process needs no numerical library; the solver micro benchmark of ``hwrom bench startup``.
 
-Random square and rectangular bid matrices, with ties, negative prices and the
-manager's 1e12 no-bid entries (where LAPJV alone loses precision): the solver
-must take as many real bids as scipy and cost the same total.
+Correctness of the solver against scipy is in ``tests/core/test_assign.py``.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-from scipy.optimize import linear_sum_assignment
+from bench.startup import solver_times
 
-from robot_agent.core.manager import _NO_BID, _least_total
+#: A robot's modules, a society forming on the simulated network (calls with several goals closed by
+#: every robot's manager), and the velocity controller among walls and neighbours; then what got imported.
+ROBOT_WORK = """
+import sys
+import robot_agent.__main__, robot_agent.agent
+from robot_agent.control import Controller
+from robot_agent.simnet import SimNet
+from schemas import Motion, Neighbour, Sensing, Task
 
-
-def real_score(cost: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> tuple[int, float]:
-    """(number of real bids taken, their total), checking each row and column is used at most once."""
-    assert len(set(rows.tolist())) == len(rows) and len(set(cols.tolist())) == len(cols)
-    v = cost[rows, cols]
-    taken = v < _NO_BID
-    return int(taken.sum()), float(v[taken].sum())
-
-
-def random_cost(rng: np.random.Generator) -> np.ndarray:
-    m, k = int(rng.integers(1, 40)), int(rng.integers(1, 14))
-    style = rng.integers(0, 3)
-    if style == 0:
-        cost = rng.uniform(0.0, 300.0, (m, k))
-    elif style == 1:
-        cost = rng.integers(0, 4, (m, k)).astype(float)  # many ties
-    else:
-        cost = rng.uniform(-50.0, 50.0, (m, k)).round(1)
-    cost[rng.random((m, k)) < rng.uniform(0.0, 0.9)] = _NO_BID
-    return cost
+net = SimNet(seed=3)
+for i in range(8):
+    net.add_robot(f"r{i}", (2.0 * i, 1.0))
+net.submit(Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 32, "y1": 32}))
+net.run_until(lambda: net.task_state("area") == "done", 600)
+assert net.task_state("area") == "done", net.task_state("area")
+s = Sensing(robot="r0", seq=0, t=0.0, x=1.0, y=1.0, rays=(0.5, 6.0, 6.0, 6.0, 6.0, 6.0, 0.8, 0.7), ray_max=6.0,
+            neighbours=(Neighbour(id="r1", x=2.0, y=1.5, vx=-0.5, vy=0.0),))
+c = Controller(Motion()).command(s, (10.0, 1.0))
+print(sorted({m.split(".")[0] for m in sys.modules} & {"numpy", "scipy", "lap", "numba"}))
+"""
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_lapjv_finds_the_same_optimum_as_scipy(seed):
-    rng = np.random.default_rng(seed)
-    for _ in range(1500):
-        cost = random_cost(rng)
-        want = real_score(cost, *linear_sum_assignment(cost))
-        got = real_score(cost, *_least_total(cost))
-        assert got[0] == want[0], cost
-        assert got[1] == pytest.approx(want[1], abs=1e-6), cost
+def test_a_robot_process_imports_no_numerical_library_not_even_once_it_has_worked():
+    out = subprocess.run([sys.executable, "-c", ROBOT_WORK], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
 
 
-def test_a_matrix_without_a_single_bid_takes_nothing():
-    rows, cols = _least_total(np.full((5, 3), _NO_BID))
-    assert real_score(np.full((5, 3), _NO_BID), rows, cols) == (0, 0.0)
+def test_the_solver_benchmark_checks_every_solver_against_scipy_and_keeps_every_sample():
+    out = solver_times(shapes=((4, 4), (9, 3)))
+    assert set(out["shapes"]) == {"4x4", "9x3"}
+    want = {"python", "scipy"} | ({"lap"} if importlib.util.find_spec("lap") else set())
+    assert out["lap_installed"] == ("lap" in want)
+    for row in out["shapes"].values():
+        assert row["agree"] is True
+        for name in want:
+            assert len(row[f"{name}_samples_ms"]) == 20 and row[f"{name}_ms"] > 0
 
 
-def test_more_goals_than_robots_gives_each_robot_one_goal():
-    cost = np.array([[5.0, 1.0, 3.0], [2.0, 9.0, 1.0]])
-    rows, cols = _least_total(cost)
-    assert sorted(zip(rows.tolist(), cols.tolist())) == [(0, 1), (1, 2)]
+def test_the_solver_benchmark_notices_a_solver_that_misses_the_optimum(monkeypatch):
+    import bench.startup
 
-
-def test_a_robot_process_never_imports_scipy_not_even_in_its_first_close():
-    code = ("import sys, numpy, robot_agent.agent, robot_agent.__main__; "
-            "from robot_agent.core.manager import _least_total; _least_total(numpy.ones((3, 3))); "
-            "print(any(m == 'scipy' or m.startswith('scipy.') for m in sys.modules))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    assert out.stdout.strip() == "False"
+    monkeypatch.setattr(bench.startup, "least_total", lambda cost: [(0, 0)])
+    out = solver_times(shapes=((6, 6),))
+    assert out["shapes"]["6x6"]["agree"] is False
