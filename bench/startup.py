@@ -15,10 +15,17 @@ time from the first spawn to the last join divided by N (what a large society
 pays per robot on these cores). ``import_ms`` is the median over
 :data:`IMPORT_SAMPLES` fresh interpreters of importing what each process needs
 before it can join.
+
+``assignment`` times the robot's assignment solver (``robot_agent.core.assign``,
+plain Python) on seeded bid matrices beside ``scipy.optimize`` and, when it is
+installed, ``lap`` (LAPJV, the robot's solver before), checking that all of
+them find the same optimum.
 """
 
 from __future__ import annotations
 
+import importlib
+import math
 import queue
 import subprocess
 import sys
@@ -32,6 +39,7 @@ from hwrom_cli.procs import ProcessGroup
 from hwrom_cli.run import RunOptions, robot_args, robot_ids
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport
+from robot_agent.core.assign import NO_BID, least_total
 from schemas import Norms
 from schemas.scenario import Scenario
 
@@ -39,6 +47,11 @@ TARGET_RSS_MB = 45.0
 TARGET_JOINED_MS = 300.0
 IMPORT_SAMPLES = 5
 SETTLE_S = 1.0  #: s after the last join before memory is read (a robot's first heartbeats and election)
+
+#: bid matrices (robots x goals) the solvers are timed on: squares, and a 100-robot society's call for 16 goals
+SOLVER_SHAPES = ((10, 10), (50, 50), (200, 200), (101, 16))
+SOLVER_TARGET_MS = 20.0  #: the pure-Python solver at 200 x 200
+SOLVER_NO_BID = 0.3  #: share of missing bids in the timed matrices
 
 #: what each kind of process imports before it joins
 IMPORTS = {"bare": "import hwrom_net.transport",
@@ -67,6 +80,74 @@ def memory_mb(pid: int) -> tuple[float, float]:
 
     return (round(kb(f"/proc/{pid}/status", "VmRSS") * 1024 / 1e6, 2),
             round(kb(f"/proc/{pid}/smaps_rollup", "Pss") * 1024 / 1e6, 2))
+
+
+def solver_times(shapes: tuple[tuple[int, int], ...] = SOLVER_SHAPES, seed: int = 0) -> dict:
+    """Milliseconds to solve one bid matrix of each shape, per solver, every sample kept.
+
+    Prices are uniform in [0, 300) s with :data:`SOLVER_NO_BID` of them
+    missing (seeded). The robot's solver gets the lists of prices a manager
+    builds (``NO_BID`` where no bid); scipy and lap get the numpy matrix with
+    the robot's former finite price for a missing bid. ``agree`` says every
+    solver took as many real bids as scipy, at the same total (within 1e-6).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    try:
+        lap = importlib.import_module("lap")
+    except ImportError:
+        lap = None
+    rng = np.random.default_rng(seed)
+    out: dict = {"target_ms": SOLVER_TARGET_MS, "no_bid_share": SOLVER_NO_BID, "lap_installed": lap is not None,
+                 "shapes": {}}
+    for rows, cols in shapes:
+        a = rng.uniform(0.0, 300.0, (rows, cols))
+        a[rng.random((rows, cols)) < SOLVER_NO_BID] = NO_BID
+        real = np.isfinite(a)
+        dense = np.where(real, a, (2.0 * float(np.abs(a[real]).max()) + 1.0) * (min(rows, cols) + 1))
+        prices = a.tolist()
+        samples = 5 if rows * cols > 10_000 else 20
+
+        def score(pairs) -> tuple[int, float]:
+            taken = [(r, c) for r, c in pairs if 0 <= c < cols and real[r, c]]
+            return len(taken), math.fsum(a[r, c] for r, c in taken)
+
+        solvers = {"python": lambda: least_total(prices),
+                   "scipy": lambda: list(zip(*linear_sum_assignment(dense)))}
+        if lap is not None:
+            solvers["lap"] = lambda: list(enumerate(lap.lapjv(dense, extend_cost=True)[1]))
+        row: dict = {}
+        scores = {}
+        for name, solve in solvers.items():
+            times = []
+            for _ in range(samples):
+                t = time.perf_counter()
+                pairs = solve()
+                times.append((time.perf_counter() - t) * 1e3)
+            scores[name] = score(pairs)
+            row[f"{name}_ms"] = round(float(np.median(times)), 3)
+            row[f"{name}_samples_ms"] = [round(x, 3) for x in times]
+        want = scores["scipy"]
+        row["agree"] = all(k == want[0] and abs(v - want[1]) <= 1e-6 for k, v in scores.values())
+        out["shapes"][f"{rows}x{cols}"] = row
+    return out
+
+
+def report_lines(result: dict) -> list[str]:
+    """What ``hwrom bench startup`` prints below its table: import times and the solvers' times."""
+    imp = result["import_ms"]
+    lines = [f"import before joining: robot {imp['robot']} ms, bare zenoh client {imp['bare']} ms "
+             f"(median of fresh interpreters)"]
+    sol = result["assignment"]
+    for shape, row in sol["shapes"].items():
+        others = ", ".join(f"{k} {row[f'{k}_ms']} ms" for k in ("scipy", "lap") if f"{k}_ms" in row)
+        lines.append(f"assignment {shape}: robot's solver (pure Python) {row['python_ms']} ms; {others}; "
+                     f"{'same optimum' if row['agree'] else 'DIFFERENT OPTIMA'}")
+    big = sol["shapes"].get("200x200")
+    if big is not None:
+        met = "met" if big["python_ms"] <= sol["target_ms"] else "not met"
+        lines.append(f"assignment 200x200 target {sol['target_ms']:g} ms: {met}")
+    return lines
 
 
 def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dict:
@@ -124,7 +205,7 @@ def run_startup_bench(robot_counts: list[int]) -> dict:
         RuntimeError: a process exited or did not join within 30 s + 1 s per process.
     """
     out: dict = {"targets": {"rss_mb": TARGET_RSS_MB, "joined_ms": TARGET_JOINED_MS},
-                 "import_ms": {kind: import_ms(kind) for kind in IMPORTS}, "robots": {}}
+                 "import_ms": {kind: import_ms(kind) for kind in IMPORTS}, "assignment": solver_times(), "robots": {}}
     with EmbeddedRouter() as router, tempfile.TemporaryDirectory(prefix="hwrom-startup-") as tmp:
         for n in robot_counts:
             bare = _start_set("bare", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")

@@ -79,7 +79,7 @@ def startup(
 ) -> None:
     """A robot process's memory and time from spawn to joined, beside a bare Zenoh client started in the
     same run (targets: <= 45 MB RSS, <= 300 ms to join)."""
-    from bench.startup import run_startup_bench
+    from bench.startup import report_lines, run_startup_bench
 
     counts = _counts(robots)
     if any(n > 200 for n in counts):
@@ -87,9 +87,8 @@ def startup(
     result = run_startup_bench(counts)
     _emit("startup", result, as_json, out, ["rss_mb", "bare_rss_mb", "pss_mb", "joined_ms", "bare_joined_ms",
                                              "per_process_ms", "bare_per_process_ms", "rss_met", "joined_met"])
-    imp = result["import_ms"]
-    err.print(f"import before joining: robot {imp['robot']} ms, bare zenoh client {imp['bare']} ms "
-              f"(median of fresh interpreters)")
+    for line in report_lines(result):
+        err.print(line, soft_wrap=True)
 
 
 @app.command()
