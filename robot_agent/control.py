@@ -414,6 +414,7 @@ class Controller:
 
 _TAU = 2.0 * math.pi
 _CIRCLES: dict[int, tuple[Vec, ...]] = {}
+_CIRCLES_KEPT = 8  #: circles cached at most (a sensing's ray count comes from the network)
 
 
 def _unit_circle(n: int) -> tuple[Vec, ...]:
@@ -421,7 +422,9 @@ def _unit_circle(n: int) -> tuple[Vec, ...]:
     dirs = _CIRCLES.get(n)
     if dirs is None:
         angles = [2.0 * math.pi * k / n for k in range(n)]
-        dirs = _CIRCLES[n] = tuple((math.cos(a), math.sin(a)) for a in angles)
+        dirs = tuple((math.cos(a), math.sin(a)) for a in angles)
+        if len(_CIRCLES) < _CIRCLES_KEPT:
+            _CIRCLES[n] = dirs
     return dirs
 
 
