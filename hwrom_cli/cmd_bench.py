@@ -78,7 +78,7 @@ def startup(
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/startup.json)")] = None,
 ) -> None:
     """A robot process's memory and time from spawn to joined, beside a bare Zenoh client started in the
-    same run (targets: <= 45 MB RSS, <= 300 ms to join)."""
+    same run (targets: <= 45 MB RSS, <= 300 ms to join), and the robot's assignment solver beside scipy and lap."""
     from bench.startup import report_lines, run_startup_bench
 
     counts = _counts(robots)
