@@ -27,6 +27,7 @@ from typing import Iterable
 
 from hwrom_cli.org import assemble
 from hwrom_cli.run import robot_ids
+from robot_agent.core import ElectionTimes
 from robot_agent.simnet import LogEntry, SimNet
 from schemas import CooperativeRobot, Interface
 from schemas.scenario import Scenario
@@ -65,11 +66,16 @@ class HarnessSimNet(SimNet):
         if not r.alive or robot_id in self.frozen:
             return
         r.alive = False  # deliveries, timers and its body's progress all skip a robot that is not alive
-        self.frozen[robot_id] = self.now
+        since = self.frozen[robot_id] = self.now
         self.log.append(LogEntry(self.now, robot_id, "frozen", r.core.society.term, {}))
-        for other_id, other in self.robots.items():
-            if other.alive:
-                self._membership(other_id, robot_id, False, self.lease_s)
+
+        def expire() -> None:  # its lease runs out only if it is still frozen (a short stop goes unseen)
+            if self.frozen.get(robot_id) != since:
+                return
+            for other_id, other in self.robots.items():
+                if other.alive:
+                    self._membership(other_id, robot_id, False)
+        self.at(self.now + self.lease_s, expire)
 
     def resume(self, robot_id: str) -> None:
         since = self.frozen.pop(robot_id, None)
@@ -77,12 +83,22 @@ class HarnessSimNet(SimNet):
             return
         r = self.robots[robot_id]
         r.alive, r.armed = True, None
-        if self.now - since >= self.lease_s:  # its session expired: it sees everyone go, then come back
-            for other_id, other in self.robots.items():
-                if other_id != robot_id and other.alive:
-                    self._membership(robot_id, other_id, False)
-                    self._membership(robot_id, other_id, True)
+        expired = self.now - since >= self.lease_s
+        for other_id, other in self.robots.items():
+            if other_id == robot_id:
+                continue
+            # a robot frozen for less than its lease still has its token
+            present = other.alive or self.now - self.frozen.get(other_id, -1e18) < self.lease_s
+            if expired:  # its session expired: it sees everyone go, the present come back, and they see it
+                self._membership(robot_id, other_id, False)
+                if other.alive:
                     self._membership(other_id, robot_id, True)
+            elif not present:
+                self._membership(robot_id, other_id, False)  # gone meanwhile: Zenoh tells it once it runs
+            if present:
+                # what changed while it was frozen reaches it now (its deliveries were skipped meanwhile);
+                # a robot it already knows is ignored by the core
+                self._membership(robot_id, other_id, True)
         r.executing.clear()
         h = next((h for h in r.core.contractor.held if not h.leading), None)
         if h is not None:  # its body goes on with what it was doing
@@ -151,7 +167,9 @@ class SimNemesis:
 def build(sc: Scenario, seed: int) -> tuple[HarnessSimNet, dict[str, CooperativeRobot], dict[str, tuple[float, float]]]:
     """The scenario's society on a simulated network seeded by ``seed`` (robots at seeded spawn poses)."""
     rng = random.Random(seed)
-    net = HarnessSimNet(seed=seed, norms=sc.norms)
+    fd = sc.failure_detection
+    net = HarnessSimNet(seed=seed, norms=sc.norms,
+                        times=ElectionTimes(heartbeat_s=fd.heartbeat_s, suspect_s=fd.suspect_s))
     x0, y0, x1, y1 = sc.world.spawn_area or (0.0, 0.0, sc.world.width, sc.world.height)
     profiles, poses = {}, {}
     for rid in robot_ids(sc.robots):

@@ -75,6 +75,7 @@ class SimNet:
         self.robots: dict[str, SimRobot] = {}
         self.clients: dict[str, list] = {}
         self.status: list = []  #: every TaskStatus published, in delivery order
+        self._followed: dict[str, tuple[str, int]] = {}  #: task -> its state and term as a client follows it
         self.log: list[LogEntry] = []
         self.sent = 0
         self.delivered = 0
@@ -233,11 +234,15 @@ class SimNet:
         self.at(self.now + delay, fire)
 
     def task_state(self, task_id: str) -> str | None:
-        """The last state published for ``task_id``."""
-        for s in reversed(self.status):
-            if getattr(s, "task_id", None) == task_id:
-                return s.state
-        return None
+        """The state published for ``task_id`` as a client follows it: a final state sticks, and a manager of
+        an older term of the goal's team (a deposed leader, resumed) is not believed."""
+        return self._followed.get(task_id, (None, 0))[0]
+
+    def _follow(self, s) -> None:
+        task_id = getattr(s, "task_id", None)
+        state, term = self._followed.get(task_id, (None, 0))
+        if task_id is not None and state not in ("done", "failed") and s.term >= term:
+            self._followed[task_id] = (s.state, s.term)
 
     def leader_overlaps(self) -> list[tuple[int, str, str]]:
         """(term, a, b) for every two robots that led the same term while both were alive.
@@ -301,6 +306,7 @@ class SimNet:
         self.sent += 1
         if eff.channel == "status":
             self.status.append(eff.msg)
+            self._follow(eff.msg)
             return
         if eff.channel == "inbox":
             assert eff.to is not None

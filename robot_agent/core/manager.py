@@ -5,6 +5,19 @@ selection rule (least reward) is applied jointly: the assignment of bidders to
 goals with the least total price, each bidder winning at most one goal per
 call (``core/assign.py``: a shortest augmenting path solver in plain Python, over the bid matrix).
 
+Who is called (``_callees``): not every live robot, but the robots that can
+bid. From the robot's :class:`~robot_agent.core.directory.Directory` the
+manager bounds from below what each free robot would bid for each goal, and
+names the robots a least-total assignment of those bounds uses, the next
+``MARGIN`` per goal, itself, and every robot it knows nothing of. When every
+named robot has answered, the call is *certified*: the assignment over the
+real bids and the bounds of the robots not asked must use no robot not asked;
+if it does, the call is widened to those robots (same auction id), and the
+last widening names every candidate left. A goal no free robot could take is
+offered, in a widening, to the robots believed busy (the belief may be stale).
+So a call's awards are the ones a call to every free robot would make, as far
+as the bounds are true.
+
 States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 
     pending -> announced -> awarded -> confirmed -> done
@@ -16,6 +29,7 @@ States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 from __future__ import annotations
 
 import enum
+import heapq
 import logging
 from dataclasses import dataclass, field
 
@@ -41,6 +55,7 @@ from schemas import (
 )
 
 from .assign import NO_BID, least_total
+from .directory import Directory
 from .outbox import Outbox
 
 log = logging.getLogger("hwrom.core.manager")
@@ -86,6 +101,7 @@ class Goal:
     award_gen: int | None = None  #: outbox generation of an award whose confirmation time is not armed yet
     declined: set[str] = field(default_factory=set)
     offers: list[tuple[float, str]] = field(default_factory=list)  #: (price, robot) of its last call
+    regret: float = 0.0  #: s, what the team pays more without its holder (sent with the award)
     reason: str = ""
     confirmed_at: float | None = None
     last_heard: float = 0.0  #: when the holder last confirmed; supervision re-asks after norms.supervise_s
@@ -94,6 +110,7 @@ class Goal:
     #: the holder's team (its TeamState's members): who may take the goal over if the holder is lost
     team: frozenset[str] = frozenset()
     team_term: int = 0  #: the highest term heard of a team formed for this goal (a new one starts above)
+    term_cap: int | None = None  #: how far the bidders' word may raise ``team_term`` (set when first used)
     lost_holder: str | None = None  #: the holder lost last, and at what price it held the goal
     lost_price: float | None = None
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
@@ -113,12 +130,35 @@ class Auction:
     bids: dict[str, dict[str, float]] = field(default_factory=dict)
     refusals: dict[str, str] = field(default_factory=dict)
     offers: dict[str, list[tuple[float, str]]] = field(default_factory=dict)  #: after close
+    #: free robots not named yet, and the bounds (s) on their bids (rows; columns as ``items``)
+    candidates: list[str] = field(default_factory=list)
+    bounds: list[list[float]] | None = None
+    believed_busy: set[str] = field(default_factory=set)  #: members not named because we heard they hold work
+    widenings: int = 0
 
 
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
+#: a team term more than this ahead of the highest one seen for the team is refused (terms move by
+#: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
+MAX_TERM_AHEAD = 16
+#: s after a goal's adoption in which a lower id's claim may still take it over (two finders at once)
+CLAIM_SETTLE_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
+#: call only the robots that can bid (``_callees``); off: every free member (``hwrom bench quality`` compares)
+LOCAL_CALLS = True
+#: s, the deferral of a team's first call per sibling team before it (ranked by id): 0, siblings call at once
+#: and a robot awarded by two keeps the award with the greater regret (``hwrom bench quality`` compares both)
+SIBLING_DEFER_S = 0.0
+#: robots named per goal beyond the bounds' least-total assignment (a winner may have moved or be busy)
+MARGIN = 1
+#: a call is widened at most this many times; the last widening names every candidate left
+MAX_WIDENINGS = 2
+#: s, an award's regret when its team cannot staff its goals without the robot
+MAX_REGRET_S = 1e9
+#: calls with more goals or bidders than this price regret by the runner-up, not by solving again
+EXACT_REGRET_UP_TO = (16, 64)
 
 
 class Manager:
@@ -133,8 +173,9 @@ class Manager:
     """
 
     def __init__(self, port: Outbox, team: str, term: int, norms: Norms,
-                 relations: tuple[Relation, ...] = ()) -> None:
+                 relations: tuple[Relation, ...] = (), directory: Directory | None = None) -> None:
         self.port = port
+        self.directory = directory  #: what the robot knows of the others; None: every call names every member
         self.team = team
         self.term = term
         self.first_term = term  #: replies from any term since we took this team are ours
@@ -147,6 +188,10 @@ class Manager:
         self.retry_at: float | None = None
         self.income: dict[str, float] = {}  #: EU paid out per robot
         self.version = 0  #: grows with every change of a goal: the book is replicated when it moves
+        #: grows when a holder's team changes (the society's book goes out again; a team's state waits for
+        #: its next heartbeat, so that members joining a team below do not ripple states up the tree)
+        self.teams_version = 0
+        self.called = False  #: has this manager made a call yet (a sibling deferral applies to the first)
 
     # --- helpers -------------------------------------------------------------------
     def _move(self, goal: Goal, new: GoalState, now: float, reason: str = "") -> None:
@@ -207,7 +252,8 @@ class Manager:
         a = self.auction
         if a is not None and a.deadline is None and a.gen < gen:
             a.deadline = now + self.norms.cfp_timeout_s
-            a.opened = now
+            if a.widenings == 0:  # a widening re-arms the deadline; the call's time runs from the first
+                a.opened = now
         for goal in self.active.values():
             if goal.award_gen is not None and goal.award_gen < gen:
                 goal.award_gen = None
@@ -252,6 +298,13 @@ class Manager:
                 self._move(goal, GoalState.FAILED, now, reason)
         self.auction = None
 
+    def cancel_one(self, goal: Goal, reason: str, now: float) -> None:
+        """Withdraw ``goal``'s award from its holder (the goal waits for a call again)."""
+        if goal.holder is not None:
+            self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id, reason=reason), "inbox",
+                           goal.holder)
+        self._move(goal, GoalState.PENDING, now, reason)
+
     def adopt(self, task: Task, holder: str, now: float) -> None:
         """A goal a robot found and organises itself (the first finder's rule): held without a call.
 
@@ -263,8 +316,17 @@ class Manager:
             goal = self.goals[task.id]
         elif goal.state in FINAL or (goal.holder is not None and goal.holder <= holder):
             return
+        elif goal.holder is not None and (goal.team_term > 0 or now > (goal.confirmed_at or now) + CLAIM_SETTLE_S):
+            # claims are settled: the holder leads a team for it (a successor, or the first finder), or has
+            # held it longer than finders take to agree; a late or stale claim (a deposed leader's, resumed)
+            # does not take the goal over, and its claimant lets go
+            self.port.stats["dropped.claimed"] += 1
+            self.port.send(Cancel(**self._header(holder), task_id=task.id, reason=f"held by {goal.holder}"),
+                           "inbox", holder)
+            return
         elif goal.state is not GoalState.PENDING:
             self._move(goal, GoalState.PENDING, now, f"claimed by {holder}")
+        goal.handover_until = None
         goal.holder, goal.price = holder, task.reward  # never auctioned: the finder is paid the reward
         goal.auction_id = f"claim:{task.id}"
         goal.confirmed_at = goal.last_heard = now
@@ -282,23 +344,48 @@ class Manager:
             self.members.add(robot)
             self._maybe_announce(now)
 
+    def _suspected(self) -> set[str]:
+        return self.directory.suspected if self.directory is not None else set()
+
+    def suspect(self, robot: str, now: float) -> None:
+        """``robot``'s heartbeats stopped (its token lingers): the call waits for it no longer, and it is not
+        called or awarded until heard again (what it holds is supervised as before)."""
+        if robot == self.port.me:
+            return
+        a = self.auction
+        if a is not None and robot in a.bidders and robot not in a.answered:
+            a.bidders.discard(robot)
+            self._maybe_close(now)
+        self._orphan_held(robot, now, suspected=True)
+        self._maybe_announce(now)
+
     def member_down(self, robot: str, now: float) -> None:
         self.members.discard(robot)
         a = self.auction
         if a is not None and robot in a.bidders:
             a.bidders.discard(robot)
             self._maybe_close(now)
+        self._orphan_held(robot, now)
+        self._maybe_announce(now)
+
+    def _orphan_held(self, robot: str, now: float, suspected: bool = False) -> None:
+        """What ``robot`` holds goes back to pending (its team, if it led one, may hand it over first). A
+        suspected holder may be frozen, not dead: it is told to stop, so that on resuming it does not go on
+        beside the next holder."""
         for goal in list(self.active.values()):
             if goal.holder == robot and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
-                self.port.record("orphaned", self.term, task=goal.task.id, holder=robot)
+                self.port.record("orphaned", self.term, task=goal.task.id, holder=robot,
+                                 **({"why": "suspected"} if suspected else {}))
+                if suspected:
+                    self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
+                                          reason="holder suspected: its heartbeats stopped"), "inbox", robot)
                 goal.lost_holder, goal.lost_price = robot, goal.price
                 successors = goal.team & self.members - {robot}
-                why = f"holder {robot} lost"
+                why = f"holder {robot} {'suspected' if suspected else 'lost'}"
                 if goal.state is GoalState.CONFIRMED and successors:
                     goal.handover_until = now + HANDOVER_S
                     why += f"; its team ({', '.join(sorted(successors))}) elects a successor"
                 self._move(goal, GoalState.PENDING, now, why)
-        self._maybe_announce(now)
 
     def on_message(self, msg, now: float) -> None:
         self.arm(now)
@@ -309,20 +396,30 @@ class Manager:
 
     # --- auction ---------------------------------------------------------------------
     def _maybe_announce(self, now: float) -> None:
+        if not self.called and SIBLING_DEFER_S > 0.0 and self.directory is not None and self.retry_at is None:
+            rank = self.directory.sibling_rank(self.team)
+            if rank:  # a sibling team calls first: its awards and reject are heard before ours
+                self.retry_at = now + rank * SIBLING_DEFER_S
+                self.called = True
+                return
         if self.auction is not None or (self.retry_at is not None and now < self.retry_at):
             return
         pending = [g for g in self.active.values() if g.state is GoalState.PENDING and self._ready(g, now)]
         if not pending:
             return
-        bidders = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
-        if not bidders:
+        pool = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
+        pool = pool - (self._suspected() - {self.port.me})
+        if not pool:
             return  # everyone is busy or nobody is here: a freed or new robot triggers the next call
         pending.sort(key=lambda g: (-self._priority(g), g.accepted_at))
         items = tuple(g.task for g in pending[:256])
         auction = Auction(
-            id=self.port.new_id(), items=tuple(t.id for t in items), bidders=set(bidders),
+            id=self.port.new_id(), items=tuple(t.id for t in items), bidders=set(),
             deadline=None, opened=now, gen=self.port.generation,
         )
+        self.called = True
+        self._callees(auction, pool, list(items), now)
+        bidders = auction.bidders
         self.auction = auction
         for g in pending[:256]:
             g.auction_id = auction.id
@@ -333,7 +430,112 @@ class Manager:
             auction_id=auction.id, items=items, deadline_s=self.norms.cfp_timeout_s, round=rnd,
             bidders=tuple(sorted(bidders)), bid_while_busy=self.norms.bid_while_busy,
         ))
-        self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders))
+        self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders),
+                         pool=len(pool))
+
+    def _callees(self, a: Auction, pool: set[str], items: list[Task], now: float) -> None:
+        """Name the robots of ``pool`` the call waits for (``a.bidders``), and keep the others, with the bounds
+        on their bids, for the certificate at its close (see the module's docstring)."""
+        d = self.directory
+        if d is None or not LOCAL_CALLS:
+            a.bidders = set(pool)
+            return
+        me = self.port.me
+        if not self.norms.bid_while_busy:
+            a.believed_busy = {r for r in pool if r != me and d.believed_busy(r, self.team, now)}
+        cands = sorted(pool - a.believed_busy)
+        bound, guess, known = d.lower_bounds(cands, items, now)
+        index = {r: i for i, r in enumerate(cands)}
+        for j, t in enumerate(items):
+            for r in self._forbidden_robots(t.id):
+                if r in index:
+                    bound[index[r]][j] = guess[index[r]][j] = NO_BID
+        cost, likely = bound, guess  # finite, or inf (NO_BID) where the robot cannot take the goal
+        named = {r for r, k in zip(cands, known) if not k or r == me}  # nobody knows where: ask
+        if cands:
+            # the assignment the robots' likely bids give, the next MARGIN per goal, and every robot that
+            # may (by its bound) bid below what that assignment pays for a goal: the call is then usually
+            # certified when it closes, without a widening
+            for r, c in self._solve(likely):
+                named.add(cands[r])
+                pays = likely[r][c]
+                named.update([cands[i] for i, row in enumerate(cost) if row[c] < pays])
+            for j in range(len(items)):
+                # the robots by likely bid, the first of equals first (a stable sort); only the first
+                # len(named) + MARGIN can be looked at before MARGIN robots not named yet are found
+                col = [row[j] for row in likely]
+                extra = 0
+                for r in heapq.nsmallest(len(named) + MARGIN, range(len(cands)), key=col.__getitem__):
+                    if extra >= MARGIN or col[r] == NO_BID:
+                        break
+                    if cands[r] not in named:
+                        named.add(cands[r])
+                        extra += 1
+        if not named:  # no free robot's frame says it can: ask them all, their refusals count (step 9)
+            a.bidders = set(pool)
+            a.believed_busy = set()
+            return
+        rest = [i for i, r in enumerate(cands) if r not in named]
+        a.bidders = named
+        a.candidates = [cands[i] for i in rest]
+        a.bounds = [cost[i] for i in rest]
+
+    @staticmethod
+    def _solve(cost: list[list[float]]) -> list[tuple[int, int]]:
+        """The least-total assignment of ``cost`` (robots x goals, ``NO_BID`` where none), as ``least_total``
+        gives it, solved over the robots among the ``goals`` cheapest for some goal only: an assignment that
+        used another robot for a goal would leave one of those free, and giving it the goal costs no more (so
+        a call of a few goals among a thousand robots solves a few dozen rows, not a thousand square)."""
+        n = len(cost)
+        k = len(cost[0]) if n else 0
+        if n <= k * k or k == 0:
+            return least_total(cost)
+        cheap: set[int] = set()
+        for j in range(k):
+            cheap.update(heapq.nsmallest(k, range(n), key=[row[j] for row in cost].__getitem__))
+        keep = sorted(cheap)
+        return [(keep[r], c) for r, c in least_total([cost[r] for r in keep])]
+
+    def _widen(self, a: Auction, now: float) -> bool:
+        """Every named robot answered: is the call certified? If not, name more robots (True)."""
+        items = [i for i in a.items if self.goals[i].state is GoalState.ANNOUNCED]
+        if not items:
+            return False
+        col = {item: j for j, item in enumerate(a.items)}
+        suspected = self._suspected()
+        left = [(i, r) for i, r in enumerate(a.candidates)
+                if r not in a.bidders and r in self.members and r not in suspected]
+        if a.bounds is None:
+            left = []
+        robots = sorted(a.bids)
+        cost = [[a.bids[r][item] if item in a.bids[r] and not self._forbidden(r, item) else NO_BID
+                 for item in items] for r in robots]
+        cols = [col[item] for item in items]
+        cost += [[a.bounds[i][j] for j in cols] for i, _ in left]
+        real = self._solve(cost)
+        extra: set[str] = set()
+        if a.widenings < MAX_WIDENINGS and any(r >= len(robots) for r, _ in real):
+            # a robot not asked may bid below what the awards would pay: ask it (the last time, all left)
+            extra = ({r for _, r in left} if a.widenings + 1 >= MAX_WIDENINGS
+                     else {left[r - len(robots)][1] for r, _ in real if r >= len(robots)})
+        elif len(real) < len(items):
+            # a goal no free robot we know of can take: ask those we heard hold work (it may be over)
+            extra = {r for r in a.believed_busy if r in self.members and r not in a.bidders and r not in suspected}
+            a.believed_busy = set()
+        if not extra:
+            return False
+        a.widenings += 1
+        a.bidders |= extra
+        a.deadline, a.gen = None, self.port.generation  # armed once the widened call has left
+        tasks = tuple(self.goals[i].task for i in items)
+        self.port.send(CallForProposals(
+            msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
+            auction_id=a.id, items=tasks, deadline_s=self.norms.cfp_timeout_s,
+            round=1 + max(self.goals[i].rounds for i in items), bidders=tuple(sorted(extra)),
+            bid_while_busy=self.norms.bid_while_busy,
+        ))
+        self.port.record("cfp_widened", self.term, auction=a.id, bidders=len(extra), widening=a.widenings)
+        return True
 
     # --- relations C -------------------------------------------------------------------
     def _ready(self, goal: Goal, now: float) -> bool:
@@ -369,6 +571,14 @@ class Manager:
         parallel to it (the structure norm). Waiting would be forever; it is a failed round (step 9)."""
         return bool(self.members) and all(self._forbidden(r, goal.task.id) for r in self.members)
 
+    def _forbidden_robots(self, task_id: str) -> set[str]:
+        """The robots the structure norm keeps from ``task_id`` (see ``_forbidden``)."""
+        if not self.norms.parallel_distinct_robots:
+            return set()
+        held = (GoalState.AWARDED, GoalState.CONFIRMED, GoalState.DONE)
+        return {g.holder for g in (self.goals.get(gid) for gid in self._parallel_siblings(task_id))
+                if g is not None and g.holder is not None and g.state in held}
+
     def _forbidden(self, robot: str, task_id: str) -> bool:
         """Structure norm: a robot holding a goal never also takes one parallel to it."""
         if not self.norms.parallel_distinct_robots:
@@ -392,6 +602,9 @@ class Manager:
             self.port.drop("late", msg)
             return
         a.bids[msg.sender] = {b.task_id: b.price for b in msg.bids if b.task_id in a.items}
+        self._learn_terms(msg, a)
+        if self.directory is not None:
+            self.directory.heard(msg.sender, msg.at, msg.drift, now, free=None if self.norms.bid_while_busy else True)
         self._maybe_close(now)
 
     def _on_refuse(self, msg: Refuse, now: float) -> None:
@@ -400,13 +613,31 @@ class Manager:
             self.port.drop("late", msg)
             return
         a.refusals[msg.sender] = msg.reason
+        self._learn_terms(msg, a)
+        if self.directory is not None:
+            self.directory.heard(msg.sender, msg.at, msg.drift, now, free=msg.reason != "busy")
         self._maybe_close(now)
+
+    def _learn_terms(self, msg: Propose | Refuse, a: Auction) -> None:
+        """What the bidders know of earlier teams for the items (a team formed for one anew must start above
+        them, or their members take it for stale). A hostile bidder's word cannot run the term away: the
+        bidders together raise it at most ``MAX_TERM_AHEAD // 2`` (a member takes a team up to
+        ``MAX_TERM_AHEAD`` ahead of what it saw)."""
+        for task_id, term in msg.known_terms.items():
+            goal = self.goals.get(task_id)
+            if goal is not None and task_id in a.items:
+                if goal.term_cap is None:  # bidders together raise it this far at most, however often they say
+                    goal.term_cap = goal.team_term + MAX_TERM_AHEAD // 2
+                goal.team_term = max(goal.team_term, min(term, goal.term_cap))
 
     def _maybe_close(self, now: float) -> None:
         a = self.auction
         if a is None:
             return
-        if a.answered >= a.bidders or (a.deadline is not None and now >= a.deadline):
+        if a.answered >= a.bidders:
+            if not self._widen(a, now):
+                self._close(a, now)
+        elif a.deadline is not None and now >= a.deadline:
             self._close(a, now)
 
     def _close(self, a: Auction, now: float) -> None:
@@ -418,17 +649,21 @@ class Manager:
             self.goals[item].offers = a.offers[item]
             self.goals[item].declined.clear()
         winners: dict[str, tuple[str, float]] = {}
+        regrets: dict[str, float] = {}
         if robots and items:
             cost = [[a.bids[r][item] if item in a.bids[r] and not self._forbidden(r, item) else NO_BID
                      for item in items] for r in robots]
-            for ri, ii in least_total(cost):
+            won = least_total(cost)
+            for ri, ii in won:
                 winners[items[ii]] = (robots[ri], cost[ri][ii])
+            regrets = self._regrets(cost, won, items)
         self.port.record("auction_closed", self.term, auction=a.id, bids=len(a.bids), refusals=len(a.refusals),
                          missing=len(a.bidders - a.answered), ms=round((now - a.opened) * 1e3, 3))
         for item in items:
             goal = self.goals[item]
             if item in winners:
                 robot, price = winners[item]
+                goal.regret = regrets.get(item, 0.0)
                 self._award(goal, robot, price, now)
             else:
                 self._no_taker(goal, a, now)
@@ -439,6 +674,27 @@ class Manager:
             self.port.send(Reject(msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
                                   auction_id=a.id, awarded=tuple(sorted(w for w, _ in winners.values()))))
         self._maybe_announce(now)
+
+    def _regrets(self, cost: list[list[float]], won: list[tuple[int, int]], items: list[str]) -> dict[str, float]:
+        """Per awarded goal (``won``: the call's assignment over ``cost``): how much more the call's
+        assignment costs without its winner (s), or ``MAX_REGRET_S`` if without it fewer goals are staffed.
+        Large calls: the runner-up's price less the winner's."""
+        out: dict[str, float] = {}
+        exact = len(items) <= EXACT_REGRET_UP_TO[0] and len(cost) <= EXACT_REGRET_UP_TO[1]
+        total = sum(cost[r][c] for r, c in won)
+        for r, c in won:
+            if exact:
+                sub = cost[:r] + cost[r + 1:]
+                if not sub:
+                    out[items[c]] = MAX_REGRET_S
+                    continue
+                kept = [sub[i][j] for i, j in self._solve(sub)]
+                regret = MAX_REGRET_S if len(kept) < len(won) else sum(kept) - total
+            else:
+                others = [row[c] for i, row in enumerate(cost) if i != r and row[c] != NO_BID]
+                regret = min(others) - cost[r][c] if others else MAX_REGRET_S
+            out[items[c]] = min(MAX_REGRET_S, max(0.0, round(regret, 6)))
+        return out
 
     def _no_taker(self, goal: Goal, a: Auction, now: float) -> None:
         """No bid for this goal: a failed round if someone free could have taken it (step 9)."""
@@ -470,16 +726,19 @@ class Manager:
         assert goal.holder is not None and goal.price is not None
         self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
                              price=goal.price, norms=self.norms, relations=self.relations,
-                             team_term=goal.team_term + 1), "inbox", goal.holder)
+                             team_term=goal.team_term + 1, regret=goal.regret), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
-        busy = self.busy_members()
-        for price, robot in goal.offers:
-            if (robot not in goal.declined and robot not in busy and robot in self.members
-                    and not self._forbidden(robot, goal.task.id)):
-                self._award(goal, robot, price, now)
-                return
+        busy = self.busy_members() | self._suspected()
+        offers = [(price, robot) for price, robot in goal.offers
+                  if robot not in goal.declined and robot not in busy and robot in self.members
+                  and not self._forbidden(robot, goal.task.id)]
+        if offers:
+            price, robot = offers[0]
+            goal.regret = round(offers[1][0] - price, 6) if len(offers) > 1 else MAX_REGRET_S
+            self._award(goal, robot, price, now)
+            return
         self._move(goal, GoalState.PENDING, now, why)
         self._maybe_announce(now)
 
@@ -507,6 +766,8 @@ class Manager:
         goal.declined.add(msg.sender)
         self.port.record("declined", self.term, task=goal.task.id, robot=msg.sender, reason=msg.reason)
         if msg.reason == COMMITTED_ELSEWHERE:
+            if self.directory is not None:
+                self.directory.busy(msg.sender, now)
             # it won in another team's call at the same time: the other bids of our call are as stale,
             # so ask again rather than walk them (that walk cascades through committed robots)
             self._move(goal, GoalState.PENDING, now, f"declined by {msg.sender}: {msg.reason}")
@@ -522,6 +783,8 @@ class Manager:
         if goal.state is GoalState.AWARDED:  # the confirm was lost; the done implies it
             self._move(goal, GoalState.CONFIRMED, now)
         goal.result = dict(msg.result)
+        if self.directory is not None:
+            self.directory.heard(msg.sender, None, None, now, free=True)  # free again, somewhere on its route
         self.income[msg.sender] = self.income.get(msg.sender, 0.0) + (goal.price or 0.0)
         self._move(goal, GoalState.DONE, now)
         self.port.record("goal_done", self.term, task=goal.task.id, robot=msg.sender)
@@ -553,7 +816,9 @@ class Manager:
         final = sorted((g for g in self.goals.values() if g.state in FINAL), key=lambda g: g.finished_at or 0.0)
         keep = list(self.active.values()) + final[-KEEP_FINAL_RECORDS:]
         return tuple(GoalRecord(task=g.task, state=g.state.value, holder=g.holder, price=g.price,
-                                auction_id=g.auction_id, reason=g.reason[:300]) for g in keep)
+                                auction_id=g.auction_id, reason=g.reason[:300], team=tuple(sorted(g.team)),
+                                team_term=g.team_term)
+                     for g in keep)
 
     def load(self, records: tuple[GoalRecord, ...], lost: str, now: float) -> None:
         """Take over a lost manager's book (as its successor): finished goals stay finished, a goal held
@@ -563,7 +828,8 @@ class Manager:
             if r.task.id in self.goals:
                 continue
             deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
-            goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason)
+            goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason,
+                        team=frozenset(r.team), team_term=r.team_term)
             self.goals[r.task.id] = goal
             self.port.record("goal_accepted", self.term, task=r.task.id, team=self.team, taken_over_from=lost)
             if r.state in ("done", "failed"):
@@ -579,6 +845,8 @@ class Manager:
                 self._send_award(goal)  # the holder follows its new manager (a repeated award)
             elif r.holder == lost:
                 goal.lost_holder, goal.lost_price = lost, r.price
+                if r.state == "confirmed" and (goal.team - {lost}) & self.members:
+                    goal.handover_until = now + HANDOVER_S  # the lost holder's team elects a successor
             self._status(goal, f"taken over from {lost}")
         self.version += 1
         self.port.record("book_loaded", self.term, team=self.team, lost=lost, goals=len(records))
@@ -598,7 +866,9 @@ class Manager:
             self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task.id,
                                   reason=f"award withdrawn: held by {goal.holder}"), "inbox", msg.sender)
             return
-        goal.team = frozenset(msg.members)
+        if goal.team != frozenset(msg.members):
+            goal.team = frozenset(msg.members)
+            self.teams_version += 1  # the book says who may hand the goal over
         goal.team_term = max(goal.team_term, msg.term)
         goal.last_heard = now  # the team's heartbeat says its leader is on it
 
@@ -608,6 +878,9 @@ class Manager:
             self.port.refuse("handover", msg)
             return
         goal.team_term = max(goal.team_term, msg.team_term)
+        if goal.holder == msg.sender and goal.state in (GoalState.CONFIRMED, GoalState.AWARDED):
+            self._send_award(goal)  # already ours (a repeated hand-over, or it came another way): the receipt
+            return
         if goal.state is GoalState.PENDING and goal.lost_holder == msg.previous:
             price = goal.lost_price if goal.lost_price is not None else 0.0
         elif goal.state in (GoalState.CONFIRMED, GoalState.AWARDED) and goal.holder == msg.previous:
@@ -624,6 +897,7 @@ class Manager:
         self._move(goal, GoalState.CONFIRMED, now, f"handed over from {msg.previous} to {msg.sender}")
         self.port.record("handed_over", self.term, task=goal.task.id, holder=msg.sender, previous=msg.previous,
                          team_term=msg.team_term)
+        self._send_award(goal)  # the successor's receipt: it follows us as its manager (and stops re-sending)
 
     # --- time --------------------------------------------------------------------------
     def handle_timer(self, now: float) -> None:
@@ -635,6 +909,9 @@ class Manager:
             if goal.state is GoalState.AWARDED and goal.award_until is not None and now >= goal.award_until:
                 if goal.holder:
                     goal.declined.add(goal.holder)
+                    # its confirmation may have been lost, not its award: it must not go on beside the next
+                    self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
+                                          reason="award withdrawn: not confirmed in time"), "inbox", goal.holder)
                 self._next_best(goal, now, f"award to {goal.holder} not confirmed in time")
             if goal.state is GoalState.CONFIRMED and now >= goal.last_heard + self.norms.supervise_s:
                 goal.last_heard = now
@@ -670,7 +947,7 @@ class Manager:
         if self.retry_at is not None:
             times.append(self.retry_at)
         for goal in self.active.values():
-            if goal.handover_until is not None:
+            if goal.handover_until is not None and goal.state is GoalState.PENDING:
                 times.append(goal.handover_until)
             if goal.state is GoalState.PENDING and goal.understaffed_at is not None:
                 times.append(goal.understaffed_at + self.norms.cfp_timeout_s)

@@ -77,14 +77,28 @@ class RobotCore:
                                      stop=self.formation.stop_team, authority=self._authority,
                                      elected=lambda msg: msg.team == Society.TEAM)
         self.formation.contractor = self.contractor
+        self.directory = self.contractor.directory  #: who is where and who holds work, for local calls
+        self.directory.profiles = self.society.profiles
+        self.directory.members = self.alive
+        self.society.whereabouts = self.contractor.whereabouts
+        self.contractor.leads_parent_of = lambda team: any(
+            team in self.managers[t].goals for t in self.formation.teams if t in self.managers)
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found)
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
                                   holds_in=lambda team: any(h.team == team for h in self.contractor.held),
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
+        self.suspected = self.society.suspected  #: silent robots whose tokens linger (see Society.suspected)
+        self.directory.suspected = self.suspected
+        self.society.on_suspect = self.teams.on_suspect = self._suspect
+        self.formation.on_lead = self.teams.lead
+        self.formation.known_term = self.teams.known_term
+        self.contractor.known_term = lambda team: max(self.contractor.terms.get(team, 0), self.teams.known_term(team))
+        self.formation.parent_of = lambda h: ((self.society.leader, self.society.leader_term)
+                                              if h.team == Society.TEAM else (h.manager, h.term))
         self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
-        self._book_sent = -1  #: the version of our own book (as leader) last broadcast
+        self._book_sent = (-1, -1)  #: the versions of our own book (as leader) last broadcast
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
 
     @property
@@ -120,6 +134,7 @@ class RobotCore:
         self._seen[key] = None
         if len(self._seen) > _DEDUP_WINDOW:
             self._seen.popitem(last=False)
+        self.suspected.discard(msg.sender)  # heard again: it may be called and may stand again
         self.outbox.stats[f"recv.{msg.kind}"] += 1
         self._dispatch(msg, now)
         self._pump(now)
@@ -131,6 +146,7 @@ class RobotCore:
         self.alive.add(robot)
         self.outbox.record("member_up", self.society.term, robot=robot)
         self.society.member_up(robot, now)
+        self.formation.member_up(robot, now)
         for m in self.managers.values():
             m.member_up(robot, now)
         self._pump(now)
@@ -140,6 +156,8 @@ class RobotCore:
         if robot not in self.alive or robot == self.me:
             return
         self.alive.discard(robot)
+        self.suspected.discard(robot)
+        self.directory.forget(robot)
         self.outbox.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
         self.contractor.manager_lost(robot, now, successor=lambda h: self._successor_expected(h, robot))
@@ -148,6 +166,15 @@ class RobotCore:
         for m in list(self.managers.values()):
             m.member_down(robot, now)
         self._pump(now)
+
+    def _suspect(self, robot: str, now: float) -> None:
+        """A society or team leader's heartbeats stopped while its token lingers."""
+        if robot == self.me:
+            return
+        self.suspected.add(robot)
+        self.outbox.record("suspected", self.society.term, robot=robot)
+        for m in list(self.managers.values()):
+            m.suspect(robot, now)
 
     def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
         self._arm(now)
@@ -216,9 +243,9 @@ class RobotCore:
     def _publish_book(self) -> None:
         """As society leader, broadcast the book of accepted tasks whenever it changed."""
         m = self.managers.get(Society.TEAM)
-        if not self.is_leader or m is None or m.version == self._book_sent:
+        if not self.is_leader or m is None or (m.version, m.teams_version) == self._book_sent:
             return
-        self._book_sent = m.version
+        self._book_sent = (m.version, m.teams_version)
         self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=self.society.leader_term,
                                      version=m.version, goals=m.records()))
 
@@ -250,6 +277,8 @@ class RobotCore:
             getattr(self.teams, f"on_{kind}")(msg, now)  # a team elects its leader's successor
         elif kind == "hello":
             self.society.on_hello(msg, now)
+            if msg.profile.id == msg.sender:
+                self.directory.heard(msg.sender, msg.at, msg.drift, now)
         elif kind == "candidacy":
             self.society.on_candidacy(msg, now)
         elif kind == "elected":
@@ -257,6 +286,8 @@ class RobotCore:
         elif kind == "vote":
             self.society.on_vote(msg, now)
         elif kind == "team_state":
+            if msg.team in self.formation.teams and msg.sender != self.me:
+                self.formation.step_down(msg, now)  # we were replaced while frozen or cut off
             parent = self.managers.get(msg.parent_team)
             if parent is not None and msg.task.id in parent.goals:
                 parent.on_team_state(msg, now)
@@ -264,6 +295,8 @@ class RobotCore:
                 self.teams.on_team_state(msg, now)
         elif kind == "book":
             self._on_book(msg)
+        elif kind == "free":
+            self.directory.heard(msg.sender, msg.at, msg.drift, now, free=True)
         elif kind == "submit":
             self._on_submit(msg, now)
         elif kind == "claim":
@@ -287,10 +320,12 @@ class RobotCore:
         team = Society.TEAM
         if new is not None:
             self.claims.leader_changed(new)
+            self.formation.parent_changed(now)
         if new == self.me:
             m = self.managers.get(team)
             if m is None:
-                m = self.managers[team] = Manager(self.outbox, team, self.society.leader_term, self.norms)
+                m = self.managers[team] = Manager(self.outbox, team, self.society.leader_term, self.norms,
+                                                  directory=self.directory)
                 m.members = set(self.alive)
                 if self.book is not None and self.book.sender != self.me:
                     # continue every task the last leader accepted: no client has to resubmit it
@@ -304,6 +339,11 @@ class RobotCore:
             self.outbox.record("manager_stopped", self.society.term, team=team,
                                unfinished=[g for g, s in self.managers[team].goals.items() if s.state not in FINAL])
             del self.managers[team]
+            # what we awarded ourselves answers to the new leader now: kept while it confirms us (it re-awards
+            # what its book gives us), given up after the grace if it does not, at once if it cancels
+            for h in self.contractor.held:
+                if h.team == team and h.manager == self.me and new is not None:
+                    h.manager, h.term, h.orphaned_at = new, self.society.leader_term, now
 
     def _on_submit(self, msg: TaskSubmit, now: float) -> None:
         if not self.is_leader:

@@ -61,6 +61,10 @@ class TeamReplicas:
         self.elections: dict[str, _Election] = {}  #: teams we stand in
         #: teams we left or that finished, with the last (term, version) heard: older states are stale
         self.left: dict[str, tuple[int, int]] = {}
+        #: candidacies heard while we still heard the team's leader, with when: members notice a silent
+        #: leader a few ms apart, so one heard just before our own suspicion is answered then
+        self._deferred: dict[tuple[str, str], tuple[Candidacy, float]] = {}
+        self.on_suspect: Callable[[str, float], None] = lambda robot, now: None  #: a silent leader, its token up
 
     # --- helpers -------------------------------------------------------------------------
     def successor_expected(self, team: str, lost: str) -> bool:
@@ -103,6 +107,8 @@ class TeamReplicas:
         if old is not None and key == (old.term, old.version) and msg.sender == old.sender:
             self.heard[msg.team] = now  # a heartbeat: nothing changed
             return
+        if old is not None and msg.auction_id != old.auction_id and msg.term >= old.term:
+            old = None  # a new instance of the team (its task awarded anew): its versions start again
         if (old is not None and key < (old.term, old.version)) or key <= self.left.get(msg.team, (-1, -1)):
             self.port.drop("stale", msg)  # an older state, or a deposed leader's
             return
@@ -133,6 +139,19 @@ class TeamReplicas:
         self.lost.pop(team, None)
         self.elections.pop(team, None)
 
+    def known_term(self, team: str) -> int:
+        """The highest term of ``team`` we heard of as a member (0: none)."""
+        st = self.states.get(team)
+        return max(st.term if st is not None else 0, self.left.get(team, (0, 0))[0])
+
+    def lead(self, team: str, term: int) -> None:
+        """We lead ``team`` now, in ``term``: a replica of an earlier instance of it (whose leader we may
+        have followed) is superseded, and its states from now on are stale."""
+        st = self.states.get(team)
+        if st is not None and st.term < term:
+            self._forget(team)
+        self.left[team] = max(self.left.get(team, (-1, -1)), (term - 1, 1 << 62))
+
     def leader_lost(self, robot: str, now: float) -> None:
         """``robot`` is gone: every team it led whose state we hold elects a successor."""
         for team, st in list(self.states.items()):
@@ -143,8 +162,14 @@ class TeamReplicas:
         st = self.states[team]
         self.lost[team] = (st.sender, now)
         self.port.record("team_leader_lost", st.term, team=team, leader=st.sender, why=why)
+        if why != "gone":
+            self.on_suspect(st.sender, now)
         if self._best(st) == self.me:
             self._stand(team, self._next_term(team, st), now)
+        for key in [k for k in self._deferred if k[0] == team]:
+            msg, at = self._deferred.pop(key)
+            if now - at <= self._patience():
+                self.on_candidacy(msg, now)
 
     def _next_term(self, team: str, st: TeamState) -> int:
         return max(st.term, max((t for (tm, t) in self.voted if tm == team), default=0)) + 1
@@ -188,7 +213,10 @@ class TeamReplicas:
             return
         if msg.team not in self.lost and now - self.heard.get(msg.team, now) < self.times.suspect_s \
                 and st.sender in self.alive:
-            self.port.drop("leader_alive", msg)  # we still hear the leader: no vote against it
+            self.port.drop("leader_alive", msg)  # we still hear the leader: no vote against it (yet)
+            self._deferred[(msg.team, msg.sender)] = (msg, now)
+            while len(self._deferred) > 4 * MAX_REPLICAS:
+                self._deferred.pop(next(iter(self._deferred)))
             return
         self.voted[(msg.team, msg.term)] = msg.sender
         self.port.send(Vote(msg_id=self.port.new_id(), sender=self.me, term=msg.term, team=msg.team, to=msg.sender),
