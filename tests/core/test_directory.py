@@ -12,12 +12,13 @@ from hypothesis import strategies as st
 
 from robot_agent.core.directory import HEARSAY_BUSY_S, Directory
 from robot_agent.core.assign import NO_BID, least_total
-from robot_agent.core.manager import Manager
+from robot_agent.core.manager import Auction, Manager
+from robot_agent.core.outbox import Outbox
 from robot_agent.core.plugins import KindGuard
 from robot_agent.kinds import DEFAULT_KINDS
 from robot_agent.kinds.base import BidContext
 from robot_agent.simnet import make_profile
-from schemas import Motion, Task
+from schemas import Motion, Norms, Task
 
 GUARD = KindGuard(DEFAULT_KINDS, "me", Counter())
 
@@ -111,3 +112,18 @@ def test_the_pruned_solver_finds_what_the_full_one_finds():
         full, pruned = value(least_total(cost)), value(Manager._solve(cost))
         assert full == pruned and pruned[0] == pruned[2]
     assert pruned_runs > 100  # most draws take the reduction to the k cheapest rows per goal
+
+
+def test_a_call_names_the_next_robot_by_likely_bid_beyond_those_already_named():
+    """The caller, where nobody knows, is named and likely the cheapest (its bound is the goal's cost
+    from its entry point): the margin is then the robot after it, r1, not nobody."""
+    profiles = {r: make_profile(r) for r in ("me", "r1", "r2", "r3")}
+    d = Directory("me", GUARD, profiles)
+    for i, r in enumerate(("r1", "r2", "r3"), start=1):
+        d.heard(r, (3.0 * i, 0.0), 0.0, 0.0)
+    m = Manager(Outbox("me"), "team", 1, Norms(), directory=d)
+    items = [Task(id="v", kind="visit", params={"x": 0.0, "y": 0.0})]
+    a = Auction(id="a", items=("v",), bidders=set(), deadline=None, opened=0.0)
+    m._callees(a, {"me", "r1", "r2", "r3"}, items, 1.0)
+    assert a.bidders == {"me", "r1"}
+    assert a.candidates == ["r2", "r3"] and a.bounds[0][0] < a.bounds[1][0]
