@@ -369,7 +369,7 @@ def notes(single: dict, hier: dict) -> str:
                "no better than" if hier["ratio_mean"] <= hb["ratio_mean"] + TOL else "worse than")
     return (
         f"Single level: one call offers every pending goal and the manager solves the joint assignment "
-        f"(LAPJV over the bids), so the awards cost exactly the optimum (mean "
+        f"(robot_agent.core.assign over the bids), so the awards cost exactly the optimum (mean "
         f"{single['ratio_mean']}, worst {single['ratio_worst']}; up to the 6-decimal rounding of bids), "
         f"checked by exhaustive search on {single['exhaustive_checked']} small instances. "
         f"Whole hierarchy: mean {hier['ratio_mean']}, worst {hier['ratio_worst']} against the flat optimum "
