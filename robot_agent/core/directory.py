@@ -83,8 +83,9 @@ class Directory:
         self.parent: dict[str, str] = {}  #: goal (a team it may form) -> the team that called for it
         #: (task id, what its price depends on) -> where its price route starts and what it costs from there
         self._shapes: dict[tuple, tuple[tuple[float, float] | None, float] | None] = {}
-        #: robot -> (the CR frame its motion and group come from, its group id); re-read when the frame changes
-        self._frame: dict[str, tuple[CooperativeRobot, int]] = {}
+        #: robot -> (the CR frame its motion and group come from, its group id, its motion's numbers); re-read
+        #: when the frame changes
+        self._frame: dict[str, tuple] = {}
         self._groups: dict[tuple, int] = {}  #: what prices depend on -> group id
         self._group_frame: list[CooperativeRobot] = []
 
@@ -146,22 +147,17 @@ class Directory:
         while len(self.parent) > MAX_PARENTS:
             self.parent.pop(next(iter(self.parent)))
 
-    def _group(self, robot: str) -> tuple[int, float, float]:
-        """``(group, max speed, max accel)`` of ``robot`` by its CR frame; group -1: no frame known."""
-        prof = self.profiles.get(robot)
-        if prof is None:
-            self._frame.pop(robot, None)
-            return -1, 1.0, 1.0
-        cap = prof.capability
-        cached = self._frame.get(robot)
-        if cached is None or cached[0] is not prof:
-            key = (cap.motion.max_speed, cap.motion.max_accel, cap.organisation, cap.skills)
-            g = self._groups.get(key)
-            if g is None:
-                g = self._groups[key] = len(self._group_frame)
-                self._group_frame.append(prof)
-            cached = self._frame[robot] = (prof, g)
-        return cached[1], cap.motion.max_speed, cap.motion.max_accel
+    def _frame_of(self, robot: str, prof: CooperativeRobot) -> tuple:
+        """``(prof, group, max speed, max accel, v * v / a, v / a)`` of ``robot`` by its CR frame ``prof``."""
+        motion = prof.capability.motion
+        key = (motion.max_speed, motion.max_accel, prof.capability.organisation, prof.capability.skills)
+        g = self._groups.get(key)
+        if g is None:
+            g = self._groups[key] = len(self._group_frame)
+            self._group_frame.append(prof)
+        v, a = motion.max_speed, motion.max_accel
+        frame = self._frame[robot] = (prof, g, v, a, v * v / a, v / a)
+        return frame
 
     def lower_bounds(self, robots: list[str], items: list[Task], now: float
                      ) -> tuple[list[list[float]], list[list[float]], list[bool]]:
@@ -181,26 +177,35 @@ class Directory:
         # beyond d / v)
         seen: dict[int, list[tuple[list[float], list[float], float, float, float, float, float, float, float]]] = {}
         blind: dict[int, list[int]] = {}  #: per group, its rows we do not know where they are
+        profiles, frames, heard = self.profiles, self._frame, self.known.get
         for i, r in enumerate(robots):
-            g, v, a = self._group(r)
-            if g < 0:
+            prof = profiles.get(r)
+            if prof is None:
                 continue  # no frame: bound and guess 0 (it is called)
+            frame = frames.get(r)
+            if frame is None or frame[0] is not prof:
+                frame = self._frame_of(r, prof)
+            _, g, v, a, ramp, over = frame
             at, radius = None, 0.0
             if r == self.me:
                 at = self.own_pose
             else:
-                kn = self.known.get(r)
+                kn = heard(r)
                 if kn is not None and kn.at is not None:
                     at = kn.at
-                    drift = v if kn.drift is None else min(kn.drift, v)
+                    drift = kn.drift
+                    if drift is None or drift > v:
+                        drift = v
                     # within ``drift`` of where it said until it was given work, at its top speed since
-                    still_until = now if kn.moving_since is None else min(kn.moving_since, now)
-                    radius = drift * max(0.0, still_until - kn.heard) + v * max(0.0, now - still_until)
+                    since = kn.moving_since
+                    still_until = now if since is None or since > now else since
+                    still, moving = still_until - kn.heard, now - still_until
+                    radius = drift * (still if still > 0.0 else 0.0) + v * (moving if moving > 0.0 else 0.0)
             if at is None:
                 blind.setdefault(g, []).append(i)
             else:
                 known[i] = True
-                seen.setdefault(g, []).append((bound[i], guess[i], at[0], at[1], radius, v, a, v * v / a, v / a))
+                seen.setdefault(g, []).append((bound[i], guess[i], at[0], at[1], radius, v, a, ramp, over))
         keep, cut, hypot, sqrt = 1.0 - _SLACK_REL, _SLACK_ABS, math.hypot, math.sqrt
         order = sorted(seen.keys() | blind.keys())
         for j, task in enumerate(items):
