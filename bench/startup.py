@@ -19,7 +19,9 @@ before it can join.
 ``assignment`` times the robot's assignment solver (``robot_agent.core.assign``,
 plain Python) on seeded bid matrices beside ``scipy.optimize`` and, when it is
 installed, ``lap`` (LAPJV, the robot's solver before), checking that all of
-them find the same optimum.
+them find the same optimum. ``callees`` times whom one call names
+(``Manager._callees``: the directory's bounds on every robot's bids, and the
+assignment over the cheapest of them) among :data:`CALLEE_ROBOTS` robots.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +55,8 @@ SETTLE_S = 1.0  #: s after the last join before memory is read (a robot's first 
 SOLVER_SHAPES = ((10, 10), (50, 50), (200, 200), (101, 16))
 SOLVER_TARGET_MS = 20.0  #: the pure-Python solver at 200 x 200
 SOLVER_NO_BID = 0.3  #: share of missing bids in the timed matrices
+CALLEE_ROBOTS = 1000  #: robots a timed call chooses among (``callee_times``)
+CALLEE_GOALS = (1, 4, 16)
 
 #: what each kind of process imports before it joins
 IMPORTS = {"bare": "import hwrom_net.transport",
@@ -133,6 +138,44 @@ def solver_times(shapes: tuple[tuple[int, int], ...] = SOLVER_SHAPES, seed: int 
     return out
 
 
+def callee_times(robots: int = CALLEE_ROBOTS, goals: tuple[int, ...] = CALLEE_GOALS, samples: int = 15,
+                 seed: int = 0) -> dict:
+    """Milliseconds for a manager to name the robots of one call of each size among ``robots`` free robots
+    it heard from (at seeded places within 100 m, standing still; the caller among them), every sample
+    kept. ``named`` counts the call's bidders, the caller included."""
+    import random
+
+    from robot_agent.core.directory import Directory
+    from robot_agent.core.manager import Auction, Manager
+    from robot_agent.core.outbox import Outbox
+    from robot_agent.core.plugins import KindGuard
+    from robot_agent.kinds import DEFAULT_KINDS
+    from robot_agent.simnet import make_profile
+    from schemas import Task
+
+    rng = random.Random(seed)
+    names = [f"r{i:04d}" for i in range(robots)]
+    d = Directory(names[0], KindGuard(DEFAULT_KINDS, names[0], Counter()), {r: make_profile(r) for r in names})
+    for r in names:
+        d.heard(r, (rng.uniform(-100.0, 100.0), rng.uniform(-100.0, 100.0)), 0.0, 0.0)
+    d.own_pose = (0.0, 0.0)  # the caller, names[0], knows where it is
+    m = Manager(Outbox(names[0]), "team", 1, Norms(), directory=d)
+    out: dict = {"robots": robots, "goals": {}}
+    for k in goals:
+        items = [Task(id=f"v{k}.{j}", kind="visit", params={"x": rng.uniform(-100.0, 100.0),
+                                                              "y": rng.uniform(-100.0, 100.0)}) for j in range(k)]
+        times, named = [], 0
+        for _ in range(samples):
+            a = Auction(id="a", items=tuple(t.id for t in items), bidders=set(), deadline=None, opened=0.0)
+            t = time.perf_counter()
+            m._callees(a, set(names), items, 1.0)
+            times.append((time.perf_counter() - t) * 1e3)
+            named = len(a.bidders)
+        out["goals"][str(k)] = {"ms": round(float(np.median(times)), 3), "samples_ms": [round(x, 3) for x in times],
+                                "named": named}
+    return out
+
+
 def report_lines(result: dict) -> list[str]:
     """What ``hwrom bench startup`` prints below its table: import times and the solvers' times."""
     imp = result["import_ms"]
@@ -147,6 +190,10 @@ def report_lines(result: dict) -> list[str]:
     if big is not None:
         met = "met" if big["python_ms"] <= sol["target_ms"] else "not met"
         lines.append(f"assignment 200x200 target {sol['target_ms']:g} ms: {met}")
+    cal = result.get("callees")
+    if cal is not None:
+        lines += [f"one call of {k} goal(s) among {cal['robots']} robots: {row['ms']} ms to name its {row['named']} "
+                  f"bidders" for k, row in cal["goals"].items()]
     return lines
 
 
@@ -205,7 +252,8 @@ def run_startup_bench(robot_counts: list[int]) -> dict:
         RuntimeError: a process exited or did not join within 30 s + 1 s per process.
     """
     out: dict = {"targets": {"rss_mb": TARGET_RSS_MB, "joined_ms": TARGET_JOINED_MS},
-                 "import_ms": {kind: import_ms(kind) for kind in IMPORTS}, "assignment": solver_times(), "robots": {}}
+                 "import_ms": {kind: import_ms(kind) for kind in IMPORTS}, "assignment": solver_times(),
+                 "callees": callee_times(), "robots": {}}
     with EmbeddedRouter() as router, tempfile.TemporaryDirectory(prefix="hwrom-startup-") as tmp:
         for n in robot_counts:
             bare = _start_set("bare", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")

@@ -9,7 +9,7 @@ import importlib.util
 import subprocess
 import sys
 
-from bench.startup import solver_times
+from bench.startup import callee_times, solver_times
 
 #: A robot's modules, a society forming on the simulated network (calls with several goals closed by
 #: every robot's manager), and the velocity controller among walls and neighbours; then what got imported.
@@ -56,3 +56,11 @@ def test_the_solver_benchmark_notices_a_solver_that_misses_the_optimum(monkeypat
     monkeypatch.setattr(bench.startup, "least_total", lambda cost: [(0, 0)])
     out = solver_times(shapes=((6, 6),))
     assert out["shapes"]["6x6"]["agree"] is False
+
+
+def test_the_callee_benchmark_keeps_every_sample_and_names_a_robot_and_a_margin_per_goal():
+    out = callee_times(robots=60, goals=(1, 3), samples=4)
+    assert set(out["goals"]) == {"1", "3"}
+    for k, row in out["goals"].items():
+        assert len(row["samples_ms"]) == 4 and row["ms"] > 0
+        assert row["named"] == 1 + 2 * int(k)  # the caller, and per goal its likely winner and the margin (1)
