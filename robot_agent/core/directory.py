@@ -31,8 +31,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from schemas import CooperativeRobot, Task
 
 from ..kinds.base import BidContext, TaskKind
@@ -85,49 +83,11 @@ class Directory:
         self.parent: dict[str, str] = {}  #: goal (a team it may form) -> the team that called for it
         #: (task id, what its price depends on) -> where its price route starts and what it costs from there
         self._shapes: dict[tuple, tuple[tuple[float, float] | None, float] | None] = {}
-        # the same knowledge by row, for bounds over many robots at once (kept in step with ``known``)
-        self._row: dict[str, int] = {}
-        self._frame: list[CooperativeRobot | None] = []  #: the CR frame each row's motion and group come from
+        #: robot -> (the CR frame its motion and group come from, its group id, its motion's numbers); re-read
+        #: when the frame changes
+        self._frame: dict[str, tuple] = {}
         self._groups: dict[tuple, int] = {}  #: what prices depend on -> group id
         self._group_frame: list[CooperativeRobot] = []
-        self._grow(64)
-
-    def _grow(self, size: int) -> None:
-        old = len(self._frame)
-        pad = size - old
-
-        def more(a: np.ndarray | None, fill, shape=()) -> np.ndarray:
-            extra = np.full((pad, *shape), fill)
-            return extra if a is None else np.concatenate([a, extra])
-        first = old == 0
-        self._at = more(None if first else self._at, 0.0, (2,))
-        self._seen = more(None if first else self._seen, False)
-        self._heard = more(None if first else self._heard, 0.0)
-        self._drift = more(None if first else self._drift, np.nan)
-        self._moving = more(None if first else self._moving, np.nan)
-        self._speed = more(None if first else self._speed, 1.0)
-        self._accel = more(None if first else self._accel, 1.0)
-        self._group = more(None if first else self._group, -1)
-        self._frame += [None] * pad
-
-    def _index(self, robot: str) -> int:
-        i = self._row.get(robot)
-        if i is None:
-            i = self._row[robot] = len(self._row)
-            if i >= len(self._frame):
-                self._grow(2 * len(self._frame))
-        return i
-
-    def _sync(self, robot: str, k: Known | None) -> None:
-        i = self._index(robot)
-        if k is None or k.at is None:
-            self._seen[i] = False
-            return
-        self._at[i] = k.at
-        self._seen[i] = True
-        self._heard[i] = k.heard
-        self._drift[i] = np.nan if k.drift is None else k.drift
-        self._moving[i] = np.nan if k.moving_since is None else k.moving_since
 
     # --- what we hear ---------------------------------------------------------------
     def heard(self, robot: str, at: tuple[float, float] | None, drift: float | None, now: float,
@@ -146,7 +106,6 @@ class Directory:
                 k.busy_since = now
             if k.moving_since is None and at is None:
                 k.moving_since = now
-        self._sync(robot, k)
 
     def busy(self, robot: str, now: float, leads: str | None = None) -> None:
         """``robot`` holds work from ``now`` on (an award named it; it leads ``leads``): it may drive."""
@@ -159,12 +118,9 @@ class Directory:
             k.moving_since = now
         if leads is not None:
             k.leads = leads
-        self._sync(robot, k)
 
     def forget(self, robot: str) -> None:
         self.known.pop(robot, None)
-        if robot in self._row:
-            self._sync(robot, None)
 
     # --- what we believe --------------------------------------------------------------
     def believed_busy(self, robot: str, team: str, now: float) -> bool:
@@ -191,60 +147,69 @@ class Directory:
         while len(self.parent) > MAX_PARENTS:
             self.parent.pop(next(iter(self.parent)))
 
-    def _rows(self, robots: list[str]) -> np.ndarray:
-        """Row of each robot, its frame's motion and group brought up to date."""
-        idx = np.empty(len(robots), dtype=np.intp)
-        for n, r in enumerate(robots):
-            i = self._row.get(r)
-            if i is None:
-                i = self._index(r)
-            idx[n] = i
-            prof = self.profiles.get(r)
-            if prof is not self._frame[i]:
-                self._frame[i] = prof
-                if prof is None:
-                    self._group[i] = -1
-                    continue
-                cap = prof.capability
-                self._speed[i], self._accel[i] = cap.motion.max_speed, cap.motion.max_accel
-                key = (cap.motion.max_speed, cap.motion.max_accel, cap.organisation, cap.skills)
-                g = self._groups.get(key)
-                if g is None:
-                    g = self._groups[key] = len(self._group_frame)
-                    self._group_frame.append(prof)
-                self._group[i] = g
-        return idx
+    def _frame_of(self, robot: str, prof: CooperativeRobot) -> tuple:
+        """``(prof, group, max speed, max accel, v * v / a, v / a)`` of ``robot`` by its CR frame ``prof``."""
+        motion = prof.capability.motion
+        key = (motion.max_speed, motion.max_accel, prof.capability.organisation, prof.capability.skills)
+        g = self._groups.get(key)
+        if g is None:
+            g = self._groups[key] = len(self._group_frame)
+            self._group_frame.append(prof)
+        v, a = motion.max_speed, motion.max_accel
+        frame = self._frame[robot] = (prof, g, v, a, v * v / a, v / a)
+        return frame
 
     def lower_bounds(self, robots: list[str], items: list[Task], now: float
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(bound, guess, known)``. ``bound[i, j]`` (s) is at most what ``robots[i]`` would bid for
-        ``items[j]`` (``inf``: its CR frame says it cannot take it); ``guess[i, j]`` is its bid if it has
+                     ) -> tuple[list[list[float]], list[list[float]], list[bool]]:
+        """``(bound, guess, known)``. ``bound[i][j]`` (s) is at most what ``robots[i]`` would bid for
+        ``items[j]`` (``inf``: its CR frame says it cannot take it); ``guess[i][j]`` is its bid if it has
         not moved since it last spoke; ``known[i]`` is False where we do not know where the robot is (its
         bound and guess are then what the goal costs from its entry point).
         """
         n, k = len(robots), len(items)
-        bound, guess = np.zeros((n, k)), np.zeros((n, k))
+        bound = [[0.0] * k for _ in range(n)]
+        guess = [[0.0] * k for _ in range(n)]
+        known = [False] * n
         if n == 0 or k == 0:
-            return bound, guess, np.zeros(n, dtype=bool)
-        idx = self._rows(robots)
-        group, speed, accel = self._group[idx], self._speed[idx], self._accel[idx]
-        known = self._seen[idx] & (group >= 0)
-        xy = self._at[idx]
-        drift = np.where(np.isnan(self._drift[idx]), speed, np.minimum(self._drift[idx], speed))
-        heard, moving = self._heard[idx], self._moving[idx]
-        # within ``drift`` of where it said until it was given work, at its top speed since
-        still_until = np.where(np.isnan(moving), now, np.minimum(moving, now))
-        radius = drift * np.maximum(0.0, still_until - heard) + speed * np.maximum(0.0, now - still_until)
-        if self.me in self._row:
-            mine = np.flatnonzero(idx == self._row[self.me])
-            if mine.size:
-                if self.own_pose is not None:
-                    xy[mine], radius[mine], known[mine] = self.own_pose, 0.0, group[mine] >= 0
-                else:
-                    known[mine] = False
-        groups = {g: np.flatnonzero(group == g) for g in np.unique(group[group >= 0])}
+            return bound, guess, known
+        # per group, its rows we know where they are: (its bounds, its guesses, x, y, how far it may be from
+        # there, top speed, top accel, the distance it spends speeding up and slowing down, what that costs
+        # beyond d / v)
+        seen: dict[int, list[tuple[list[float], list[float], float, float, float, float, float, float, float]]] = {}
+        blind: dict[int, list[int]] = {}  #: per group, its rows we do not know where they are
+        profiles, frames, heard = self.profiles, self._frame, self.known.get
+        for i, r in enumerate(robots):
+            prof = profiles.get(r)
+            if prof is None:
+                continue  # no frame: bound and guess 0 (it is called)
+            frame = frames.get(r)
+            if frame is None or frame[0] is not prof:
+                frame = self._frame_of(r, prof)
+            _, g, v, a, ramp, over = frame
+            at, radius = None, 0.0
+            if r == self.me:
+                at = self.own_pose
+            else:
+                kn = heard(r)
+                if kn is not None and kn.at is not None:
+                    at = kn.at
+                    drift = kn.drift
+                    if drift is None or drift > v:
+                        drift = v
+                    # within ``drift`` of where it said until it was given work, at its top speed since
+                    since = kn.moving_since
+                    still_until = now if since is None or since > now else since
+                    still, moving = still_until - kn.heard, now - still_until
+                    radius = drift * (still if still > 0.0 else 0.0) + v * (moving if moving > 0.0 else 0.0)
+            if at is None:
+                blind.setdefault(g, []).append(i)
+            else:
+                known[i] = True
+                seen.setdefault(g, []).append((bound[i], guess[i], at[0], at[1], radius, v, a, ramp, over))
+        keep, cut, hypot, sqrt = 1.0 - _SLACK_REL, _SLACK_ABS, math.hypot, math.sqrt
+        order = sorted(seen.keys() | blind.keys())
         for j, task in enumerate(items):
-            for g, rows in groups.items():
+            for g in order:
                 shape = self._shapes.get((task.id, g), _MISSING)
                 if shape is _MISSING:
                     shape = self._shapes[(task.id, g)] = self._shape(task, self._group_frame[g])
@@ -254,15 +219,26 @@ class Directory:
                     continue
                 entry, tail = shape
                 if math.isinf(tail) or entry is None:
-                    bound[rows, j] = guess[rows, j] = tail
+                    low = tail if math.isinf(tail) else max(0.0, tail * keep - cut)
+                    for i in blind.get(g, ()):
+                        bound[i][j], guess[i][j] = low, tail
+                    for row in seen.get(g, ()):
+                        row[0][j], row[1][j] = low, tail
                     continue
-                d = np.hypot(xy[rows, 0] - entry[0], xy[rows, 1] - entry[1])
-                v, a, seen = speed[rows], accel[rows], known[rows]
-                near = np.maximum(0.0, d - radius[rows])
-                bound[rows, j] = np.where(seen, _profile_time(near, v, a), 0.0) + tail
-                guess[rows, j] = np.where(seen, _profile_time(d, v, a), 0.0) + tail
-        finite = np.isfinite(bound)
-        bound[finite] = np.maximum(0.0, bound[finite] * (1.0 - _SLACK_REL) - _SLACK_ABS)
+                low = max(0.0, (0.0 + tail) * keep - cut)
+                for i in blind.get(g, ()):  # nobody knows where: what the goal costs from its entry point
+                    bound[i][j], guess[i][j] = low, 0.0 + tail
+                ex, ey = entry
+                for brow, grow, x, y, radius, v, a, ramp, over in seen.get(g, ()):
+                    d = hypot(x - ex, y - ey)
+                    near = d - radius
+                    if near < 0.0:
+                        near = 0.0
+                    # ``robot_agent.cost.profile_time`` of the nearest point of its disc, and of where it said
+                    b = (near / v + over if near >= ramp else 2.0 * sqrt(near / a)) + tail
+                    b = b * keep - cut
+                    brow[j] = b if b > 0.0 else 0.0
+                    grow[j] = (d / v + over if d >= ramp else 2.0 * sqrt(d / a)) + tail
         return bound, guess, known
 
     def _shape(self, task: Task, profile: CooperativeRobot) -> tuple[tuple[float, float] | None, float] | None:
@@ -278,14 +254,11 @@ class Directory:
             else:
                 route = self.kinds.route(task)
                 entry = route[0] if route else kind.anchor(task)
+            if entry is not None and not (math.isfinite(entry[0]) and math.isfinite(entry[1])):
+                return None, math.inf  # nowhere to go: as if it could not take it (no bound below a bid)
             ctx = BidContext(profile=profile, pose=entry if entry is not None else (0.0, 0.0))
             if type(kind).can_do is TaskKind.can_do and self.kinds.can_do(ctx, task) is not None:
                 return None, math.inf
             return entry, self.kinds.price(ctx, task)
         except KindRefused:
             return None
-
-
-def _profile_time(d: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-    """``robot_agent.cost.profile_time`` over arrays (one entry per robot)."""
-    return np.where(d >= v * v / a, d / v + v / a, 2.0 * np.sqrt(d / a))

@@ -3,7 +3,7 @@
 One call for proposals offers every pending goal of the team at once; the
 selection rule (least reward) is applied jointly: the assignment of bidders to
 goals with the least total price, each bidder winning at most one goal per
-call (LAPJV, the ``lap`` extension, over the bid matrix; imported with the module, before a robot joins).
+call (``core/assign.py``: a shortest augmenting path solver in plain Python, over the bid matrix).
 
 Who is called (``_callees``): not every live robot, but the robots that can
 bid. From the robot's :class:`~robot_agent.core.directory.Directory` the
@@ -29,11 +29,9 @@ States of a goal (all legal transitions are in ``_TRANSITIONS``)::
 from __future__ import annotations
 
 import enum
+import heapq
 import logging
 from dataclasses import dataclass, field
-
-import lap
-import numpy as np
 
 from schemas import (
     Award,
@@ -56,6 +54,7 @@ from schemas import (
     Withdraw,
 )
 
+from .assign import NO_BID, least_total
 from .directory import Directory
 from .outbox import Outbox
 
@@ -134,12 +133,11 @@ class Auction:
     offers: dict[str, list[tuple[float, str]]] = field(default_factory=dict)  #: after close
     #: free robots not named yet, and the bounds (s) on their bids (rows; columns as ``items``)
     candidates: list[str] = field(default_factory=list)
-    bounds: np.ndarray | None = None
+    bounds: list[list[float]] | None = None
     believed_busy: set[str] = field(default_factory=set)  #: members not named because we heard they hold work
     widenings: int = 0
 
 
-_NO_BID = 1e12
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
@@ -162,32 +160,6 @@ MAX_WIDENINGS = 2
 MAX_REGRET_S = 1e9
 #: calls with more goals or bidders than this price regret by the runner-up, not by solving again
 EXACT_REGRET_UP_TO = (16, 64)
-
-
-def _least_total(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of the assignment with the least total cost (each row and column at most once).
-
-    ``cost`` is robots x goals, with ``_NO_BID`` where a robot did not bid. As
-    with an exact solver over the raw matrix, the answer first takes as many real
-    bids as possible, then the least total of them; pairs on ``_NO_BID`` may be
-    returned and are the caller's to skip.
-
-    LAPJV (the ``lap`` C extension, imported with this module so that a robot
-    pays for it before it joins, never inside a close). LAPJV loses precision
-    beside 1e12 entries (it then misses the optimum), so a no-bid entry is given
-    the finite price ``(2 * largest |bid| + 1) * (min(robots, goals) + 1)``: more
-    than any two sets of real bids can differ by, which keeps the order above.
-    """
-    if cost.shape[1] == 1:  # one goal: the cheapest bid
-        return np.array([int(np.argmin(cost[:, 0]))]), np.array([0])
-    real = cost < _NO_BID
-    if not real.any():
-        empty = np.zeros(0, dtype=np.intp)
-        return empty, empty
-    big = (2.0 * float(np.abs(cost[real]).max()) + 1.0) * (min(cost.shape) + 1)
-    _, x, _ = lap.lapjv(np.where(real, cost, big), extend_cost=True)
-    rows = np.flatnonzero((x >= 0) & (x < cost.shape[1]))
-    return rows, x[rows].astype(np.intp)
 
 
 class Manager:
@@ -511,23 +483,24 @@ class Manager:
         for j, t in enumerate(items):
             for r in self._forbidden_robots(t.id):
                 if r in index:
-                    bound[index[r], j] = guess[index[r], j] = np.inf
-        cost = np.where(np.isfinite(bound), bound, _NO_BID)
-        likely = np.where(np.isfinite(guess), guess, _NO_BID)
+                    bound[index[r]][j] = guess[index[r]][j] = NO_BID
+        cost, likely = bound, guess  # finite, or inf (NO_BID) where the robot cannot take the goal
         named = {r for r, k in zip(cands, known) if not k or r == me}  # nobody knows where: ask
         if cands:
             # the assignment the robots' likely bids give, the next MARGIN per goal, and every robot that
             # may (by its bound) bid below what that assignment pays for a goal: the call is then usually
             # certified when it closes, without a widening
-            rows, cols = self._solve(likely)
-            for r, c in zip(rows, cols):
-                if likely[r, c] < _NO_BID:
-                    named.add(cands[r])
-                    named |= {cands[i] for i in np.flatnonzero(cost[:, c] < likely[r, c])}
+            for r, c in self._solve(likely):
+                named.add(cands[r])
+                pays = likely[r][c]
+                named.update([cands[i] for i, row in enumerate(cost) if row[c] < pays])
             for j in range(len(items)):
+                # the robots by likely bid, the first of equals first (a stable sort); only the first
+                # len(named) + MARGIN can be looked at before MARGIN robots not named yet are found
+                col = [row[j] for row in likely]
                 extra = 0
-                for r in np.argsort(likely[:, j], kind="stable"):
-                    if extra >= MARGIN or likely[r, j] >= _NO_BID:
+                for r in heapq.nsmallest(len(named) + MARGIN, range(len(cands)), key=col.__getitem__):
+                    if extra >= MARGIN or col[r] == NO_BID:
                         break
                     if cands[r] not in named:
                         named.add(cands[r])
@@ -539,20 +512,23 @@ class Manager:
         rest = [i for i, r in enumerate(cands) if r not in named]
         a.bidders = named
         a.candidates = [cands[i] for i in rest]
-        a.bounds = cost[rest]
+        a.bounds = [cost[i] for i in rest]
 
     @staticmethod
-    def _solve(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The least-total assignment of ``cost`` (robots x goals, ``_NO_BID`` where none), as ``_least_total``
+    def _solve(cost: list[list[float]]) -> list[tuple[int, int]]:
+        """The least-total assignment of ``cost`` (robots x goals, ``NO_BID`` where none), as ``least_total``
         gives it, solved over the robots among the ``goals`` cheapest for some goal only: an assignment that
         used another robot for a goal would leave one of those free, and giving it the goal costs no more (so
         a call of a few goals among a thousand robots solves a few dozen rows, not a thousand square)."""
-        n, k = cost.shape
+        n = len(cost)
+        k = len(cost[0]) if n else 0
         if n <= k * k or k == 0:
-            return _least_total(cost)
-        keep = np.unique(np.argpartition(cost, k - 1, axis=0)[:k].ravel())
-        rows, cols = _least_total(cost[keep])
-        return keep[rows], cols
+            return least_total(cost)
+        cheap: set[int] = set()
+        for j in range(k):
+            cheap.update(heapq.nsmallest(k, range(n), key=[row[j] for row in cost].__getitem__))
+        keep = sorted(cheap)
+        return [(keep[r], c) for r, c in least_total([cost[r] for r in keep])]
 
     def _widen(self, a: Auction, now: float) -> bool:
         """Every named robot answered: is the call certified? If not, name more robots (True)."""
@@ -566,15 +542,11 @@ class Manager:
         if a.bounds is None:
             left = []
         robots = sorted(a.bids)
-        cost = np.full((len(robots) + len(left), len(items)), _NO_BID)
-        for ri, r in enumerate(robots):
-            for ii, item in enumerate(items):
-                if item in a.bids[r] and not self._forbidden(r, item):
-                    cost[ri, ii] = a.bids[r][item]
-        for k, (i, r) in enumerate(left):
-            cost[len(robots) + k] = a.bounds[i, [col[item] for item in items]]
-        rows, cols = self._solve(cost) if cost.size else (np.zeros(0, dtype=np.intp),) * 2
-        real = [(r, c) for r, c in zip(rows, cols) if cost[r, c] < _NO_BID]
+        cost = [[a.bids[r][item] if item in a.bids[r] and not self._forbidden(r, item) else NO_BID
+                 for item in items] for r in robots]
+        cols = [col[item] for item in items]
+        cost += [[a.bounds[i][j] for j in cols] for i, _ in left]
+        real = self._solve(cost)
         extra: set[str] = set()
         if a.widenings < MAX_WIDENINGS and any(r >= len(robots) for r, _ in real):
             # a robot not asked may bid below what the awards would pay: ask it (the last time, all left)
@@ -713,16 +685,12 @@ class Manager:
         winners: dict[str, tuple[str, float]] = {}
         regrets: dict[str, float] = {}
         if robots and items:
-            cost = np.full((len(robots), len(items)), _NO_BID)
-            for ri, r in enumerate(robots):
-                for ii, item in enumerate(items):
-                    if item in a.bids[r] and not self._forbidden(r, item):
-                        cost[ri, ii] = a.bids[r][item]
-            rows, cols = _least_total(cost)
-            for ri, ii in zip(rows, cols):
-                if cost[ri, ii] < _NO_BID:
-                    winners[items[ii]] = (robots[ri], float(cost[ri, ii]))
-            regrets = self._regrets(cost, rows, cols, items)
+            cost = [[a.bids[r][item] if item in a.bids[r] and not self._forbidden(r, item) else NO_BID
+                     for item in items] for r in robots]
+            won = least_total(cost)
+            for ri, ii in won:
+                winners[items[ii]] = (robots[ri], cost[ri][ii])
+            regrets = self._regrets(cost, won, items)
         self.port.record("auction_closed", self.term, auction=a.id, bids=len(a.bids), refusals=len(a.refusals),
                          missing=len(a.bidders - a.answered), ms=round((now - a.opened) * 1e3, 3))
         for item in items:
@@ -741,27 +709,24 @@ class Manager:
                                   auction_id=a.id, awarded=tuple(sorted(w for w, _ in winners.values()))))
         self._maybe_announce(now)
 
-    def _regrets(self, cost: np.ndarray, rows: np.ndarray, cols: np.ndarray, items: list[str]) -> dict[str, float]:
-        """Per awarded goal: how much more the call's assignment costs without its winner (s), or
-        ``MAX_REGRET_S`` if without it fewer goals are staffed. Large calls: the runner-up's price less
-        the winner's."""
-        won = [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _NO_BID]
+    def _regrets(self, cost: list[list[float]], won: list[tuple[int, int]], items: list[str]) -> dict[str, float]:
+        """Per awarded goal (``won``: the call's assignment over ``cost``): how much more the call's
+        assignment costs without its winner (s), or ``MAX_REGRET_S`` if without it fewer goals are staffed.
+        Large calls: the runner-up's price less the winner's."""
         out: dict[str, float] = {}
-        exact = len(items) <= EXACT_REGRET_UP_TO[0] and cost.shape[0] <= EXACT_REGRET_UP_TO[1]
-        total = sum(float(cost[r, c]) for r, c in won)
+        exact = len(items) <= EXACT_REGRET_UP_TO[0] and len(cost) <= EXACT_REGRET_UP_TO[1]
+        total = sum(cost[r][c] for r, c in won)
         for r, c in won:
             if exact:
-                sub = np.delete(cost, r, axis=0)
-                if sub.shape[0] == 0:
+                sub = cost[:r] + cost[r + 1:]
+                if not sub:
                     out[items[c]] = MAX_REGRET_S
                     continue
-                r2, c2 = self._solve(sub)
-                kept = [float(sub[a, b]) for a, b in zip(r2, c2) if sub[a, b] < _NO_BID]
+                kept = [sub[i][j] for i, j in self._solve(sub)]
                 regret = MAX_REGRET_S if len(kept) < len(won) else sum(kept) - total
             else:
-                others = np.delete(cost[:, c], r)
-                others = others[others < _NO_BID]
-                regret = float(others.min()) - float(cost[r, c]) if others.size else MAX_REGRET_S
+                others = [row[c] for i, row in enumerate(cost) if i != r and row[c] != NO_BID]
+                regret = min(others) - cost[r][c] if others else MAX_REGRET_S
             out[items[c]] = min(MAX_REGRET_S, max(0.0, round(regret, 6)))
         return out
 

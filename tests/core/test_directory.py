@@ -6,18 +6,19 @@ import math
 import random
 from collections import Counter
 
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robot_agent.core.directory import HEARSAY_BUSY_S, Directory
-from robot_agent.core.manager import _NO_BID, Manager, _least_total
+from robot_agent.core.assign import NO_BID, least_total
+from robot_agent.core.manager import Auction, Manager
+from robot_agent.core.outbox import Outbox
 from robot_agent.core.plugins import KindGuard
 from robot_agent.kinds import DEFAULT_KINDS
 from robot_agent.kinds.base import BidContext
 from robot_agent.simnet import make_profile
-from schemas import Motion, Task
+from schemas import Motion, Norms, Task
 
 GUARD = KindGuard(DEFAULT_KINDS, "me", Counter())
 
@@ -56,10 +57,10 @@ def test_a_bound_is_below_the_bid_from_anywhere_the_robot_may_have_reached(seed)
         truth[r] = (said[0] + dist * math.cos(angle), said[1] + dist * math.sin(angle))
     robots = sorted(profiles)
     bound, guess, known = d.lower_bounds(robots, goals(), now)
-    assert known.all()
+    assert all(known)
     for i, r in enumerate(robots):
         for j, t in enumerate(goals()):
-            assert bound[i, j] <= bid(profiles[r], truth[r], t) + 1e-9
+            assert bound[i][j] <= bid(profiles[r], truth[r], t) + 1e-9
 
 
 def test_a_robot_that_did_not_move_is_guessed_exactly_and_bounded_just_below():
@@ -77,9 +78,9 @@ def test_what_a_robot_cannot_take_is_infinite_and_what_we_do_not_know_is_asked()
                                 "lost": make_profile("lost")})
     d.heard("blind", (0.0, 0.0), 0.0, 0.0)
     bound, guess, known = d.lower_bounds(["blind", "lost", "stranger"], goals(), 1.0)
-    assert math.isinf(bound[0, 0]) and math.isinf(bound[0, 1]) and math.isfinite(bound[0, 2])
-    assert list(known) == [True, False, False]
-    assert bound[2].tolist() == [0.0, 0.0, 0.0]  # no CR frame: nothing bounds it, it is called
+    assert math.isinf(bound[0][0]) and math.isinf(bound[0][1]) and math.isfinite(bound[0][2])
+    assert known == [True, False, False]
+    assert bound[2] == [0.0, 0.0, 0.0]  # no CR frame: nothing bounds it, it is called
 
 
 def test_hearsay_of_work_expires_and_a_bid_or_a_free_clears_it():
@@ -97,15 +98,32 @@ def test_hearsay_of_work_expires_and_a_bid_or_a_free_clears_it():
 
 
 def test_the_pruned_solver_finds_what_the_full_one_finds():
-    rng = np.random.default_rng(1)
+    rng = random.Random(1)
+    pruned_runs = 0
     for _ in range(300):
-        n, k = int(rng.integers(1, 60)), int(rng.integers(1, 6))
-        cost = rng.uniform(0, 10, (n, k)).round(1)
-        cost[rng.uniform(size=(n, k)) < 0.3] = _NO_BID
+        n, k = rng.randint(1, 59), rng.randint(1, 5)
+        cost = [[NO_BID if rng.random() < 0.3 else round(rng.uniform(0, 10), 1) for _ in range(k)] for _ in range(n)]
+        pruned_runs += n > k * k
 
-        def value(rows, cols):
-            real = [(r, c) for r, c in zip(rows, cols) if cost[r, c] < _NO_BID]
-            return len(real), round(sum(cost[r, c] for r, c in real), 6), len({r for r, _ in real})
+        def value(pairs):
+            assert all(cost[r][c] != NO_BID for r, c in pairs)
+            return len(pairs), round(sum(cost[r][c] for r, c in pairs), 6), len({r for r, _ in pairs})
 
-        full, pruned = value(*_least_total(cost)), value(*Manager._solve(cost))
+        full, pruned = value(least_total(cost)), value(Manager._solve(cost))
         assert full == pruned and pruned[0] == pruned[2]
+    assert pruned_runs > 100  # most draws take the reduction to the k cheapest rows per goal
+
+
+def test_a_call_names_the_next_robot_by_likely_bid_beyond_those_already_named():
+    """The caller, where nobody knows, is named and likely the cheapest (its bound is the goal's cost
+    from its entry point): the margin is then the robot after it, r1, not nobody."""
+    profiles = {r: make_profile(r) for r in ("me", "r1", "r2", "r3")}
+    d = Directory("me", GUARD, profiles)
+    for i, r in enumerate(("r1", "r2", "r3"), start=1):
+        d.heard(r, (3.0 * i, 0.0), 0.0, 0.0)
+    m = Manager(Outbox("me"), "team", 1, Norms(), directory=d)
+    items = [Task(id="v", kind="visit", params={"x": 0.0, "y": 0.0})]
+    a = Auction(id="a", items=("v",), bidders=set(), deadline=None, opened=0.0)
+    m._callees(a, {"me", "r1", "r2", "r3"}, items, 1.0)
+    assert a.bidders == {"me", "r1"}
+    assert a.candidates == ["r2", "r3"] and a.bounds[0][0] < a.bounds[1][0]
