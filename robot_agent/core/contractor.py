@@ -316,6 +316,7 @@ class Contractor:
         """Decide the awards held back, once no other call we bid in is open (or we waited long enough):
         keep the one whose team loses most without us, decline the rest as committed elsewhere."""
         if not self.waiting:
+            self.wait_until = None  # (an award held back may have been withdrawn meanwhile: no wake-up left)
             return
         open_ = any(until > now for _, until in self.open_bids.values())
         if open_ and self.wait_until is not None and now < self.wait_until:

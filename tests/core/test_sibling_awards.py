@@ -181,3 +181,21 @@ def test_a_flood_of_calls_and_awards_grows_nothing_and_holds_nothing_long():
         c.on_award(award(a, visit(1000 + i), regret=1.0).model_copy(update={"norms": greedy}), 0.0)
     assert len(c.waiting) <= contractor_mod.MAX_OPEN_BIDS
     assert c.wait_until is not None and c.wait_until <= contractor_mod.MAX_HOLD_S
+
+
+def test_an_award_held_back_then_withdrawn_leaves_no_wake_up_in_the_past():
+    """The manager cancels an award the contractor holds back (its call's other bid still open): nothing is
+    left waiting, so no timer may stay due, or the driver would wake it at the same instant forever (the
+    hypothesis state machine hung on exactly this)."""
+    from schemas import Cancel
+
+    c, port, a, b = bidding_in_two_calls()
+    c.on_award(award(a, visit(1), regret=1.0), 0.1)
+    assert c.waiting, "the award was not held back: the instance no longer tests this"
+    (task_id,) = c.waiting
+    c.on_cancel(Cancel(msg_id="ma:x", sender="ma", term=1, team="team-a", to="c", task_id=task_id,
+                       reason="award withdrawn"), 0.2)
+    assert not c.waiting
+    c.handle_timer(1.0)  # past the hold: a due timer must be gone once handled
+    t = c.next_timer()
+    assert t is None or t > 1.0, t
