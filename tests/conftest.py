@@ -12,8 +12,15 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 import pytest
+from hypothesis import settings
 
 from hwrom_net.transport import EmbeddedRouter, Incoming
+
+# The suite's hypothesis tests replay the same examples on every run (a red run is a change's fault, not a
+# draw's); `HYPOTHESIS_PROFILE=explore` draws new ones on every run: what looks for new bugs.
+settings.register_profile("suite", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "suite"))
 
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:

@@ -9,7 +9,8 @@ ability (:meth:`CooperativeRobot.leadership_score`):
 2. Each robot that hears candidacies for a term casts its single ``Vote`` of
    that term for the best candidate it heard (highest score, ties to the lower
    id): at once when that candidate is the best live robot it knows (nobody
-   better can still stand), else after one voting window. A candidacy heard
+   better can still stand) and the society had a leader before, else after one
+   voting window. A candidacy heard
    while our leader still seems alive is kept for a window and counted as soon
    as we lose the leader too (followers notice a loss a few ms apart).
 3. A candidate with votes from a majority of the live robots it knows leads the
@@ -275,8 +276,12 @@ class Society:
         elif self.vote_at is None and self.term not in self.voted:
             self.vote_at = now + self.times.window_s
         self.candidates[msg.sender] = msg.score
-        if self.vote_at is not None and msg.sender != self.me and self._best_known() == msg.sender:
-            self._cast_vote(now)  # the best live robot we know stands: nobody better can, so vote now
+        if self.vote_at is not None and msg.sender != self.me and self.leader_term > 0 \
+                and self._best_known() == msg.sender:
+            # the best live robot we know stands to succeed a leader: nobody better can, so vote now (not in
+            # the society's first election: robots still coming up, on hosts whose routers have not met
+            # yet, must be heard within the window, or each group elects its own leader of term 1)
+            self._cast_vote(now)
 
     def on_vote(self, msg: Vote, now: float) -> None:
         if msg.to != self.me:
