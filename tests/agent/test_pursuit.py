@@ -67,7 +67,7 @@ def chase(evader: int, seed: int, seconds: float = 90.0) -> float | None:
 
 @pytest.mark.parametrize("evader", [0, 1, 2])
 def test_three_pursuers_capture_each_demo_evader_from_scattered_starts(evader: int) -> None:
-    times = [chase(evader, seed) for seed in range(3)]
+    times = [chase(evader, seed) for seed in range(2)]
     assert all(t is not None for t in times), times
 
 

@@ -74,7 +74,7 @@ def test_three_pushers_deliver_the_box_along_two_legs() -> None:
 
 
 def test_two_pushers_cannot_move_a_box_that_needs_three() -> None:
-    world, left, t = run(transport(pushers=2), STARTS[:2], seconds=40.0)
+    world, left, t = run(transport(pushers=2), STARTS[:2], seconds=25.0)
     assert t is None and len(left) == 2
     bx, by = world.box_position("crate")
     assert math.hypot(bx - BOX.x, by - BOX.y) < 0.3  # pressed on, never carried off

@@ -151,21 +151,9 @@ def lost_tasks(events: list[dict]) -> set[str]:
     return accepted - finished - held_at_stop(events)
 
 
-def test_society_across_three_hosts_completes_the_scenario(society):
-    society.start()
-    assert society.wait(society.client_done, 150), society.logs()
-    lines = society.client_lines()
-    assert lines.get("up", {}).get("ok"), society.logs()
-    end = lines.get("end")
-    assert end is not None and set(end["tasks"].values()) == {"done"}, (end, society.logs())
-    events = society.events()
-    workers = {e["robot"] for e in events if e.get("name") == "done"}
-    assert len({host_of(r) for r in workers}) >= 2, workers  # robots on several hosts did the work
-    assert not one_leader_per_term(events)
-    assert not lost_tasks(events)
-
-
 def test_cutting_a_host_off_and_healing_it(society):
+    """The society across three hosts does the scenario while one host is cut off and healed (one society
+    start for both: the fault-free run is the same until the cut)."""
     society.start(client_timeout_s=35)
     assert society.wait(lambda: "submitted" in society.client_lines(), 90), society.logs()
     before = society.leaders("a")
@@ -192,6 +180,8 @@ def test_cutting_a_host_off_and_healing_it(society):
     end = society.client_lines().get("end")
     assert end is not None, society.logs()
     events = society.events()
+    workers = {e["robot"] for e in events if e.get("name") == "done"}
+    assert len({host_of(r) for r in workers}) >= 2, workers  # robots on several hosts did the work
     assert not one_leader_per_term(events)
     assert not lost_tasks(events)
     # after the heal the higher term leads: a holder from the other side is given its task back or told to
