@@ -442,7 +442,7 @@ class Manager:
         if not pending:
             return
         pool = self.members if self.norms.bid_while_busy else self.members - self.busy_members()
-        pool = pool - (self._suspected() - {self.port.me})
+        pool = pool - self._suspected()  # (never ourselves: RobotCore._suspect skips its own id)
         if not pool:
             return  # everyone is busy or nobody is here: a freed or new robot triggers the next call
         pending.sort(key=lambda g: (-self._priority(g), g.accepted_at))
