@@ -11,6 +11,10 @@ Progress, not only liveness (ALLIANCE's impatience): a robot on a route that
 gets no nearer its next waypoint for ``stuck_s`` of world time first side-steps
 (a detour point beside the blocked line), and if it is stuck again gives the
 task up with the reason, so its manager can give the work to another robot.
+A waypoint it has come within the kind's :meth:`TaskKind.reach` of and gets no
+nearer for ``near_s`` counts as reached (a sweep's lane spacing: a broken robot's
+body stands on the lane's end). An idle robot keeps clear of boxes, so that it never stands on a push
+slot that another robot must take.
 """
 
 from __future__ import annotations
@@ -32,6 +36,9 @@ from .kinds.base import KindRegistry, Seen, TaskKind
 log = logging.getLogger("hwrom.body")
 
 SIGHTING_FRESH_S = 1.5  #: a team-mate's sighting older than this sends us searching instead
+#: m from a box's centre an idle robot keeps clear of, so that it never stands where pushers must
+#: (the stage of a crate's slot is 1.55 m out, its band reaches 2.75 m); it stops this plus 0.5 m out
+IDLE_BOX_CLEAR_M = 3.0
 #: (x, y, vx, vy, t): where a target was seen, and when (driver's clock), as the core keeps sightings
 Sightings = Mapping[str, tuple[float, float, float, float, float]]
 
@@ -62,6 +69,8 @@ class ProgressNorms:
     gain_m: float = 0.1  #: nearer by at least this counts as progress
     side_step_m: float = 1.5  #: how far aside the detour point is
     side_steps: int = 1  #: detours tried before the task is given up
+    #: no nearer for this long within the kind's ``reach`` of a waypoint: it counts as reached
+    near_s: float = 1.5
 
 
 class BodyExecutor:
@@ -88,6 +97,8 @@ class BodyExecutor:
         self._best = math.inf  #: m, nearest the next waypoint has been
         self._since: float | None = None  #: world time of the last progress
         self._side_steps = 0
+        self._reach = 0.0  #: m, the task's waypoints count as reached this near when no nearer is possible
+        self._clearing = False  #: idle and moving away from a box
 
     # --- orders ---------------------------------------------------------------------------
     def execute(self, task: Task) -> Finished | None:
@@ -100,6 +111,8 @@ class BodyExecutor:
         if not kind.tracks_target and not route:
             return Finished(task.id, False, f"kind {task.kind} has no route to drive")
         self.task, self.route = task, route
+        self._reach = self.kinds.reach(task, self.profile.capability.sensing_range)
+        self._clearing = False
         self.controller.reset()
         self._reset_progress()
         self._side_steps = 0
@@ -136,7 +149,7 @@ class BodyExecutor:
     def _follow(self, s: Sensing) -> BodyStep:
         assert self.task is not None
         cmd = self.controller.command(s, self.route[0])
-        if cmd.arrived:
+        if cmd.arrived or self._near_enough(s):
             self.route.pop(0)
             self._reset_progress()
             if not self.route:
@@ -146,6 +159,16 @@ class BodyExecutor:
         if stuck is not None:
             return stuck
         return BodyStep((cmd.vx, cmd.vy))
+
+    def _near_enough(self, s: Sensing) -> bool:
+        """Has been within the kind's reach of the next waypoint and got no nearer for ``near_s``:
+        something stands on it (a broken robot's body on a lane's end), and the kind says that near will do."""
+        if self._since is None or s.t - self._since < self.progress.near_s or self._best > self._reach:
+            return False
+        self.stats["waypoint_near"] += 1
+        log.info("%s: %s passes a waypoint it got no nearer than %.2f m", self.profile.id,
+                 self.task.id if self.task else "-", self._best)
+        return True
 
     def _reset_progress(self) -> None:
         self._best, self._since = math.inf, None
@@ -190,7 +213,11 @@ class BodyExecutor:
         return (s.x + side[0] * k, s.y + side[1] * k)
 
     def _roam(self, s: Sensing) -> BodyStep:
-        """Idle: wander between seeded random points of the roaming box, or command nothing."""
+        """Idle: keep clear of boxes, then wander between seeded random points of the roaming box, or
+        command nothing."""
+        clear = self._clear_of_boxes(s)
+        if clear is not None:
+            return clear
         box = self.wander
         if box is None:
             return BodyStep(None)
@@ -199,6 +226,27 @@ class BodyExecutor:
         cmd = self.controller.command(s, self._roam_to)
         if cmd.arrived or cmd.reason is Reason.BLOCKED:
             self._roam_to = None
+        return BodyStep((cmd.vx, cmd.vy))
+
+    def _clear_of_boxes(self, s: Sensing) -> BodyStep | None:
+        """An idle robot near a box moves out to ``IDLE_BOX_CLEAR_M`` + 0.5 m from it, then stops:
+        a robot released from a push slot (or resumed there) would otherwise stand where the slot's
+        next holder must stand, for good."""
+        boxes = [(math.dist((t.x, t.y), (s.x, s.y)), t) for t in s.targets if t.kind == "box"]
+        near = min(boxes, key=lambda b: b[0], default=None)
+        limit = IDLE_BOX_CLEAR_M + (0.3 if self._clearing else 0.0)  # short of the goal by the arrival radius
+        if near is None or near[0] >= limit:
+            if self._clearing:
+                self._clearing = False
+                return BodyStep((0.0, 0.0))
+            return None
+        d, t = near
+        ux, uy = ((s.x - t.x) / d, (s.y - t.y) / d) if d > 1e-6 else (1.0, 0.0)
+        out = IDLE_BOX_CLEAR_M + 0.5
+        if not self._clearing:
+            self._clearing = True
+            self.controller.reset()
+        cmd = self.controller.command(s, (t.x + ux * out, t.y + uy * out))
         return BodyStep((cmd.vx, cmd.vy))
 
     def _track(self, kind: TaskKind, s: Sensing, sightings: Sightings, now: float) -> BodyStep:

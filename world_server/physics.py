@@ -38,6 +38,10 @@ _COLLISION_SLOP = 0.005  #: m; pymunk's default 0.1 lets discs overlap visibly
 #: m/s; a box slower than this after a step is held by static friction, and any
 #: creep from the contact solver's overlap correction is undone
 BOX_AT_REST = 1e-6
+#: m/s^2: a body whose wheels are not driven (process gone, actuator fault, flat battery) rolls to a
+#: stop at this deceleration: a working robot (2 N at the default 1 kg and 2 m/s^2) can shove it
+#: aside or push it ahead, as a broken robot on a lane or against a box must be
+UNDRIVEN_DECEL = 0.4
 
 
 
@@ -360,8 +364,8 @@ class World:
     def set_present(self, robot_id: str, present: bool) -> bool:
         """Mark a robot's process as alive or gone; False if it has no body.
 
-        A gone robot's command is zeroed: its body brakes and stays as an
-        obstacle, silent on the radio and not counted for captures, until its
+        A gone robot's command is zeroed: its body rolls to a stop (at
+        ``UNDRIVEN_DECEL``, so others can push it) and stays as an obstacle, silent on the radio and not counted for captures, until its
         process is seen again or it asks for its body again.
         """
         i = self._robots.index.get(robot_id)
@@ -405,7 +409,7 @@ class World:
     def apply_fault(self, fault: FaultInjection) -> str | None:
         """Turn a fault on or off; returns None when applied, else why not.
 
-        * actuator: commands are ignored and the body brakes to a stop;
+        * actuator: commands are ignored and the body rolls to a stop (``UNDRIVEN_DECEL``);
         * sensor: ``sensor_ok`` false, gaussian noise (std ``value`` m, default
           0.5) on the reported pose and rays;
         * battery: active sets the level to ``value`` (default 0), inactive to
@@ -488,7 +492,7 @@ class World:
             pending.clear()
         works = ~rb.actuator_fault & (rb.battery > 0.0) & ~rb.absent
         target = np.where(works[:, None], rb.cmd, 0.0)
-        return _limit(rb.vel, target, rb.max_speed, rb.max_accel * dt)
+        return _limit(rb.vel, target, rb.max_speed, np.where(works, rb.max_accel, UNDRIVEN_DECEL) * dt)
 
     def _evader_velocities(self) -> np.ndarray:
         ev, rb = self._evaders, self._robots

@@ -141,6 +141,16 @@ class KindGuard:
             raise KindRefused(f"route of {task.id} refused: more than {MAX_ROUTE} points or not finite")
         return pts
 
+    def reach(self, task: Task, most: float) -> float:
+        """How near a waypoint counts as reached when nothing nearer can be reached: finite, in
+        ``[0, most]`` (a plug-in cannot make a robot skip its route); 0 if the kind cannot say."""
+        try:
+            kind = self.kind(task)
+            r = self._call("reach", task.id, lambda: float(kind.reach(task)))
+        except KindRefused:
+            return 0.0
+        return min(max(r, 0.0), most) if math.isfinite(r) else 0.0
+
     def committed_route(self, tasks: tuple[Task, ...]) -> tuple[tuple[float, float], ...]:
         """The places ``tasks`` (held, in order) still take the robot through; a task without a valid
         route adds none."""

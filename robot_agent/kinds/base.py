@@ -212,6 +212,12 @@ class TaskKind:
         """The places (m) a robot doing ``task`` alone drives through, in order."""
         return []
 
+    def reach(self, task: Task) -> float:
+        """How near (m) a waypoint of ``task`` counts as reached when the robot cannot get nearer (a
+        broken robot's body stands on it). 0: only arrival counts (a place to be at); a sweep can pass
+        a lane's end a lane's spacing off."""
+        return 0.0
+
     def target(self, task: Task) -> str | None:
         """The id of the world body the task is about (a tracking kind steers around it)."""
         return None

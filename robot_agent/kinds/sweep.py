@@ -106,6 +106,12 @@ class Sweep(TaskKind):
             pts += ends if i % 2 == 0 else ends[::-1]
         return pts
 
+    def reach(self, task: Task) -> float:
+        """One lane's spacing: a body standing on a lane's end keeps a robot about that far off (the
+        controller's clearances), and the end is well within sensing range from there."""
+        p = self.params(task)
+        return (p.y1 - p.y0) / max(1, math.ceil((p.y1 - p.y0) / p.lane_m))
+
     def anchor(self, task: Task) -> tuple[float, float]:
         p = self.params(task)
         return ((p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2)

@@ -95,8 +95,8 @@ def push_steer(p: TransportParams, slot: int, sensing: Sensing, box: Seen, radiu
 
     The box goes along x until it is within half the tolerance there, then along
     y (contacts are frictionless: a push acts along the face's normal). Each
-    pusher stands behind its point of the rear face and pushes only when the
-    whole team is behind that face: a box too heavy for fewer robots would not
+    pusher stands behind its point of the rear face (or behind a body that
+    stands there) and pushes only when the whole team is behind that face: a box too heavy for fewer robots would not
     move anyway, and a push that starts together keeps the box square to its
     path. Done when the box's centre is within the tolerance of the goal.
     """
@@ -104,9 +104,13 @@ def push_steer(p: TransportParams, slot: int, sensing: Sensing, box: Seen, radiu
         return Steer(done=True)
     f = _PushFrame.of(p, slot, box, radius)
 
+    # The band is one body deeper than the stage: a pusher whose stage is taken by a body that does not
+    # move (a broken robot's) waits behind it and pushes the box through it (undriven bodies roll).
+    band = f.touch + PUSH_STAGE_M + PUSH_BAND_M + 2 * radius
+
     def behind(x: float, y: float) -> bool:  # in the band behind the rear face, within its span
         a, c = f.relative(box, x, y)
-        return -(f.touch + PUSH_STAGE_M + PUSH_BAND_M) <= a <= -f.half_along and abs(c) <= f.half_across
+        return -band <= a <= -f.half_along and abs(c) <= f.half_across
 
     along, side = f.relative(box, sensing.x, sensing.y)
     # Slots can be closer than the clearance the controller keeps between robots, so a pusher may

@@ -31,21 +31,29 @@ def transport(**params: object) -> Task:
     return Task(id="t", kind="transport", reward=30.0, params=base | params)
 
 
-def run(task: Task, starts: list[tuple[float, float]], seconds: float = 90.0,
-        box: BoxSpec = BOX) -> tuple[World, list[Task], float | None]:
+def run(task: Task, starts: list[tuple[float, float]], seconds: float = 90.0, box: BoxSpec = BOX,
+        dead: tuple[tuple[float, float], ...] = (), idle: tuple[tuple[float, float], ...] = (),
+        ) -> tuple[World, list[Task], float | None]:
     """Robots at ``starts`` each do one push slot of ``task`` (by the plan's order) with the agent's own
-    body executor; returns the world, the slots still not done, and the simulated time when all were
-    done (None if not)."""
+    body executor; bodies of robots whose process is gone stand at ``dead`` and idle robots (their own
+    body executors, holding nothing) at ``idle``. Returns the world, the slots still not done, and the
+    simulated time when all were done (None if not)."""
     world = World(WorldSpec(width=30, height=20, rays=16, boxes=(box,)), 0)
     plan = kind_of(task).plan(task, robot("lead"))
     slots = list(plan.subtasks) if plan is not None else [task]
-    bodies: dict[str, tuple[Task, BodyExecutor]] = {}
+    bodies: dict[str, tuple[Task | None, BodyExecutor]] = {}
     for i, (x, y) in enumerate(starts):
         rid = f"r{i}"
         world.add_robot(BodyRequest(robot=rid, at=(x, y)))
         body = BodyExecutor(robot(rid))
         assert body.execute(slots[i]) is None
         bodies[rid] = (slots[i], body)
+    for i, at in enumerate(dead):
+        world.add_robot(BodyRequest(robot=f"dead{i}", at=at))
+        assert world.set_present(f"dead{i}", False)
+    for i, at in enumerate(idle):
+        world.add_robot(BodyRequest(robot=f"idle{i}", at=at))
+        bodies[f"idle{i}"] = (None, BodyExecutor(robot(f"idle{i}")))
     done: set[str] = set()
     for step in range(int(seconds / world.dt)):
         if step % 3 == 0:
@@ -55,7 +63,7 @@ def run(task: Task, starts: list[tuple[float, float]], seconds: float = 90.0,
                 if out.velocity is not None:
                     world.set_command(s.robot, *out.velocity)
                 if out.finished is not None:
-                    assert out.finished.ok, out.finished
+                    assert out.finished.ok and sub is not None, out.finished
                     done.add(sub.id)
             if len(done) == len(slots):
                 return world, [], world.t
@@ -149,3 +157,32 @@ def test_after_the_first_leg_the_pushers_round_the_corner_in_file_and_push_the_s
     assert left == [] and t is not None
     bx, by = world.box_position("chest")
     assert math.hypot(bx - 22.0, by - 16.0) <= 0.5 + 0.15
+
+
+def stage_of(task: Task, slot: int) -> tuple[float, float]:
+    p = kind_of(task).params(task)
+    return push_steer(p, slot, sensing(0.0, 0.0), Seen(p.x, p.y), 0.3).goal
+
+
+@pytest.mark.parametrize("where", ["stage", "face"])
+def test_a_broken_robot_on_a_slot_is_pushed_through_by_its_next_holder(where: str) -> None:
+    """A killed pusher's body stays where it stood (waiting on its stage, or pressing on the face): the
+    slot's next holder waits behind it and the team pushes the box through it. Before, the world braked
+    an undriven body as hard as a robot drives, so the box never moved and the scenario timed out."""
+    task = transport()
+    x, y = stage_of(task, 1)
+    at = (x, y) if where == "stage" else (x + PUSH_STAGE_M - 0.06, y)  # touching the face, less the spawn margin
+    world, left, t = run(task, STARTS, dead=(at,))
+    assert left == [] and t is not None
+    bx, by = world.box_position("crate")
+    assert math.hypot(bx - 18.0, by - 12.0) <= 0.5 + 0.15
+
+
+def test_an_idle_robot_on_a_slot_clears_it() -> None:
+    """A robot released from a slot (or resumed there) that holds nothing moves away from the box
+    instead of standing where the slot's next holder must."""
+    task = transport()
+    world, left, t = run(task, STARTS, idle=(stage_of(task, 1),))
+    assert left == [] and t is not None
+    ix, iy = next((b.x, b.y) for b in world.snapshot().bodies if b.id == "idle0")
+    assert math.hypot(ix - BOX.x, iy - BOX.y) > 3.0

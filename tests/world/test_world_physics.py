@@ -13,7 +13,7 @@ from schemas.robot import Motion
 from schemas.scenario import Circle, Rect, WorldSpec
 from schemas.world import BodyRequest, FaultInjection
 from world_server import BodyRejected, World
-from world_server.physics import BATTERY_DRAIN_PER_M
+from world_server.physics import BATTERY_DRAIN_PER_M, UNDRIVEN_DECEL
 
 SPEC = WorldSpec(width=20, height=12, obstacles=(Rect(x=5, y=6, w=2, h=3), Circle(x=14, y=4, r=1.2)))
 
@@ -46,6 +46,10 @@ def open_world(**kw) -> World:
     w = World(WorldSpec(width=100, height=100, spawn_area=(49, 49, 51, 51)), 0)
     w.add_robot(BodyRequest(robot="a", **kw))
     return w
+
+
+def steps_to_roll_to_a_stop(w: World, speed: float) -> int:
+    return math.ceil(speed / UNDRIVEN_DECEL / w.dt) + 1
 
 
 def test_same_seed_and_commands_give_byte_identical_runs() -> None:
@@ -149,7 +153,9 @@ def test_actuator_fault_ignores_commands_and_stops_the_body() -> None:
         w.step()
     w.apply_fault(FaultInjection(robot="a", fault="actuator"))
     w.set_command("a", -1.0, 0.0)
-    for _ in range(60):
+    w.step()
+    assert 0.99 < body(w, "a").vx < 1.0  # undriven: it rolls on, slowing at UNDRIVEN_DECEL
+    for _ in range(steps_to_roll_to_a_stop(w, 1.0)):
         w.step()
     b = body(w, "a")
     assert (b.vx, b.vy) == (0.0, 0.0)
@@ -185,7 +191,7 @@ def test_battery_drains_with_distance_and_stops_the_actuator_at_zero() -> None:
     travelled = body(w, "a").x - x0
     assert 1.0 - w.battery("a") == pytest.approx(BATTERY_DRAIN_PER_M * travelled, rel=0.05)
     w.apply_fault(FaultInjection(robot="a", fault="battery", value=0.0))
-    for _ in range(60):
+    for _ in range(steps_to_roll_to_a_stop(w, 1.0)):
         w.step()
     [s] = w.sense()
     assert s.battery == 0.0 and not s.actuator_ok and (s.vx, s.vy) == (0.0, 0.0)
@@ -215,9 +221,24 @@ def test_a_robot_seen_gone_brakes_and_stays_as_an_obstacle() -> None:
         w.step()
     assert w.set_present("a", False)
     assert w.present_robot_ids() == []
-    for _ in range(60):
+    for _ in range(steps_to_roll_to_a_stop(w, 1.0)):
         w.step()
     b = body(w, "a")
     assert (b.vx, b.vy) == (0.0, 0.0)
     w.add_robot(BodyRequest(robot="a"))  # it asks again: present, same body
     assert w.present_robot_ids() == ["a"]
+
+
+def test_a_working_robot_pushes_a_broken_one_ahead() -> None:
+    """An undriven body (its process gone) rolls: a robot driving into it moves it, at most its own speed.
+    A broken robot on a lane or a push slot would otherwise stand there for good."""
+    w = World(WorldSpec(width=100, height=100), 0)
+    w.add_robot(BodyRequest(robot="a", at=(40.0, 50.0)))
+    w.add_robot(BodyRequest(robot="dead", at=(41.0, 50.0)))
+    assert w.set_present("dead", False)
+    for _ in range(int(4.0 / w.dt)):
+        w.set_command("a", 0.5, 0.0)
+        w.step()
+    dead = body(w, "dead")
+    assert 41.8 < dead.x < 41.0 + 4 * 0.5 and abs(dead.y - 50.0) < 0.05
+    assert body(w, "a").x < dead.x - 0.55  # behind it, in contact (two radii, less pymunk's slop)
