@@ -19,8 +19,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/hwrom demo
 
+# Two workers: the tests that start real processes run one after another on one of them (they share
+# the machine's ports and cores), the in-process tests on the other (tests/conftest.py).
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 # Each benchmark prints its figures beside its target and floor and writes bench-results/<name>.json.
 bench: $(STAMP)
