@@ -67,10 +67,9 @@ class RunNemesis:
     def _spawn_again(self, robot: str) -> int:
         """The same robot, same arguments, as a new child of the run (so the run stops it too)."""
         assert self.group is not None
-        old = self._proc(robot)
-        if old is None:
+        if self._proc(robot) is None:
             raise ValueError(f"robot {robot} was not started by this run")
-        return self.group.spawn(robot, list(old.popen.args[2:])).popen.pid  # args: python -m <args...>
+        return self.group.start_again(robot).popen.pid
 
     def _do(self, action: str, robot: str, active: bool, value: float | None) -> None:
         assert self.injector is not None and self.log is not None

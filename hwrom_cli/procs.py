@@ -35,6 +35,18 @@ class ProcessGroup:
         """Start ``python -m <args...>`` now, stdout and stderr to ``<log_dir>/<name>.log``."""
         return self.supervisor.add(Spec(name, list(args), dict(env or {})), start=True)
 
+    def start_again(self, name: str) -> Proc:
+        """Start the child ``name`` again, same command line and log, after it ended (killed): a new pid.
+
+        Raises: KeyError for a name never spawned; ValueError if it is still running.
+        """
+        rep = self.supervisor.replicas[name]
+        if rep.alive():
+            raise ValueError(f"{name} is still running (pid {rep.pid})")
+        rep.restarts += 1
+        self.supervisor.start(name)
+        return rep
+
     def exited(self) -> list[Proc]:
         return self.supervisor.exited()
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import time
 
 import pytest
@@ -149,3 +150,24 @@ def test_process_group_keeps_its_api(tmp_path):
         assert [x.name for x in group.procs] == ["one", "two"]
         codes = group.stop_all()
     assert codes == {"one": 4, "two": 0} and q.popen.returncode == 0
+
+
+def test_process_group_starts_a_killed_child_again(tmp_path):
+    """The end of a chaos kill that lasts: the same child, command line and log, a new pid. Before, the
+    run spawned it anew under its taken name and the robot never came back (`replica 'r04' exists`)."""
+    count = tmp_path / "c"
+    with ProcessGroup(tmp_path, grace_s=2.0) as group:
+        p = group.spawn("r01", ["tests.cluster.fake_proc", "sleep"], env={"FAKE_COUNT_FILE": str(count)})
+        assert wait_until(lambda: count.is_file(), 20)
+        with pytest.raises(ValueError, match="still running"):
+            group.start_again("r01")
+        old = p.popen.pid
+        group.stop(p, signal.SIGKILL)
+        assert wait_until(lambda: p.popen.poll() is not None, 20)
+        again = group.start_again("r01")
+        assert again is p and again.popen.pid != old and again.restarts == 1
+        assert wait_until(lambda: len(count.read_text().split()) == 2, 20)
+        assert [x.name for x in group.procs] == ["r01"]
+        codes = group.stop_all()
+    assert codes == {"r01": 0}
+    assert (tmp_path / "r01.log").read_text().count("start r01") == 2
