@@ -70,8 +70,7 @@ PAUSE_S = 2.0  #: how long a SIGSTOP lasts: past the suspicion timeout, short of
 FAST_DETECTION = FailureDetection(heartbeat_s=0.1, suspect_s=0.5)
 
 #: the trials' society: 7 robots that start in a strip left of a 12 m x 12 m area they sweep (four 6 m x
-#: 6 m leaves of two lanes), so a robot killed idle or on its way there leaves its body outside the lanes
-#: (a body on a lane blocks the leaf's next holder for good: see docs/performance.md, "Recovery")
+#: 6 m leaves of two lanes), so a fault at 1.5 s hits holders on their way there
 TRIAL_SCENARIO = {
     "name": "recovery-trial", "society": "recovery", "seed": 1, "timeout_s": 60.0, "robots": 7,
     "profile": {"capability": {"motion": {"max_speed": 2.0, "max_accel": 3.0, "radius": 0.3}}},

@@ -125,10 +125,8 @@ def test_a_world_fault_reaches_the_world(spawner, router, tmp_path: Path):
 # Each test is one small `hwrom chaos` run (``harness.chaos.run_chaos``, the command's own function) of a
 # sweep split in four leaves, under one fault aimed by role; it ends with every task done and the
 # checker (harness/check.py) finding no violation in the merged history. The robots start in a strip
-# 8 m left of the area: a robot killed, frozen or cut off on its way leaves its body off the lanes (a
-# body standing on a lane blocks the leaf's next holder for good: the body's "no progress" gives up and
-# the same robot wins it again; reported, not fixed here). A partition on real processes is not in the
-# harness yet (only `--sim` has one), so "a partition healed" is not among these.
+# 8 m left of the area, so each fault hits holders on their way. A partition on real processes is not in
+# the harness yet (only `--sim` has one), so "a partition healed" is not among these.
 
 SWEEP = """
 name = "faults-sweep"
