@@ -58,13 +58,19 @@ class AgentOptions:
     wander: tuple[float, float, float, float] | None = None
 
 
+def new_incarnation() -> str:
+    """This process's life, for its message ids: 6 random hex digits (a restart with the same id draws
+    new ones; two lives collide with a chance of 1 in 16.7 million)."""
+    return os.urandom(3).hex()
+
+
 class RobotAgent:
     def __init__(self, profile: CooperativeRobot, keys: Keys, norms: Norms, opts: AgentOptions) -> None:
         self.profile = profile
         self.me = profile.id
         self.keys = keys
         self.opts = opts
-        self.core = RobotCore(profile, norms, opts.times, opts.discovery)
+        self.core = RobotCore(profile, norms, opts.times, opts.discovery, incarnation=new_incarnation())
         self.body = BodyExecutor(profile, wander=opts.wander)
         self.events = EventLog(opts.log_dir, self.me)
         self.counters: Counter[str] = Counter()

@@ -73,6 +73,7 @@ class SimNet:
         self.times = times
         self.now = 0.0
         self.robots: dict[str, SimRobot] = {}
+        self._lives: dict[str, int] = {}  #: how many times each robot id was added (its lives)
         self.clients: dict[str, list] = {}
         self.status: list = []  #: every TaskStatus published, in delivery order
         self._followed: dict[str, tuple[str, int]] = {}  #: task -> its state and term as a client follows it
@@ -120,7 +121,11 @@ class SimNet:
                   profile: CooperativeRobot | None = None, norms: Norms | None = None,
                   kinds: KindRegistry = DEFAULT_KINDS) -> SimRobot:
         profile = profile or make_profile(robot_id)
-        r = SimRobot(RobotCore(profile, norms or self.norms, self.times, kinds=kinds), pose)
+        # a robot added again (a restart) is a new life, as a new process is: its message ids say so
+        self._lives[robot_id] = life = self._lives.get(robot_id, 0) + 1
+        core = RobotCore(profile, norms or self.norms, self.times, kinds=kinds,
+                         incarnation="" if life == 1 else f"life{life}")
+        r = SimRobot(core, pose)
         self.robots[robot_id] = r
         r.core.update_body(pose, 1.0, True, self.now)
         for other_id, other in self.robots.items():

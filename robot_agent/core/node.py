@@ -63,11 +63,14 @@ class RobotCore:
     """
 
     def __init__(self, profile: CooperativeRobot, norms: Norms = Norms(), times: ElectionTimes = ElectionTimes(),
-                 discovery: Discovery | None = None, kinds: KindRegistry = DEFAULT_KINDS) -> None:
+                 discovery: Discovery | None = None, kinds: KindRegistry = DEFAULT_KINDS,
+                 incarnation: str = "") -> None:
         self.profile = profile
         self.me = profile.id
         self.norms = norms
-        self.outbox = Outbox(self.me)
+        # a robot restarted with the same id must say so in its message ids: its peers drop a repeated
+        # (sender, msg_id) as a duplicate, and a new life counting from 1 again repeated the old one's
+        self.outbox = Outbox(self.me, incarnation)
         self.kinds = KindGuard(kinds, self.me, self.outbox.stats)
         self.society = Society(self.outbox, profile, times)
         self.society.on_change = self._leader_changed

@@ -22,8 +22,11 @@ class Outbox:
     entry's ``now`` (see ``Manager.arm``).
     """
 
-    def __init__(self, me: str) -> None:
+    def __init__(self, me: str, incarnation: str = "") -> None:
         self.me = me
+        #: this process's life (a restarted robot has a new one): message ids of one life never repeat
+        #: those of another, which receivers still hold in their duplicate window
+        self._prefix = f"{me}:{incarnation}." if incarnation else f"{me}:"
         self.effects: list[Effect] = []
         self.local: list[ProtocolMessage] = []  #: messages to ourselves, handled in the same call
         self.stats: Counter[str] = Counter()
@@ -32,7 +35,7 @@ class Outbox:
 
     def new_id(self) -> str:
         self._seq += 1
-        return f"{self.me}:{self._seq}"
+        return f"{self._prefix}{self._seq}"
 
     def send(self, msg: ProtocolMessage, channel: Channel = "bcast", to: str | None = None) -> None:
         self.stats[f"sent.{msg.kind}"] += 1

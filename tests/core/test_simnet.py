@@ -166,3 +166,35 @@ def test_leaders_elected_apart_settle_on_the_better_one_when_they_meet():
     net.run_for(3.0)
     assert net.leaders() == ["r02"]  # same score: the lower id is the better candidate
     assert net.robots["r05"].core.society.leader == "r02"
+
+
+def test_a_robot_restarted_with_its_id_is_heard_not_dropped_as_a_duplicate():
+    """A new life counts its message ids from 1 again; they must not repeat the old life's, which its peers
+    still hold in their duplicate window. Before, a restarted robot's hellos, votes, bids and heartbeats were
+    dropped as duplicates until its counter passed the old one (seen on real processes as false suspicions
+    of a restarted society leader, every few seconds, for minutes)."""
+    net, rng = society(3, seed=6)
+    net.run_for(2.0)
+    (leader,) = net.leaders()
+    again = next(r for r in sorted(net.robots) if r != leader)
+    net.run_for(30.0)  # its first life sends hellos, heartbeats of its own teams, bids: ids r0X:1, r0X:2 ...
+    net.crash(again)
+    net.run_for(2.0)
+    peers = [r for r in net.robots if r != again]
+    dup = {r: net.robots[r].core.stats["dropped.duplicate"] for r in peers}
+    net.add_robot(again, (1.0, 1.0), profile=net.robots[again].core.profile)
+    ts = tasks(4, rng)
+    for t in ts:
+        net.submit(t)
+    assert net.run_until(lambda: all_final(net, ts), 600)
+    assert {r: net.robots[r].core.stats["dropped.duplicate"] for r in peers} == dup
+    assert net.robots[leader].core.society.profiles.get(again) is not None  # its new hello was heard
+
+
+def test_every_robot_process_draws_a_new_life_for_its_message_ids():
+    from hwrom_net.keys import Keys
+    from robot_agent.agent import AgentOptions, RobotAgent
+    from schemas import Norms
+
+    ids = [RobotAgent(make_profile("r01"), Keys("t"), Norms(), AgentOptions()).core.outbox.new_id() for _ in range(2)]
+    assert ids[0] != ids[1] and all(i.startswith("r01:") and i.endswith(".1") for i in ids)
