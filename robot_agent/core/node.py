@@ -13,6 +13,8 @@ then hands each message to the role it is for. The roles live beside it:
 
 from __future__ import annotations
 
+import math
+
 from collections import OrderedDict
 
 from schemas import (
@@ -75,6 +77,7 @@ class RobotCore:
         self.society = Society(self.outbox, profile, times)
         self.society.on_change = self._leader_changed
         self.alive: set[str] = {self.me}
+        self.heard_from: dict[str, float] = {}  #: robot -> when we last received any message of it
         self.managers: dict[str, Manager] = {}
         self.formation = Formation(self.outbox, profile, self.kinds, self.managers, self.alive, times.heartbeat_s)
         self.contractor = Contractor(self.outbox, profile, self.kinds, start=self.formation.start_task,
@@ -139,6 +142,7 @@ class RobotCore:
         if len(self._seen) > _DEDUP_WINDOW:
             self._seen.popitem(last=False)
         self.suspected.discard(msg.sender)  # heard again: it may be called and may stand again
+        self.heard_from[msg.sender] = now
         self.outbox.stats[f"recv.{msg.kind}"] += 1
         self._dispatch(msg, now)
         self._pump(now)
@@ -161,6 +165,7 @@ class RobotCore:
             return
         self.alive.discard(robot)
         self.suspected.discard(robot)
+        self.heard_from.pop(robot, None)
         self.directory.forget(robot)
         self.outbox.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
@@ -172,8 +177,17 @@ class RobotCore:
         self._pump(now)
 
     def _suspect(self, robot: str, now: float) -> None:
-        """A society or team leader's heartbeats stopped while its token lingers."""
+        """A society or team leader's heartbeats stopped while its token lingers: suspect it, unless it
+        still talks. Its team goes on to elect (that team's state may have ended unheard), but a robot we
+        heard anything from after its heartbeats should have told us of a freeze is not frozen or cut
+        off, and what it holds elsewhere stays with it (before, one team's silence cancelled the robot's
+        whole tree). A robot frozen just after a heartbeat has been silent for suspect_s - heartbeat_s."""
         if robot == self.me:
+            return
+        times = self.society.times
+        if now - self.heard_from.get(robot, -math.inf) < times.suspect_s - times.heartbeat_s:
+            self.outbox.record("suspicion_dropped", self.society.term, robot=robot,
+                               heard_s_ago=round(now - self.heard_from[robot], 3))
             return
         self.suspected.add(robot)
         self.outbox.record("suspected", self.society.term, robot=robot)

@@ -332,9 +332,12 @@ class Society:
         old, self.leader = self.leader, None
         self.role = Role.FOLLOWER
         if why != "gone" and old is not None and old != self.me:
-            self.suspected.add(old)  # its token lingers: it is no candidate, and no bidder, until heard again
+            # its token lingers: the node suspects it (no candidate, no bidder, until heard again) unless it
+            # still hears other messages of it; alone (no node), suspect it here
             if self.on_suspect is not None:
                 self.on_suspect(old, now)
+            else:
+                self.suspected.add(old)
         if self.on_change is not None:
             self.on_change(old, None, now)
         deferred = [msg for msg, at in self._deferred.values() if now - at <= self.times.window_s + self.times.patience_s]

@@ -276,6 +276,35 @@ def test_a_team_candidacy_heard_just_before_our_own_suspicion_gets_our_vote_when
     assert leader in core.suspected
 
 
+def test_a_team_leader_still_heard_elsewhere_is_not_suspected_when_one_team_falls_silent() -> None:
+    """A team's state can end unheard (a dropped message, a team dissolved in a re-plan): its members elect a
+    successor, but a robot we heard from within the suspicion time is no frozen robot. Before, one team's
+    silence made the robot suspected everywhere, and each of its managers cancelled what it held (a whole
+    subtree thrown away, seen under a fault every 10 s on real processes)."""
+    from schemas import Hello
+
+    from tests.core.helpers import clear, records
+
+    net = society(5, seed=2)
+    net.submit(AREA)
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    net.run_for(0.5)
+    leader = team_leader_of(net, "area")
+    st = next(r.core.teams.states["area"] for r in net.robots.values() if "area" in r.core.teams.states)
+    member = next(m for m in sorted(st.members) if m != leader)
+    core = net.robots[member].core
+    clear(core.outbox)
+    heard = core.teams.heard["area"]
+    profile = net.robots[leader].core.profile
+    core.receive(Hello(msg_id="still-here", sender=leader, term=core.society.term, profile=profile),
+                 heard + net.times.suspect_s - 0.5)  # it talks, but no state of team area comes any more
+    core.handle_timer(heard + net.times.suspect_s + 0.001)
+    assert [r["team"] for r in records(core.outbox, "team_leader_lost")] == ["area"]
+    assert leader not in core.suspected and not records(core.outbox, "suspected")
+    (dropped,) = records(core.outbox, "suspicion_dropped")
+    assert dropped["robot"] == leader and dropped["heard_s_ago"] == 0.501
+
+
 def test_a_frozen_society_leaders_own_leaf_is_re_awarded_on_suspicion_and_it_stops_it_on_resume() -> None:
     """Its manager is a member of the society too: it suspects the silent leader, re-awards its leaf without
     waiting for the Zenoh lease, and tells it to stop, so the resumed robot does not do the leaf twice."""
