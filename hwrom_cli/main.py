@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import typer
 
 from . import cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_org, cmd_task, cmd_up
@@ -23,5 +25,20 @@ app.add_typer(cmd_fault.app, name="fault")
 app.add_typer(cmd_bench.app, name="bench")
 app.add_typer(cmd_cluster.app, name="cluster")
 
-if __name__ == "__main__":
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
+def main() -> None:
+    """The ``hwrom`` entry point: a SIGTERM leaves through every ``with`` and ``finally``, as Ctrl-C does,
+    so the processes a command started are stopped and its Zenoh sessions closed (before, a terminated
+    ``hwrom bench`` or ``hwrom up`` left its world and robots running). Commands that serve until told
+    to stop install their own handlers."""
+    signal.signal(signal.SIGTERM, _terminate)
     app()
+
+
+if __name__ == "__main__":
+    main()

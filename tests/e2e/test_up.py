@@ -50,3 +50,24 @@ def test_up_six_robots_visit_six_waypoints(spawner, tmp_path: Path):
     names = {json.loads(line)["name"] for line in (run_dir / "events.jsonl").read_text().splitlines()}
     assert {"elected", "cfp", "bid", "awarded", "confirmed", "done"} <= names
     assert all(code == 0 for code in report["exit_codes"].values()), report["exit_codes"]
+
+
+def test_a_terminated_up_stops_the_processes_it_started(spawner, tmp_path: Path):
+    """SIGTERM to `hwrom up` alone (not its process group): it stops its router, world and robots on the way
+    out. Before, the default SIGTERM ended the Python process at once and its children ran on."""
+    import signal
+
+    import psutil
+
+    runs = tmp_path / "runs"
+    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", "visit", "--robots", "2",
+                         "--runs-dir", str(runs))
+    parent = psutil.Process(proc.pid)
+    started = lambda: [p for p in parent.children(recursive=True) if "robot_agent" in " ".join(p.cmdline())]  # noqa: E731
+    assert wait_until(lambda: len(started()) == 2, 60, poll_s=0.2), spawner.log("up")[-2000:]
+    children = parent.children(recursive=True)
+    proc.send_signal(signal.SIGTERM)
+    assert wait_until(lambda: proc.poll() is not None, 30), "hwrom up did not stop"
+    _, alive = psutil.wait_procs(children, timeout=15)
+    assert not alive, [p.cmdline()[:4] for p in alive]
+    assert proc.returncode == 128 + signal.SIGTERM
