@@ -15,7 +15,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
-from schemas import CooperativeRobot, Handover, Relation, TeamState
+from schemas import CallForProposals, CooperativeRobot, Handover, Relation, TeamState
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
@@ -247,6 +247,25 @@ class Formation:
         for team_id in self._open:
             if self.teams[team_id].previous == robot:
                 self.teams[team_id].next_beat = now
+
+    def parent_calls(self, msg: CallForProposals, alive: set[str], suspected: set[str], now: float) -> None:
+        """A call for the task of a team we took over, from its parent team in a newer term: the parent's
+        own leader was lost too (one robot led both), and this is its successor, auctioning the task it
+        found without a live holder. Our hand-over goes to it now (it takes the task out of the call);
+        we had no way to know it before. Only a live, unsuspected caller, for our parent team, in a term
+        at least the parent's we know."""
+        if msg.team == "society" or msg.sender not in alive or msg.sender in suspected:
+            return
+        offered = {t.id for t in msg.items}
+        for team_id in self._open:
+            team = self.teams[team_id]
+            h = team.held
+            if team.handover is None or not h.awaiting_parent or h.task.id not in offered or h.team != msg.team \
+                    or h.manager == msg.sender or msg.term < h.term:
+                continue
+            self.port.record("parent_found", msg.term, team=team_id, parent=msg.sender, previous=h.manager)
+            h.manager, h.term = msg.sender, msg.term
+            self._send_handover(team)
 
     def parent_changed(self, now: float) -> None:
         """The society has a new leader: hand-overs waiting for it go out at once."""

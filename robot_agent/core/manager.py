@@ -947,8 +947,11 @@ class Manager:
         if goal.holder == msg.sender and goal.state in (GoalState.CONFIRMED, GoalState.AWARDED):
             self._send_award(goal)  # already ours (a repeated hand-over, or it came another way): the receipt
             return
-        if goal.state is GoalState.PENDING and goal.lost_holder == msg.previous:
+        if goal.state in (GoalState.PENDING, GoalState.ANNOUNCED) and goal.lost_holder == msg.previous:
+            # (during its call, too: the successor found us by that call; the call closes without it)
             price = goal.lost_price if goal.lost_price is not None else 0.0
+            if goal.state is GoalState.ANNOUNCED:
+                self._move(goal, GoalState.PENDING, now, f"handed over during its call from {msg.previous}")
         elif goal.state in (GoalState.CONFIRMED, GoalState.AWARDED) and goal.holder == msg.previous:
             price = goal.price or 0.0  # the hand-over came before we saw the loss
             self._move(goal, GoalState.PENDING, now, f"holder {msg.previous} lost")

@@ -284,6 +284,8 @@ class RobotCore:
     def _dispatch(self, msg: ProtocolMessage, now: float) -> None:
         kind = msg.kind
         if kind in _CONTRACTOR_KINDS:
+            if kind == "cfp":
+                self.formation.parent_calls(msg, self.alive, self.suspected, now)
             getattr(self.contractor, f"on_{kind}")(msg, now)
         elif kind in _MANAGER_KINDS:
             m = self.managers.get(msg.team)

@@ -9,6 +9,8 @@ dies completes although its client is gone.
 
 from __future__ import annotations
 
+import pytest
+
 from robot_agent.simnet import SimNet
 from schemas import Task
 
@@ -385,3 +387,40 @@ def test_a_leader_that_steps_down_after_a_heal_hands_its_book_to_the_new_one() -
     assert len(merged) == merge.data["done"]
     assert net.run_until(lambda: all(net.task_state(t.id) == "done" for t in tasks), net.now + 200.0)
     assert not [e for e in events(net, "done") if e.t > merge.t and e.data["task"] in merged]
+
+
+BIG = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 32, "y1": 32, "max_area_alone": 64})
+
+
+@pytest.mark.parametrize("seed", [2, 5])
+def test_a_robot_leading_a_team_and_its_own_part_killed_one_team_goes_on_with_each_part(seed: int) -> None:
+    """One robot led the level-1 team and, below it, the team of its own part. Killed, each team elects a
+    successor; the lower successor's hand-over went to the dead parent and never arrived, so the upper
+    successor auctioned the part again and two teams swept it (two holders of each leaf, two leaders of
+    one team term). Now the lower successor hears the call for its task, hands over to the caller, and
+    the call closes without it."""
+    from harness.check import Limits, check
+    from harness.sim import SIM_EPOCH
+    from robot_agent.core import ElectionTimes
+    from robot_agent.simnet import make_profile
+
+    net = SimNet(seed=seed, times=ElectionTimes(grace_s=0.2))
+    for i in range(12):
+        rid = f"r{i + 1:02d}"
+        net.add_robot(rid, (3.0 * (i % 5), 3.0 * (i // 5)), profile=make_profile(rid))
+    net.run_for(2.0)
+    net.submit(BIG)
+
+    def leads() -> dict[str, str]:
+        return {t: rid for rid, r in net.robots.items() for t in r.core.formation._open}
+
+    net.run_for(30.5)  # formed (with a re-plan on these seeds) and sweeping
+    top = leads()["area"]
+    assert any(rid == top and t.count(".") == 1 for t, rid in leads().items())  # it leads a part's team too
+    net.crash(top)
+    assert net.run_until(lambda: net.task_state("area") == "done", 600.0)
+    history = [{"ts": SIM_EPOCH + e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)}
+               for e in net.log]
+    res = check(sorted(history, key=lambda e: e["ts"]), Limits(settle_s=2.0, reaward_s=600.0))
+    assert [v.message for v in res.violations] == []
+    assert events(net, "parent_found")
