@@ -100,7 +100,10 @@ class RobotCore:
         self.directory.suspected = self.suspected
         self.society.on_suspect = self.teams.on_suspect = self._suspect
         self.formation.on_lead = self.teams.lead
-        self.formation.known_term = self.teams.known_term
+        # a team formed anew (a claim, a second award) starts above every term of it we know: as a member,
+        # or from the society's book, whose goals say the highest term their teams reached (a finder that
+        # never was a member formed its capture team in the term the first team had: two leaders of it)
+        self.formation.known_term = lambda team: max(self.teams.known_term(team), self._book_team_term(team))
         self.contractor.known_term = lambda team: max(self.contractor.terms.get(team, 0), self.teams.known_term(team))
         self.formation.parent_of = lambda h: ((self.society.leader, self.society.leader_term)
                                               if h.team == Society.TEAM else (h.manager, h.term))
@@ -257,6 +260,16 @@ class RobotCore:
         self._publish_book()
         while self.outbox.local:  # our own share of what was published (a team state to ourselves as parent)
             self._dispatch(self.outbox.local.pop(0), now)
+
+    def _book_team_term(self, team: str) -> int:
+        """The highest term of ``team`` (a society goal's team) the society's book knows: ours if we lead."""
+        m = self.managers.get(Society.TEAM)
+        goal = m.goals.get(team) if m is not None and self.is_leader else None
+        if goal is not None:
+            return goal.team_term
+        if self.book is None:
+            return 0
+        return max((g.team_term for g in self.book.goals if g.task.id == team), default=0)
 
     def _publish_book(self) -> None:
         """As society leader, broadcast the book of accepted tasks whenever it changed."""

@@ -424,3 +424,22 @@ def test_a_robot_leading_a_team_and_its_own_part_killed_one_team_goes_on_with_ea
     res = check(sorted(history, key=lambda e: e["ts"]), Limits(settle_s=2.0, reaward_s=600.0))
     assert [v.message for v in res.violations] == []
     assert events(net, "parent_found")
+
+
+def test_a_team_formed_anew_starts_above_the_team_term_the_societys_book_knows() -> None:
+    """A finder that never was a member of an evader's capture team formed a second one in the first team's
+    term (it knew term 1 only): two leaders of one team term (`hwrom chaos -s pursuit` on real processes, a
+    leader paused while a claim was adopted). The society's book says how far each goal's team went."""
+    from schemas import GoalRecord, SocietyBook
+
+    net = society(3, seed=2)
+    (boss,) = net.leaders()
+    follower = next(r for r in sorted(net.robots) if r != boss)
+    core = net.robots[follower].core
+    task = Task(id="capture-e3", kind="visit", params={"x": 1.0, "y": 1.0})
+    assert core.formation.known_term("capture-e3") == 0
+    book = SocietyBook(msg_id="b1", sender=boss, term=core.society.leader_term, version=99,
+                       goals=(GoalRecord(task=task, state="confirmed", holder=boss, price=1.0, auction_id="a1",
+                                         team=(boss,), team_term=2),))
+    core.receive(book, net.now)
+    assert core.book is not None and core.formation.known_term("capture-e3") == 2
