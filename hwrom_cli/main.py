@@ -26,7 +26,6 @@ app.add_typer(cmd_bench.app, name="bench")
 app.add_typer(cmd_cluster.app, name="cluster")
 
 
-
 def _terminate(signum: int, frame: object) -> None:
     raise SystemExit(128 + signum)
 

@@ -14,7 +14,6 @@ then hands each message to the role it is for. The roles live beside it:
 from __future__ import annotations
 
 import math
-
 from collections import OrderedDict
 
 from schemas import (
@@ -145,7 +144,8 @@ class RobotCore:
         if len(self._seen) > _DEDUP_WINDOW:
             self._seen.popitem(last=False)
         self.suspected.discard(msg.sender)  # heard again: it may be called and may stand again
-        self.heard_from[msg.sender] = now
+        if msg.sender in self.alive:  # (a stranger's forged sender ids must not grow it)
+            self.heard_from[msg.sender] = now
         self.outbox.stats[f"recv.{msg.kind}"] += 1
         self._dispatch(msg, now)
         self._pump(now)
