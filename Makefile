@@ -19,10 +19,13 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/hwrom demo
 
-# Two workers: the tests that start real processes run one after another on one of them (they share
-# the machine's ports and cores), the in-process tests on the other (tests/conftest.py).
+# Two pytest runs side by side, one per core: the tests that start real processes, one after another
+# (they share the machine's cores, and some find their robots by id on the whole machine), and the
+# in-process tests, whose output follows when both are done. Either failing fails the target.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	@$(BIN)/python -m pytest -q -m "not processes" -p no:cacheprovider > .pytest-inprocess.log 2>&1 & pid=$$!; \
+	$(BIN)/python -m pytest -q -m processes; a=$$?; \
+	wait $$pid; b=$$?; echo "--- in-process tests:"; cat .pytest-inprocess.log; exit $$(( a || b ))
 
 # Each benchmark prints its figures beside its target and floor and writes bench-results/<name>.json.
 bench: $(STAMP)

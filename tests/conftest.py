@@ -53,15 +53,6 @@ def next_matching(inbox: "queue.Queue[Incoming]", pred: Callable[[Incoming], boo
             return item
 
 
-def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """Under xdist (``make test``: ``-n 2 --dist loadgroup``) the tests that start real processes form one
-    group, run one after another by one worker: each sizes its processes for the machine's two cores and
-    waits on them with bounded timeouts; the in-process tests run beside them on the other worker."""
-    for item in items:
-        if item.get_closest_marker("processes") is not None:
-            item.add_marker(pytest.mark.xdist_group("processes"))
-
-
 @pytest.fixture
 def router() -> Iterator[EmbeddedRouter]:
     with EmbeddedRouter() as r:
