@@ -248,13 +248,14 @@ class Formation:
             if self.teams[team_id].previous == robot:
                 self.teams[team_id].next_beat = now
 
-    def parent_calls(self, msg: CallForProposals, alive: set[str], suspected: set[str], now: float) -> None:
+    def parent_calls(self, msg: CallForProposals, now: float) -> None:
         """A call for the task of a team we took over, from its parent team in a newer term: the parent's
         own leader was lost too (one robot led both), and this is its successor, auctioning the task it
         found without a live holder. Our hand-over goes to it now (it takes the task out of the call);
         we had no way to know it before. Only a live, unsuspected caller, for our parent team, in a term
         at least the parent's we know."""
-        if msg.team == "society" or msg.sender not in alive or msg.sender in suspected:
+        assert self.contractor is not None
+        if msg.team == "society" or msg.sender not in self.alive or msg.sender in self.contractor.directory.suspected:
             return
         offered = {t.id for t in msg.items}
         for team_id in self._open:

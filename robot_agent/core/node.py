@@ -298,7 +298,7 @@ class RobotCore:
         kind = msg.kind
         if kind in _CONTRACTOR_KINDS:
             if kind == "cfp":
-                self.formation.parent_calls(msg, self.alive, self.suspected, now)
+                self.formation.parent_calls(msg, now)
             getattr(self.contractor, f"on_{kind}")(msg, now)
         elif kind in _MANAGER_KINDS:
             m = self.managers.get(msg.team)
