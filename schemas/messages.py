@@ -295,11 +295,16 @@ class TeamState(_Protocol):
 
 class SocietyBook(_Protocol):
     """The society leader's book of accepted tasks, broadcast on every change: a new leader continues
-    every task in it, without a client resubmitting."""
+    every task in it, without a client resubmitting.
+
+    ``base`` None: the whole book. Else a change: only the records that changed since version ``base``
+    (one per task id, replacing the older record of it); it applies to a copy at exactly ``base``. The
+    whole book follows within a heartbeat of any change, so a robot that missed a change catches up."""
 
     kind: Literal["book"] = "book"
     version: int = Field(ge=0)
     goals: tuple[GoalRecord, ...] = Field(default=(), max_length=2048)
+    base: int | None = Field(default=None, ge=0)
 
 
 class Handover(_Protocol):

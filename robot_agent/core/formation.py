@@ -96,8 +96,9 @@ class Formation:
         self._open[team_id] = None
         self.port.record("team_formed", term, team=team_id, level=held.task.level + 1,
                          goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id)
+        first = term == 1 and earlier is None  # no earlier team for this task anywhere we could know of
         for sub in plan.subtasks:
-            m.add_goal(sub, now, announce=False)
+            m.add_goal(sub, now, announce=False, fresh=first)
         m.handle_timer(now)  # one call for every goal of the new team
         return True
 

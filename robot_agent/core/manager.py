@@ -117,6 +117,9 @@ class Goal:
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
     understaffed_at: float | None = None  #: when a round last failed because no live robot may ever take it
     waiting_since: float | None = None  #: pending, with nobody holding it, since then
+    #: nobody ever held it, nor any earlier team for it: its first call may go to its bidders' inboxes
+    #: only (``Manager._send_call``), since no robot outside the call has a copy of it to give up
+    fresh: bool = False
 
 
 @dataclass
@@ -136,6 +139,7 @@ class Auction:
     bounds: list[list[float]] | None = None
     believed_busy: set[str] = field(default_factory=set)  #: members not named because we heard they hold work
     widenings: int = 0
+    direct: bool = False  #: sent to the named bidders' inboxes, not broadcast (``Manager._send_call``)
 
 
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
@@ -149,6 +153,8 @@ CLAIM_SETTLE_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
 #: call only the robots that can bid (``_callees``); off: every free member (``hwrom bench quality`` compares)
 LOCAL_CALLS = True
+#: a first call goes to the inboxes of the robots it names, not to every robot (``Manager._send_call``)
+DIRECT_CALLS = True
 #: s, the deferral of a team's first call per sibling team before it (ranked by id): 0, siblings call at once
 #: and a robot awarded by two keeps the award with the greater regret (``hwrom bench quality`` compares both)
 SIBLING_DEFER_S = 0.0
@@ -274,12 +280,13 @@ class Manager:
             g.award_gen is not None for g in self.active.values())
 
     # --- inputs ----------------------------------------------------------------------
-    def add_goal(self, task: Task, now: float, announce: bool = True) -> bool:
-        """Take responsibility for ``task``; False if it was already known (idempotent)."""
+    def add_goal(self, task: Task, now: float, announce: bool = True, fresh: bool = False) -> bool:
+        """Take responsibility for ``task``; False if it was already known (idempotent). ``fresh``: no robot
+        ever held it or a part of it (a new submission, the first team formed for a task)."""
         if task.id in self.goals:
             return False
         deadline = now + task.deadline_s if task.deadline_s is not None else None
-        goal = Goal(task=task, accepted_at=now, deadline_at=deadline, waiting_since=now)
+        goal = Goal(task=task, accepted_at=now, deadline_at=deadline, waiting_since=now, fresh=fresh)
         self.goals[task.id] = goal
         self.active[task.id] = goal
         self.version += 1
@@ -459,13 +466,30 @@ class Manager:
             g.auction_id = auction.id
             self._move(g, GoalState.ANNOUNCED, now)
         rnd = 1 + max(g.rounds for g in pending[:256])
-        self.port.send(CallForProposals(
+        auction.direct = DIRECT_CALLS and 0 < len(bidders) and 2 * len(bidders) <= len(self.members) \
+            and all(g.fresh for g in pending[:256])
+        for g in pending[:256]:
+            g.fresh = False
+        self._send_call(auction, CallForProposals(
             msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
             auction_id=auction.id, items=items, deadline_s=self.norms.cfp_timeout_s, round=rnd,
             bidders=tuple(sorted(bidders)), bid_while_busy=self.norms.bid_while_busy,
         ))
         self.port.record("cfp", self.term, auction=auction.id, items=list(auction.items), bidders=len(bidders),
                          pool=len(pool))
+
+    def _send_call(self, a: Auction, call: CallForProposals) -> None:
+        """Broadcast ``call``, or put it in the inbox of each robot it names if the auction is direct.
+
+        A broadcast wakes every robot process of the society, most of them only to read that they are not
+        named (on 2 cores, 50 processes take about 10 ms to do it). Only a first call may skip them: a call
+        for goals some robot held or holds is also how that robot learns that its copy is superseded
+        (``Contractor._release_superseded``, ``Formation.parent_calls``), and that needs every robot."""
+        if not a.direct:
+            self.port.send(call)
+            return
+        for robot in call.bidders:
+            self.port.send(call, "inbox", robot)
 
     def _callees(self, a: Auction, pool: set[str], items: list[Task], now: float) -> None:
         """Name the robots of ``pool`` the call waits for (``a.bidders``), and keep the others, with the bounds
@@ -562,7 +586,7 @@ class Manager:
         a.bidders |= extra
         a.deadline, a.gen = None, self.port.generation  # armed once the widened call has left
         tasks = tuple(self.goals[i].task for i in items)
-        self.port.send(CallForProposals(
+        self._send_call(a, CallForProposals(
             msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
             auction_id=a.id, items=tasks, deadline_s=self.norms.cfp_timeout_s,
             round=1 + max(self.goals[i].rounds for i in items), bidders=tuple(sorted(extra)),
@@ -705,8 +729,13 @@ class Manager:
             self.retry_at = now + self.norms.cfp_timeout_s  # back off: nobody free took anything
         losers = set(a.bids) - {w for w, _ in winners.values()}
         if losers:
-            self.port.send(Reject(msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
-                                  auction_id=a.id, awarded=tuple(sorted(w for w, _ in winners.values()))))
+            reject = Reject(msg_id=self.port.new_id(), sender=self.port.me, term=self.term, team=self.team,
+                            auction_id=a.id, awarded=tuple(sorted(w for w, _ in winners.values())))
+            if a.direct:  # nobody else heard the call: its losers are all that wait for its end
+                for robot in sorted(losers):
+                    self.port.send(reject, "inbox", robot)
+            else:
+                self.port.send(reject)
         self._maybe_announce(now)
 
     def _regrets(self, cost: list[list[float]], won: list[tuple[int, int]], items: list[str]) -> dict[str, float]:

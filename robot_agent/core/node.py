@@ -19,6 +19,7 @@ from collections import OrderedDict
 from schemas import (
     Confirm,
     CooperativeRobot,
+    GoalRecord,
     SocietyBook,
     Norms,
     OrgNode,
@@ -48,6 +49,13 @@ _ELECTION_KINDS = {"candidacy", "vote", "elected"}
 _DEDUP_WINDOW = 4096
 #: open tasks the society leader takes at most; a submit beyond is rejected (a flood never grows the book)
 MAX_OPEN_TASKS = 1024
+#: records a replicated book holds at most (as the message's own bound)
+MAX_BOOK_RECORDS = 2048
+#: s a change of the book that adds no task and names no new holder (a confirmation, a team's members, a task
+#: done) waits for later ones before it is broadcast: each wakes every robot process (at 50 processes on 2 cores
+#: about 10 ms of a round). A new task's record leaves at once, with the ``accepted`` its client is sent, and so
+#: does a new holder's: a successor that called for an awarded goal again found two holders of it (tried)
+BOOK_DELAY_S = 0.1
 
 __all__ = ["RobotCore", "Discovery"]
 
@@ -108,6 +116,14 @@ class RobotCore:
                                               if h.team == Society.TEAM else (h.manager, h.term))
         self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
         self._book_sent = (-1, -1)  #: the versions of our own book (as leader) last broadcast
+        #: as leader: each task's record as last broadcast, the version and term it was sent in, and when the
+        #: whole book is due (changes went out as deltas since the last whole book)
+        self._book_records: dict[str, GoalRecord] = {}
+        self._book_version = -1
+        self._book_term = -1
+        self._book_full_at: float | None = None
+        self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
+        self._times = times
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
 
     @property
@@ -226,7 +242,8 @@ class RobotCore:
         self.teams.handle_timer(now)
         for m in list(self.managers.values()):
             m.handle_timer(now)
-        self._pump(now)
+        self._pump(now)  # (publishes changes of the book that are due)
+        self._publish_whole_book(now)
 
     # --- outputs ----------------------------------------------------------------------
     def drain(self) -> list[Effect]:
@@ -238,7 +255,7 @@ class RobotCore:
         if any(m.unarmed for m in self.managers.values()):
             return float("-inf")
         times = [self.society.next_timer(), self.contractor.next_timer(), self.claims.next_timer(),
-                 self.teams.next_timer(), self.formation.next_timer()]
+                 self.teams.next_timer(), self.formation.next_timer(), self._book_full_at, self._book_delta_at]
         times += [m.next_timer() for m in self.managers.values()]
         return min((t for t in times if t is not None), default=None)
 
@@ -257,7 +274,7 @@ class RobotCore:
             if not self.formation.close_teams(now):
                 break
         self.formation.publish(now)
-        self._publish_book()
+        self._publish_book(now)
         while self.outbox.local:  # our own share of what was published (a team state to ourselves as parent)
             self._dispatch(self.outbox.local.pop(0), now)
 
@@ -271,14 +288,62 @@ class RobotCore:
             return 0
         return max((g.team_term for g in self.book.goals if g.task.id == team), default=0)
 
-    def _publish_book(self) -> None:
-        """As society leader, broadcast the book of accepted tasks whenever it changed."""
+    def _publish_book(self, now: float) -> None:
+        """As society leader, broadcast what changed in the book of accepted tasks, whenever it changed.
+
+        Every robot decodes every book, so a change carries only the records that changed (the whole book
+        of 64 finished tasks cost each of 50 robot processes 0.6 ms per change, several times per task);
+        the whole book follows a heartbeat later (:meth:`_publish_whole_book`), for whoever missed one.
+        The change that accepts a task leaves in the same drain as the client's ``accepted``."""
         m = self.managers.get(Society.TEAM)
-        if not self.is_leader or m is None or (m.version, m.teams_version) == self._book_sent:
+        if not self.is_leader or m is None:
+            self._book_delta_at = None
+            return
+        if (m.version, m.teams_version) == self._book_sent:
+            return
+        records = m.records()
+        term = self.society.leader_term
+        if term != self._book_term:  # a new leadership starts with its whole book
+            self._book_sent = (m.version, m.teams_version)
+            self._send_whole_book(records, m.version, term)
+            return
+        changed = tuple(r for r in records if self._book_records.get(r.task.id) != r)
+        if not changed:
+            self._book_sent, self._book_delta_at = (m.version, m.teams_version), None
+            return
+        if all(r.task.id in self._book_records and self._book_records[r.task.id].holder == r.holder
+               for r in changed) and (
+                self._book_delta_at is None or now < self._book_delta_at):
+            # no new task and no new holder: the change may wait a little and go out with the next ones
+            # (see BOOK_DELAY_S); a new leader keeps each goal with the holder its book names
+            if self._book_delta_at is None:
+                self._book_delta_at = now + BOOK_DELAY_S
             return
         self._book_sent = (m.version, m.teams_version)
-        self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=self.society.leader_term,
-                                     version=m.version, goals=m.records()))
+        self._book_delta_at = None
+        self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=term,
+                                     version=m.version, goals=changed, base=self._book_version))
+        self._book_records.update((r.task.id, r) for r in changed)
+        self._book_version = m.version
+        if self._book_full_at is None:
+            self._book_full_at = now + self._times.heartbeat_s
+
+    def _send_whole_book(self, records: tuple[GoalRecord, ...], version: int, term: int) -> None:
+        self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=term, version=version,
+                                     goals=records))
+        self._book_records = {r.task.id: r for r in records}
+        self._book_version, self._book_term, self._book_full_at, self._book_delta_at = version, term, None, None
+
+    def _publish_whole_book(self, now: float) -> None:
+        """A heartbeat after changes went out as deltas: the whole book (it also drops old finished tasks)."""
+        if self._book_full_at is None or now < self._book_full_at:
+            return
+        m = self.managers.get(Society.TEAM)
+        if not self.is_leader or m is None or self.society.leader_term != self._book_term:
+            self._book_full_at = None
+            return
+        self._book_sent = (m.version, m.teams_version)
+        self._send_whole_book(m.records(), m.version, self._book_term)
 
     def _successor_expected(self, held, lost: str) -> bool:
         """Will someone take over the contract of ``held`` from its lost manager? The society always
@@ -350,8 +415,23 @@ class RobotCore:
         if msg.sender != self.society.leader or msg.term != self.society.leader_term:
             self.outbox.refuse("not_society_leader", msg)
             return
-        if self.book is None or (msg.term, msg.version) >= (self.book.term, self.book.version):
-            self.book = msg
+        if msg.base is None:
+            if self.book is None or (msg.term, msg.version) >= (self.book.term, self.book.version):
+                self.book = msg
+            return
+        b = self.book
+        if b is not None and (b.term, b.version) >= (msg.term, msg.version):
+            self.outbox.drop("stale", msg)
+            return
+        if b is None or b.sender != msg.sender or b.term != msg.term or b.version != msg.base:
+            # we missed a change (or the leadership's whole book): its records are still the newest we know,
+            # so they go on top of what we have; the whole book comes within a heartbeat
+            self.outbox.stats["book_gap"] += 1
+        goals = {r.task.id: r for r in (b.goals if b is not None else ())}  # (an older leader's: what it knew)
+        goals.update((r.task.id, r) for r in msg.goals)
+        if len(goals) > MAX_BOOK_RECORDS:  # finished tasks the whole book would have dropped
+            goals = {r.task.id: r for r in msg.goals}
+        self.book = msg.model_copy(update={"goals": tuple(goals.values()), "base": None})
 
     def _adopt_found(self, task: Task, organiser: str, now: float) -> None:
         if self.is_leader:
@@ -422,7 +502,7 @@ class RobotCore:
             self.outbox.stats["submit.rejected"] += 1
             self.outbox.send(TaskRejected(**head, task_id=msg.task.id, reason=why[:1000]), "inbox", msg.sender)
             return
-        if not m.add_goal(msg.task, now):
+        if not m.add_goal(msg.task, now, fresh=True):
             m.resend_status(msg.task.id)
         self.outbox.send(TaskAccepted(**head, task_id=msg.task.id), "inbox", msg.sender)
 

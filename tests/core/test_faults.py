@@ -102,7 +102,7 @@ def test_the_society_leader_dies_after_its_client_left_and_the_task_still_comple
     holder = next(e.robot for e in events(net, "confirmed", task="far"))
     if holder == leader:  # make the test about a leader that only manages the task
         return
-    net.crash(leader)
+    net.crash(leader)  # at once: the confirmation may wait in the leader (BOOK_DELAY_S), the award does not
     assert net.run_until(lambda: net.task_state("far") == "done", 120.0), net.task_state("far")
     new = net.leaders()
     assert len(new) == 1 and new[0] != leader

@@ -24,7 +24,9 @@ class Recording(SimNet):
         super()._send(sender, eff)
 
     def calls(self, task_id: str) -> list[CallForProposals]:
-        return [m for m in self.sent_msgs if m.kind == "cfp" and any(t.id == task_id for t in m.items)]
+        """Each call once (a first call goes to each robot it names: one message, several puts)."""
+        out = {m.msg_id: m for m in self.sent_msgs if m.kind == "cfp" and any(t.id == task_id for t in m.items)}
+        return list(out.values())
 
     def answered(self, auction: str) -> set[str]:
         return {m.sender for m in self.sent_msgs if m.kind in ("propose", "refuse") and m.auction_id == auction}
@@ -91,9 +93,10 @@ def test_a_robot_believed_busy_that_is_free_still_staffs_the_task():
     assert net.robots["r0"].core.directory.believed_busy("r4", "society", net.now)
     net.submit(visit("v", 11.5))
     assert net.run_until(lambda: net.holder("v") is not None, net.now + 5.0)
-    first, *widened = net.calls("v")
-    assert "r4" not in first.bidders  # not asked at first: it is believed busy
-    assert any("r4" in w.bidders for w in widened)  # nobody free could take it: those believed busy are asked
+    first = next(e for e in net.log if e.name == "cfp" and e.data["items"] == ["v"])
+    assert first.data["bidders"] == 1  # not asked at first (it is believed busy): r0 calls itself, in-process
+    assert any(e.name == "cfp_widened" and e.data["auction"] == first.data["auction"] for e in net.log)
+    assert [c.bidders for c in net.calls("v")] == [("r4",)]  # nobody free could take it: the believed busy are asked
     assert net.holder("v") == "r4"
     assert not net.robots["r0"].core.directory.believed_busy("r4", "society", net.now)  # it bid: free
 
@@ -156,7 +159,9 @@ def test_messages_per_subtask_stay_bounded_at_200_robots():
     sent = net.sent_msgs[start:]
     answers = sum(1 for m in sent if m.kind in ("propose", "refuse"))
     assert subtasks >= 21
-    assert len(sent) / subtasks <= 12.0, {k: sum(1 for m in sent if m.kind == k) for k in {m.kind for m in sent}}
+    # every put counted: a first call and its reject go to each robot they name (a broadcast would be one put,
+    # but 199 deliveries); the figure is flat in N (``hwrom bench quality`` shows 10 to 1000 robots)
+    assert len(sent) / subtasks <= 14.0, str(({k: sum(1 for m in sent if m.kind == k) for k in {m.kind for m in sent}}, subtasks))
     assert answers / subtasks <= 4.0  # every robot answering every call would be about 200 per call
 
 
