@@ -98,7 +98,10 @@ class SocietyClient:
 
     def _send_submit(self, track: TaskTrack) -> None:
         msg = TaskSubmit(msg_id=f"{self.id}:{next(self._ids)}", sender=self.id, task=track.task)
-        self.t.put(self.keys.submit, encode(msg))
+        # the first submission goes to the leader we know, if any (one robot process wakes for it, not every
+        # one); a repeated one (no answer in resubmit_s, a new leader, a refresh) to every robot
+        first = track.last_submit < 0 and self.leader is not None
+        self.t.put(self.keys.inbox(self.leader) if first else self.keys.submit, encode(msg))
         track.last_submit = self.elapsed()
 
     def pump(self, timeout_s: float) -> None:
