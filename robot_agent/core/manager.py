@@ -105,6 +105,8 @@ class Goal:
     reason: str = ""
     confirmed_at: float | None = None
     last_heard: float = 0.0  #: when the holder last confirmed; supervision re-asks after norms.supervise_s
+    asks: int = 0  #: supervision asks the holder left unanswered since ``asked_heard``
+    asked_heard: float | None = None  #: ``last_heard`` when supervision first asked (another: it answered)
     finished_at: float | None = None
     result: dict = field(default_factory=dict)
     #: the holder's team (its TeamState's members): who may take the goal over if the holder is lost
@@ -145,6 +147,11 @@ class Auction:
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
+#: supervision asks a holder that is heard (not suspected) may leave unanswered before its goal is given to
+#: another: it does not take this manager's awards any more (it let the goal go, or holds this team's task
+#: from a newer term), so it would be asked for ever (a resumed leader gave slots back to robots that had let
+#: them go: nobody captured that evader)
+SUPERVISE_ASKS = 3
 #: a team term more than this ahead of the highest one seen for the team is refused (terms move by
 #: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
 MAX_TERM_AHEAD = 16
@@ -407,6 +414,33 @@ class Manager:
             a.bidders.discard(robot)
             self._maybe_close(now)
         self._orphan_held(robot, now)
+        self._maybe_announce(now)
+
+    def _ask_at(self, goal: Goal) -> float:
+        """When supervision asks the holder of ``goal`` next: ``supervise_s`` after it was last heard, and
+        again after each unanswered ask."""
+        asks = goal.asks if goal.asked_heard == goal.last_heard else 0
+        return goal.last_heard + self.norms.supervise_s * (1 + asks)
+
+    def _supervise(self, goal: Goal, now: float) -> None:
+        """The holder was silent for ``supervise_s``: send its award again (idempotent: it confirms again, or
+        re-sends its report); after SUPERVISE_ASKS unanswered asks, give the goal to another."""
+        if goal.asked_heard != goal.last_heard:  # heard since the last ask (or never asked)
+            goal.asks, goal.asked_heard = 0, goal.last_heard
+        if goal.asks < SUPERVISE_ASKS:
+            goal.asks += 1
+            self._send_award(goal)
+            self.port.stats["supervision"] += 1
+            return
+        robot = goal.holder
+        assert robot is not None
+        self.port.stats["supervision.gave_up"] += 1
+        self.port.record("holder_silent", self.term, task=goal.task.id, holder=robot, asks=goal.asks)
+        goal.asks, goal.asked_heard = 0, None
+        self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
+                              reason=f"award withdrawn: {SUPERVISE_ASKS} supervision asks unanswered"), "inbox", robot)
+        goal.declined.add(robot)
+        self._move(goal, GoalState.PENDING, now, f"holder {robot} left {SUPERVISE_ASKS} supervision asks unanswered")
         self._maybe_announce(now)
 
     def _orphan_held(self, robot: str, now: float, suspected: bool = False) -> None:
@@ -1011,10 +1045,8 @@ class Manager:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
                                           reason="award withdrawn: not confirmed in time"), "inbox", goal.holder)
                 self._next_best(goal, now, f"award to {goal.holder} not confirmed in time")
-            if goal.state is GoalState.CONFIRMED and now >= goal.last_heard + self.norms.supervise_s:
-                goal.last_heard = now
-                self._send_award(goal)  # idempotent: the holder confirms again, or re-sends its report
-                self.port.stats["supervision"] += 1
+            if goal.state is GoalState.CONFIRMED and now >= self._ask_at(goal):
+                self._supervise(goal, now)
             if goal.state not in FINAL and goal.deadline_at is not None and now >= goal.deadline_at:
                 if goal.holder is not None:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
@@ -1052,7 +1084,7 @@ class Manager:
             if goal.state is GoalState.AWARDED and goal.award_until is not None:
                 times.append(goal.award_until)
             if goal.state is GoalState.CONFIRMED:
-                times.append(goal.last_heard + self.norms.supervise_s)
+                times.append(self._ask_at(goal))
             if goal.state not in FINAL and goal.deadline_at is not None:
                 times.append(goal.deadline_at)
         return min(times, default=None)
