@@ -41,6 +41,7 @@ from .plugins import KindGuard, KindRefused
 HEARSAY_BUSY_S = 30.0
 #: goals whose calling team is remembered, and goal shapes kept (the oldest are forgotten)
 MAX_PARENTS = 4096
+MAX_KNOWN = 4096  #: robots whose place is kept; beyond, only the members' (robots come and go)
 MAX_SHAPES = 4096
 _MISSING = object()
 #: relative and absolute slack (s) below a bound: bids are rounded to 6 decimals on the wire
@@ -119,8 +120,16 @@ class Directory:
         if leads is not None:
             k.leads = leads
 
-    def forget(self, robot: str) -> None:
-        self.known.pop(robot, None)
+    def gone(self, robot: str, now: float) -> None:
+        """``robot``'s token went. Where it was stays known, as a place it may drive from at its top speed:
+        a token that comes back without a hello (a session that missed its lease under load) must not leave
+        the robot unbounded, so called on every call; a restarted robot says hello with its place."""
+        k = self.known.get(robot)
+        if k is not None and k.moving_since is None:
+            k.moving_since = now
+        if len(self.known) > MAX_KNOWN and self.members is not None:
+            for r in [r for r in self.known if r not in self.members]:
+                del self.known[r]
 
     # --- what we believe --------------------------------------------------------------
     def believed_busy(self, robot: str, team: str, now: float) -> bool:

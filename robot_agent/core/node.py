@@ -185,7 +185,7 @@ class RobotCore:
         self.alive.discard(robot)
         self.suspected.discard(robot)
         self.heard_from.pop(robot, None)
-        self.directory.forget(robot)
+        self.directory.gone(robot, now)
         self.outbox.record("member_down", self.society.term, robot=robot)
         self.society.member_down(robot, now)
         self.contractor.manager_lost(robot, now, successor=lambda h: self._successor_expected(h, robot))

@@ -36,6 +36,8 @@ from .outbox import Outbox
 #: one at a time, and a forged huge term must not become everyone's
 MAX_TERM_AHEAD = 64
 MAX_HEARD_LEADERS = 256  #: leaderships remembered (see ``Society.heard_leaders``)
+#: CR frames kept at most; beyond, only the members' (and our own) are kept
+MAX_PROFILES = 4096
 
 
 class Role(enum.Enum):
@@ -241,6 +243,9 @@ class Society:
         if self._too_far_ahead(msg):
             return
         self.profiles[msg.sender] = msg.profile
+        if len(self.profiles) > MAX_PROFILES:  # ids come and go: keep the frames of members (and ours)
+            for robot in [r for r in self.profiles if r not in self.members and r != self.me and r != msg.sender]:
+                del self.profiles[robot]
         if msg.term > self.term and self.role is Role.FOLLOWER:
             self.term = msg.term  # learn how far terms have gone, so a new election goes beyond
         if msg.to is None:
@@ -358,7 +363,9 @@ class Society:
 
     def member_down(self, robot: str, now: float) -> None:
         self.members.discard(robot)
-        self.profiles.pop(robot, None)
+        # its profile stays: a token that goes and comes back (a lease missed under load: every token of the
+        # society goes at once for the robot whose session missed it) brings no new hello, and a robot whose
+        # frame is unknown is called on every call (it cannot be bounded); a changed frame comes with a hello
         self.candidates.pop(robot, None)
         if robot == self.leader:
             self._lose_leader("gone", now)

@@ -174,3 +174,33 @@ def test_what_strangers_say_of_themselves_or_of_others_is_not_kept():
                    sender=f"y{i}")
     net.run_for(0.1)
     assert {rid: len(r.core.directory.known) for rid, r in net.robots.items()} == before
+
+
+def test_a_robot_whose_token_went_and_came_back_is_still_bounded_by_its_frame():
+    """A session that misses its Zenoh lease under load sees every token of the society go and come back,
+    with no new hello. The frames it had must stay, or every later call names every robot (seen: 100
+    processes at start, a society leader calling all 100 on every call)."""
+    net = line_society()
+    for rid in AT:
+        if rid != "r0":
+            net._membership("r0", rid, False)
+            net._membership("r0", rid, True, delay=0.05)
+    net.run_for(0.2)
+    net.submit(visit("v", 11.5))
+    assert net.run_until(lambda: net.holder("v") is not None, net.now + 5.0)
+    (call,) = net.calls("v")
+    assert set(call.bidders) == {"r0", "r1", "r2"}  # as without the flap: by their frames and places
+
+
+def test_frames_of_strangers_are_not_kept_beyond_the_bound():
+    from robot_agent.core import society as society_mod
+    from schemas import Hello
+
+    net = line_society()
+    core = net.robots["r1"].core
+    for i in range(society_mod.MAX_PROFILES + 50):
+        sid = f"x{i}"
+        core.receive(Hello(msg_id=f"{sid}:1", sender=sid, term=0, team="society", profile=make_profile(sid),
+                           to="r1"), net.now)
+    assert len(core.society.profiles) <= society_mod.MAX_PROFILES + 1
+    assert set(AT) <= set(core.society.profiles)  # the members' frames are kept
