@@ -364,14 +364,19 @@ def run_sim(robot_counts: list[int], rounds: int = 5, seed: int = 0, big_rounds:
             "robots": out}
 
 
+#: median ms from a task submitted to every leaf confirmed, 3 levels, by robot processes (issue 10)
+GOAL_MS = {50: 50.0, 100: 100.0}
+
+
 def run_formation_bench(real_counts: list[int], sim_counts: list[int], rounds: int = 20, seed: int = 0,
-                        sim_rounds_n: int = 5, check_n: int = 50) -> dict:
-    """Both parts; ``check_50`` says whether the 3-level organisation of ``check_n`` processes
-    formed in under 100 ms (median), measured in the real part (run there if not in ``real_counts``)."""
+                        sim_rounds_n: int = 5) -> dict:
+    """Both parts. Each real row of a count with a goal (``GOAL_MS``) says it (``goal_ms``) and whether its
+    median met it (``meets_goal``)."""
     real = run_real(real_counts, rounds=rounds, seed=seed) if real_counts else {}
-    if str(check_n) not in real:
-        real.update(run_real([check_n], rounds=rounds, seed=seed))
-    c = real[str(check_n)]
+    for n, row in real.items():
+        goal = GOAL_MS.get(int(n))
+        row["goal_ms"] = goal
+        row["meets_goal"] = None if goal is None else row["median_ms"] < goal
     sim = run_sim(sim_counts, rounds=sim_rounds_n, seed=seed) if sim_counts else {"robots": {}}
     load = os.getloadavg()
     return {
@@ -381,8 +386,6 @@ def run_formation_bench(real_counts: list[int], sim_counts: list[int], rounds: i
                     "robots' event files; simulated clock in the sim)",
         "target_ratio_per_level": 3.0,
         "robots": real,
-        "check_50": {"robots": check_n, "levels": c["levels"], "median_ms": c["median_ms"],
-                     "under_100_ms": c["median_ms"] < 100.0},
         "sim": sim,
         "cpus": os.cpu_count(), "load_avg_after": [round(x, 2) for x in load],
     }

@@ -135,7 +135,7 @@ def formation(
         raise typer.BadParameter(f"{robots!r}: at most 100 robot processes", param_hint="--robots")
     result = run_formation_bench(real, _counts(sim_robots), rounds=rounds, seed=seed, sim_rounds_n=sim_rounds)
     _emit("formation", result, False, out, ["levels", "median_ms", "p99_ms", "rounds", "floor_median_ms",
-                                             "ratio_per_level"])
+                                             "ratio_per_level", "goal_ms", "meets_goal"])
     sim_table = Table(title="hwrom bench formation (simulated network, simulated ms: delays + each robot's "
                             "measured CPU)")
     sim_cols = ("levels", "median_ms", "p99_ms", "delay_only_median_ms", "rounds", "messages_per_subtask",
@@ -146,9 +146,11 @@ def formation(
         sim_table.add_row(n, *(str(row.get(c)) for c in sim_cols))
     _wide().print(sim_table)
     err.print(f"simulated: {result['sim'].get('delay_model', '')}", soft_wrap=True)
-    c = result["check_50"]
-    err.print(f"{c['levels']}-level organisation of {c['robots']} processes: median {c['median_ms']} ms "
-              f"({'under' if c['under_100_ms'] else 'NOT under'} 100 ms)")
+    for n, row in result["robots"].items():
+        if row.get("goal_ms") is not None:
+            verdict = "met" if row["meets_goal"] else f"NOT met, by {row['median_ms'] - row['goal_ms']:.1f} ms"
+            err.print(f"{row['levels']}-level organisation of {n} processes: median {row['median_ms']} ms, "
+                      f"goal < {row['goal_ms']:g} ms: {verdict}")
     if as_json:
         print(json.dumps(result, indent=2))
 

@@ -108,3 +108,13 @@ def test_run_real_reports_the_floor_and_the_ratio_per_level():
     for key in ("levels", "median_ms", "p99_ms", "rounds", "per_level", "floor_median_ms", "ratio_per_level"):
         assert key in row
     assert row["levels"] == 3 and row["floor_median_ms"] > 0 and row["ratio_per_level"] > 0
+
+
+def test_the_formation_bench_marks_each_count_against_its_goal(monkeypatch):
+    import bench.formation as f
+
+    rows = {"10": {"median_ms": 20.0}, "50": {"median_ms": 61.5}, "100": {"median_ms": 99.0}}
+    monkeypatch.setattr(f, "run_real", lambda counts, **kw: {k: dict(v) for k, v in rows.items()})
+    out = f.run_formation_bench([10, 50, 100], [])
+    got = {n: (r["goal_ms"], r["meets_goal"]) for n, r in out["robots"].items()}
+    assert got == {"10": (None, None), "50": (50.0, False), "100": (100.0, True)}
