@@ -12,14 +12,7 @@ from robot_agent.core.effects import Send
 from robot_agent.simnet import SimNet
 from schemas import GoalRecord, SocietyBook, Task
 
-
-def society(n: int, seed: int = 0) -> SimNet:
-    net = SimNet(seed=seed)
-    for i in range(1, n + 1):
-        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
-    assert net.run_until(lambda: len(net.leaders()) == 1 and len(
-        {r.core.society.leader for r in net.robots.values()}) == 1, 5.0)
-    return net
+from .helpers import society
 
 
 def record_sends(net: SimNet) -> list[tuple[float, str, Send]]:

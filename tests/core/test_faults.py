@@ -14,20 +14,9 @@ import pytest
 from robot_agent.simnet import SimNet
 from schemas import Task
 
+from .helpers import events, society
+
 AREA = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64})
-
-
-def society(n: int, seed: int = 0) -> SimNet:
-    net = SimNet(seed=seed)
-    for i in range(1, n + 1):
-        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
-    assert net.run_until(lambda: len(net.leaders()) == 1 and len(
-        {r.core.society.leader for r in net.robots.values()}) == 1, 5.0)
-    return net
-
-
-def events(net: SimNet, name: str, **match) -> list:
-    return [e for e in net.log if e.name == name and all(e.data.get(k) == v for k, v in match.items())]
 
 
 def one_leader_per_team_term(net: SimNet) -> None:

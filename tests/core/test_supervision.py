@@ -7,18 +7,7 @@ from robot_agent.core import manager as manager_mod
 from robot_agent.simnet import SimNet
 from schemas import Task
 
-
-def society(n: int, seed: int = 0) -> SimNet:
-    net = SimNet(seed=seed)
-    for i in range(1, n + 1):
-        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
-    assert net.run_until(lambda: len(net.leaders()) == 1 and len(
-        {r.core.society.leader for r in net.robots.values()}) == 1, 5.0)
-    return net
-
-
-def events(net: SimNet, name: str, **match) -> list:
-    return [e for e in net.log if e.name == name and all(e.data.get(k) == v for k, v in match.items())]
+from .helpers import events, society
 
 
 def held_by(net: SimNet, task_id: str) -> list[str]:
