@@ -123,7 +123,6 @@ class RobotCore:
         self._book_term = -1
         self._book_full_at: float | None = None
         self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
-        self._times = times
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
 
     @property
@@ -242,8 +241,7 @@ class RobotCore:
         self.teams.handle_timer(now)
         for m in list(self.managers.values()):
             m.handle_timer(now)
-        self._pump(now)  # (publishes changes of the book that are due)
-        self._publish_whole_book(now)
+        self._pump(now)  # (also publishes the book's changes and the whole book when they are due)
 
     # --- outputs ----------------------------------------------------------------------
     def drain(self) -> list[Effect]:
@@ -275,6 +273,7 @@ class RobotCore:
                 break
         self.formation.publish(now)
         self._publish_book(now)
+        self._publish_whole_book(now)
         while self.outbox.local:  # our own share of what was published (a team state to ourselves as parent)
             self._dispatch(self.outbox.local.pop(0), now)
 
@@ -326,7 +325,7 @@ class RobotCore:
         self._book_records.update((r.task.id, r) for r in changed)
         self._book_version = m.version
         if self._book_full_at is None:
-            self._book_full_at = now + self._times.heartbeat_s
+            self._book_full_at = now + self.society.times.heartbeat_s
 
     def _send_whole_book(self, records: tuple[GoalRecord, ...], version: int, term: int) -> None:
         self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=term, version=version,
