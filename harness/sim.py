@@ -105,13 +105,6 @@ class HarnessSimNet(SimNet):
             self._execute(robot_id, h.task)
         self._after(robot_id)
 
-    def body(self, robot_id: str, battery: float, actuator_ok: bool) -> None:
-        """The robot's body reports a changed battery level or actuator."""
-        r = self.robots[robot_id]
-        if r.alive:
-            r.core.update_body(r.pose, battery, actuator_ok, self.now)
-            self._after(robot_id)
-
 
 class SimNemesis:
     """Drives one :class:`SimNet` under a nemesis and records the faults as harness events."""

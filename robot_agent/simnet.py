@@ -22,6 +22,10 @@ from .core.plugins import KindRefused
 from .cost import route_time
 from .kinds import DEFAULT_KINDS, KindRegistry
 
+#: timers in a row a robot may leave already due (an unarmed deadline asks for one at once) before the
+#: simulation calls it a storm: a deadline that handle_timer does not clear spins a real process
+MAX_TIMER_STORM = 1000
+
 
 @dataclass
 class Faults:
@@ -40,6 +44,9 @@ class SimRobot:
     alive: bool = True
     armed: float | None = None
     executing: dict[str, int] = field(default_factory=dict)  #: task id -> execution token
+    battery: float = 1.0
+    actuator_ok: bool = True
+    storm: int = 0  #: timers in a row after which the next was already due
 
 
 @dataclass
@@ -135,6 +142,14 @@ class SimNet:
         r.core.start(self.now)
         self._after(robot_id)
         return r
+
+    def body(self, robot_id: str, battery: float, actuator_ok: bool) -> None:
+        """The robot's body reports a changed battery level or actuator (it keeps it until told again)."""
+        r = self.robots[robot_id]
+        r.battery, r.actuator_ok = battery, actuator_ok
+        if r.alive:
+            r.core.update_body(r.pose, battery, actuator_ok, self.now)
+            self._after(robot_id)
 
     def crash(self, robot_id: str) -> None:
         r = self.robots[robot_id]
@@ -305,6 +320,12 @@ class SimNet:
             return
         r.armed = None
         r.core.handle_timer(self.now)
+        due = r.core.next_timer()
+        # a deadline the timer did not move is due again at once: a real process would spin on it
+        r.storm = r.storm + 1 if due is not None and due <= self.now else 0
+        if r.storm > MAX_TIMER_STORM:
+            raise RuntimeError(f"{robot_id}: handle_timer left its next timer due at {self.now} "
+                               f"{MAX_TIMER_STORM} times in a row (a deadline nobody clears)")
         self._after(robot_id)
 
     def _send(self, sender: str, eff: Send) -> None:
@@ -362,7 +383,7 @@ class SimNet:
                 return
             del r.executing[task.id]
             r.pose = route[-1]
-            r.core.update_body(r.pose, 1.0, True, self.now)
+            r.core.update_body(r.pose, r.battery, r.actuator_ok, self.now)
             r.core.execution_finished(task.id, True, self.now, result={"x": r.pose[0], "y": r.pose[1]})
             self._after(robot_id)
         self.at(self.now + duration, finish)

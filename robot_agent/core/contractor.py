@@ -48,7 +48,7 @@ from ..kinds import DEFAULT_KINDS
 from ..kinds.base import BidContext
 from .directory import Directory
 from .effects import Abort, Execute
-from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD
+from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, UNAVAILABLE
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
@@ -225,6 +225,11 @@ class Contractor:
         if known:
             head["known_terms"] = known
         where = self.whereabouts()
+        broken = self.broken()
+        if broken is not None:  # not a failed round for the manager: the body may be repaired
+            self.port.send(Refuse(**head, auction_id=msg.auction_id, reason=f"{UNAVAILABLE}: {broken}", **where),
+                           "inbox", msg.sender)
+            return
         if self.busy_for(msg.team) and not msg.bid_while_busy:
             self.port.send(Refuse(**head, auction_id=msg.auction_id, reason="busy", **where), "inbox", msg.sender)
             return
@@ -464,20 +469,32 @@ class Contractor:
             self.reports.popitem(last=False)
         self.port.send(msg, "inbox", h.manager)
 
+    def broken(self) -> str | None:
+        """Why the body cannot work now (an actuator fault, a flat battery), or None."""
+        if not self.body.actuator_ok:
+            return "actuator fault"
+        if self.body.battery <= 0.05:
+            return "battery low"
+        return None
+
     def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
-        """New sensing. A robot that broke down withdraws from everything it holds (step 7)."""
+        """New sensing. A robot that broke down withdraws from the body work it holds (step 7).
+
+        The teams it leads stay led: leading takes no body, only the radio, and a team given back for a
+        broken wheel would cancel every member's work below it. Its own share of a team it leads is body
+        work like any other: withdrawn to its manager (itself), which awards it again."""
         last = self.body.pose
         self._idle_moving = not self.held and last is not None and (
             abs(pose[0] - last[0]) > STILL_M or abs(pose[1] - last[1]) > STILL_M)
+        was_broken = self.broken() is not None and last is not None
         self.body = BodyState(pose, battery, actuator_ok)
         self.directory.own_pose = pose
-        if not self.held:
-            return
-        why = None if actuator_ok else "actuator fault"
-        if why is None and battery <= 0.05:
-            why = "battery low"
-        if why is not None:
-            self.withdraw_all(why, now)
+        why = self.broken()
+        if why is not None and any(not h.leading for h in self.held):
+            self.withdraw_body_work(why, now)
+        elif why is None and was_broken:
+            self.port.record("repaired", 0)
+            self._say_free()  # repaired: the calls it refused may wait for it
 
     def withdraw(self, task_id: str, reason: str, now: float) -> None:
         """Give one held task back to its manager (step 7): it is auctioned again, not a failed round."""
@@ -492,9 +509,10 @@ class Contractor:
         self.port.record("withdrew", h.term, task=h.task.id, reason=reason)
         self._say_free()
 
-    def withdraw_all(self, reason: str, now: float) -> None:
-        while self.held:
-            h = self._release(0, f"withdrew: {reason}", now, record=False, free=False)
+    def withdraw_body_work(self, reason: str, now: float) -> None:
+        """Give back every held task that is not led (step 7)."""
+        while (i := next((i for i, h in enumerate(self.held) if not h.leading), None)) is not None:
+            h = self._release(i, f"withdrew: {reason}", now, record=False, free=False)
             head = dict(msg_id=self.port.new_id(), sender=self.port.me, term=h.term, team=h.team, to=h.manager)
             self._report(h, Withdraw(**head, task_id=h.task.id, reason=reason))
             self.port.record("withdrew", h.term, task=h.task.id, reason=reason)

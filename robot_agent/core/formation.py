@@ -135,10 +135,15 @@ class Formation:
             if due is not None and now >= due and not team.reported:
                 self.port.record("team_understaffed", m.term, team=team_id, attempt=team.attempt)
                 changed = True
-                if team.attempt < MAX_REPLANS and self._replan(team, m, {}, now, fewer=True):
-                    continue  # step 9: a plan that needs fewer robots
+                goals = [m.goals[t.id] for t in team.plan.subtasks if t.id in m.goals]
+                begun = any(g.holder is not None or g.state in FINAL for g in goals)
+                if not begun and team.attempt < MAX_REPLANS and self._replan(team, m, {}, now, fewer=True):
+                    continue  # step 9: a plan that needs fewer robots (only before any part began: it starts over)
                 if self._serialise(team, m, now):
                     continue  # step 9: parallel parts done one after another, by the robots there are
+                if any(g.holder is not None and g.state not in FINAL for g in goals):
+                    m.restart_staff_clock(now)  # its own holders take the rest as they finish: nothing under way is lost
+                    continue
                 self.contractor.withdraw(team_id, "cannot staff its team: its goals wait for robots held elsewhere",
                                          now)
         for team_id in list(self._open):
@@ -174,8 +179,7 @@ class Formation:
         order = sorted(open_goals, key=lambda g: g.state is GoalState.PENDING)  # stable: plan order kept
         chain = tuple(Relation(kind="sequence", a=x.task.id, b=y.task.id) for x, y in zip(order, order[1:]))
         m.relations = tuple(r for r in m.relations if r.kind != "parallel") + chain
-        for g in open_goals:
-            g.waiting_since = now if g.waiting_since is not None else None  # the staff clock starts again
+        m.restart_staff_clock(now)
         m.version += 1
         self.port.record("serialised", m.term, team=team.held.task.id, order=[g.task.id for g in order])
         return True

@@ -145,6 +145,13 @@ class Auction:
 
 
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
+#: a refusal's reason prefix from a robot whose body cannot work now (``unavailable: actuator fault``)
+UNAVAILABLE = "unavailable"
+
+
+def passing_refusal(reason: str) -> bool:
+    """A refusal that says nothing of the task: its robot is busy or broken for now. Not a failed round."""
+    return reason == "busy" or reason.startswith(f"{UNAVAILABLE}:")
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
 #: supervision asks a holder that is heard (not suspected) may leave unanswered before its goal is given to
@@ -279,6 +286,12 @@ class Manager:
         return min((g.waiting_since for g in self.active.values()
                     if g.state in (GoalState.PENDING, GoalState.ANNOUNCED) and g.waiting_since is not None),
                    default=None)
+
+    def restart_staff_clock(self, now: float) -> None:
+        """Every goal waiting for a robot waits from ``now`` (the team changed how it staffs them)."""
+        for g in self.active.values():
+            if g.waiting_since is not None:
+                g.waiting_since = now
 
     @property
     def unarmed(self) -> bool:
@@ -795,13 +808,13 @@ class Manager:
 
     def _no_taker(self, goal: Goal, a: Auction, now: float) -> None:
         """No bid for this goal: a failed round if someone free could have taken it (step 9)."""
-        free_refused = any(r != "busy" for r in a.refusals.values())
+        free_refused = any(not passing_refusal(r) for r in a.refusals.values())
         had_bids = bool(a.offers.get(goal.task.id))
         if had_bids or not free_refused:
             self._move(goal, GoalState.PENDING, now, "waiting for a free robot")
             return
         goal.rounds += 1
-        reasons = sorted({r for r in a.refusals.values() if r != "busy"})
+        reasons = sorted({r for r in a.refusals.values() if not passing_refusal(r)})
         if goal.rounds >= self.norms.max_rounds:
             self._move(goal, GoalState.FAILED, now, f"no robot would take it after {goal.rounds} rounds: {'; '.join(reasons)}")
             self.port.record("failed", self.term, task=goal.task.id, reason=goal.reason)
@@ -1053,7 +1066,9 @@ class Manager:
                                           reason="deadline passed"), "inbox", goal.holder)
                 self._move(goal, GoalState.FAILED, now, "deadline passed")
         for goal in list(self.active.values()):
-            if goal.state is GoalState.PENDING and self._understaffed(goal):
+            if goal.state is not GoalState.PENDING or not self._understaffed(goal):
+                goal.understaffed_at = None  # (else its past deadline stays due: a timer that fires for ever)
+            elif goal.state is GoalState.PENDING and self._understaffed(goal):
                 if goal.understaffed_at is None:
                     goal.understaffed_at = now
                 elif now >= goal.understaffed_at + self.norms.cfp_timeout_s:

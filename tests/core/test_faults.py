@@ -432,3 +432,27 @@ def test_a_team_formed_anew_starts_above_the_team_term_the_societys_book_knows()
                                          team=(boss,), team_term=2),))
     core.receive(book, net.now)
     assert core.book is not None and core.formation.known_term("capture-e3") == 2
+
+
+def test_a_team_leader_whose_actuator_breaks_keeps_leading_and_gives_back_only_its_own_leaf() -> None:
+    """Leading takes no body: a broken wheel costs the team the leader's own leaf, not the team (before,
+    the leader gave its team's task back and every member's leaf below it was cancelled)."""
+    net = society(8, seed=3)
+    net.submit(AREA)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="area")) and all(
+        net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    net.run_for(0.2)
+    t_break = net.now
+    net.body(leader, 1.0, False)
+    withdrew = [e for e in net.log if e.name == "withdrew" and e.robot == leader and e.t >= t_break]
+    led = {e.data["team"] for e in events(net, "team_formed") if e.robot == leader}
+    assert all(e.data["task"] not in led for e in withdrew), withdrew  # only body work is given back
+    net.run_for(3.0)  # the broken robot refuses every call meanwhile, and no round fails for it
+    assert net.robots[leader].core.contractor.broken() == "actuator fault"
+    net.body(leader, 1.0, True)
+    assert net.run_until(lambda: net.task_state("area") == "done", 200.0), net.task_state("area")
+    assert not [e for e in net.log if e.name == "team_dissolved" and e.t >= t_break]
+    assert not [e for e in net.log if e.name in ("failed", "adjusted") and e.t >= t_break]
+    assert len(events(net, "awarded", task="area")) == 1
+    assert [e.robot for e in events(net, "repaired")] == [leader]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import random
 
+import pytest
+
 from hwrom_cli.org import assemble, levels
 from robot_agent.kinds import Plan, TaskKind, Visit, VisitParams, register
 from robot_agent.simnet import SimNet
@@ -184,3 +186,22 @@ def test_a_long_lived_leader_forgets_old_finished_teams_but_keeps_recent_ones():
     for rid, team in last.items():
         assert team in led[rid]
         assert any(node.id_ros == f"ros-{team}" for node in net.robots[rid].core.org_nodes())
+
+
+@pytest.mark.parametrize(("n", "seed"), [(2, 1), (2, 2), (3, 1)])
+def test_a_team_short_of_robots_does_its_parts_one_after_another_and_cancels_no_work_under_way(n: int, seed: int):
+    """Four parallel parts, two or three robots: a team that cannot staff its parts waits, then runs them in
+    sequence. It re-decomposes with fewer parts only before any part began (that starts the team over).
+    Before, every staff deadline cancelled the parts under way for a fewer-parts plan, again and again:
+    two robots never finished. And a deadline nobody cleared left a timer due for ever: the simulation
+    (``MAX_TIMER_STORM``) now calls that an error, as a real process spinning on it is one."""
+    net = SimNet(seed=seed)
+    for i in range(1, n + 1):
+        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
+    area = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64})
+    net.run_for(2.0)
+    net.submit(area)
+    assert net.run_until(lambda: net.task_state("area") == "done", 600.0), net.task_state("area")
+    cancelled = [e for e in net.log if e.name == "released" and "re-decomposed" in e.data.get("reason", "")]
+    assert not cancelled
+    assert [e for e in net.log if e.name == "serialised"]

@@ -205,6 +205,21 @@ def test_no_taker_raises_the_income_then_fails_with_a_reason():
     assert goal.rounds == NORMS.max_rounds
 
 
+@pytest.mark.parametrize("reason", ["busy", "unavailable: actuator fault", "unavailable: battery low"])
+def test_a_busy_or_broken_robots_refusal_is_no_failed_round(reason: str):
+    m, port = manager(members=("m", "a"))
+    m.add_goal(visit(1, reward=2.0), 0.0)
+    for now in (0.0, 0.5, 1.0, 1.5, 2.0):
+        for cfp in sent(port, "cfp"):
+            m.on_message(refuse("a", cfp.auction_id, reason), now)
+            m.on_message(refuse("m", cfp.auction_id, reason), now)
+        clear(port)
+        m.handle_timer(now + NORMS.cfp_timeout_s)
+    goal = m.goals["t1"]
+    assert goal.state in (GoalState.PENDING, GoalState.ANNOUNCED) and goal.rounds == 0 and goal.task.reward == 2.0
+    assert not records(port, "adjusted")
+
+
 def test_holder_lost_puts_the_goal_back_up_for_auction():
     m, port = manager(members=("m", "a", "b"))
     m.add_goal(visit(1), 0.0)
