@@ -83,6 +83,7 @@ class HarnessSimNet(SimNet):
             return
         r = self.robots[robot_id]
         r.alive, r.armed = True, None
+        r.core.resumed(self.now - since, self.now)  # as the agent's loop sees it: the core's clock leaves it out
         expired = self.now - since >= self.lease_s
         for other_id, other in self.robots.items():
             if other_id == robot_id:

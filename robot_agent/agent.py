@@ -42,6 +42,9 @@ from .kinds.base import Discovery
 log = logging.getLogger("hwrom.robot")
 
 _STOP = Incoming("stop", "")
+#: s the loop's wait may overrun its timeout before the process counts as stopped (SIGSTOP, a starved CPU):
+#: the core's clock then leaves the overrun out (RobotCore.resumed)
+STALL_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -122,11 +125,14 @@ class RobotAgent:
             if self.opts.fixed_pose is None and self.sensing is None:
                 deadline = min(deadline, next_body_request) if deadline is not None else next_body_request
             timeout = 0.2 if deadline is None else min(0.2, max(0.0, deadline - now))
+            waited_from = time.monotonic()
             try:
                 item = inbox.get(timeout=timeout)
             except queue.Empty:
                 item = None
             now = time.monotonic()
+            if now - waited_from - timeout > STALL_S:  # we did not run: nobody else was silent meanwhile
+                self.core.resumed(now - waited_from - timeout, now)
             if item is _STOP:
                 break
             if item is not None:

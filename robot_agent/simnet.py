@@ -97,6 +97,7 @@ class SimNet:
         self.call_time: Callable[[str, list[Effect]], float] | None = None
         self._busy_until: dict[str, float] = {}
         self._paused: dict[str, list[Callable[[], None]]] = {}  #: frozen robots and what waits for them
+        self._paused_at: dict[str, float] = {}
 
     # --- scheduling ---------------------------------------------------------------
     def at(self, t: float, fn: Callable[[], None]) -> None:
@@ -183,15 +184,17 @@ class SimNet:
         """Freeze a robot (SIGSTOP): it handles and sends nothing, but its liveliness stays up (the lease
         has not run out); what arrives waits for :meth:`resume`."""
         self._paused.setdefault(robot_id, [])
+        self._paused_at.setdefault(robot_id, self.now)
         self.log.append(LogEntry(self.now, robot_id, "paused", self.robots[robot_id].core.society.term, {}))
 
     def resume(self, robot_id: str) -> None:
         """Thaw a paused robot: it handles everything that waited, in order, at the current time."""
         waiting = self._paused.pop(robot_id, [])
         self.log.append(LogEntry(self.now, robot_id, "resumed", self.robots[robot_id].core.society.term, {}))
+        r = self.robots[robot_id]
+        r.core.resumed(self.now - self._paused_at.pop(robot_id, self.now), self.now)  # as the agent's loop sees it
         for fn in waiting:
             self.at(self.now, fn)
-        r = self.robots[robot_id]
         r.armed = None
         self._after(robot_id)
 

@@ -124,6 +124,9 @@ class RobotCore:
         self._book_full_at: float | None = None
         self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
+        #: driver time (s) this process was stopped, as the driver saw it (:meth:`resumed`): the core's clock,
+        #: which every role's deadline is in, is the driver's less this
+        self._stopped_s = 0.0
 
     @property
     def stats(self):
@@ -135,16 +138,32 @@ class RobotCore:
 
     @property
     def sightings(self) -> dict[str, tuple[float, float, float, float, float]]:
-        return self.claims.sightings
+        """Where each target was last seen, and when (the driver's clock)."""
+        if not self._stopped_s:
+            return self.claims.sightings
+        return {t: (x, y, vx, vy, at + self._stopped_s) for t, (x, y, vx, vy, at) in self.claims.sightings.items()}
 
     # --- inputs ----------------------------------------------------------------------
     def start(self, now: float) -> None:
+        now = self._enter(now)
         self.society.start(now)
         self._pump(now)
 
+    def resumed(self, stopped_s: float, now: float) -> None:
+        """The driver saw its process not run for ``stopped_s`` (SIGSTOP, a starved CPU).
+
+        The core's clock leaves that time out: no peer is suspected, no call closed and no award withdrawn
+        for a silence that was ours, and what arrived meanwhile is handled before any deadline fires (before,
+        a resumed robot suspected every leader it had stopped hearing and elected itself in a term older
+        than the one that had meanwhile replaced it)."""
+        if stopped_s <= 0.0 or not math.isfinite(stopped_s):
+            return
+        self._stopped_s += stopped_s
+        self.outbox.record("was_stopped", self.society.term, stopped_s=round(stopped_s, 3))
+
     def receive(self, msg: ProtocolMessage, now: float) -> None:
         """A decoded protocol message from the network."""
-        self._arm(now)
+        now = self._enter(now)
         if msg.sender == self.me:
             return  # our own broadcast, already handled locally
         to = getattr(msg, "to", None)
@@ -166,7 +185,7 @@ class RobotCore:
         self._pump(now)
 
     def member_up(self, robot: str, now: float) -> None:
-        self._arm(now)
+        now = self._enter(now)
         if robot in self.alive:
             return
         self.alive.add(robot)
@@ -178,7 +197,7 @@ class RobotCore:
         self._pump(now)
 
     def member_down(self, robot: str, now: float) -> None:
-        self._arm(now)
+        now = self._enter(now)
         if robot not in self.alive or robot == self.me:
             return
         self.alive.discard(robot)
@@ -213,28 +232,28 @@ class RobotCore:
             m.suspect(robot, now)
 
     def update_body(self, pose: tuple[float, float], battery: float, actuator_ok: bool, now: float) -> None:
-        self._arm(now)
+        now = self._enter(now)
         self.contractor.update_body(pose, battery, actuator_ok, now)
         self._pump(now)
 
     def execution_finished(self, task_id: str, ok: bool, now: float, reason: str = "", result: dict | None = None) -> None:
-        self._arm(now)
+        now = self._enter(now)
         self.contractor.finished(task_id, ok, reason, result or {}, now)
         self._pump(now)
 
     def target_seen(self, target: str, kind: str, x: float, y: float, vx: float, vy: float, now: float) -> None:
         """Our own sensing saw ``target`` (of the world's ``kind``): share it, claim it if it is a task."""
-        self._arm(now)
+        now = self._enter(now)
         self.claims.target_seen(target, kind, x, y, vx, vy, now)
         self._pump(now)
 
     def world_event(self, name: str, subject: str, now: float) -> None:
-        self._arm(now)
+        now = self._enter(now)
         self.claims.world_event(name, subject)
         self._pump(now)
 
     def handle_timer(self, now: float) -> None:
-        self._arm(now)
+        now = self._enter(now)
         self.claims.due(now)
         self.society.handle_timer(now)
         self.contractor.handle_timer(now)
@@ -255,7 +274,20 @@ class RobotCore:
         times = [self.society.next_timer(), self.contractor.next_timer(), self.claims.next_timer(),
                  self.teams.next_timer(), self.formation.next_timer(), self._book_full_at, self._book_delta_at]
         times += [m.next_timer() for m in self.managers.values()]
-        return min((t for t in times if t is not None), default=None)
+        due = min((t for t in times if t is not None), default=None)
+        if due is None or not self._stopped_s:
+            return due
+        t = due + self._stopped_s  # the driver's clock (-inf stays -inf)
+        while t - self._stopped_s < due:  # (rounding: at the driver's t, the core's own clock must be due)
+            t = math.nextafter(t, math.inf)
+        return t
+
+    def _enter(self, now: float) -> float:
+        """The driver's ``now`` as the core's clock (the driver's, less the time it was stopped), with every
+        deadline waiting to be armed armed from it."""
+        now -= self._stopped_s
+        self._arm(now)
+        return now
 
     def _arm(self, now: float) -> None:
         for m in self.managers.values():

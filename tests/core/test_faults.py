@@ -456,3 +456,24 @@ def test_a_team_leader_whose_actuator_breaks_keeps_leading_and_gives_back_only_i
     assert not [e for e in net.log if e.name in ("failed", "adjusted") and e.t >= t_break]
     assert len(events(net, "awarded", task="area")) == 1
     assert [e.robot for e in events(net, "repaired")] == [leader]
+
+
+def test_a_robot_that_was_stopped_suspects_nobody_for_its_own_silence() -> None:
+    """The driver tells the core how long its process did not run (``resumed``): its clock leaves that out,
+    so what arrived meanwhile is handled before any peer is suspected. Before, a resumed robot's timers
+    came first: it suspected the leaders it had stopped hearing and stood in terms already passed."""
+    net = society(4, seed=5)
+    leader = net.leaders()[0]
+    told, untold = sorted(r for r in net.robots if r != leader)[:2]
+    for r in (told, untold):
+        net.pause(r)
+    net.run_for(5.0)  # longer than suspect_s (3 s): both heard nothing of the leader meanwhile
+    lost = {}
+    for r, stopped_s in ((told, 5.0), (untold, 0.0)):
+        core = net.robots[r].core
+        core.drain()
+        core.resumed(stopped_s, net.now)  # the agent's loop: its wait overran its timeout by 5 s (or not told)
+        core.handle_timer(net.now)  # in a real process the timers may come before the buffered messages
+        lost[r] = [e.name for e in core.drain() if getattr(e, "name", None) in ("leader_lost", "suspected")]
+    assert not lost[told] and "leader_lost" in lost[untold], lost
+    assert net.robots[told].core.next_timer() > net.now  # nothing of its own is due for a silence that was its own
