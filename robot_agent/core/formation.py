@@ -103,14 +103,22 @@ class Formation:
         return True
 
     def stop_team(self, held: Held, reason: str, now: float) -> None:
-        """The team's task ended early: release every member."""
-        team = self.teams.pop(held.task.id, None)
-        self._open.pop(held.task.id, None)
-        m = self.managers.pop(held.task.id, None)
+        """The team's task ended early: release every member, and end their replicas of the team with its
+        final state (every goal failed). A member whose part was done kept the replica of a dissolved team;
+        when a new instance of the team was formed and this leader went silent, it stood for the old one in
+        the term of the new: two leaders of the team in one term."""
+        team_id = held.task.id
+        team, m = self.teams.get(team_id), self.managers.get(team_id)
+        if team is not None and m is not None:
+            m.cancel_all(reason, now)
+            team.next_beat = now
+            self.publish(now, only=team_id)
+        self.teams.pop(team_id, None)
+        self._open.pop(team_id, None)
+        self.managers.pop(team_id, None)
         if team is None or m is None:
             return
-        m.cancel_all(reason, now)
-        self.port.record("team_dissolved", m.term, team=held.task.id, reason=reason)
+        self.port.record("team_dissolved", m.term, team=team_id, reason=reason)
 
     def _staff_deadline(self, team_id: str, m: Manager) -> float | None:
         """When the team gives its task back for want of robots (staggered per team, so that teams holding

@@ -8,11 +8,13 @@ goes, or no state arrives for ``suspect_s``), the live members elect a
 successor in the next team term, as the society elects its leader: the best
 live member by the paper's competitive score (organisation, communication,
 technical ability; ties to the lower id) stands, each member casts one vote
-per team and term, and a majority of the live members elects. The successor
+per team and term, and a majority of the members the lost leader last named elects. The successor
 takes the team over (``Formation.take_over``) without aborting anybody's work.
 
 At most one leader per team and term: one vote per member per term, and a
-majority of the same member list (the one the lost leader last replicated).
+majority of the same member list (the one the lost leader last replicated),
+live or not: a team that lost most of its members cannot elect, and its task
+is auctioned again by the level above.
 """
 
 from __future__ import annotations
@@ -83,8 +85,17 @@ class TeamReplicas:
         cands = self._candidates(st)
         return max(cands, key=lambda r: _rank(self._score(r), r)) if cands else None
 
+    @staticmethod
+    def _electorate(st: TeamState) -> set[str]:
+        """Who elects the lost leader's successor: every member its last state named but itself, live or not.
+
+        A majority of this fixed list, not of the members one sees: a robot back from an expired session sees
+        nobody for a moment, and a majority of the live members elected it alone, in the term the parent had
+        meanwhile given a fresh instance of the team (two leaders of one team and term, in the sweep bench)."""
+        return set(st.members) - {st.sender}
+
     def _majority(self, st: TeamState) -> int:
-        return len(self._candidates(st)) // 2 + 1
+        return len(self._electorate(st)) // 2 + 1
 
     # --- the leader's state ----------------------------------------------------------------
     def _vouched(self, msg: TeamState) -> bool:
@@ -177,7 +188,9 @@ class TeamReplicas:
     def _stand(self, team: str, term: int, now: float) -> None:
         st = self.states[team]
         self.tries[team] = self.tries.get(team, 0) + 1
-        if not self.holds_in(team) or self.tries[team] > MAX_TRIES:
+        # only a member holding work of this instance of the team stands (a team id is awarded anew after a
+        # team gives its task back: work in the new instance under another leader is no claim on the old one)
+        if not self.managed_by(team, st.sender) or self.tries[team] > MAX_TRIES:
             self._forget(team)  # nothing of ours to carry on, or no majority answers: the parent re-auctions
             self.left[team] = (st.term, st.version)
             return
@@ -192,7 +205,7 @@ class TeamReplicas:
 
     def _count(self, team: str, e: _Election, now: float) -> None:
         st = self.states[team]
-        if len(e.votes & set(self._candidates(st))) >= self._majority(st):
+        if len(e.votes & self._electorate(st)) >= self._majority(st):
             del self.elections[team]
             self.lost.pop(team, None)
             self.states.pop(team, None)
