@@ -858,6 +858,11 @@ class Manager:
         goal = self.goals.get(msg.task_id)
         if goal is not None and goal.holder is None and self._give_back(goal, msg.sender, now):
             return  # a holder we lost says it still holds the goal (it follows a new society leader)
+        if goal is not None and goal.holder is None and goal.handover_until is not None and msg.sender in goal.team:
+            # the lost holder's team elected this robot, whose hand-over is on its way: the hand-over decides
+            # (a cancel here dissolved the successor's whole team, a moment before its hand-over was accepted)
+            self.port.drop("early", msg)
+            return
         if goal is None or goal.holder != msg.sender or goal.state is not GoalState.AWARDED:
             if goal is not None and goal.state is GoalState.CONFIRMED and goal.holder == msg.sender:
                 goal.last_heard = now  # the holder answered supervision: still on it

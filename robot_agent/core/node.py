@@ -56,6 +56,9 @@ MAX_BOOK_RECORDS = 2048
 #: about 10 ms of a round). A new task's record leaves at once, with the ``accepted`` its client is sent, and so
 #: does a new holder's: a successor that called for an awarded goal again found two holders of it (tried)
 BOOK_DELAY_S = 0.1
+#: s between whole books when nothing changed: a robot that missed the leadership's books (it was stopped, or
+#: heard them before it followed the leader) has it within this; with no task at all, the book is not sent
+BOOK_REFRESH_S = 10.0
 
 __all__ = ["RobotCore", "Discovery"]
 
@@ -123,6 +126,7 @@ class RobotCore:
         self._book_term = -1
         self._book_full_at: float | None = None
         self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
+        self._early_book: SocietyBook | None = None  #: a whole book of a leadership we did not follow yet
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
         #: driver time (s) this process was stopped, as the driver saw it (:meth:`resumed`): the core's clock,
         #: which every role's deadline is in, is the driver's less this
@@ -191,6 +195,11 @@ class RobotCore:
         self.alive.add(robot)
         self.outbox.record("member_up", self.society.term, robot=robot)
         self.society.member_up(robot, now)
+        m = self.managers.get(Society.TEAM)
+        if self.is_leader and m is not None and m.goals:
+            # a robot started again, or back after its session expired, missed our books: it keeps this one
+            # until it follows us (see _on_book)
+            self._send_whole_book(m.records(), m.version, self.society.leader_term, now, to=robot)
         self.formation.member_up(robot, now)
         for m in self.managers.values():
             m.member_up(robot, now)
@@ -336,7 +345,7 @@ class RobotCore:
         term = self.society.leader_term
         if term != self._book_term:  # a new leadership starts with its whole book
             self._book_sent = (m.version, m.teams_version)
-            self._send_whole_book(records, m.version, term)
+            self._send_whole_book(records, m.version, term, now)
             return
         changed = tuple(r for r in records if self._book_records.get(r.task.id) != r)
         if not changed:
@@ -356,25 +365,31 @@ class RobotCore:
                                      version=m.version, goals=changed, base=self._book_version))
         self._book_records.update((r.task.id, r) for r in changed)
         self._book_version = m.version
-        if self._book_full_at is None:
-            self._book_full_at = now + self.society.times.heartbeat_s
+        self._book_full_at = min(self._book_full_at or math.inf, now + self.society.times.heartbeat_s)
 
-    def _send_whole_book(self, records: tuple[GoalRecord, ...], version: int, term: int) -> None:
-        self.outbox.send(SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=term, version=version,
-                                     goals=records))
+    def _send_whole_book(self, records: tuple[GoalRecord, ...], version: int, term: int, now: float,
+                         to: str | None = None) -> None:
+        """The whole book: broadcast (it is due again in ``BOOK_REFRESH_S`` anyway), or to one robot."""
+        book = SocietyBook(msg_id=self.outbox.new_id(), sender=self.me, term=term, version=version, goals=records)
+        if to is not None:
+            self.outbox.send(book, "inbox", to)
+            return
+        self.outbox.send(book)
         self._book_records = {r.task.id: r for r in records}
-        self._book_version, self._book_term, self._book_full_at, self._book_delta_at = version, term, None, None
+        self._book_version, self._book_term, self._book_delta_at = version, term, None
+        self._book_full_at = now + BOOK_REFRESH_S
 
     def _publish_whole_book(self, now: float) -> None:
-        """A heartbeat after changes went out as deltas: the whole book (it also drops old finished tasks)."""
+        """A heartbeat after changes went out as deltas, and every ``BOOK_REFRESH_S`` anyway: the whole book
+        (it also drops old finished tasks)."""
         if self._book_full_at is None or now < self._book_full_at:
             return
         m = self.managers.get(Society.TEAM)
-        if not self.is_leader or m is None or self.society.leader_term != self._book_term:
+        if not self.is_leader or m is None or self.society.leader_term != self._book_term or not m.goals:
             self._book_full_at = None
             return
         self._book_sent = (m.version, m.teams_version)
-        self._send_whole_book(m.records(), m.version, self._book_term)
+        self._send_whole_book(m.records(), m.version, self._book_term, now)
 
     def _successor_expected(self, held, lost: str) -> bool:
         """Will someone take over the contract of ``held`` from its lost manager? The society always
@@ -444,6 +459,13 @@ class RobotCore:
             self.managers[Society.TEAM].merge(msg.goals, msg.sender, now)
             return
         if msg.sender != self.society.leader or msg.term != self.society.leader_term:
+            if msg.base is None and msg.term > self.society.leader_term and (
+                    self._early_book is None or msg.term >= self._early_book.term):
+                # a leadership we have not heard announced yet (its Elected may come a moment later): the
+                # book waits for it, and is ours only if we follow that robot in that term
+                self._early_book = msg
+                self.outbox.drop("book_early", msg)
+                return
             self.outbox.refuse("not_society_leader", msg)
             return
         if msg.base is None:
@@ -470,6 +492,11 @@ class RobotCore:
 
     def _leader_changed(self, old: str | None, new: str | None, now: float) -> None:
         team = Society.TEAM
+        early, self._early_book = self._early_book, None
+        if early is not None and new not in (None, self.me) and (early.sender, early.term) == (
+                new, self.society.leader_term) and (self.book is None or self.book.sender != new
+                                                    or (early.term, early.version) > (self.book.term, self.book.version)):
+            self.book = early
         if new is not None:
             self.claims.leader_changed(new)
             self.formation.parent_changed(now)
@@ -505,7 +532,9 @@ class RobotCore:
             # deposed) answers to the new one: it says whether we keep it (it confirms, or gives it back to
             # us) or not (it cancels: somebody else holds it now, or it never heard of it)
             for h in self.contractor.held:
-                if h.team == team and h.manager not in (new, self.me) and h.orphaned_at is None:
+                # (a team's successor awaiting its hand-over's receipt hands over to the new leader instead)
+                if h.team == team and h.manager not in (new, self.me) and h.orphaned_at is None \
+                        and not h.awaiting_parent:
                     h.manager, h.term = new, self.society.leader_term
                     self.outbox.record("followed", h.term, task=h.task.id, manager=new, previous=old)
                     self.outbox.send(Confirm(msg_id=self.outbox.new_id(), sender=self.me, term=h.term, team=team,

@@ -477,3 +477,64 @@ def test_a_robot_that_was_stopped_suspects_nobody_for_its_own_silence() -> None:
         lost[r] = [e.name for e in core.drain() if getattr(e, "name", None) in ("leader_lost", "suspected")]
     assert not lost[told] and "leader_lost" in lost[untold], lost
     assert net.robots[told].core.next_timer() > net.now  # nothing of its own is due for a silence that was its own
+
+
+def test_a_dissolved_team_ends_every_members_copy_of_it_also_of_a_member_whose_part_is_done() -> None:
+    """A team dissolved (its task cancelled) sends its members its final state: every replica of it ends,
+    so no member can later stand for it. Before, a member whose part was done kept its copy; when the task
+    was awarded anew, a new team of the same id formed, and the old leader went silent, that member stood
+    for the old instance in the new one's term (two leaders of one team and term, in the sweep bench)."""
+    net = society(8, seed=1)
+    net.submit(AREA)
+    assert net.run_until(lambda: any(e.name == "goal_done" and e.data["task"].startswith("area.") for e in net.log), 60.0)
+    leader = team_leader_of(net, "area")
+    (done,) = [e for e in net.log if e.name == "done" and e.data["task"].startswith("area.")][:1]
+    member = done.robot
+    assert member != leader and "area" in net.robots[member].core.teams.states
+    boss = net.leaders()[0]
+    m = net.robots[boss].core.managers["society"]
+    m.cancel_one(m.goals["area"], "test: cancelled", net.now)  # the society takes the task back
+    net._after(boss)
+    assert net.run_until(lambda: bool(events(net, "team_dissolved", team="area")), net.now + 1.0)
+    net.run_for(0.1)
+    assert "area" not in net.robots[member].core.teams.states
+    assert all("area" not in r.core.teams.states for r in net.robots.values())
+
+
+def test_a_robot_started_again_has_the_societys_book_before_anything_changes() -> None:
+    """A robot that missed the leadership's books (restarted, or back after its session expired) gets the
+    whole book from the leader when its token comes up, and keeps it although it does not follow that
+    leader yet. Before, it had none until the book changed: elected leader next, it knew no task and
+    cancelled every holder (the whole tree of a sweep, in the sweep bench)."""
+    net = society(8, seed=1)
+    net.submit(AREA)
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    net.run_for(1.0)
+    idle = sorted(r for r, x in net.robots.items() if not x.core.contractor.held and not x.core.is_leader)[0]
+    net.crash(idle)
+    net.run_for(0.5)
+    net.add_robot(idle, (1.0, 1.0))
+    net.run_for(0.3)  # no change of the book meanwhile: it holds nothing, the task is under way
+    book = net.robots[idle].core.book
+    assert book is not None and "area" in {g.task.id for g in book.goals}
+    assert book.sender == net.robots[idle].core.society.leader
+
+
+def test_a_member_that_sees_its_whole_team_go_cannot_elect_itself_alone() -> None:
+    """A team's successor needs a majority of the members its lost leader last named, live or not. A robot
+    back from an expired Zenoh session sees every token go for a moment: with a majority of the members it
+    saw alive it elected itself at once, in the term in which the parent had given the team anew to another
+    (two leaders of one team and term, in the sweep bench)."""
+    net = society(8, seed=1)
+    net.submit(AREA)
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    member = next(r for r, x in net.robots.items() if r != leader and "area" in x.core.teams.states)
+    core = net.robots[member].core
+    st = core.teams.states["area"]
+    assert len(set(st.members) - {leader}) >= 3
+    for other in sorted(set(net.robots) - {member, leader}) + [leader]:  # its session expired: every token goes
+        core.member_down(other, net.now)
+    names = [getattr(e, "name", None) for e in core.drain()]
+    assert "team_leader_lost" in names and "candidacy" in names
+    assert "team_elected" not in names

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from robot_agent.core.manager import Goal, GoalState, Manager, ProtocolError
 from robot_agent.core.outbox import Outbox
-from schemas import Bid, Confirm, Decline, Done, Failure, Norms, Propose, Refuse, Task, Withdraw
+from schemas import Bid, Confirm, Decline, Done, Failure, GoalRecord, Handover, Norms, Propose, Refuse, Task, Withdraw
 
 from .helpers import clear, records, sends, sent
 
@@ -344,3 +344,20 @@ def test_bidders_raise_a_goals_team_term_so_a_new_team_starts_above_every_earlie
         m.on_message(refuse(r, aid), 0.1)
     (award,) = [s.msg for s in sends(port, "award") if s.msg.task.id == "t1"]
     assert award.team_term == 5
+
+
+def test_a_confirm_from_the_lost_holders_successor_waits_for_its_hand_over_and_cancels_nothing():
+    """A team's successor may say it holds the team's task (it follows the new manager) a moment before its
+    hand-over arrives. Before, that confirm was answered with a cancel ("award withdrawn"), which dissolved
+    the successor's whole team just before the hand-over was accepted."""
+    m, port = manager(members=("m", "s", "x"))
+    record = GoalRecord(task=visit(1), state="confirmed", holder="dead", price=3.0, auction_id="a0",
+                        team=("dead", "s", "x"), team_term=2)
+    m.load((record,), "dead", 0.0)
+    clear(port)
+    m.on_message(Confirm(**head("s"), auction_id="a0", task_id="t1"), 0.01)
+    assert not sent(port, "cancel")
+    m.on_message(Handover(**head("s"), task_id="t1", previous="dead", team_term=3), 0.02)
+    goal = m.goals["t1"]
+    assert goal.holder == "s" and goal.state is GoalState.CONFIRMED and not sent(port, "cancel")
+    assert [a.to for a in sent(port, "award")] == ["s"]
