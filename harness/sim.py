@@ -90,11 +90,10 @@ class HarnessSimNet(SimNet):
                 continue
             # a robot frozen for less than its lease still has its token
             present = other.alive or self.now - self.frozen.get(other_id, -1e18) < self.lease_s
-            if expired:  # its session expired: it sees everyone go, the present come back, and they see it
-                self._membership(robot_id, other_id, False)
-                if other.alive:
-                    self._membership(other_id, robot_id, True)
-            elif not present:
+            if expired and other.alive:  # its session expired: the others see it come back (it sees the
+                # present ones go and come back within ms, which the agent's loop settles: RESUME_SETTLE_S)
+                self._membership(other_id, robot_id, True)
+            if not present:
                 self._membership(robot_id, other_id, False)  # gone meanwhile: Zenoh tells it once it runs
             if present:
                 # what changed while it was frozen reaches it now (its deliveries were skipped meanwhile);

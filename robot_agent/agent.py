@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import queue
 import threading
@@ -45,6 +46,11 @@ _STOP = Incoming("stop", "")
 #: s the loop's wait may overrun its timeout before the process counts as stopped (SIGSTOP, a starved CPU):
 #: the core's clock then leaves the overrun out (RobotCore.resumed)
 STALL_S = 0.5
+#: s after a detected stop in which a member's token going is held back: a session that expired while its
+#: process was stopped sees every token go and come back within milliseconds on resume (ZENOH_NOTES: 4 to
+#: 8 ms); only a token still gone after this is a member down. Before, a resumed leader saw its whole society
+#: go, re-awarded every goal to itself, and held it beside the real holders until it heard the new leader
+RESUME_SETTLE_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,8 @@ class RobotAgent:
         self.radio_ok = True
         self.cmd_seq = 0
         self._warned: Counter[str] = Counter()
+        self._held_downs: dict[str, float] = {}  #: tokens gone within RESUME_SETTLE_S of a stop, and when
+        self._settle_until = -math.inf
 
     # --- set-up -----------------------------------------------------------------------
     def open(self, net: NetConfig) -> None:
@@ -122,6 +130,8 @@ class RobotAgent:
                 self._request_body()
                 next_body_request = now + self.opts.body_retry_s
             deadline = self.core.next_timer()
+            if self._held_downs:
+                deadline = min(deadline, self._settle_until) if deadline is not None else self._settle_until
             if self.opts.fixed_pose is None and self.sensing is None:
                 deadline = min(deadline, next_body_request) if deadline is not None else next_body_request
             timeout = 0.2 if deadline is None else min(0.2, max(0.0, deadline - now))
@@ -133,6 +143,7 @@ class RobotAgent:
             now = time.monotonic()
             if now - waited_from - timeout > STALL_S:  # we did not run: nobody else was silent meanwhile
                 self.core.resumed(now - waited_from - timeout, now)
+                self._settle_until = now + RESUME_SETTLE_S
             if item is _STOP:
                 break
             if item is not None:
@@ -147,6 +158,10 @@ class RobotAgent:
                         return self._finish()
                     self._handle(item, time.monotonic())
             now = time.monotonic()
+            if self._held_downs and now >= self._settle_until:
+                for robot in list(self._held_downs):  # still gone once the session settled: really gone
+                    del self._held_downs[robot]
+                    self.core.member_down(robot, now)
             t = self.core.next_timer()
             if t is not None and t <= now:
                 self.core.handle_timer(now)
@@ -197,7 +212,12 @@ class RobotAgent:
         if item.tag == "alive":
             robot = Keys.last_segment(item.key)
             if item.alive:
+                if self._held_downs.pop(robot, None) is not None:
+                    self.counters["member_down_settled"] += 1  # it came back as our session did: never gone
+                    return
                 self.core.member_up(robot, now)
+            elif now < self._settle_until:
+                self._held_downs[robot] = now
             else:
                 self.core.member_down(robot, now)
         elif item.tag == "proto":

@@ -456,7 +456,10 @@ class RobotCore:
             if (msg.sender, msg.term) not in self.society.heard_leaders:
                 self.outbox.refuse("not_society_leader", msg)
                 return
-            self.managers[Society.TEAM].merge(msg.goals, msg.sender, now)
+            m = self.managers[Society.TEAM]
+            m.merge(msg.goals, msg.sender, now)
+            # it follows us now, and missed our books while it led (or was cut off): ours, at once
+            self._send_whole_book(m.records(), m.version, self.society.leader_term, now, to=msg.sender)
             return
         if msg.sender != self.society.leader or msg.term != self.society.leader_term:
             if msg.base is None and msg.term > self.society.leader_term and (

@@ -67,6 +67,8 @@ class TeamReplicas:
         #: leader a few ms apart, so one heard just before our own suspicion is answered then
         self._deferred: dict[tuple[str, str], tuple[Candidacy, float]] = {}
         self.on_suspect: Callable[[str, float], None] = lambda robot, now: None  #: a silent leader, its token up
+        #: team -> members expected to stand for it that stayed silent a patience (the next best stands)
+        self._passed: dict[str, set[str]] = {}
 
     # --- helpers -------------------------------------------------------------------------
     def successor_expected(self, team: str, lost: str) -> bool:
@@ -82,7 +84,14 @@ class TeamReplicas:
         return round(prof.leadership_score(), 9) if prof is not None else 0.0
 
     def _best(self, st: TeamState) -> str | None:
-        cands = self._candidates(st)
+        """The best live member that will stand: one holding unfinished work of the team (ourselves by what we
+        hold, the others by the state). Before, the best live member stood first whether or not it held any,
+        and one holding none does not stand (``_stand``): the others waited a whole patience for it, and the
+        parent, past ``HANDOVER_S``, gave the team's task anew and dissolved every member's work."""
+        working = {g.holder for g in st.goals if g.holder is not None and g.state not in ("done", "failed")}
+        passed = self._passed.get(st.team, set())
+        cands = [r for r in self._candidates(st) if r == self.me and self.managed_by(st.team, st.sender)
+                 or r != self.me and r in working and r not in passed]
         return max(cands, key=lambda r: _rank(self._score(r), r)) if cands else None
 
     @staticmethod
@@ -137,12 +146,14 @@ class TeamReplicas:
         self.heard[msg.team] = now
         if msg.team in self.lost and msg.sender != self.lost[msg.team][0]:
             self.lost.pop(msg.team)  # a successor leads it now
+            self._passed.pop(msg.team, None)
             self.elections.pop(msg.team, None)
         if all(g.state in ("done", "failed") for g in msg.goals):
             self._forget(msg.team)  # the team finished: nothing left to take over
             self.left[msg.team] = key
 
     def _forget(self, team: str) -> None:
+        self._passed.pop(team, None)
         self.tries.pop(team, None)
         self.elected.pop(team, None)
         self.states.pop(team, None)
@@ -208,6 +219,7 @@ class TeamReplicas:
         if len(e.votes & self._electorate(st)) >= self._majority(st):
             del self.elections[team]
             self.lost.pop(team, None)
+            self._passed.pop(team, None)
             self.states.pop(team, None)
             for m in self._candidates(st):
                 if m != self.me:
@@ -264,8 +276,15 @@ class TeamReplicas:
             st = self.states.get(team)
             if st is None:
                 self.lost.pop(team)
+                self._passed.pop(team, None)
             elif team not in self.elections and now >= since + self._patience():
-                self._stand(team, self._next_term(team, st), now)  # the best stayed silent: stand ourselves
+                # the best stayed silent: the next best stands (all of the rest at once split the votes)
+                self._passed.setdefault(team, set()).add(self._best(st) or self.me)
+                best = self._best(st)
+                if best is None or best == self.me:
+                    self._stand(team, self._next_term(team, st), now)
+                else:
+                    self.lost[team] = (self.lost[team][0], now)  # its patience starts now
 
     def _patience(self) -> float:
         return self.times.window_s + self.times.patience_s

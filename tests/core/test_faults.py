@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from robot_agent.simnet import SimNet
+from robot_agent.simnet import SimNet, make_profile
 from schemas import Task
 
 from .helpers import events, society
@@ -374,6 +374,12 @@ def test_a_leader_that_steps_down_after_a_heal_hands_its_book_to_the_new_one() -
     assert merge.robot in cut and merge.data["sender"] == ids[0] and merge.data["done"] >= 1
     merged = {e.data["task"] for e in events(net, "goal_done") if e.data.get("merged_from")}
     assert len(merged) == merge.data["done"]
+    # the old leader has the new one's book as soon as it follows it (it answered the merged book with its
+    # own). Before, none until the book next changed: elected again, it knew only its own old book, and
+    # cancelled or re-auctioned what others held
+    old = net.robots[ids[0]].core
+    assert net.run_until(lambda: old.society.leader == merge.robot, net.now + 5.0)
+    assert old.book is not None and (old.book.sender, old.book.term) == (merge.robot, merge.term)
     assert net.run_until(lambda: all(net.task_state(t.id) == "done" for t in tasks), net.now + 200.0)
     assert not [e for e in events(net, "done") if e.t > merge.t and e.data["task"] in merged]
 
@@ -538,3 +544,34 @@ def test_a_member_that_sees_its_whole_team_go_cannot_elect_itself_alone() -> Non
     names = [getattr(e, "name", None) for e in core.drain()]
     assert "team_leader_lost" in names and "candidacy" in names
     assert "team_elected" not in names
+
+
+@pytest.mark.parametrize("state_says_done", [True, False])
+def test_the_best_member_whose_part_is_done_does_not_hold_up_the_successor_election(state_says_done: bool) -> None:
+    """Only a member holding unfinished work of the team stands, so the best such member stands at once.
+    Before, the best live member was expected to stand whether or not it held any: when its part was done
+    it did not, the others waited a whole patience (0.8 s) for it and then all stood at once, splitting the
+    votes, past the parent's wait for a hand-over (in the sweep bench: the team's task was given anew and
+    every member's work ended). Where the members' state does not say yet that its part is done, the next
+    best stands alone after one patience."""
+    net = SimNet(seed=1)
+    for i in range(1, 9):  # r08 leads the society (and takes the team); r06, the best of the rest, is fastest
+        rid = f"r{i:02d}"
+        org = {"r08": 1.0, "r06": 0.9}.get(rid)
+        net.add_robot(rid, (1.5 * i, 1.0), profile=make_profile(rid, organisation=org) if org else None)
+    assert net.run_until(lambda: len(net.leaders()) == 1, 5.0)
+    net.submit(AREA)
+    assert net.run_until(lambda: any(e.name == "done" and e.data["task"].startswith("area.") for e in net.log), 60.0)
+    leader = team_leader_of(net, "area")
+    (first,) = [e.robot for e in net.log if e.name == "done" and e.data["task"].startswith("area.")][:1]
+    assert first == "r06" and leader != "r06" and "r06" in net.robots["r01"].core.teams.states["area"].members
+    if state_says_done:
+        net.run_for(0.2)
+    t_kill = net.now
+    net.crash(leader)
+    assert net.run_until(lambda: bool(events(net, "team_elected", team="area")), net.now + 5.0)
+    (elected,) = events(net, "team_elected", team="area")
+    assert elected.robot != "r06" and elected.t - t_kill < (0.1 if state_says_done else 0.9)
+    assert len({e.robot for e in events(net, "candidacy", team="area")}) == 1  # one stood: no split vote
+    assert net.run_until(lambda: net.task_state("area") == "done", 200.0), net.task_state("area")
+    assert len(events(net, "awarded", task="area")) == 1  # handed over, never given anew

@@ -94,7 +94,9 @@ def test_a_robot_resumed_after_its_lease_sees_who_is_still_there_and_who_is_gone
     net.run_for(0.5)
     seen = {(e.name, e.data["robot"]) for e in net.log if e.robot == "r3" and e.t > 4.5
             and e.name in ("member_down", "member_up")}
-    assert ("member_up", "r1") in seen and ("member_up", "r2") in seen and ("member_up", "r0") not in seen
+    # the present ones' tokens went and came back within the agent's settling (RESUME_SETTLE_S): never gone
+    assert seen == {("member_down", "r0")}, seen
+    assert net.robots["r3"].core.alive == {"r1", "r2", "r3"}
 
 
 def test_the_simulated_robots_run_with_the_scenarios_failure_detection_norms():
