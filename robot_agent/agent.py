@@ -158,15 +158,20 @@ class RobotAgent:
                         return self._finish()
                     self._handle(item, time.monotonic())
             now = time.monotonic()
-            if self._held_downs and now >= self._settle_until:
-                for robot in list(self._held_downs):  # still gone once the session settled: really gone
-                    del self._held_downs[robot]
-                    self.core.member_down(robot, now)
+            self._settled(now)
             t = self.core.next_timer()
             if t is not None and t <= now:
                 self.core.handle_timer(now)
             self._apply(now)
         return self._finish()
+
+    def _settled(self, now: float) -> None:
+        """Past the settling after a stop: a token still gone is a member down."""
+        if self._held_downs and now >= self._settle_until:
+            for robot in list(self._held_downs):
+                del self._held_downs[robot]
+                self.core.member_down(robot, now)
+            self._apply(now)
 
     def _finish(self) -> int:
         self._command(0.0, 0.0)

@@ -267,9 +267,10 @@ def test_a_team_leader_paused_past_its_timeout_is_replaced_and_steps_down_on_res
     # its loop saw that it had not run (the agent's STALL_S), so its clock left the pause out
     (stopped,) = [e for e in events if e["robot"] == frozen and e["name"] == "was_stopped"]
     assert 1.0 < stopped["data"]["stopped_s"] < 2.5 and stopped["ts"] > resume["ts"]
-    # its session expired meanwhile: every token went and came back as it reconnected, which its loop
-    # settles (RESUME_SETTLE_S): nobody went down for it
-    assert not [e for e in events if e["robot"] == frozen and e["name"] == "member_down" and e["ts"] > resume["ts"]]
+    # had its session expired meanwhile, every token would go and come back as it reconnected, which its
+    # loop settles (RESUME_SETTLE_S): nobody went down for it (until the run's end stops the others)
+    assert not [e for e in events if e["robot"] == frozen and e["name"] == "member_down"
+                and resume["ts"] < e["ts"] < resume["ts"] + 2.0]
 
 
 def test_an_actuator_fault_and_a_low_battery_make_their_holders_withdraw_and_the_work_is_done(tmp_path: Path):
