@@ -13,7 +13,9 @@ returns :class:`Violation` s, each with the events that witness it:
   (a frozen robot holds nothing actively while frozen);
 * ``no_task_lost``: every task the society accepted ends ``done`` or ``failed`` with a reason;
 * ``orphans_reawarded``: every orphaned task is re-awarded, handed over, taken up again or made
-  moot (it, or a task it is part of, ended or was decomposed afresh) within ``reaward_s``.
+  moot (it, or a task it is part of, ended or was decomposed afresh) within ``reaward_s``; an orphan
+  of a team that runs its parts in sequence (``serialised``) waits for its turn, and is judged at the
+  history's end.
 """
 
 from __future__ import annotations
@@ -240,7 +242,7 @@ def orphans_reawarded(events: list[dict], limits: Limits = Limits(), lv: Lives |
         d, name = data(e), e.get("name")
         if name in TAKEN_UP and isinstance(d.get("task"), str):
             by_task[d["task"]].append(e)
-        if name in TEAM_GONE | {"team_formed"} and isinstance(d.get("team"), str):
+        if name in TEAM_GONE | {"team_formed", "serialised"} and isinstance(d.get("team"), str):
             by_task[d["team"]].append(e)
     out, pending = [], 0
     for e in events:
@@ -251,9 +253,15 @@ def orphans_reawarded(events: list[dict], limits: Limits = Limits(), lv: Lives |
         t, deadline = float(e["ts"]), float(e["ts"]) + limits.reaward_s
         if any(s.who != e.get("robot") and s.start <= t < s.end for s in held.get(task, [])):
             continue
+        team = parent.get(task)
+        if team is not None and any(x.get("name") == "serialised" and float(x["ts"]) <= deadline
+                                    for x in by_task.get(team, [])):
+            # its team runs its parts one after another: it waits for its turn, not for a robot, and is
+            # judged at the history's end (no_task_lost judges the task it is part of)
+            deadline = max(deadline, end_ts)
         if _resolved(task, t, deadline, by_task, parent):
             continue
-        if deadline > end_ts:
+        if deadline >= end_ts:
             pending += 1
             continue
         who = f"holder {d['holder']}" if "holder" in d else f"manager {d.get('manager')}"

@@ -187,6 +187,18 @@ def test_an_orphan_re_awarded_in_time_is_fine_and_one_too_late_is_not():
     assert len(orphans_reawarded(h, Limits(reaward_s=0.5))[0]) == 1
 
 
+def test_an_orphan_of_a_team_that_runs_its_parts_in_sequence_waits_for_its_turn():
+    """A serialised team's orphan is taken up when the part before it is done: judged at the end, not at
+    ``reaward_s`` (no_task_lost judges the task)."""
+    form = ev(0, "r05", "team_formed", 1, team="a", goals=["a.1", "a.2"], parent="r09")
+    orphan = ev(1, "r02", "orphaned", 1, task="a.2", holder="r03")
+    chain = ev(0.5, "r05", "serialised", 1, team="a", order=["a.1", "a.2"])
+    late = ev(9, "r05", "awarded", 1, task="a.2", robot="r04")
+    assert orphans_reawarded(ordered(form, chain, orphan, late, *tick("r09", 10)), Limits(reaward_s=5.0)) == ([], 0)
+    assert orphans_reawarded(ordered(form, chain, orphan, *tick("r09", 10)), Limits(reaward_s=5.0)) == ([], 1)
+    assert len(orphans_reawarded(ordered(form, orphan, late, *tick("r09", 10)), Limits(reaward_s=5.0))[0]) == 1
+
+
 def test_an_orphan_made_moot_by_its_team_ending_or_re_forming_differently_is_fine():
     form = ev(0, "r05", "team_formed", 1, team="a", goals=["a.1", "a.2"], parent="r09")
     orphan = ev(1, "r02", "orphaned", 1, task="a.1", manager="r05")
