@@ -148,10 +148,6 @@ COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after win
 #: a refusal's reason prefix from a robot whose body cannot work now (``unavailable: actuator fault``)
 UNAVAILABLE = "unavailable"
 
-
-def passing_refusal(reason: str) -> bool:
-    """A refusal that says nothing of the task: its robot is busy or broken for now. Not a failed round."""
-    return reason == "busy" or reason.startswith(f"{UNAVAILABLE}:")
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
 #: supervision asks a holder that is heard (not suspected) may leave unanswered before its goal is given to
@@ -180,6 +176,11 @@ MAX_WIDENINGS = 2
 MAX_REGRET_S = 1e9
 #: calls with more goals or bidders than this price regret by the runner-up, not by solving again
 EXACT_REGRET_UP_TO = (16, 64)
+
+
+def passing_refusal(reason: str) -> bool:
+    """A refusal that says nothing of the task: its robot is busy or broken for now. Not a failed round."""
+    return reason == "busy" or reason.startswith(f"{UNAVAILABLE}:")
 
 
 class Manager:

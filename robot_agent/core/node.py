@@ -103,7 +103,6 @@ class RobotCore:
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found)
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
-                                  holds_in=lambda team: any(h.team == team for h in self.contractor.held),
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
         self.suspected = self.society.suspected  #: silent robots whose tokens linger (see Society.suspected)
@@ -365,7 +364,8 @@ class RobotCore:
                                      version=m.version, goals=changed, base=self._book_version))
         self._book_records.update((r.task.id, r) for r in changed)
         self._book_version = m.version
-        self._book_full_at = min(self._book_full_at or math.inf, now + self.society.times.heartbeat_s)
+        due = now + self.society.times.heartbeat_s
+        self._book_full_at = due if self._book_full_at is None else min(self._book_full_at, due)
 
     def _send_whole_book(self, records: tuple[GoalRecord, ...], version: int, term: int, now: float,
                          to: str | None = None) -> None:
@@ -497,9 +497,9 @@ class RobotCore:
         team = Society.TEAM
         early, self._early_book = self._early_book, None
         if early is not None and new not in (None, self.me) and (early.sender, early.term) == (
-                new, self.society.leader_term) and (self.book is None or self.book.sender != new
-                                                    or (early.term, early.version) > (self.book.term, self.book.version)):
-            self.book = early
+                new, self.society.leader_term) and (
+                self.book is None or (early.term, early.version) > (self.book.term, self.book.version)):
+            self.book = early  # the book of the leadership we follow now, heard a moment before its election
         if new is not None:
             self.claims.leader_changed(new)
             self.formation.parent_changed(now)

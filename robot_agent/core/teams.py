@@ -6,8 +6,9 @@ its members on every change and every heartbeat (``formation.publish``). A
 member keeps the latest one. When the leader is lost (its liveliness token
 goes, or no state arrives for ``suspect_s``), the live members elect a
 successor in the next team term, as the society elects its leader: the best
-live member by the paper's competitive score (organisation, communication,
-technical ability; ties to the lower id) stands, each member casts one vote
+live member holding unfinished work of the team, by the paper's competitive
+score (organisation, communication, technical ability; ties to the lower id),
+stands (the next best if it stays silent), each member casts one vote
 per team and term, and a majority of the members the lost leader last named elects. The successor
 takes the team over (``Formation.take_over``) without aborting anybody's work.
 
@@ -44,16 +45,16 @@ class TeamReplicas:
     """The replicated states of the teams this robot is a member of, and their successions."""
 
     def __init__(self, port: Outbox, society: Society, formation: Formation, alive: set[str],
-                 times: ElectionTimes, holds_in: Callable[[str], bool] = lambda team: True,
-                 managed_by: Callable[[str, str], bool] = lambda team, robot: True) -> None:
+                 times: ElectionTimes, managed_by: Callable[[str, str], bool] = lambda team, robot: True) -> None:
         self.port = port
         self.me = port.me
         self.society = society
         self.formation = formation
         self.alive = alive
         self.times = times
-        self.holds_in = holds_in  #: do we still hold work in this team (only such members stand)?
-        self.managed_by = managed_by  #: does this robot manage work we hold in this team?
+        #: does this robot manage work we hold in this team? (only a member holding work of the lost leader's
+        #: instance of the team stands)
+        self.managed_by = managed_by
         self.elected: dict[str, tuple[str, int]] = {}  #: team -> the successor that told us it won, and its term
         self.tries: dict[str, int] = {}
         self.states: OrderedDict[str, TeamState] = OrderedDict()  #: team -> its leader's latest state
