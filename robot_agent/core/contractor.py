@@ -52,7 +52,10 @@ from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, UNAVAILABLE
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
-#: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor
+#: s a held task whose manager was lost is kept (and worked on) waiting for the manager's successor, beyond
+#: the manager's supervision period (``norms.supervise_s``): the successor re-sends its award, and the first
+#: one can be refused (a new society leader's award arrived before its ``elected``: 1.5 s alone then
+#: dissolved a whole sweep's tree in the sweep bench, 2 s before supervision asked again)
 ORPHAN_GRACE_S = 1.5
 #: an award that waits for the robot's other open calls waits at most this part of its confirmation time
 #: (0: no award waits, the first one is kept), and never longer than ``MAX_HOLD_S``
@@ -404,7 +407,8 @@ class Contractor:
     def manager_lost(self, robot: str, now: float, successor: Callable[[Held], bool] = lambda h: False) -> None:
         """The manager of some held tasks is gone. Where ``successor(held)`` says one will come (the
         society elects a new leader, a team its successor from the replicated state), the work goes on for
-        ``ORPHAN_GRACE_S``; the successor's award makes the robot follow it. Otherwise the contract is void."""
+        the manager's supervision period and ``ORPHAN_GRACE_S``; the successor's award makes the robot follow
+        it. Otherwise the contract is void."""
         for i in reversed(range(len(self.held))):
             h = self.held[i]
             if h.manager != robot:
@@ -524,12 +528,17 @@ class Contractor:
         self._settle(now)
         for i in reversed(range(len(self.held))):
             h = self.held[i]
-            if h.orphaned_at is not None and now >= h.orphaned_at + ORPHAN_GRACE_S:
+            if h.orphaned_at is not None and now >= self._orphan_until(h):
                 self._release(i, f"manager {h.manager} lost, no successor", now, record=False)
                 self.port.record("orphaned", h.term, task=h.task.id, manager=h.manager)
 
+    @staticmethod
+    def _orphan_until(h: Held) -> float:
+        assert h.orphaned_at is not None
+        return h.orphaned_at + h.norms.supervise_s + ORPHAN_GRACE_S
+
     def next_timer(self) -> float | None:
-        times = [h.orphaned_at + ORPHAN_GRACE_S for h in self.held if h.orphaned_at is not None]
+        times = [self._orphan_until(h) for h in self.held if h.orphaned_at is not None]
         if self.wait_until is not None:
             times.append(self.wait_until)
         if self.open_bids:

@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from robot_agent.core.contractor import Contractor
+from robot_agent.core.contractor import ORPHAN_GRACE_S, Contractor
 from robot_agent.core.outbox import Outbox
 from robot_agent.simnet import make_profile
 from schemas import Award, CallForProposals, Cancel, Norms, Reject, Task
@@ -179,3 +179,19 @@ def test_cancel_from_the_manager_stops_the_work():
     clear(port)
     c.on_cancel(Cancel(msg_id="m:x", sender="m", term=1, team="society", to="c", task_id="t1", reason="deadline"), 1.0)
     assert not c.held and any(getattr(e, "task_id", None) == "t1" for e in port.effects)
+
+
+def test_a_holder_whose_manager_was_lost_waits_past_the_successors_supervision_before_it_lets_go():
+    """The successor's first award can be refused (it arrived before the successor's ``elected``); its
+    supervision re-sends it after ``supervise_s``. The holder keeps the work that long and a grace more:
+    before, it let go after 1.5 s, 0.5 s before the award came again, and its whole team was dissolved."""
+    c, port = contractor()
+    c.on_award(award(task(1)), 0.0)
+    clear(port)
+    c.manager_lost("m", 1.0, successor=lambda h: True)
+    supervise = Norms().supervise_s
+    c.handle_timer(1.0 + supervise)  # supervision's re-sent award is due about now: still held
+    assert [h.task.id for h in c.held] == ["t1"]
+    assert c.next_timer() == pytest.approx(1.0 + supervise + ORPHAN_GRACE_S)
+    c.handle_timer(1.0 + supervise + ORPHAN_GRACE_S)
+    assert not c.held  # no successor came: the contract is void
