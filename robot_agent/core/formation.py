@@ -19,7 +19,7 @@ from schemas import CallForProposals, CooperativeRobot, Handover, Relation, Team
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
-from .manager import FINAL, MAX_TERM_AHEAD, GoalState, Manager
+from .manager import FINAL, MAX_TERM_AHEAD, GoalState, Manager, fresh_team_term
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
@@ -86,8 +86,9 @@ class Formation:
         # above every earlier team for this task: the parent's word, and what this robot itself has seen
         assert self.contractor is not None
         earlier = self.managers.get(team_id)  # an earlier instance we led (dissolved, or re-awarded to us)
-        term = max(held.team_term, self.contractor.terms.get(team_id, 0) + 1, self.known_term(team_id) + 1,
-                   earlier.term + 1 if earlier is not None else 0)
+        # (and above the terms its old instance's successor election may take: fresh_team_term)
+        term = max(held.team_term, fresh_team_term(self.contractor.terms.get(team_id, 0)),
+                   fresh_team_term(self.known_term(team_id)), fresh_team_term(earlier.term) if earlier is not None else 0)
         m = Manager(self.port, team_id, term, norms, plan.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m

@@ -158,6 +158,10 @@ SUPERVISE_ASKS = 3
 #: a team term more than this ahead of the highest one seen for the team is refused (terms move by
 #: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
 MAX_TERM_AHEAD = 16
+#: terms a lost team's successor election may take above the team's last term (``teams.MAX_TRIES``): a team
+#: formed anew for the same task starts above them, so the two can never lead in one term (in the sweep bench
+#: a parent's successor gave a part anew, in term k + 1, while the part's old team elected its successor in k + 1)
+SUCCESSION_TERMS = 4
 #: s after a goal's adoption in which a lower id's claim may still take it over (two finders at once)
 CLAIM_SETTLE_S = 1.0
 KEEP_FINAL_RECORDS = 64  #: finished goals a book keeps (so a new manager can answer for them)
@@ -176,6 +180,11 @@ MAX_WIDENINGS = 2
 MAX_REGRET_S = 1e9
 #: calls with more goals or bidders than this price regret by the runner-up, not by solving again
 EXACT_REGRET_UP_TO = (16, 64)
+
+
+def fresh_team_term(known: int) -> int:
+    """The first term of a team formed anew for a task whose teams reached term ``known`` (0: none yet)."""
+    return known + 1 + SUCCESSION_TERMS if known > 0 else 1
 
 
 def passing_refusal(reason: str) -> bool:
@@ -839,7 +848,7 @@ class Manager:
         assert goal.holder is not None and goal.price is not None
         self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
                              price=goal.price, norms=self.norms, relations=self.relations,
-                             team_term=goal.team_term + 1, regret=goal.regret), "inbox", goal.holder)
+                             team_term=fresh_team_term(goal.team_term), regret=goal.regret), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""

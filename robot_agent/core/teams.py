@@ -27,11 +27,12 @@ from typing import Callable
 from schemas import Candidacy, Elected, TeamState, Vote
 
 from .formation import Formation
+from .manager import SUCCESSION_TERMS
 from .outbox import Outbox
 from .society import ElectionTimes, Society, _rank
 
 MAX_REPLICAS = 32  #: teams whose state one robot keeps (the oldest are forgotten)
-MAX_TRIES = 4  #: elections a member stands in for one team before it lets the level above decide
+MAX_TRIES = SUCCESSION_TERMS  #: elections a member stands in for one team before it lets the level above decide
 
 
 @dataclass

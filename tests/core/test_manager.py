@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot_agent.core.manager import Goal, GoalState, Manager, ProtocolError
+from robot_agent.core.manager import SUCCESSION_TERMS, Goal, GoalState, Manager, ProtocolError
+from robot_agent.core.teams import MAX_TRIES
 from robot_agent.core.outbox import Outbox
 from schemas import Bid, Confirm, Decline, Done, Failure, GoalRecord, Handover, Norms, Propose, Refuse, Task, Withdraw
 
@@ -343,7 +344,8 @@ def test_bidders_raise_a_goals_team_term_so_a_new_team_starts_above_every_earlie
     for r in ("m", "c"):
         m.on_message(refuse(r, aid), 0.1)
     (award,) = [s.msg for s in sends(port, "award") if s.msg.task.id == "t1"]
-    assert award.team_term == 5
+    # above the terms the team of term 4 may still elect its successor in (one per try): never the same term
+    assert award.team_term == 4 + 1 + SUCCESSION_TERMS and SUCCESSION_TERMS >= MAX_TRIES
 
 
 def test_a_confirm_from_the_lost_holders_successor_waits_for_its_hand_over_and_cancels_nothing():
