@@ -45,7 +45,7 @@ from schemas import (
 )
 
 from ..kinds import DEFAULT_KINDS
-from ..kinds.base import BidContext
+from ..kinds.base import LOW_BATTERY, BidContext
 from .directory import Directory
 from .effects import Abort, Execute
 from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, UNAVAILABLE
@@ -424,7 +424,7 @@ class Contractor:
     def _say_free(self) -> None:
         """Holding nothing any more: say where we are, so that calls find us (nobody goes on believing us
         busy). After the report that freed us, if there is one."""
-        if not self.held and self.body.pose is not None and self.body.actuator_ok and self.body.battery > 0.05:
+        if not self.held and self.body.pose is not None and self.broken() is None:
             self.port.send(Free(msg_id=self.port.new_id(), sender=self.port.me, term=0, **self.whereabouts()))
 
     def _release(self, index: int, abort_reason: str | None, now: float, record: bool = True,
@@ -477,7 +477,7 @@ class Contractor:
         """Why the body cannot work now (an actuator fault, a flat battery), or None."""
         if not self.body.actuator_ok:
             return "actuator fault"
-        if self.body.battery <= 0.05:
+        if self.body.battery <= LOW_BATTERY:
             return "battery low"
         return None
 

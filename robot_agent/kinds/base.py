@@ -37,6 +37,8 @@ if TYPE_CHECKING:
 ORGANISE_PENALTY_S = 10.0
 #: m, the largest coordinate a kind accepts: keeps every route and area finite and well-conditioned
 MAX_COORD_M = 1e6
+#: battery fraction at or below which a robot takes no body work: the reserve it keeps to withdraw in time
+LOW_BATTERY = 0.05
 
 
 @dataclass(frozen=True)
@@ -176,7 +178,7 @@ class TaskKind:
             return f"lacks skill {self.skill}"
         if not ctx.actuator_ok:
             return "actuator fault"
-        if ctx.battery <= 0.05:
+        if ctx.battery <= LOW_BATTERY:
             return "battery low"
         if ctx.pose is None:
             return "no pose yet"
