@@ -40,7 +40,7 @@ from .formation import Formation
 from .manager import FINAL, Manager
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
-from .society import ElectionTimes, Role, Society
+from .society import MAX_TERM_AHEAD, ElectionTimes, Role, Society
 from .teams import TeamReplicas
 
 _CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}
@@ -59,6 +59,9 @@ BOOK_DELAY_S = 0.1
 #: s between whole books when nothing changed: a robot that missed the leadership's books (it was stopped, or
 #: heard them before it followed the leader) has it within this; with no task at all, the book is not sent
 BOOK_REFRESH_S = 10.0
+#: whole books of leaderships not yet followed a robot keeps, one per sender (a member claiming ever newer
+#: terms holds one slot, and never pushes out the book of the leader elected next)
+MAX_EARLY_BOOKS = 8
 
 __all__ = ["RobotCore", "Discovery"]
 
@@ -125,7 +128,8 @@ class RobotCore:
         self._book_term = -1
         self._book_full_at: float | None = None
         self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
-        self._early_book: SocietyBook | None = None  #: a whole book of a leadership we did not follow yet
+        #: whole books of leaderships we did not follow yet, by sender (the newest of each), oldest first
+        self._early_books: OrderedDict[str, SocietyBook] = OrderedDict()
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
         #: driver time (s) this process was stopped, as the driver saw it (:meth:`resumed`): the core's clock,
         #: which every role's deadline is in, is the driver's less this
@@ -462,11 +466,7 @@ class RobotCore:
             self._send_whole_book(m.records(), m.version, self.society.leader_term, now, to=msg.sender)
             return
         if msg.sender != self.society.leader or msg.term != self.society.leader_term:
-            if msg.base is None and msg.term > self.society.leader_term and (
-                    self._early_book is None or msg.term >= self._early_book.term):
-                # a leadership we have not heard announced yet (its Elected may come a moment later): the
-                # book waits for it, and is ours only if we follow that robot in that term
-                self._early_book = msg
+            if self._keep_early_book(msg):
                 self.outbox.drop("book_early", msg)
                 return
             self.outbox.refuse("not_society_leader", msg)
@@ -489,15 +489,30 @@ class RobotCore:
             goals = {r.task.id: r for r in msg.goals}
         self.book = msg.model_copy(update={"goals": tuple(goals.values()), "base": None})
 
+    def _keep_early_book(self, msg: SocietyBook) -> bool:
+        """Keep a whole book of a leadership we have not heard announced yet (its Elected may come a moment
+        later): it waits for it, and is ours only if we follow that robot in that term. Only a member's, of a
+        term no farther ahead than an election may go, and the newest of each sender."""
+        if msg.base is not None or msg.sender not in self.alive or msg.sender == self.me:
+            return False
+        if not self.society.leader_term < msg.term <= self.society.term + MAX_TERM_AHEAD:
+            return False
+        held = self._early_books.pop(msg.sender, None)
+        self._early_books[msg.sender] = msg if held is None or msg.term >= held.term else held
+        while len(self._early_books) > MAX_EARLY_BOOKS:
+            self._early_books.popitem(last=False)
+        return True
+
     def _adopt_found(self, task: Task, organiser: str, now: float) -> None:
         if self.is_leader:
             self.managers[Society.TEAM].adopt(task, organiser, now)
 
     def _leader_changed(self, old: str | None, new: str | None, now: float) -> None:
         team = Society.TEAM
-        early, self._early_book = self._early_book, None
-        if early is not None and new not in (None, self.me) and (early.sender, early.term) == (
-                new, self.society.leader_term) and (
+        early = self._early_books.pop(new, None) if new is not None else None
+        for rid in [r for r, b in self._early_books.items() if b.term <= self.society.leader_term]:
+            del self._early_books[rid]  # of leaderships older than the one followed now: never ours
+        if early is not None and new != self.me and early.term == self.society.leader_term and (
                 self.book is None or (early.term, early.version) > (self.book.term, self.book.version)):
             self.book = early  # the book of the leadership we follow now, heard a moment before its election
         if new is not None:

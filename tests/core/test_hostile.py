@@ -246,3 +246,37 @@ def test_a_team_leader_is_not_deposed_by_a_state_from_outside_its_team_or_for_an
     net.run_for(0.2)
     assert boss.stats["refused.not_successor"] == 3
     assert "area" in boss.formation.teams and not any(e.name == "stepped_down" for e in net.log)
+
+
+def test_an_early_book_waits_for_its_leadership_and_a_member_claiming_far_terms_cannot_push_it_out() -> None:
+    """A whole book of a leadership a robot has not heard elected yet is kept for it (its Elected can come a
+    moment later), one per member: another member's books, of a near or a forged far term, neither replace
+    it nor are kept beyond their bound, and a stranger's book is never kept."""
+    from robot_agent.core.node import MAX_EARLY_BOOKS
+    from robot_agent.core.society import MAX_TERM_AHEAD
+    from schemas import Elected, GoalRecord, SocietyBook
+
+    net = society(4, seed=5)
+    boss = first_leader(net)
+    follower, heir, rogue = [r for r in sorted(net.robots) if r != boss][:3]
+    core = net.robots[follower].core
+    t = core.society.leader_term
+    task = Task(id="kept", kind="visit", params={"x": 1.0, "y": 1.0})
+
+    def book(sender: str, term: int, n: int) -> SocietyBook:
+        return SocietyBook(msg_id=f"{sender}:b{n}", sender=sender, term=term, version=n, goals=(
+            GoalRecord(task=task, state="confirmed", holder=sender, price=1.0, auction_id=f"a{n}"),))
+
+    kept, refused = core.stats["dropped.book_early"], core.stats["refused.not_society_leader"]
+    core.receive(book(heir, t + 1, 7), net.now)
+    for n in range(3 * MAX_EARLY_BOOKS):  # a rogue member's newer terms, near and far
+        core.receive(book(rogue, t + 2 + n, 100 + n), net.now)
+    core.receive(book(rogue, t + MAX_TERM_AHEAD * 10, 999), net.now)
+    core.receive(book("mallory", t + 1, 5), net.now)
+    assert core.stats["dropped.book_early"] - kept == 1 + 3 * MAX_EARLY_BOOKS
+    assert core.stats["refused.not_society_leader"] - refused == 2  # the forged far term and the stranger
+    assert len(core._early_books) <= MAX_EARLY_BOOKS
+    core.receive(Elected(msg_id=f"{heir}:e", sender=heir, term=t + 1, score=1e9), net.now)
+    assert core.society.leader == heir and core.society.leader_term == t + 1
+    assert core.book is not None and core.book.sender == heir and core.book.version == 7
+    assert heir not in core._early_books and all(b.term > t + 1 for b in core._early_books.values())
