@@ -29,11 +29,14 @@ class Claims:
     Args:
         adopt: called with (task, organiser, now) when the society leader should adopt a
             claimed goal (the node checks that this robot leads).
+        goal_open: whether the society has a task id as a goal not yet finished, as this robot knows.
+            A target whose goal it has is never claimed again: its team elects a successor, or the
+            society leader gives it anew, and a second claim would race them.
     """
 
     def __init__(self, port: Outbox, profile: CooperativeRobot, norms: Norms, society: Society,
                  contractor: Contractor, kinds: KindGuard, discovery: Discovery,
-                 adopt: Callable[[Task, str, float], None]) -> None:
+                 adopt: Callable[[Task, str, float], None], goal_open: Callable[[str], bool]) -> None:
         self.port = port
         self.me = profile.id
         self.profile = profile
@@ -43,9 +46,11 @@ class Claims:
         self.kinds = kinds
         self.discovery = discovery
         self._adopt = adopt
+        self._goal_open = goal_open
         #: target -> x, y, vx, vy (m, m/s) and when (the driver's clock) it was seen there
         self.sightings: OrderedDict[str, tuple[float, float, float, float, float]] = OrderedDict()
         self.claims: dict[str, str] = {}  #: target -> the robot that organises it
+        self.tasks: dict[str, str] = {}  #: target -> the id of the task claimed for it
         self.captured: set[str] = set()
         self._claiming: dict[str, tuple[Task, float]] = {}  #: our claims still in their window
         self._shared_at: dict[str, float] = {}
@@ -60,8 +65,10 @@ class Claims:
     def works_on(self, target: str) -> bool:
         return any(self.kinds.target(h.task) == target for h in self.contractor.held)
 
-    def _organising(self, target: str) -> bool:
-        return self.claims.get(target) == self.me and target not in self._claiming
+    def _organising(self, target: str, task_id: str) -> bool:
+        """We organise ``target``: our claim won its window, or we hold its goal (a team's successor)."""
+        return (self.claims.get(target) == self.me and target not in self._claiming) or any(
+            h.task.id == task_id for h in self.contractor.held)
 
     def _claim_msg(self, task: Task, organising: bool) -> Claim:
         return Claim(msg_id=self.port.new_id(), sender=self.me, term=self.society.leader_term, task=task,
@@ -83,10 +90,10 @@ class Claims:
         if target in self.claims or target in self._claiming:
             return
         task = self.kinds.discovered(target, kind, x, y, self.discovery, self.profile)
-        if task is None:
+        if task is None or self._goal_open(task.id):
             return
         self._claiming[target] = (task, now + self.discovery.claim_window_s)
-        self.claims[target] = self.me
+        self.claims[target], self.tasks[target] = self.me, task.id
         self.port.send(self._claim_msg(task, False))
         self.port.record("claim", self.society.leader_term, target=target, task=task.id)
 
@@ -125,13 +132,13 @@ class Claims:
                 self._adopt(msg.task, self.me, now)
             return
         holder = self.claims.get(target)
-        if self._organising(target) and not (msg.organising and msg.sender < self.me):
+        if self._organising(target, msg.task.id) and not (msg.organising and msg.sender < self.me):
             # the first finder keeps it: tell the late claimer who organises
             mine = next((h.task for h in self.contractor.held if h.task.id == msg.task.id), msg.task)
             self.port.send(self._claim_msg(mine, True), "inbox", msg.sender)
             return
         if holder is None or msg.organising or msg.sender < holder:
-            self.claims[target] = msg.sender
+            self.claims[target], self.tasks[target] = msg.sender, msg.task.id
             if holder == self.me:  # someone else organises it: yield
                 self._claiming.pop(target, None)
                 for i, h in enumerate(self.contractor.held):
@@ -161,9 +168,12 @@ class Claims:
 
     def member_down(self, robot: str) -> None:
         for target, who in list(self.claims.items()):
-            # the finder is gone, or our own claim lost its manager: the next sighting claims again
-            if who == robot or (who == self.me and target not in self._claiming and not self.works_on(target)):
+            # the finder is gone, or our own claim lost its manager: the next sighting claims again, unless
+            # the society has the goal (the organiser's team elects a successor, or the leader gives it anew)
+            if (who == robot or (who == self.me and target not in self._claiming and not self.works_on(target))) \
+                    and not self._goal_open(self.tasks.get(target, "")):
                 del self.claims[target]
+                self.tasks.pop(target, None)
 
     def leader_changed(self, new: str) -> None:
         """What we organise as finders now answers to the new leader, which adopts it from our claim."""

@@ -104,7 +104,7 @@ class RobotCore:
         self.contractor.leads_parent_of = lambda team: any(
             team in self.managers[t].goals for t in self.formation.teams if t in self.managers)
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
-                             discovery or Discovery(), self._adopt_found)
+                             discovery or Discovery(), self._adopt_found, self._goal_open)
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
@@ -128,6 +128,7 @@ class RobotCore:
         self._book_term = -1
         self._book_full_at: float | None = None
         self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
+        self._book_states: tuple[SocietyBook | None, dict[str, str]] = (None, {})  #: the book, by task id
         #: whole books of leaderships we did not follow yet, by sender (the newest of each), oldest first
         self._early_books: OrderedDict[str, SocietyBook] = OrderedDict()
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
@@ -502,6 +503,16 @@ class RobotCore:
         while len(self._early_books) > MAX_EARLY_BOOKS:
             self._early_books.popitem(last=False)
         return True
+
+    def _goal_open(self, task_id: str) -> bool:
+        """Whether the society has ``task_id`` as a goal not yet done or failed, as far as this robot knows:
+        its own goals if it leads, else the leader's book."""
+        if self.is_leader:
+            goal = self.managers[Society.TEAM].goals.get(task_id)
+            return goal is not None and goal.state not in FINAL
+        if self._book_states[0] is not self.book:
+            self._book_states = (self.book, {r.task.id: r.state for r in self.book.goals} if self.book else {})
+        return self._book_states[1].get(task_id, "done") not in ("done", "failed")
 
     def _adopt_found(self, task: Task, organiser: str, now: float) -> None:
         if self.is_leader:

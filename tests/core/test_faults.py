@@ -12,9 +12,9 @@ from __future__ import annotations
 import pytest
 
 from robot_agent.simnet import SimNet, make_profile
-from schemas import Task
+from schemas import Claim, Task
 
-from .helpers import events, society
+from .helpers import events, sends, society
 
 AREA = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64})
 
@@ -177,6 +177,43 @@ def test_a_society_leader_that_led_a_team_itself_dies_and_the_new_leader_takes_t
             if net.robots[r].alive and "capture-e1" in net.robots[r].core.formation.teams} == {elected.term}
     one_leader_per_team_term(net)
 
+
+
+def test_robots_that_still_see_the_target_of_a_lost_organiser_do_not_claim_it_again() -> None:
+    """The finder that organised a capture dies (here it also led the society) while the others still see the
+    evader. The goal is in the society's book and its team elects a successor: claiming the target again
+    raced that succession (`hwrom bench recovery --scenarios`, pursuit: the claim's winner formed a second
+    capture team in the successor's team term, and the successor yielded its team to a claim)."""
+    net = society(8, seed=4)
+    (boss,) = net.leaders()
+    net.sight(boss, "e1", 6.0, 5.0)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="capture-e1")) and all(
+        net.task_state(f"capture-e1.{i}") == "confirmed" for i in range(3)), 20.0)
+    net.run_for(1.5)
+    t_kill = net.now
+    net.crash(boss)
+    for k in range(40):  # everybody's sensing goes on seeing it
+        for rid in net.robots:
+            if rid != boss:
+                net.sight(rid, "e1", 6.0, 5.0, delay=0.005 + 0.05 * k)
+    net.run_for(3.0)
+    after = [e for e in net.log if e.t > t_kill]
+    assert [e for e in after if e.name == "team_elected" and e.data["team"] == "capture-e1"]
+    assert not [e for e in after if e.name in ("claim", "organising", "team_formed")], [
+        (e.robot, e.name) for e in after if e.name in ("claim", "organising", "team_formed")]
+    assert not [e for e in after if e.name == "released" and "organised by" in e.data["reason"]]
+    one_leader_per_team_term(net)
+    # a robot that has no book yet (started again) still claims: the successor holds the goal, so it
+    # answers as its organiser, and never yields its team to a claim
+    (elected,) = [e for e in after if e.name == "team_elected" and e.data["team"] == "capture-e1"]
+    heir = net.robots[elected.robot].core
+    (goal,) = [h.task for h in heir.contractor.held if h.task.id == "capture-e1"]
+    late = min(r for r in net.robots if r != boss)
+    assert late < elected.robot, "seed: the successor is the lowest live id, no lower claim to try"
+    heir.receive(Claim(msg_id=f"{late}:c", sender=late, term=heir.society.leader_term, task=goal), net.now)
+    assert any(h.task.id == "capture-e1" for h in heir.contractor.held)
+    assert [e for e in sends(heir.outbox, "claim") if e.msg.organising and e.to == late]
+    assert net.run_until(lambda: net.task_state("capture-e1") in ("done", "confirmed"), net.now + 5.0)
 
 # --- how soon: the election's own share of a recovery ------------------------------------------------------
 def _elected_after(net: SimNet, t0: float) -> list:
