@@ -61,6 +61,16 @@ class HarnessSimNet(SimNet):
             return False
         return super()._reachable(a, b)
 
+    def add_robot(self, robot_id: str, *args, **kw):
+        r = super().add_robot(robot_id, *args, **kw)
+        for other_id, since in self.frozen.items():
+            if other_id != robot_id and self.now - since < self.lease_s:
+                # a frozen robot's token stays until its lease runs out: a newcomer sees it too (before, it
+                # did not, and newcomers beside a frozen leader elected one of their own in a majority of
+                # the robots they saw)
+                self._membership(robot_id, other_id, True)
+        return r
+
     def pause(self, robot_id: str) -> None:
         r = self.robots[robot_id]
         if not r.alive or robot_id in self.frozen:

@@ -88,6 +88,12 @@ class Held:
     team_term: int = 1  #: a team formed for it starts in this term at least (the award says)
     #: taken over as a lost leader's successor: the parent manager has not answered the hand-over yet
     awaiting_parent: bool = False
+    #: the term of the award (``term`` moves on when the robot follows a new manager of the task)
+    awarded_term: int = -1
+
+    def __post_init__(self) -> None:
+        if self.awarded_term < 0:
+            self.awarded_term = self.term
 
 
 @dataclass

@@ -116,6 +116,8 @@ class Goal:
     lost_holder: str | None = None  #: the holder lost last, at what price and under which award it held the goal
     lost_price: float | None = None
     lost_auction: str | None = None
+    #: holders lost before ``lost_holder`` (frozen or cut off, they may come back still holding the goal)
+    lost_before: set[str] = field(default_factory=set)
     handover_until: float | None = None  #: not announced before this: its team's successor may take it over
     understaffed_at: float | None = None  #: when a round last failed because no live robot may ever take it
     waiting_since: float | None = None  #: pending, with nobody holding it, since then
@@ -155,6 +157,8 @@ HANDOVER_S = 1.0
 #: from a newer term), so it would be asked for ever (a resumed leader gave slots back to robots that had let
 #: them go: nobody captured that evader)
 SUPERVISE_ASKS = 3
+#: earlier lost holders a goal remembers (each is told to stop when it comes back)
+MAX_LOST_BEFORE = 8
 #: a team term more than this ahead of the highest one seen for the team is refused (terms move by
 #: elections, one at a time; a forged huge term would otherwise make every later real call look stale)
 MAX_TERM_AHEAD = 16
@@ -389,6 +393,12 @@ class Manager:
         it kept for us; a goal held by another meanwhile is cancelled at the returning robot, so the two
         settle on one holder."""
         for goal in list(self.active.values()):
+            if robot in goal.lost_before and goal.holder != robot:
+                # lost before the last holder was: the goal is the last one's to get back, or another's
+                goal.lost_before.discard(robot)
+                self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
+                                      reason=f"award withdrawn: held by {goal.holder or 'nobody yet'}"), "inbox", robot)
+                continue
             if goal.lost_holder != robot:
                 continue
             if not self._give_back(goal, robot, now) and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED) \
@@ -397,7 +407,7 @@ class Manager:
 
     def _give_back(self, goal: Goal, robot: str, now: float) -> bool:
         """Give a goal that nobody holds now back to ``robot``, the holder we lost, under its old award."""
-        if goal.lost_holder != robot or goal.state not in (GoalState.PENDING, GoalState.ANNOUNCED) \
+        if goal.lost_holder != robot or robot not in self.members or goal.state not in (GoalState.PENDING, GoalState.ANNOUNCED) \
                 or goal.lost_price is None or goal.handover_until is not None or self._forbidden(robot, goal.task.id):
             return False
         if goal.state is GoalState.ANNOUNCED:  # called again meanwhile (another robot came back first)
@@ -477,6 +487,9 @@ class Manager:
                 if suspected:
                     self.port.send(Cancel(**self._header(robot), task_id=goal.task.id,
                                           reason="holder suspected: its heartbeats stopped"), "inbox", robot)
+                if goal.lost_holder not in (None, robot) and len(goal.lost_before) < MAX_LOST_BEFORE:
+                    goal.lost_before.add(goal.lost_holder)
+                goal.lost_before.discard(robot)
                 goal.lost_holder, goal.lost_price, goal.lost_auction = robot, goal.price, goal.auction_id
                 successors = goal.team & self.members - {robot}
                 why = f"holder {robot} {'suspected' if suspected else 'lost'}"
@@ -866,6 +879,11 @@ class Manager:
 
     def _on_confirm(self, msg: Confirm, now: float) -> None:
         goal = self.goals.get(msg.task_id)
+        if goal is not None and goal.holder is None and goal.lost_holder == msg.sender and msg.sender not in self.members:
+            # the holder we lost, heard after its token went (its last confirm, or it is back and its token
+            # comes a moment later): its token's coming back decides (given back then, if nobody holds it)
+            self.port.drop("not_member", msg)
+            return
         if goal is not None and goal.holder is None and self._give_back(goal, msg.sender, now):
             return  # a holder we lost says it still holds the goal (it follows a new society leader)
         if goal is not None and goal.holder is None and goal.handover_until is not None and msg.sender in goal.team:

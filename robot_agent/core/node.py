@@ -128,7 +128,7 @@ class RobotCore:
         self._book_term = -1
         self._book_full_at: float | None = None
         self._book_delta_at: float | None = None  #: when changes held back (no new task in them) go out
-        self._book_states: tuple[SocietyBook | None, dict[str, str]] = (None, {})  #: the book, by task id
+        self._book_index: tuple[SocietyBook | None, dict[str, GoalRecord]] = (None, {})  #: the book, by task id
         #: whole books of leaderships we did not follow yet, by sender (the newest of each), oldest first
         self._early_books: OrderedDict[str, SocietyBook] = OrderedDict()
         self._seen: OrderedDict[tuple[str, str], None] = OrderedDict()
@@ -475,6 +475,7 @@ class RobotCore:
         if msg.base is None:
             if self.book is None or (msg.term, msg.version) >= (self.book.term, self.book.version):
                 self.book = msg
+                self._yield_to_book(now)
             return
         b = self.book
         if b is not None and (b.term, b.version) >= (msg.term, msg.version):
@@ -489,6 +490,7 @@ class RobotCore:
         if len(goals) > MAX_BOOK_RECORDS:  # finished tasks the whole book would have dropped
             goals = {r.task.id: r for r in msg.goals}
         self.book = msg.model_copy(update={"goals": tuple(goals.values()), "base": None})
+        self._yield_to_book(now)
 
     def _keep_early_book(self, msg: SocietyBook) -> bool:
         """Keep a whole book of a leadership we have not heard announced yet (its Elected may come a moment
@@ -510,9 +512,30 @@ class RobotCore:
         if self.is_leader:
             goal = self.managers[Society.TEAM].goals.get(task_id)
             return goal is not None and goal.state not in FINAL
-        if self._book_states[0] is not self.book:
-            self._book_states = (self.book, {r.task.id: r.state for r in self.book.goals} if self.book else {})
-        return self._book_states[1].get(task_id, "done") not in ("done", "failed")
+        record = self._followed_records().get(task_id)
+        return record is not None and record.state not in ("done", "failed")
+
+    def _followed_records(self) -> dict[str, GoalRecord]:
+        if self._book_index[0] is not self.book:
+            self._book_index = (self.book, {r.task.id: r for r in self.book.goals} if self.book else {})
+        return self._book_index[1]
+
+    def _yield_to_book(self, now: float) -> None:
+        """Let go of a society goal awarded to us by an older leadership when the book of the leadership we
+        follow gives it to another live robot: that leader never heard of our award (it refused the deposed
+        leader's book, or gave the goal anew while we were cut off), and its holder is the goal's now. (A
+        book naming a lost holder is not another's: a successor of that holder hands the goal over.)"""
+        b = self.book
+        if b is None or (b.sender, b.term) != (self.society.leader, self.society.leader_term):
+            return
+        records = self._followed_records()
+        for i in reversed(range(len(self.contractor.held))):
+            h = self.contractor.held[i]
+            r = records.get(h.task.id)
+            if h.team != Society.TEAM or h.awarded_term >= b.term or h.awaiting_parent or r is None:
+                continue
+            if r.holder not in (None, self.me) and r.holder in self.alive and r.state in ("awarded", "confirmed"):
+                self.contractor.release(i, f"held by {r.holder} in society term {b.term}", now)
 
     def _adopt_found(self, task: Task, organiser: str, now: float) -> None:
         if self.is_leader:
@@ -526,6 +549,7 @@ class RobotCore:
         if early is not None and new != self.me and early.term == self.society.leader_term and (
                 self.book is None or (early.term, early.version) > (self.book.term, self.book.version)):
             self.book = early  # the book of the leadership we follow now, heard a moment before its election
+            self._yield_to_book(now)
         if new is not None:
             self.claims.leader_changed(new)
             self.formation.parent_changed(now)

@@ -14,7 +14,7 @@ import pytest
 from robot_agent.simnet import SimNet, make_profile
 from schemas import Claim, Task
 
-from .helpers import events, sends, society
+from .helpers import events, records, sends, society
 
 AREA = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64})
 
@@ -612,3 +612,30 @@ def test_the_best_member_whose_part_is_done_does_not_hold_up_the_successor_elect
     assert len({e.robot for e in events(net, "candidacy", team="area")}) == 1  # one stood: no split vote
     assert net.run_until(lambda: net.task_state("area") == "done", 200.0), net.task_state("area")
     assert len(events(net, "awarded", task="area")) == 1  # handed over, never given anew
+
+
+def test_a_holder_whose_old_leaders_goal_the_followed_leaders_book_gives_another_lets_it_go() -> None:
+    """A leader of a newer society term that never heard of our award (it refused the deposed leader's book:
+    it never heard that leadership announced) gives the goal anew when the client resubmits. Its book names
+    the new holder; the old one lets the goal go (before, both worked on it till the old one finished: a
+    leader resumed beside newcomers, in the stateful hypothesis test)."""
+    from schemas import Elected, GoalRecord, SocietyBook
+
+    net = society(5, seed=2)
+    (boss,) = net.leaders()
+    net.submit(Task(id="t", kind="visit", params={"x": 20.0, "y": 20.0}))
+    assert net.run_until(lambda: net.task_state("t") == "confirmed", 10.0)
+    (holder,) = [r for r, x in net.robots.items() if any(h.task.id == "t" for h in x.core.contractor.held)]
+    core = net.robots[holder].core
+    (held,) = [h for h in core.contractor.held if h.task.id == "t"]
+    heir, other = [r for r in sorted(net.robots) if r not in (boss, holder)][:2]
+    term = core.society.leader_term + 1
+    core.receive(Elected(msg_id=f"{heir}:e", sender=heir, term=term, score=1e9), net.now)
+    assert core.society.leader == heir
+    record = GoalRecord(task=held.task, state="confirmed", holder=holder, price=1.0, auction_id="a1")
+    core.receive(SocietyBook(msg_id=f"{heir}:b1", sender=heir, term=term, version=1, goals=(record,)), net.now)
+    assert any(h.task.id == "t" for h in core.contractor.held)  # the book names us: ours still
+    moved = record.model_copy(update={"holder": other, "auction_id": "a2"})
+    core.receive(SocietyBook(msg_id=f"{heir}:b2", sender=heir, term=term, version=2, goals=(moved,)), net.now)
+    assert not any(h.task.id == "t" for h in core.contractor.held)
+    assert [e for e in records(core.outbox, "released") if e["task"] == "t" and other in e["reason"]]

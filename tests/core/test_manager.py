@@ -363,3 +363,40 @@ def test_a_confirm_from_the_lost_holders_successor_waits_for_its_hand_over_and_c
     goal = m.goals["t1"]
     assert goal.holder == "s" and goal.state is GoalState.CONFIRMED and not sent(port, "cancel")
     assert [a.to for a in sent(port, "award")] == ["s"]
+
+
+def test_a_lost_holders_last_confirm_does_not_give_it_the_goal_back_and_its_token_decides():
+    """A holder's confirm can arrive after its token went (sent just before it crashed): the goal was given
+    back to the dead robot, and waited for supervision before it was called again. Now the token decides:
+    coming back, it gets the goal back; else the call goes on."""
+    m, port = manager(members=("m", "a", "b"))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="a", price=3.0, auction_id="a0"),), "m", 0.0)
+    m.member_down("a", 0.1)
+    assert m.goals["t1"].holder is None and m.goals["t1"].lost_holder == "a"
+    clear(port)
+    m.on_message(Confirm(**head("a"), auction_id="a0", task_id="t1"), 0.11)
+    assert m.goals["t1"].holder is None and port.stats["dropped.not_member"] == 1 and not sent(port, "cancel")
+    m.member_up("a", 0.2)
+    assert m.goals["t1"].holder == "a" and m.goals["t1"].state is GoalState.CONFIRMED
+
+
+def test_every_lost_holder_of_a_goal_is_told_to_stop_when_it_comes_back():
+    """A holder frozen past its lease; the next holder is lost too. The first, back, still holds the goal:
+    it is cancelled (the goal is the last lost holder's to get back, or the next award's)."""
+    m, port = manager(members=("m", "a", "b", "c"))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="a", price=3.0, auction_id="a0"),), "m", 0.0)
+    m.member_down("a", 0.1)
+    goal = m.goals["t1"]
+    (cfp,) = sent(port, "cfp")
+    left(m, port, 0.1)
+    m.on_message(propose("b", cfp.auction_id, {"t1": 4.0}), 0.15)
+    m.handle_timer(1.0)  # past the call's deadline
+    assert goal.holder == "b"
+    m.on_message(Confirm(**head("b"), auction_id=cfp.auction_id, task_id="t1"), 1.05)
+    assert goal.state is GoalState.CONFIRMED
+    m.member_down("b", 1.1)
+    clear(port)
+    m.member_up("a", 1.2)
+    (cancel,) = sent(port, "cancel")
+    assert cancel.to == "a" and cancel.task_id == "t1"
+    assert goal.holder is None and goal.lost_holder == "b"

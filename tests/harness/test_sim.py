@@ -104,3 +104,48 @@ def test_the_simulated_robots_run_with_the_scenarios_failure_detection_norms():
     for r in net.robots.values():
         t = r.core.society.times
         assert (t.heartbeat_s, t.suspect_s) == (0.2, 0.7) and r.core.formation.heartbeat_s == 0.2
+
+
+def test_a_newcomer_sees_the_token_of_a_robot_frozen_within_its_lease():
+    net = sim(3)
+    net.pause("r2")
+    net.run_for(0.3)
+    net.add_robot("r9", (9.0, 0.0), profile=make_profile("r9"))
+    net.run_for(0.1)
+    assert "r2" in net.robots["r9"].core.alive  # a newcomer's majority counts the frozen robot too
+    net.run_for(1.0)  # past r2's lease: gone for everybody, the newcomer too
+    assert "r2" not in net.robots["r9"].core.alive
+
+
+def test_a_holder_resumed_after_its_goal_went_on_without_it_gives_it_up_or_gets_it_back():
+    """A holder frozen past its lease: its manager gives the goal to another, which is lost too, and calls
+    for it again. The call names a goal the resumed holder still holds (the cancel reached it frozen): it
+    says so (a confirm of its award), and the manager cancels it, or gives the goal back to it. Before, it
+    refused the calls as busy and worked on beside the next holder (the stateful hypothesis test)."""
+    from harness.check import Limits, check
+    from robot_agent.simnet import Faults
+    from schemas import Task
+
+    net = HarnessSimNet(seed=3, lease_s=1.0, faults=Faults(delay=(0.0002, 0.02)))
+    for i in range(4):
+        net.add_robot(f"r{i}", (3.0 * i, 0.0), profile=make_profile(f"r{i}"))
+    net.run_for(1.0)
+    (boss,) = net.leaders()
+    net.submit(Task(id="g", kind="visit", params={"x": 40.0, "y": 0.0}))
+    assert net.run_until(lambda: net.task_state("g") == "confirmed", 10.0)
+    holder = next(r for r, x in net.robots.items() if any(h.task.id == "g" for h in x.core.contractor.held))
+    assert holder != boss, "seed: the leader holds it itself"
+    net.pause(holder)
+    assert net.run_until(lambda: any(e.name == "awarded" and e.data["task"] == "g" and e.data["robot"] != holder
+                                     for e in net.log), net.now + 10.0)
+    (second,) = {e.data["robot"] for e in net.log if e.name == "awarded" and e.data["task"] == "g"} - {holder}
+    assert second != boss, "seed: the leader took it itself"
+    assert net.run_until(lambda: any(e.name == "confirmed" and e.robot == second for e in net.log), net.now + 5.0)
+    net.crash(second)
+    assert net.run_until(lambda: any(e.name == "orphaned" and e.data["holder"] == second for e in net.log),
+                         net.now + 5.0)
+    net.resume(holder)  # during the call for it again: its manager lost two holders of it, the last the other
+    assert net.run_until(lambda: net.task_state("g") == "done", net.now + 120.0)
+    net.run_for(5.0)
+    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
+    assert not [v.message for v in check(h, Limits(settle_s=2.0)).violations if v.invariant == "single_holder"]
