@@ -1098,6 +1098,10 @@ class Manager:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
                                           reason="deadline passed"), "inbox", goal.holder)
                 self._move(goal, GoalState.FAILED, now, "deadline passed")
+            if goal.handover_until is not None and now >= goal.handover_until:
+                # no successor came: the goal may be called (now, or when the call under way closes; left
+                # set while a call was open, its past time stayed due: a timer that fired for ever)
+                goal.handover_until = None
         for goal in list(self.active.values()):
             if goal.state is not GoalState.PENDING or not self._understaffed(goal):
                 goal.understaffed_at = None  # (else its past deadline stays due: a timer that fires for ever)

@@ -400,3 +400,20 @@ def test_every_lost_holder_of_a_goal_is_told_to_stop_when_it_comes_back():
     (cancel,) = sent(port, "cancel")
     assert cancel.to == "a" and cancel.task_id == "t1"
     assert goal.holder is None and goal.lost_holder == "b"
+
+
+def test_a_hand_over_wait_that_ends_during_a_call_leaves_no_timer_due_for_ever():
+    """A goal whose lost holder's team may hand it over waits HANDOVER_S; when that ended while another
+    goal's call was open, its past time stayed in ``next_timer``: a timer due at once, for ever (a real
+    process at 100 % CPU until the call closed; SimNet's timer storm, sweep nemesis with a partition)."""
+    m, port = manager(members=("m", "a", "b", "c"), norms=Norms(cfp_timeout_s=5.0, award_timeout_s=0.5,
+                                                                max_rounds=3, supervise_s=20.0))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="a", price=3.0, auction_id="a0",
+                       team=("a", "b", "c"), team_term=1),), "m", 0.0)
+    m.add_goal(visit(2), 0.0)
+    left(m, port, 0.0)
+    assert m.auction is not None and m.auction.deadline == 5.0  # t2's call, open for 5 s
+    m.member_down("a", 0.1)
+    assert m.goals["t1"].handover_until is not None
+    m.handle_timer(1.5)  # past the hand-over wait, the call still open
+    assert m.auction is not None and m.next_timer() > 1.5
