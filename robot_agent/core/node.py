@@ -111,6 +111,7 @@ class RobotCore:
         self.suspected = self.society.suspected  #: silent robots whose tokens linger (see Society.suspected)
         self.directory.suspected = self.suspected
         self.society.on_suspect = self.teams.on_suspect = self._suspect
+        self.teams.on_state = self.contractor.team_state
         self.formation.on_lead = self.teams.lead
         # a team formed anew (a claim, a second award) starts above every term of it we know: as a member,
         # or from the society's book, whose goals say the highest term their teams reached (a finder that
@@ -168,6 +169,10 @@ class RobotCore:
             return
         self._stopped_s += stopped_s
         self.outbox.record("was_stopped", self.society.term, stopped_s=round(stopped_s, 3))
+        # what we missed of the society (terms, its leader) we ask for as a robot starting does: every member
+        # answers a hello with its own, the leader with its Elected (before, a robot stopped before the first
+        # election stood in that election's term when it resumed, and newcomers elected it: two leaders of it)
+        self.society.hello_again(self._enter(now))
 
     def receive(self, msg: ProtocolMessage, now: float) -> None:
         """A decoded protocol message from the network."""

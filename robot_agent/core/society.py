@@ -140,6 +140,9 @@ class Society:
         self.leader, self.leader_term, self.leader_score = leader, term, score
         self.leader_heard = now
         self.term = max(self.term, term)
+        # following a leader of a term spends our vote of it: a robot that learned the leader from its
+        # Elected (a newcomer, one that was stopped) must not help elect a second leader of that term
+        self.voted.setdefault(term, leader)
         self.role = Role.LEADER if leader == self.me else Role.FOLLOWER
         self.vote_at = None
         self._waited = False
@@ -161,6 +164,13 @@ class Society:
     def start(self, now: float) -> None:
         self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
         self.timer = now + self.times.grace_s
+
+    def hello_again(self, now: float) -> None:
+        """Resumed after a stop: announce ourselves again; with no leader we know, wait a grace for the
+        answers (the terms and the leader we missed) before standing."""
+        self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
+        if self.role is Role.FOLLOWER and self.leader is None and self.vote_at is None:
+            self.timer = max(self.timer or now, now + self.times.grace_s)
 
     def _campaign(self, term: int, now: float) -> None:
         self.role = Role.CANDIDATE
