@@ -86,6 +86,9 @@ class RobotAgent:
         self.transport: Transport | None = None
         self.sensing: Sensing | None = None
         self.radio_ok = True
+        #: robot -> its radio group under a partition, from the world's fault events (absent: group 0); a
+        #: message from a robot (or a client: group 0) of another group than ours is not heard
+        self.radio_groups: dict[str, int] = {}
         self.cmd_seq = 0
         self._warned: Counter[str] = Counter()
         self._held_downs: dict[str, float] = {}  #: tokens gone within RESUME_SETTLE_S of a stop, and when
@@ -142,8 +145,8 @@ class RobotAgent:
                 item = None
             now = time.monotonic()
             if now - waited_from - timeout > STALL_S:  # we did not run: nobody else was silent meanwhile
-                self.core.resumed(now - waited_from - timeout, now)
-                self._settle_until = now + RESUME_SETTLE_S
+                self._stalled(now - waited_from - timeout, now)
+                waited_from, timeout = now, 0.0
             if item is _STOP:
                 break
             if item is not None:
@@ -158,12 +161,21 @@ class RobotAgent:
                         return self._finish()
                     self._handle(item, time.monotonic())
             now = time.monotonic()
+            if now - waited_from - timeout > STALL_S:
+                # stopped while handling (SIGSTOP comes at any instruction), or the CPU starved us: before its
+                # timers fire, the core leaves that time out too (else it suspected every leader it had not
+                # heard while stopped: a team leader SIGSTOPped in the fault tests, now and then)
+                self._stalled(now - waited_from - timeout, now)
             self._settled(now)
             t = self.core.next_timer()
             if t is not None and t <= now:
                 self.core.handle_timer(now)
             self._apply(now)
         return self._finish()
+
+    def _stalled(self, stopped_s: float, now: float) -> None:
+        self.core.resumed(stopped_s, now)
+        self._settle_until = now + RESUME_SETTLE_S
 
     def _settled(self, now: float) -> None:
         """Past the settling after a stop: a token still gone is a member down."""
@@ -233,6 +245,9 @@ class RobotAgent:
             if not self.radio_ok:
                 self.counters["radio_lost_in"] += 1
                 return
+            if self.radio_groups and self.radio_groups.get(msg.sender, 0) != self.radio_groups.get(self.me, 0):
+                self.counters["partition_lost_in"] += 1
+                return
             self.core.receive(msg, now)
         elif item.tag == "sense":
             msg = self._decode(item, lambda m: None if isinstance(m, Sensing) and m.robot == self.me else
@@ -243,6 +258,8 @@ class RobotAgent:
             ev = self._decode(item, lambda m: None if m.kind == "world_event" else
                               f"a {m.kind} message is not a world event")
             if ev is not None:
+                if ev.name == "fault" and ev.detail.get("fault") == "partition":
+                    self._partitioned(ev.subject, ev.detail.get("group", 0))
                 self._on_world_event(ev.name, ev.subject, now)
         elif item.tag in ("org", "stats"):
             self._answer(item)
@@ -284,6 +301,17 @@ class RobotAgent:
     def _finished(self, f: Finished, now: float) -> None:
         self.core.execution_finished(f.task_id, f.ok, now, reason=f.reason, result=f.result)
         self._apply(now)
+
+    def _partitioned(self, robot: str, group: float | str) -> None:
+        """The world put ``robot``'s radio in ``group`` (0: healed)."""
+        g = int(group) if isinstance(group, float) and group.is_integer() and group >= 0 else 0
+        if self.radio_groups.get(robot, 0) == g:
+            return  # (the world says it again to each robot that starts)
+        if g:
+            self.radio_groups[robot] = g
+        else:
+            self.radio_groups.pop(robot, None)
+        self.events.write("partitioned", robot=robot, group=g)
 
     def _on_world_event(self, name: str, subject: str, now: float) -> None:
         self.core.world_event(name, subject, now)

@@ -48,3 +48,32 @@ def test_outside_the_settling_a_token_that_goes_is_a_member_down_at_once(tmp_pat
     a._handle_item(Incoming("alive", a.keys.alive("r02"), alive=False), 10.0)
     assert a.core.alive == {"r01", "r03"} and not a._held_downs
     a.events.close()
+
+
+def test_a_stop_while_handling_a_message_is_left_out_of_the_cores_clock(tmp_path, monkeypatch):
+    """SIGSTOP comes at any instruction: stopped while handling (not while waiting), the loop saw no overrun
+    of its wait and the core took the stop for its peers' silence (it suspected every leader it had not
+    heard). The loop measures its whole round now."""
+    import queue
+    import threading
+
+    import robot_agent.agent as agent_mod
+
+    clock = [100.0]
+    monkeypatch.setattr(agent_mod.time, "monotonic", lambda: clock[0])
+    a = RobotAgent(make_profile("r01"), Keys("t"), Norms(), AgentOptions(log_dir=tmp_path, fixed_pose=(0.0, 0.0)))
+
+    class Transport(Wire):
+        inbox: queue.Queue = queue.Queue()
+    a.transport = Transport()  # type: ignore[assignment]
+    a._out_keys, a._inbox_keys = {"bcast": a.keys.bcast, "status": a.keys.status}, {}
+    stop = threading.Event()
+
+    def handle(item, now):  # the process is stopped for 3 s in the middle of handling this item
+        clock[0] += 3.0
+        stop.set()  # the loop ends after this round
+    monkeypatch.setattr(a, "_handle", handle)
+    a.transport.inbox.put(Incoming("proto", a.keys.bcast, b"{}"))
+    a.run(stop)
+    assert a.core._stopped_s >= 3.0 - 0.2, a.core._stopped_s
+    a.events.close()
