@@ -146,7 +146,9 @@ def single_holder(events: list[dict], limits: Limits = Limits(), lv: Lives | Non
             lo, hi = max(a.start, b.start), min(a.end, b.end)
             if lo >= hi:
                 continue
-            pieces = subtract(lo, hi, lv.frozen(a.who) + lv.frozen(b.who))
+            # judged while both run and can hear each other: a holder frozen, or cut off (its radio, or a
+            # partition between the two) cannot learn of the other; the settling time runs from its return
+            pieces = subtract(lo, hi, lv.frozen(a.who) + lv.frozen(b.who) + lv.apart(a.who, b.who))
             if not pieces:
                 continue
             p0, p1 = max(pieces, key=lambda p: p[1] - p[0])

@@ -2,7 +2,7 @@
 
 * ``kill`` / ``pause`` / ``resume``: SIGKILL, SIGSTOP, SIGCONT to the robot's process;
 * ``restart``: SIGKILL, then the same command line again (same id, same arguments);
-* ``actuator`` / ``sensor`` / ``battery`` / ``radio``: a :class:`schemas.FaultInjection` on the
+* ``actuator`` / ``sensor`` / ``battery`` / ``radio`` / ``partition``: a :class:`schemas.FaultInjection` on the
   world's ``world/fault/<id>`` (``--off`` turns it off; ``value`` as the world documents it).
 
 A robot's pid comes from, in order: the caller (a run that started the process knows it),
@@ -29,7 +29,7 @@ from schemas import FaultInjection, encode
 
 SIGNALS = {"kill": signal.SIGKILL, "pause": signal.SIGSTOP, "resume": signal.SIGCONT}
 PROCESS_ACTIONS = ("kill", "pause", "resume", "restart")
-WORLD_FAULTS = ("actuator", "sensor", "battery", "radio")
+WORLD_FAULTS = ("actuator", "sensor", "battery", "radio", "partition")
 ACTIONS = PROCESS_ACTIONS + WORLD_FAULTS
 SOURCE = "harness"
 
@@ -217,6 +217,8 @@ class Injector:
             raise self._unknown(robot, "no liveliness token")
         if value is not None and fault == "battery" and not 0.0 <= value <= 1.0:
             raise FaultError(f"--value: a battery level is a fraction 0..1, got {value:g}")
+        if value is not None and fault == "partition" and not (value == int(value) and 1 <= value <= 1000):
+            raise FaultError(f"--value: a partition's radio group is a whole number 1..1000, got {value:g}")
         if value is not None and fault == "sensor" and not value >= 0.0:
             raise FaultError(f"--value: sensor noise is a std-dev in m (>= 0), got {value:g}")
         try:

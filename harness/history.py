@@ -64,6 +64,31 @@ class Lives:
 
     deaths: dict[str, list[tuple[float, dict]]] = field(default_factory=lambda: defaultdict(list))
     pauses: dict[str, list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))
+    #: radio faults: from a harness ``radio`` on to its off (the robot hears nobody, nobody hears it)
+    deaf: dict[str, list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))
+    #: partitions: each change of a robot's radio group, in time order (group 0 before the first)
+    groups: dict[str, list[tuple[float, int]]] = field(default_factory=lambda: defaultdict(list))
+
+    def apart(self, a: str, b: str) -> list[tuple[float, float]]:
+        """When ``a`` and ``b`` could not hear each other: a radio fault on either, or a partition between
+        them (their radio groups differ)."""
+        out = list(self.deaf.get(a, [])) + list(self.deaf.get(b, []))
+        ga, gb = self.groups.get(a, []), self.groups.get(b, [])
+        if not ga and not gb:
+            return out
+        times = sorted({t for t, _ in ga} | {t for t, _ in gb})
+
+        def at(changes: list[tuple[float, int]], t: float) -> int:
+            g = 0
+            for tc, gc in changes:
+                if tc > t:
+                    break
+                g = gc
+            return g
+        for i, t in enumerate(times):
+            if at(ga, t) != at(gb, t):
+                out.append((t, times[i + 1] if i + 1 < len(times) else INF))
+        return out
 
     def end_after(self, robot: str, t: float) -> tuple[float, dict | None]:
         """When the process of ``robot`` alive at ``t`` ended (``inf`` if it did not), and the witness."""
@@ -90,10 +115,19 @@ def lives(events: list[dict]) -> Lives:
     last_own: dict[str, float] = {}
     downs: dict[str, list[tuple[float, dict]]] = defaultdict(list)
     open_pause: dict[str, float] = {}
+    open_radio: dict[str, float] = {}
     for e in events:
         r, name, t, d = e.get("robot"), e.get("name"), float(e["ts"]), data(e)
         if is_fault(e):
             target, action = d.get("target"), d.get("action")
+            if action == "radio" and d.get("active", True):
+                open_radio.setdefault(target, t)
+            elif action == "radio" and target in open_radio:
+                out.deaf[target].append((open_radio.pop(target), t))
+            elif action == "partition":
+                v = d.get("value")
+                group = (int(v) if isinstance(v, (int, float)) and v >= 1 else 1) if d.get("active", True) else 0
+                out.groups[target].append((t, group))
             if action in KILLS:
                 out.deaths[target].append((t, e))
             elif action in PAUSES:
@@ -115,6 +149,8 @@ def lives(events: list[dict]) -> Lives:
         last_own[r] = t
     for r, t in open_pause.items():
         out.pauses[r].append((t, INF))
+    for r, t in open_radio.items():
+        out.deaf[r].append((t, INF))
     for r, ds in downs.items():
         # an old run's silent death: nothing of its own after a peer saw it go
         if not out.deaths.get(r) and r in last_own:

@@ -9,7 +9,7 @@ Example (times in seconds from the tasks' submission)::
 
     name = "sweep-leaders"
     [[fault]]
-    action = "kill"          # kill | pause | restart | actuator | sensor | battery | radio
+    action = "kill"          # kill | pause | restart | actuator | sensor | battery | radio | partition
     target = "team_leader"   # random | member | holder | team_leader | society_leader | minority | majority | robot
     level = 2                # team_leader: the level of the team whose leader is hit
     at_s = 4.0               # once, at this time ...
@@ -33,12 +33,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hwrom_cli import tomlfile
 
-Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio"]
+Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio", "partition"]
 #: ``member``: a robot that leads no team; ``holder``: a member that holds a task (it has work to lose)
 Role = Literal["random", "member", "holder", "team_leader", "society_leader", "minority", "majority", "robot"]
 #: what ending a fault of each action means (none: it ends by itself, or never)
 END_OF = {"pause": "resume", "kill": "restart", "actuator": "actuator", "sensor": "sensor", "battery": "battery",
-          "radio": "radio"}
+          "radio": "radio", "partition": "partition"}
 
 #: the nemesis files that ship beside the built-in scenarios
 BUILTIN = Path(str(resources.files("hwrom_cli") / "scenarios" / "nemesis"))
@@ -64,7 +64,7 @@ class FaultSpec(_Strict):
     from_s: float = Field(default=0.0, ge=0.0, allow_inf_nan=False)
     until_s: float | None = Field(default=None, gt=0.0, allow_inf_nan=False)
     duration_s: float | None = Field(default=None, gt=0.0, allow_inf_nan=False)
-    value: float | None = Field(default=None, allow_inf_nan=False)  #: battery level / sensor noise (m)
+    value: float | None = Field(default=None, allow_inf_nan=False)  #: battery level / sensor noise (m) / partition: radio group
 
     @model_validator(mode="after")
     def _consistent(self) -> "FaultSpec":
@@ -82,6 +82,9 @@ class FaultSpec(_Strict):
             raise ValueError("a restart has no duration_s (a kill with duration_s is restarted after it)")
         if self.action == "battery" and self.value is not None and not 0.0 <= self.value <= 1.0:
             raise ValueError("a battery value is a level 0..1")
+        if self.action == "partition" and self.value is not None and not (
+                self.value == int(self.value) and 1 <= self.value <= 1000):
+            raise ValueError("a partition's value is the radio group its targets go to, a whole number 1..1000")
         if self.until_s is not None and self.until_s <= self.from_s:
             raise ValueError("until_s must be after from_s")
         return self

@@ -32,9 +32,9 @@ from .history import (
 )
 
 #: faults that take a robot out of the society (its roles pass to others)
-DISRUPTIVE = {"kill", "restart", "pause", "radio"}
+DISRUPTIVE = {"kill", "restart", "pause", "radio", "partition"}
 #: faults that start something (the others end one: resume, a world fault turned off)
-WORLD_FAULTS = {"actuator", "sensor", "battery", "radio"}
+WORLD_FAULTS = {"actuator", "sensor", "battery", "radio", "partition"}
 
 
 def starts_fault(e: dict) -> bool:

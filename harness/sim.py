@@ -54,10 +54,16 @@ class HarnessSimNet(SimNet):
         super().__init__(*args, **kw)
         self.lease_s = lease_s
         self.silent: set[str] = set()  #: robots whose radio is cut
+        #: robot -> radio group under a partition (absent: group 0): robots hear only their own group, and
+        #: tokens stay (the world's radio model, as on real processes: the Zenoh routers still see everyone)
+        self.groups: dict[str, int] = {}
         self.frozen: dict[str, float] = {}  #: robot -> when it was frozen
 
     def _reachable(self, a: str, b: str) -> bool:
         if a != b and (a in self.silent or b in self.silent):
+            return False
+        if self.groups and a != b and a in self.robots and b in self.robots \
+                and self.groups.get(a, 0) != self.groups.get(b, 0):
             return False
         return super()._reachable(a, b)
 
@@ -156,6 +162,12 @@ class SimNemesis:
             net.resume(robot)
         elif action == "radio":
             (net.silent.add if active else net.silent.discard)(robot)
+        elif action == "partition":
+            group = int(value or 1) if active else 0
+            if group:
+                net.groups[robot] = group
+            else:
+                net.groups.pop(robot, None)
         elif action == "actuator":
             net.body(robot, 1.0, not active)
         elif action == "battery":

@@ -73,7 +73,8 @@ def _world_command(fault: str, doc: str):
     def command(robot: Robot, society: Society = "default", connect: Connect = [], lease_ms: LeaseMs = 1000,
                 zenoh_config: ZenohConfig = None, run_dir: RunDir = None,
                 value: Annotated[float | None, typer.Option("--value", help="battery: level to drain to (0..1); "
-                                                            "sensor: noise std-dev, m")] = None,
+                                                            "sensor: noise std-dev, m; partition: the radio "
+                                                            "group (default 1)")] = None,
                 off: Annotated[bool, typer.Option("--off", help="Turn the fault off (repair)")] = False) -> None:
         _inject(fault, robot, society, connect, lease_ms, zenoh_config, run_dir, active=not off, value=value)
     command.__doc__ = doc
@@ -89,5 +90,7 @@ for _action, _doc in (("kill", "SIGKILL the robot's process (a crash)."),
 for _fault, _doc in (("actuator", "The world stops moving the robot's body (--off repairs it)."),
                      ("sensor", "The world makes the robot's sensing noisy (--value: noise std-dev, m)."),
                      ("battery", "The world drains the robot's battery to --value (default 0)."),
-                     ("radio", "The robot's radio goes silent (the world's radio model).")):
+                     ("radio", "The robot's radio goes silent (the world's radio model)."),
+                     ("partition", "The robot's radio reaches only robots of its radio group (--value, default 1; "
+                                   "the others are group 0); --off heals it.")):
     app.command(_fault)(_world_command(_fault, _doc))

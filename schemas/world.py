@@ -94,9 +94,9 @@ class FaultInjection(Frozen):
     kind: Literal["fault"] = "fault"
     v: int = PROTOCOL_VERSION
     robot: RobotId
-    fault: Literal["actuator", "sensor", "battery", "radio"]
+    fault: Literal["actuator", "sensor", "battery", "radio", "partition"]
     active: bool = True
-    #: battery: level to drain to (fraction); sensor: noise std-dev (m)
+    #: battery: level to drain to (fraction); sensor: noise std-dev (m); partition: the radio group (1, 2, ...)
     value: FiniteFloat | None = None
 
 

@@ -132,6 +132,17 @@ class _Boxes:
         return np.concatenate([self.pos - self.half, self.pos + self.half], axis=1)
 
 
+def partition_group(fault: FaultInjection) -> int | None:
+    """The radio group a partition fault puts its robot in (0: healed), or None if ``value`` is not one."""
+    if not fault.active:
+        return 0
+    v = 1.0 if fault.value is None else fault.value
+    return int(v) if v == int(v) and 1 <= v <= MAX_RADIO_GROUP else None
+
+
+MAX_RADIO_GROUP = 1000
+
+
 class World:
     """A walled arena with static obstacles, robot discs and evaders, stepped at a fixed ``dt``.
 
@@ -168,6 +179,9 @@ class World:
             self._add_box(b)
         self._order_stale = True
         self._pending_cmd: dict[int, tuple[float, float]] = {}  #: robot row -> accepted command, until the next step
+        #: robot -> its radio group under a partition (absent: group 0, everybody not partitioned); robots hear
+        #: only their own group: each robot filters what it hears by the groups the world's fault events give
+        self.radio_groups: dict[str, int] = {}
 
     # --- building -------------------------------------------------------------
     def _add_static(self, spec: WorldSpec) -> tuple[list, list]:
@@ -414,7 +428,9 @@ class World:
           0.5) on the reported pose and rays;
         * battery: active sets the level to ``value`` (default 0), inactive to
           ``value`` (default 1: recharged); at 0 the actuator stops;
-        * radio: ``radio_ok`` false, no neighbours, and others do not hear it.
+        * radio: ``radio_ok`` false, no neighbours, and others do not hear it;
+        * partition: active puts the robot's radio in group ``value`` (a whole number, default 1),
+          inactive back in group 0; a robot hears only robots (and clients, group 0) of its group.
         """
         rb = self._robots
         i = rb.index.get(fault.robot)
@@ -434,6 +450,14 @@ class World:
             rb.battery[i] = min(max(level, 0.0), 1.0)
         elif fault.fault == "radio":
             rb.radio_fault[i] = on
+        elif fault.fault == "partition":
+            group = partition_group(fault)
+            if group is None:
+                return "a partition's value is its radio group, a whole number 1..1000"
+            if group:
+                self.radio_groups[fault.robot] = group
+            else:
+                self.radio_groups.pop(fault.robot, None)
         return None
 
     # --- stepping ---------------------------------------------------------------

@@ -160,6 +160,9 @@ class WorldDriver:
         if not known:
             log.info("robot %s joined at (%.2f, %.2f)", req.robot, x, y)
             self.events.write("robot_joined", subject=req.robot, x=x, y=y)
+        for rid, group in self.world.radio_groups.items():  # a robot (re)started in a partition learns it
+            self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=rid,
+                                           detail={"fault": "partition", "active": 1.0, "group": float(group)}))
 
     def _on_fault(self, key: str, msg: Any) -> None:
         f: FaultInjection = self._expect(key, msg, FaultInjection)
@@ -170,6 +173,8 @@ class WorldDriver:
         detail: dict[str, float | str] = {"fault": f.fault, "active": float(f.active)}
         if f.value is not None:
             detail["value"] = f.value
+        if f.fault == "partition":
+            detail["group"] = float(self.world.radio_groups.get(f.robot, 0))
         log.info("fault %s %s on %s", f.fault, "on" if f.active else "off", f.robot)
         self.events.write("fault", subject=f.robot, fault=f.fault, active=f.active, value=f.value)
         self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=f.robot, detail=detail))

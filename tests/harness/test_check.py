@@ -119,6 +119,31 @@ def test_a_frozen_holder_holds_nothing_actively_until_it_runs_again():
     assert "r01" in v.message  # it went on holding after it resumed: double execution
 
 
+def test_two_holders_cut_off_from_each_other_are_judged_from_the_heal():
+    """A holder on the other side of a partition (or with its radio cut) cannot learn that its goal went to
+    another: the settling time runs from when the two can hear each other again."""
+    base = [ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"),
+            fault(1, "partition", "r01", active=True, value=None), fault(1, "partition", "r05", active=True),
+            ev(4, "r02", "confirmed", 1, task="a.1", manager="r09"), *tick("r09", 20)]
+    healed_and_released = base + [fault(9, "partition", "r01", active=False), fault(9, "partition", "r05",
+                                                                                    active=False),
+                                  ev(9.5, "r01", "released", 1, task="a.1", reason="held by r02")]
+    assert single_holder(ordered(*healed_and_released)) == []
+    healed_and_kept = base + [fault(9, "partition", "r01", active=False), ev(14, "r01", "done", 1, task="a.1")]
+    (v,) = single_holder(ordered(*healed_and_kept))
+    assert "from +9.000 s for 5.000 s" in v.message, v.message  # judged from the heal on
+    same_side = [ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"),
+                 fault(1, "partition", "r01", active=True), fault(1, "partition", "r02", active=True, value=1),
+                 ev(4, "r02", "confirmed", 1, task="a.1", manager="r09"), ev(9, "r01", "done", 1, task="a.1"),
+                 *tick("r09", 20)]
+    (v,) = single_holder(ordered(*same_side))  # both in group 1: they hear each other, no excuse
+    assert "for 5.000 s" in v.message
+    radio = [ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"), fault(1, "radio", "r01", active=True),
+             ev(4, "r02", "confirmed", 1, task="a.1", manager="r09"), fault(9, "radio", "r01", active=False),
+             ev(9.5, "r01", "released", 1, task="a.1", reason="held by r02"), *tick("r09", 20)]
+    assert single_holder(ordered(*radio)) == []
+
+
 def test_an_old_run_robot_that_went_silent_after_member_down_is_taken_for_dead():
     h = ordered(ev(0, "r01", "confirmed", 1, task="a.1", manager="r09"), ev(0.5, "r01", "bid", 1),
                 ev(1.0, "r09", "member_down", 1, robot="r01"),

@@ -116,6 +116,8 @@ def test_a_world_fault_reaches_the_world(spawner, router, tmp_path: Path):
     (w,) = world_saw("fault")
     assert (w["data"]["subject"], w["data"]["fault"], w["data"]["value"]) == ("r01", "battery", 0.05)
     assert fault(router, "battery", "r01", "--value", "7").exit_code == 2  # not a fraction: the schema says so
+    r = fault(router, "partition", "r01", "--value", "1.5")
+    assert r.exit_code == 2 and "radio group" in r.output
     names = [e["name"] for e in read_run(tmp_path) if e["robot"] == "harness"]
     assert names == ["fault"]
 
@@ -300,3 +302,19 @@ def test_a_team_leader_whose_radio_goes_silent_is_replaced_and_steps_down_when_i
     spans = team_leaderships(events, lives(events))
     (old,) = [s for (team, term), ss in spans.items() for s in ss if team == "area" and s.who == silent]
     assert old.end <= back["ts"] + Limits().settle_s, old
+
+
+def test_a_minority_cut_off_by_a_partition_rejoins_when_it_heals(tmp_path: Path):
+    """Two of the six robots' radios reach only each other for 2 s (the world's radio groups; their tokens
+    stay, as the Zenoh routers still see everyone): nobody elects a second leader, and once healed every
+    task is done with no violation."""
+    report, events = chaos_run(tmp_path, FaultSpec(action="partition", target="minority", at_s=FAULT_AT_S,
+                                                   duration_s=2.0))
+    cuts = [e for e in faults_of(events) if e["data"]["active"]]
+    heals = [e for e in faults_of(events) if not e["data"]["active"]]
+    side = {e["data"]["target"] for e in cuts}
+    assert len(side) == 2 and {e["data"]["target"] for e in heals} == side
+    # every robot heard the world put the minority in group 1, and back in group 0
+    heard = {(e["robot"], e["data"]["robot"], e["data"]["group"]) for e in events if e["name"] == "partitioned"}
+    robots = {e["robot"] for e in events if e["name"] == "started"} - {"world", "harness"}
+    assert {(r, s, 1) for r in robots for s in side} <= heard and {(r, s, 0) for r in robots for s in side} <= heard

@@ -242,3 +242,17 @@ def test_a_working_robot_pushes_a_broken_one_ahead() -> None:
     dead = body(w, "dead")
     assert 41.8 < dead.x < 41.0 + 4 * 0.5 and abs(dead.y - 50.0) < 0.05
     assert body(w, "a").x < dead.x - 0.55  # behind it, in contact (two radii, less pymunk's slop)
+
+
+def test_a_partition_puts_a_radio_in_a_group_and_healing_takes_it_out() -> None:
+    w = open_world()
+    assert w.apply_fault(FaultInjection(robot="a", fault="partition")) is None
+    assert w.radio_groups == {"a": 1}
+    assert w.apply_fault(FaultInjection(robot="a", fault="partition", value=3)) is None
+    assert w.radio_groups == {"a": 3}
+    for bad in (0.0, 1.5, -2.0, 1e9):
+        assert "whole number" in w.apply_fault(FaultInjection(robot="a", fault="partition", value=bad))
+    assert w.radio_groups == {"a": 3}
+    assert w.apply_fault(FaultInjection(robot="a", fault="partition", active=False)) is None
+    assert w.radio_groups == {}
+    assert w.apply_fault(FaultInjection(robot="nobody", fault="partition")) == "unknown robot"
