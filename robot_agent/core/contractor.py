@@ -19,6 +19,7 @@ managers use to call only the robots that can bid.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -41,6 +42,7 @@ from schemas import (
     Reject,
     Relation,
     Task,
+    TeamState,
     Withdraw,
 )
 
@@ -67,6 +69,9 @@ MAX_OPEN_BIDS = 64
 MAX_CALL_S = 10.0
 #: m, a sensed pose that moved less than this since the last sensing counts as standing still
 STILL_M = 1e-3
+#: s after confirming an award before a team state naming another holder of it counts: a state the leader
+#: sent before the award may be delivered after it
+STATE_SETTLE_S = 1.0
 #: a robot that only leads teams may bid in the calls of the teams its own teams formed (see ``busy_for``)
 LEADERS_WORK_BELOW = True
 
@@ -90,6 +95,7 @@ class Held:
     awaiting_parent: bool = False
     #: the term of the award (``term`` moves on when the robot follows a new manager of the task)
     awarded_term: int = -1
+    held_since: float = -math.inf  #: when we confirmed it (core clock)
 
     def __post_init__(self) -> None:
         if self.awarded_term < 0:
@@ -365,7 +371,7 @@ class Contractor:
             self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)
             return
         h = Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price, msg.norms, msg.relations,
-                 team_term=msg.team_term)
+                 team_term=msg.team_term, held_since=now)
         self.held.append(h)
         self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
         self.port.record("confirmed", msg.term, task=msg.task.id, manager=msg.sender, price=msg.price)
@@ -550,6 +556,20 @@ class Contractor:
         if self.open_bids:
             times.append(min(until for _, until in self.open_bids.values()))
         return min(times, default=None)
+
+    def team_state(self, state: TeamState, now: float) -> None:
+        """A fresh state of a team we hold work in, from that work's manager: a goal it names as another
+        robot's is not ours any more (its cancel was lost: we were cut off, or frozen past the supervision
+        asks). Not within ``STATE_SETTLE_S`` of our confirm: a state sent before our award may come after it."""
+        records = {g.task.id: g for g in state.goals}
+        for i in reversed(range(len(self.held))):
+            h = self.held[i]
+            r = records.get(h.task.id)
+            if h.team != state.team or h.manager != state.sender or h.term > state.term or r is None:
+                continue
+            if r.holder not in (None, self.port.me) and r.state in ("awarded", "confirmed") \
+                    and now - h.held_since >= STATE_SETTLE_S:
+                self._release(i, f"held by {r.holder} in the state of team {state.team}", now)
 
     def superseded(self, team: str, state, now: float) -> None:
         """We led ``team`` and a successor leads it now (``state``, its TeamState): the team's task is the

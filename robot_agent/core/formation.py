@@ -234,7 +234,11 @@ class Formation:
             previous = {team.previous} if team.previous is not None else set()
             # to ourselves only as our own parent manager (the society leader leading a team of its own)
             ours = {self.port.me} if h.manager == self.port.me else set()
-            for to in sorted((team.sent_to | told | previous) - {self.port.me} | ours):
+            # and to every former member: one whose goal went to another while it was cut off (its cancel
+            # lost) learns from the state that it is not its goal any more, and stops (else it works on beside
+            # the new holder, in a sweep under a partition)
+            former = team.known - team.sent_to
+            for to in sorted((team.sent_to | told | previous | former) - {self.port.me} | ours):
                 if to not in self.alive:
                     continue
                 self.port.send(TeamState(

@@ -69,6 +69,8 @@ class TeamReplicas:
         #: leader a few ms apart, so one heard just before our own suspicion is answered then
         self._deferred: dict[tuple[str, str], tuple[Candidacy, float]] = {}
         self.on_suspect: Callable[[str, float], None] = lambda robot, now: None  #: a silent leader, its token up
+        #: a fresh state from a team's leader (the node lets the contractor see which goals it names whose)
+        self.on_state: Callable[[TeamState, float], None] = lambda state, now: None
         #: team -> members expected to stand for it that stayed silent a patience (the next best stands)
         self._passed: dict[str, set[str]] = {}
 
@@ -96,14 +98,17 @@ class TeamReplicas:
                  or r != self.me and r in working and r not in passed]
         return max(cands, key=lambda r: _rank(self._score(r), r)) if cands else None
 
-    @staticmethod
-    def _electorate(st: TeamState) -> set[str]:
-        """Who elects the lost leader's successor: every member its last state named but itself, live or not.
+    def _electorate(self, st: TeamState) -> set[str]:
+        """Who elects the lost leader's successor: every member its last state named, live or not; the
+        leader too while its token is up (it is suspected, not gone: frozen, or cut off by a partition).
 
         A majority of this fixed list, not of the members one sees: a robot back from an expired session sees
         nobody for a moment, and a majority of the live members elected it alone, in the term the parent had
-        meanwhile given a fresh instance of the team (two leaders of one team and term, in the sweep bench)."""
-        return set(st.members) - {st.sender}
+        meanwhile given a fresh instance of the team (two leaders of one team and term, in the sweep bench).
+        Counting a leader that may be alive, a minority cut off from it by a partition cannot elect a second
+        leader beside it (in the sweep under a partition, both sides' successors and the leader gave the
+        same leaves out)."""
+        return set(st.members) - ({st.sender} if st.sender not in self.alive else set())
 
     def _majority(self, st: TeamState) -> int:
         return len(self._electorate(st)) // 2 + 1
@@ -134,6 +139,7 @@ class TeamReplicas:
         if (old is not None and key < (old.term, old.version)) or key <= self.left.get(msg.team, (-1, -1)):
             self.port.drop("stale", msg)  # an older state, or a deposed leader's
             return
+        self.on_state(msg, now)
         if self.me not in msg.members:  # we were a member and are not any more (our award went elsewhere)
             self._forget(msg.team)
             self.left[msg.team] = key

@@ -14,7 +14,7 @@ import pytest
 from robot_agent.simnet import SimNet, make_profile
 from schemas import Claim, Task
 
-from .helpers import events, records, sends, society
+from .helpers import clear, events, records, sends, sent, society
 
 AREA = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64})
 
@@ -639,3 +639,27 @@ def test_a_holder_whose_old_leaders_goal_the_followed_leaders_book_gives_another
     core.receive(SocietyBook(msg_id=f"{heir}:b2", sender=heir, term=term, version=2, goals=(moved,)), net.now)
     assert not any(h.task.id == "t" for h in core.contractor.held)
     assert [e for e in records(core.outbox, "released") if e["task"] == "t" and other in e["reason"]]
+
+
+def test_a_robot_that_followed_a_leader_of_a_term_never_votes_for_another_in_it() -> None:
+    """Following a leader of term t spends our vote of t (Raft's one vote per term, for a robot that learned
+    the leader from its Elected without voting: a newcomer, or one that was stopped): a candidate of t heard
+    after that leader is lost gets no vote."""
+    from robot_agent.core.outbox import Outbox
+    from robot_agent.core.society import Society
+    from schemas import Candidacy, Elected, Hello
+
+    port = Outbox("n")
+    soc = Society(port, make_profile("n"))
+    for r in ("a", "b", "n"):
+        soc.member_up(r, 0.0)
+    soc.start(0.0)
+    for r in ("a", "b"):  # both better than us (ties go to the lower id): we do not stand
+        soc.on_hello(Hello(msg_id=f"{r}:h", sender=r, term=0, to="n", profile=make_profile(r)), 0.05)
+    soc.on_elected(Elected(msg_id="a:1", sender="a", term=3, score=0.5), 0.1)
+    assert soc.leader == "a" and soc.leader_term == 3
+    soc.member_down("a", 0.2)
+    clear(port)
+    soc.on_candidacy(Candidacy(msg_id="b:1", sender="b", term=3, score=0.5), 0.21)
+    soc.handle_timer(5.0)
+    assert not [m for m in sent(port, "vote") if m.term == 3]

@@ -149,3 +149,57 @@ def test_a_holder_resumed_after_its_goal_went_on_without_it_gives_it_up_or_gets_
     net.run_for(5.0)
     h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
     assert not [v.message for v in check(h, Limits(settle_s=2.0)).violations if v.invariant == "single_holder"]
+
+
+def test_a_robot_stopped_before_the_first_election_stands_beyond_its_term_when_resumed():
+    """A robot frozen since before the society's first election, resumed while that leader is frozen in
+    turn: newcomers that never heard of term 1's leader elected it in term 1 too (the stateful hypothesis
+    test). Resumed, a robot says hello again and hears the terms it missed; and a robot following a leader
+    of a term has spent its vote of that term."""
+    from harness.check import one_leader_per_term
+
+    net = HarnessSimNet(seed=10000, lease_s=1.0)
+    for i in range(1, 6):
+        net.add_robot(f"r{i:02d}", (3.0 * i, 0.0), profile=make_profile(f"r{i:02d}"))
+    net.pause("r03")
+    net.run_for(1.9)
+    (boss,) = [r for r in net.leaders() if r != "r03"]
+    net.pause(boss)
+    net.crash(min(r for r in net.robots if r not in (boss, "r03")))  # a smaller electorate for the newcomers
+    net.resume("r03")
+    for i in range(6, 8):
+        net.add_robot(f"r{i:02d}", (3.0 * i, 0.0), profile=make_profile(f"r{i:02d}"))
+    net.run_for(2.5)
+    net.resume(boss)
+    net.run_for(3.0)
+    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
+    assert one_leader_per_term(h) == [], one_leader_per_term(h)[0].message
+    assert [e for e in h if e["name"] == "elected" and e["data"]["leader"] == e["robot"] and e["term"] > 1]
+
+
+def test_members_cut_off_from_their_team_leader_by_a_partition_elect_no_successor_beside_it():
+    """A team's successor needs a majority of the members the leader last named, the leader among them while
+    its token is up (a partition keeps tokens): two of its three other members, cut off from it, are no
+    majority. Before, they elected a successor beside the live leader, and both gave leaves out."""
+    from schemas import Task
+
+    net = HarnessSimNet(seed=3, lease_s=1.0)
+    for i in range(1, 9):
+        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0), profile=make_profile(f"r{i:02d}"))
+    net.run_for(1.0)
+    net.submit(Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64}))
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    net.run_for(1.5)  # the team's state replicated
+    (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
+    st = next(r.core.teams.states["area"] for rid, r in net.robots.items() if "area" in r.core.teams.states)
+    others = sorted(set(st.members) - {formed.robot})
+    assert len(others) == 3, st.members
+    cut = set(others[:2])
+    t_cut = net.now
+    for rid in cut:
+        net.groups[rid] = 1
+    net.run_for(8.0)  # past the suspicion of the leader's heartbeats
+    assert [e for e in net.log if e.t > t_cut and e.name == "team_leader_lost" and e.robot in cut]
+    assert not [e for e in net.log if e.t > t_cut and e.name == "team_elected" and e.data["team"] == "area"]
+    net.groups.clear()
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0)

@@ -1,7 +1,6 @@
 """Hypothesis drives the core on the simulated network through kills, freezes, radio silence,
-partitions, drops, duplicates and delays; the harness's checker judges the history.
-(Radio silence, and newcomers joining beside frozen robots, are left out until the core passes them:
-see the skipped class at the end.)
+partitions and their healing, newcomers, drops, duplicates and delays; the harness's checker judges
+the history.
 
 After every step: the safety invariants (one leader per term, terms never go back). At the
 end, every fault healed and time given: every invariant, the time-bounded ones included.
@@ -9,7 +8,8 @@ end, every fault healed and time given: every invariant, the time-bounded ones i
 
 from __future__ import annotations
 
-import pytest
+import random
+
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
@@ -21,12 +21,12 @@ from schemas import Task
 
 
 class FaultySociety(RuleBasedStateMachine):
-    #: freezes, radio silence and partitions, and dropped messages, on or off: the core does not pass
-    #: with them yet
+    #: each kind of fault on or off (the classes below: kills alone, with freezes and drops, everything)
     FREEZES = True
     SILENCE = True  #: radio silence (partitions of one)
     DROPS = True
     JOINS = True  #: newcomers join while others are frozen or silent
+    PARTITIONS = True  #: the society cut in two and healed
     EXEMPT: frozenset[str] = frozenset()  #: invariants not judged at the end
 
     @initialize(seed=st.integers(0, 10_000), drop=st.sampled_from([0.0, 0.02]), dup=st.sampled_from([0.0, 0.1]))
@@ -88,6 +88,26 @@ class FaultySociety(RuleBasedStateMachine):
         self._record("radio", rid, active=on)
         (self.net.silent.add if on else self.net.silent.discard)(rid)
 
+    @precondition(lambda self: self.PARTITIONS)
+    @rule(which=st.integers(0, 2**16), minority=st.booleans())
+    def partition(self, which, minority):
+        """Cut the society in two (the radio's groups: tokens stay, as on real processes); a new cut
+        replaces the last."""
+        ids = sorted(self.net.robots)
+        size = max(1, (len(ids) - 1) // 2) if minority else len(ids) // 2 + 1
+        side = set(random.Random(which).sample(ids, size))
+        self.heal()
+        for rid in sorted(side):
+            self._record("partition", rid, active=True, value=1)
+            self.net.groups[rid] = 1
+
+    @precondition(lambda self: self.PARTITIONS)
+    @rule()
+    def heal(self):
+        for rid in sorted(self.net.groups):
+            self._record("partition", rid, active=False)
+        self.net.groups.clear()
+
     @precondition(lambda self: self.JOINS or not self.FREEZES)
     @rule()
     def join(self):
@@ -116,7 +136,7 @@ class FaultySociety(RuleBasedStateMachine):
             self._record("resume", rid)
             self.net.resume(rid)
         self.net.silent.clear()
-        self.net.heal()
+        self.heal()
         self.net.run_until(lambda: all(self.net.task_state(t) in ("done", "failed") for t in self.tasks), 600)
         self.net.run_for(10.0)  # past every bound, so nothing is left pending
         h = self.history()
@@ -135,6 +155,7 @@ class Crashes(FaultySociety):
     FREEZES = False
     SILENCE = False
     DROPS = False
+    PARTITIONS = False
 
 
 Crashes.TestCase.settings = settings(max_examples=50, stateful_step_count=25, deadline=None,
@@ -143,13 +164,11 @@ test_crashes_joins_duplicates_and_delays = Crashes.TestCase
 
 
 class FreezesAndDrops(FaultySociety):
-    """Kills, freezes past the lease and back, dropped, duplicated and delayed messages: every invariant.
-
-    Newcomers do not join while robots are frozen, and no radio goes silent: see the skipped class below.
-    """
+    """Kills, freezes past the lease and back, dropped, duplicated and delayed messages: every invariant."""
 
     SILENCE = False
     JOINS = False
+    PARTITIONS = False
 
 
 FreezesAndDrops.TestCase.settings = settings(max_examples=30, stateful_step_count=25, deadline=None,
@@ -157,9 +176,8 @@ FreezesAndDrops.TestCase.settings = settings(max_examples=30, stateful_step_coun
 test_kills_freezes_drops_duplicates_and_delays = FreezesAndDrops.TestCase
 
 
-@pytest.mark.skip(reason="issue 8, core: membership is not fixed, so a majority is of the robots one sees: newcomers "
-                         "beside a frozen or silent leader elect a leader in the same term, and a robot cut off by "
-                         "its radio elects itself and goes on working; needs a quorum over a known membership")
+# Everything at once: kills, freezes, radio silence, partitions (the radio's groups) and their healing,
+# newcomers joining beside frozen or silent robots, drops, duplicates and delays.
 class TestFreezesSilencePartitionsAndDrops(FaultySociety.TestCase):
     settings = settings(max_examples=40, stateful_step_count=25, deadline=None,
                         suppress_health_check=[HealthCheck.too_slow])
