@@ -203,3 +203,38 @@ def test_members_cut_off_from_their_team_leader_by_a_partition_elect_no_successo
     assert not [e for e in net.log if e.t > t_cut and e.name == "team_elected" and e.data["team"] == "area"]
     net.groups.clear()
     assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0)
+
+
+def test_a_member_cut_off_while_its_leaf_went_to_another_lets_it_go_once_it_hears_the_team_again():
+    """A leaf's holder, cut off past its manager's supervision asks, loses the leaf (holder_silent) and the
+    cancel with it. It is no member any more, but the team's state goes to former members too: the first
+    one after the heal names the new holder, and it lets the leaf go."""
+    from harness.check import Limits, single_holder
+    from schemas import Task
+
+    net = HarnessSimNet(seed=3, lease_s=1.0)
+    for i in range(1, 9):
+        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0), profile=make_profile(f"r{i:02d}"))
+    net.run_for(1.0)
+    net.submit(Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64}))
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
+    member = next(r for r, x in net.robots.items() if r != formed.robot and not x.core.is_leader and any(
+        h.team == "area" for h in x.core.contractor.held))
+    (leaf,) = [h.task.id for h in net.robots[member].core.contractor.held if h.team == "area"]
+    t_cut = net.now
+    net.groups[member] = 1
+    assert net.run_until(lambda: any(e.t > t_cut and e.name == "holder_silent" and e.data["task"] == leaf
+                                     for e in net.log), net.now + 30.0)
+    assert net.run_until(lambda: any(e.t > t_cut and e.name == "confirmed" and e.data["task"] == leaf
+                                     and e.robot != member for e in net.log), net.now + 30.0)
+    net.groups.clear()
+    t_heal = net.now
+    assert net.run_until(lambda: any(e.t > t_heal and e.name == "released" and e.robot == member
+                                     for e in net.log), net.now + 3.0)
+    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
+    h += [{"ts": t_cut, "robot": "harness", "term": 0, "name": "fault",
+           "data": {"action": "partition", "target": member, "active": True}},
+          {"ts": t_heal, "robot": "harness", "term": 0, "name": "fault",
+           "data": {"action": "partition", "target": member, "active": False}}]
+    assert single_holder(sorted(h, key=lambda e: e["ts"]), Limits(settle_s=2.0)) == []
