@@ -34,7 +34,7 @@ from ..kinds import DEFAULT_KINDS
 from ..kinds.base import Discovery, KindRegistry
 from . import orgview
 from .claims import Claims
-from .contractor import Contractor
+from .contractor import STATE_SETTLE_S, Contractor
 from .effects import Effect
 from .formation import Formation
 from .manager import FINAL, Manager
@@ -526,10 +526,12 @@ class RobotCore:
         return self._book_index[1]
 
     def _yield_to_book(self, now: float) -> None:
-        """Let go of a society goal awarded to us by an older leadership when the book of the leadership we
-        follow gives it to another live robot: that leader never heard of our award (it refused the deposed
-        leader's book, or gave the goal anew while we were cut off), and its holder is the goal's now. (A
-        book naming a lost holder is not another's: a successor of that holder hands the goal over.)"""
+        """Let go of a society goal when the book of the leadership we follow gives it to another live robot:
+        awarded by an older leadership, that leader never heard of our award (it refused the deposed leader's
+        book, or gave the goal anew while we were cut off); awarded by this leader, its cancel was lost (we
+        were frozen past our lease, the goal went to another, and a message was dropped). Not within
+        ``STATE_SETTLE_S`` of our confirm: a book sent before the award may come after it. (A book naming a
+        lost holder is not another's: a successor of that holder hands the goal over.)"""
         b = self.book
         if b is None or (b.sender, b.term) != (self.society.leader, self.society.leader_term):
             return
@@ -537,9 +539,11 @@ class RobotCore:
         for i in reversed(range(len(self.contractor.held))):
             h = self.contractor.held[i]
             r = records.get(h.task.id)
-            if h.team != Society.TEAM or h.awarded_term >= b.term or h.awaiting_parent or r is None:
+            if h.team != Society.TEAM or h.awaiting_parent or r is None:
                 continue
-            if r.holder not in (None, self.me) and r.holder in self.alive and r.state in ("awarded", "confirmed"):
+            if r.holder in (None, self.me) or r.holder not in self.alive or r.state not in ("awarded", "confirmed"):
+                continue
+            if h.awarded_term < b.term or (h.manager == b.sender and now - h.held_since >= STATE_SETTLE_S):
                 self.contractor.release(i, f"held by {r.holder} in society term {b.term}", now)
 
     def _adopt_found(self, task: Task, organiser: str, now: float) -> None:

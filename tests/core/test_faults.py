@@ -663,3 +663,29 @@ def test_a_robot_that_followed_a_leader_of_a_term_never_votes_for_another_in_it(
     soc.on_candidacy(Candidacy(msg_id="b:1", sender="b", term=3, score=0.5), 0.21)
     soc.handle_timer(5.0)
     assert not [m for m in sent(port, "vote") if m.term == 3]
+
+
+def test_a_holder_whose_cancel_was_lost_lets_the_goal_go_on_its_leaders_book() -> None:
+    """Frozen past its lease, a holder's goal went to another; the cancel it got when its token came back was
+    dropped. The leader's book names the new holder: the old one lets the goal go, but not within
+    STATE_SETTLE_S of its confirm (a book sent before its award may arrive after it)."""
+    from robot_agent.core.contractor import STATE_SETTLE_S
+    from schemas import GoalRecord, SocietyBook
+
+    net = society(5, seed=2)
+    (boss,) = net.leaders()
+    net.submit(Task(id="t", kind="visit", params={"x": 20.0, "y": 20.0}))
+    assert net.run_until(lambda: net.task_state("t") == "confirmed", 10.0)
+    (holder,) = [r for r, x in net.robots.items() if any(h.task.id == "t" for h in x.core.contractor.held)]
+    assert holder != boss, "seed: the leader holds it itself"
+    core = net.robots[holder].core
+    (held,) = [h for h in core.contractor.held if h.task.id == "t"]
+    other = next(r for r in sorted(net.robots) if r not in (boss, holder))
+    term = core.society.leader_term
+    moved = GoalRecord(task=held.task, state="confirmed", holder=other, price=1.0, auction_id="a2")
+    soon = held.held_since + STATE_SETTLE_S / 2
+    core.receive(SocietyBook(msg_id=f"{boss}:b1", sender=boss, term=term, version=10**6, goals=(moved,)), soon)
+    assert any(h.task.id == "t" for h in core.contractor.held)  # too soon after our confirm: not yet
+    later = held.held_since + STATE_SETTLE_S + 0.1
+    core.receive(SocietyBook(msg_id=f"{boss}:b2", sender=boss, term=term, version=10**6 + 1, goals=(moved,)), later)
+    assert not any(h.task.id == "t" for h in core.contractor.held)
