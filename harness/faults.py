@@ -26,6 +26,7 @@ from hwrom_net.eventlog import EventLog
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Transport
 from schemas import FaultInjection, encode
+from schemas.world import radio_group
 
 SIGNALS = {"kill": signal.SIGKILL, "pause": signal.SIGSTOP, "resume": signal.SIGCONT}
 PROCESS_ACTIONS = ("kill", "pause", "resume", "restart")
@@ -217,7 +218,7 @@ class Injector:
             raise self._unknown(robot, "no liveliness token")
         if value is not None and fault == "battery" and not 0.0 <= value <= 1.0:
             raise FaultError(f"--value: a battery level is a fraction 0..1, got {value:g}")
-        if value is not None and fault == "partition" and not (value == int(value) and 1 <= value <= 1000):
+        if value is not None and fault == "partition" and radio_group(value) is None:
             raise FaultError(f"--value: a partition's radio group is a whole number 1..1000, got {value:g}")
         if value is not None and fault == "sensor" and not value >= 0.0:
             raise FaultError(f"--value: sensor noise is a std-dev in m (>= 0), got {value:g}")

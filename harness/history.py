@@ -15,6 +15,8 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Iterable
 
+from schemas.world import radio_group
+
 INF = float("inf")
 HARNESS = "harness"  #: source of the events the fault harness records
 WORLD = "world"
@@ -126,7 +128,7 @@ def lives(events: list[dict]) -> Lives:
                 out.deaf[target].append((open_radio.pop(target), t))
             elif action == "partition":
                 v = d.get("value")
-                group = (int(v) if isinstance(v, (int, float)) and v >= 1 else 1) if d.get("active", True) else 0
+                group = (radio_group(v if isinstance(v, (int, float)) else None) or 1) if d.get("active", True) else 0
                 out.groups[target].append((t, group))
             if action in KILLS:
                 out.deaths[target].append((t, e))

@@ -32,6 +32,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hwrom_cli import tomlfile
+from schemas.world import radio_group
 
 Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio", "partition"]
 #: ``member``: a robot that leads no team; ``holder``: a member that holds a task (it has work to lose)
@@ -82,8 +83,7 @@ class FaultSpec(_Strict):
             raise ValueError("a restart has no duration_s (a kill with duration_s is restarted after it)")
         if self.action == "battery" and self.value is not None and not 0.0 <= self.value <= 1.0:
             raise ValueError("a battery value is a level 0..1")
-        if self.action == "partition" and self.value is not None and not (
-                self.value == int(self.value) and 1 <= self.value <= 1000):
+        if self.action == "partition" and radio_group(self.value) is None:
             raise ValueError("a partition's value is the radio group its targets go to, a whole number 1..1000")
         if self.until_s is not None and self.until_s <= self.from_s:
             raise ValueError("until_s must be after from_s")

@@ -31,6 +31,7 @@ from robot_agent.core import ElectionTimes
 from robot_agent.simnet import LogEntry, SimNet
 from schemas import CooperativeRobot, Interface
 from schemas.scenario import Scenario
+from schemas.world import radio_group
 
 from .check import INVARIANTS, Limits
 from .driver import Driver
@@ -163,7 +164,7 @@ class SimNemesis:
         elif action == "radio":
             (net.silent.add if active else net.silent.discard)(robot)
         elif action == "partition":
-            group = int(value or 1) if active else 0
+            group = (radio_group(value) or 1) if active else 0
             if group:
                 net.groups[robot] = group
             else:

@@ -88,6 +88,17 @@ class BodyRequest(Frozen):
     at: tuple[FiniteFloat, FiniteFloat] | None = None
 
 
+#: the highest radio group a partition names (group 0: every robot not partitioned)
+MAX_RADIO_GROUP = 1000
+
+
+def radio_group(value: float | None) -> int | None:
+    """The radio group a partition's ``value`` puts its robot in (None: group 1), or None if ``value`` names
+    none (not a whole number 1..MAX_RADIO_GROUP)."""
+    v = 1.0 if value is None else value
+    return int(v) if v == int(v) and 1 <= v <= MAX_RADIO_GROUP else None
+
+
 class FaultInjection(Frozen):
     """Turn a fault on or off for one robot body."""
 

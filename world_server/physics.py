@@ -19,7 +19,7 @@ import pymunk.batch
 
 from schemas.robot import BODY_MASS_KG
 from schemas.scenario import BoxSpec, Circle, Rect, WorldSpec
-from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot
+from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot, radio_group
 
 from . import sensing, wire
 from .capture import capture_check
@@ -130,17 +130,6 @@ class _Boxes:
     def rects(self) -> np.ndarray:
         """``(K, 4)`` current extents ``x0, y0, x1, y1``, m."""
         return np.concatenate([self.pos - self.half, self.pos + self.half], axis=1)
-
-
-def partition_group(fault: FaultInjection) -> int | None:
-    """The radio group a partition fault puts its robot in (0: healed), or None if ``value`` is not one."""
-    if not fault.active:
-        return 0
-    v = 1.0 if fault.value is None else fault.value
-    return int(v) if v == int(v) and 1 <= v <= MAX_RADIO_GROUP else None
-
-
-MAX_RADIO_GROUP = 1000
 
 
 class World:
@@ -451,7 +440,7 @@ class World:
         elif fault.fault == "radio":
             rb.radio_fault[i] = on
         elif fault.fault == "partition":
-            group = partition_group(fault)
+            group = radio_group(fault.value) if fault.active else 0
             if group is None:
                 return "a partition's value is its radio group, a whole number 1..1000"
             if group:

@@ -35,6 +35,7 @@ def test_the_shipped_nemesis_files_load():
     ('action = "kill"\nat_s = 1\ncolour = "red"', "fault.0.colour", "Extra inputs"),
     ('action = "kill"\nat_s = -1', "fault.0.at_s", "greater than or equal"),
     ('action = "battery"\nvalue = 3\nat_s = 1', "fault.0", "0..1"),
+    ('action = "partition"\ntarget = "minority"\nvalue = 1.5\nat_s = 1', "fault.0", "radio group"),
     ('action = "kill"\ntarget = "robot"\nat_s = 1', "fault.0", "robot (an id)"),
 ])
 def test_a_bad_fault_line_is_a_one_line_error_naming_the_field(tmp_path: Path, body: str, field: str, words: str):
