@@ -543,6 +543,9 @@ class RobotCore:
                 continue
             if r.holder in (None, self.me) or r.holder not in self.alive or r.state not in ("awarded", "confirmed"):
                 continue
+            team = self.formation.teams.get(h.task.id) if h.leading else None
+            if team is not None and r.holder in team.known:
+                continue  # our team's successor holds it: its state makes us step down, and the team goes on
             if h.awarded_term < b.term or (h.manager == b.sender and now - h.held_since >= STATE_SETTLE_S):
                 self.contractor.release(i, f"held by {r.holder} in society term {b.term}", now)
 

@@ -689,3 +689,28 @@ def test_a_holder_whose_cancel_was_lost_lets_the_goal_go_on_its_leaders_book() -
     later = held.held_since + STATE_SETTLE_S + 0.1
     core.receive(SocietyBook(msg_id=f"{boss}:b2", sender=boss, term=term, version=10**6 + 1, goals=(moved,)), later)
     assert not any(h.task.id == "t" for h in core.contractor.held)
+
+
+def test_a_team_leader_whose_book_names_its_successor_leaves_the_team_to_it() -> None:
+    """A team leader replaced while frozen may read the society's book, naming its successor as the goal's
+    holder, before the successor's state: the team is the successor's now, and must go on. Letting the goal
+    go as if another robot had been given it dissolved the team and cancelled its members' work (the sweep
+    bench); the successor's state makes it step down instead."""
+    from robot_agent.core.contractor import STATE_SETTLE_S
+    from schemas import GoalRecord, SocietyBook
+
+    net = society(8, seed=3)
+    (boss,) = net.leaders()
+    net.submit(AREA)
+    assert net.run_until(lambda: bool(events(net, "team_formed", team="area")) and all(
+        net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    assert leader != boss, "seed: the society leader leads the team itself"
+    core = net.robots[leader].core
+    (held,) = [h for h in core.contractor.held if h.task.id == "area"]
+    heir = next(r for r in sorted(core.formation.teams["area"].known) if r != leader)
+    record = GoalRecord(task=held.task, state="confirmed", holder=heir, price=1.0, auction_id=held.auction_id)
+    book = SocietyBook(msg_id=f"{boss}:b", sender=boss, term=core.society.leader_term, version=10**6, goals=(record,))
+    core.receive(book, held.held_since + STATE_SETTLE_S + 1.0)
+    assert any(h.task.id == "area" for h in core.contractor.held) and "area" in core.formation.teams
+    assert not [e for e in records(core.outbox, "team_dissolved") if e["team"] == "area"]

@@ -238,3 +238,4 @@ def test_a_member_cut_off_while_its_leaf_went_to_another_lets_it_go_once_it_hear
           {"ts": t_heal, "robot": "harness", "term": 0, "name": "fault",
            "data": {"action": "partition", "target": member, "active": False}}]
     assert single_holder(sorted(h, key=lambda e: e["ts"]), Limits(settle_s=2.0)) == []
+
