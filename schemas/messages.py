@@ -44,6 +44,11 @@ Position = tuple[Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)],
 Drift = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]
 #: s, the largest regret an award carries (the awarding team cannot staff its goals without the robot)
 MAX_REGRET_S = 1e9
+#: parts (subtasks at any depth) of one task a record or an award may name as done: a sweep's leaves and
+#: the teams above them (``robot_agent/kinds/sweep.MAX_LEAVES`` leaves, a third as many teams)
+MAX_DONE_PARTS = 6144
+#: ids of a task's parts (at any depth below it) known done: a team formed anew for the task skips them
+DoneParts = tuple[TaskId, ...]
 
 
 class CallForProposals(_Protocol):
@@ -100,6 +105,9 @@ class Award(_Protocol):
     #: s, how much more the awarding team's assignment costs without the receiver: a robot awarded in two
     #: calls at once keeps the award with the greater regret and declines the other
     regret: float = Field(default=0.0, ge=0.0, le=MAX_REGRET_S, allow_inf_nan=False)
+    #: parts of ``task`` already done under an earlier team for it (its leader's word, passed up the tree):
+    #: a team the receiver forms for ``task`` does not do them again
+    done_parts: DoneParts = Field(default=(), max_length=MAX_DONE_PARTS)
 
 
 class Reject(_Protocol):
@@ -271,6 +279,8 @@ class GoalRecord(Frozen):
     #: the holder's team, as its leader last replicated it: who may hand the goal over if the holder is lost
     team: tuple[RobotId, ...] = Field(default=(), max_length=256)
     team_term: int = Field(default=0, ge=0)  #: the highest term of that team heard of
+    #: parts of the goal done below it, as its holder's team last replicated them (an open goal only)
+    done_parts: DoneParts = Field(default=(), max_length=MAX_DONE_PARTS)
 
 
 class TeamState(_Protocol):

@@ -19,7 +19,7 @@ from schemas import CallForProposals, CooperativeRobot, Handover, Relation, Team
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
-from .manager import FINAL, MAX_TERM_AHEAD, GoalState, Manager, fresh_team_term
+from .manager import FINAL, MAX_TERM_AHEAD, GoalState, Manager, fresh_team_term, parts_below
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
@@ -89,6 +89,11 @@ class Formation:
         # (and above the terms its old instance's successor election may take: fresh_team_term)
         term = max(held.team_term, fresh_team_term(self.contractor.terms.get(team_id, 0)),
                    fresh_team_term(self.known_term(team_id)), fresh_team_term(earlier.term) if earlier is not None else 0)
+        # what an earlier team for the task did (the award's word, and our own earlier instance's)
+        done = held.done_parts
+        if earlier is not None:
+            done = parts_below(team_id, done | {g.task.id for g in earlier.goals.values() if g.state is GoalState.DONE}
+                               | {p for g in earlier.goals.values() for p in g.done_parts})
         m = Manager(self.port, team_id, term, norms, plan.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m
@@ -96,10 +101,15 @@ class Formation:
         self.on_lead(team_id, term)
         self._open[team_id] = None
         self.port.record("team_formed", term, team=team_id, level=held.task.level + 1,
-                         goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id)
-        first = term == 1 and earlier is None  # no earlier team for this task anywhere we could know of
+                         goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id,
+                         done_before=sorted(t.id for t in plan.subtasks if t.id in done))
+        # no earlier team for this task anywhere we could know of
+        first = term == 1 and earlier is None and not done
         for sub in plan.subtasks:
-            m.add_goal(sub, now, announce=False, fresh=first)
+            if sub.id in done:
+                m.done_before(sub, now)  # an earlier team for the task did it: not again
+            else:
+                m.add_goal(sub, now, announce=False, fresh=first, done_parts=done)
         m.handle_timer(now)  # one call for every goal of the new team
         return True
 

@@ -53,6 +53,7 @@ from schemas import (
     TaskStatus,
     Withdraw,
 )
+from schemas.messages import MAX_DONE_PARTS
 
 from .assign import NO_BID, least_total
 from .directory import Directory
@@ -124,6 +125,9 @@ class Goal:
     #: nobody ever held it, nor any earlier team for it: its first call may go to its bidders' inboxes
     #: only (``Manager._send_call``), since no robot outside the call has a copy of it to give up
     fresh: bool = False
+    #: parts of it done below, at any depth (its holders' teams said so): sent with its award, so that a
+    #: team formed anew for it does not do them again
+    done_parts: frozenset[str] = frozenset()
 
 
 @dataclass
@@ -189,6 +193,13 @@ EXACT_REGRET_UP_TO = (16, 64)
 def fresh_team_term(known: int) -> int:
     """The first term of a team formed anew for a task whose teams reached term ``known`` (0: none yet)."""
     return known + 1 + SUCCESSION_TERMS if known > 0 else 1
+
+
+def parts_below(task_id: str, ids) -> frozenset[str]:
+    """Those of ``ids`` that name a part of ``task_id`` at any depth (a plan's ids start with its task's id
+    and a dot: ``kinds.base.subtask_prefix``); at most ``MAX_DONE_PARTS`` of them."""
+    prefix = f"{task_id}."
+    return frozenset(sorted(i for i in ids if i.startswith(prefix))[:MAX_DONE_PARTS])
 
 
 def passing_refusal(reason: str) -> bool:
@@ -314,13 +325,16 @@ class Manager:
             g.award_gen is not None for g in self.active.values())
 
     # --- inputs ----------------------------------------------------------------------
-    def add_goal(self, task: Task, now: float, announce: bool = True, fresh: bool = False) -> bool:
+    def add_goal(self, task: Task, now: float, announce: bool = True, fresh: bool = False,
+                 done_parts: frozenset[str] = frozenset()) -> bool:
         """Take responsibility for ``task``; False if it was already known (idempotent). ``fresh``: no robot
-        ever held it or a part of it (a new submission, the first team formed for a task)."""
+        ever held it or a part of it (a new submission, the first team formed for a task); ``done_parts``:
+        its parts an earlier team for it did."""
         if task.id in self.goals:
             return False
         deadline = now + task.deadline_s if task.deadline_s is not None else None
-        goal = Goal(task=task, accepted_at=now, deadline_at=deadline, waiting_since=now, fresh=fresh)
+        goal = Goal(task=task, accepted_at=now, deadline_at=deadline, waiting_since=now, fresh=fresh,
+                    done_parts=parts_below(task.id, done_parts))
         self.goals[task.id] = goal
         self.active[task.id] = goal
         self.version += 1
@@ -329,6 +343,18 @@ class Manager:
         if announce:
             self._maybe_announce(now)
         return True
+
+    def done_before(self, task: Task, now: float) -> None:
+        """A goal of a team formed anew that an earlier team for the same task did: done, without a call."""
+        if task.id in self.goals:
+            return
+        goal = Goal(task=task, accepted_at=now, deadline_at=None, state=GoalState.DONE, finished_at=now,
+                    reason="done under an earlier team")
+        self.goals[task.id] = goal
+        self.version += 1
+        self.port.record("goal_accepted", self.term, task=task.id, team=self.team)
+        self._status(goal, goal.reason)
+        self.port.record("goal_done", self.term, task=task.id, robot=None, earlier=True)
 
     def cancel_all(self, reason: str, now: float) -> None:
         """The team is dissolved: release every holder and fail what is unfinished."""
@@ -861,7 +887,8 @@ class Manager:
         assert goal.holder is not None and goal.price is not None
         self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
                              price=goal.price, norms=self.norms, relations=self.relations,
-                             team_term=fresh_team_term(goal.team_term), regret=goal.regret), "inbox", goal.holder)
+                             team_term=fresh_team_term(goal.team_term), regret=goal.regret,
+                             done_parts=tuple(sorted(goal.done_parts))), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
@@ -964,7 +991,8 @@ class Manager:
         keep = list(self.active.values()) + final[-KEEP_FINAL_RECORDS:]
         return tuple(GoalRecord(task=g.task, state=g.state.value, holder=g.holder, price=g.price,
                                 auction_id=g.auction_id, reason=g.reason[:300], team=tuple(sorted(g.team)),
-                                team_term=g.team_term)
+                                team_term=g.team_term,
+                                done_parts=tuple(sorted(g.done_parts)) if g.state not in FINAL else ())
                      for g in keep)
 
     def load(self, records: tuple[GoalRecord, ...], lost: str, now: float) -> None:
@@ -976,7 +1004,7 @@ class Manager:
                 continue
             deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
             goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason,
-                        team=frozenset(r.team), team_term=r.team_term)
+                        team=frozenset(r.team), team_term=r.team_term, done_parts=parts_below(r.task.id, r.done_parts))
             self.goals[r.task.id] = goal
             self.port.record("goal_accepted", self.term, task=r.task.id, team=self.team, taken_over_from=lost)
             if r.state in ("done", "failed"):
@@ -1011,6 +1039,8 @@ class Manager:
             self.load(unknown, sender, now)
         for r in records:
             goal = self.goals.get(r.task.id)
+            if goal is not None and r not in unknown and goal.state not in FINAL and r.done_parts:
+                self._learn_done(goal, r.done_parts)
             if goal is not None and r not in unknown and goal.state not in FINAL and r.state == "done":
                 if goal.holder is not None and goal.holder != r.holder:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
@@ -1046,6 +1076,19 @@ class Manager:
             self.teams_version += 1  # the book says who may hand the goal over
         goal.team_term = max(goal.team_term, msg.term)
         goal.last_heard = now  # the team's heartbeat says its leader is on it
+        said = [r.task.id for r in msg.goals if r.state == "done"] + [p for r in msg.goals for p in r.done_parts]
+        self._learn_done(goal, said, msg)
+
+    def _learn_done(self, goal: Goal, ids, msg: TeamState | None = None) -> None:
+        """Remember parts of ``goal`` said done (they go out with its next award, and in the book). A part
+        named that is not below the goal is refused: its sender may not speak of it."""
+        ids = set(ids)
+        below = parts_below(goal.task.id, ids)
+        if msg is not None and len(below) < len(ids):
+            self.port.refuse("not_a_part", msg)
+        if not below <= goal.done_parts:
+            goal.done_parts = parts_below(goal.task.id, goal.done_parts | below)
+            self.teams_version += 1  # the book (and our own team's next heartbeat) carries them up
 
     def _on_handover(self, msg: Handover, now: float) -> None:
         goal = self.goals.get(msg.task_id)

@@ -195,3 +195,13 @@ def test_a_holder_whose_manager_was_lost_waits_past_the_successors_supervision_b
     assert c.next_timer() == pytest.approx(1.0 + supervise + ORPHAN_GRACE_S)
     c.handle_timer(1.0 + supervise + ORPHAN_GRACE_S)
     assert not c.held  # no successor came: the contract is void
+
+
+def test_an_award_naming_parts_of_another_task_done_keeps_only_its_own_and_refuses_the_rest():
+    """An award's done parts make the team formed for it skip work: only the task's own parts may be named
+    (``t10`` is not a part of ``t1``); the rest is refused and counted, the award itself is taken."""
+    c, port = contractor()
+    c.on_award(award(task(1)).model_copy(update={"done_parts": ("t1.2", "t1.3.1", "t9.1", "t10")}), 0.0)
+    (held,) = c.held
+    assert held.done_parts == {"t1.2", "t1.3.1"}
+    assert port.stats["refused.not_a_part"] == 1 and reply_kind(port) == "confirm"

@@ -714,3 +714,29 @@ def test_a_team_leader_whose_book_names_its_successor_leaves_the_team_to_it() ->
     core.receive(book, held.held_since + STATE_SETTLE_S + 1.0)
     assert any(h.task.id == "area" for h in core.contractor.held) and "area" in core.formation.teams
     assert not [e for e in records(core.outbox, "team_dissolved") if e["team"] == "area"]
+
+
+@pytest.mark.parametrize("seed", [4, 6])
+def test_a_team_formed_anew_for_a_task_does_not_do_its_done_parts_again(seed: int) -> None:
+    """A team with no live member left is auctioned again by the level above; the team formed anew used to
+    decompose the task from scratch and sweep its done parts again (a sweep under a fault every 10 s formed
+    its whole tree anew three times and timed out). The parent knows from the lost team's state which parts
+    were done: the new team starts with them done and calls for the rest only."""
+    net = society(9, seed=seed)
+    net.submit(AREA)
+    leaves = [f"area.{i}" for i in range(1, 5)]
+    assert net.run_until(lambda: any(net.task_state(t) == "done" for t in leaves), 120.0)
+    net.run_for(1.5)  # the team's state, naming what is done, reaches the society's leader, and its book
+    done = {t for t in leaves if net.task_state(t) == "done"}
+    assert done != set(leaves), "seed: every part was done before the crash"
+    leader = team_leader_of(net, "area")
+    team = {leader} | {e.robot for e in events(net, "confirmed") if e.data["task"] in leaves}
+    for rid in sorted(team):  # (the society's leader too, if it did a part: its successor has the book)
+        net.crash(rid)
+    assert net.run_until(lambda: net.task_state("area") == "done", 300.0), net.task_state("area")
+    first, again = events(net, "team_formed", team="area")
+    assert first.data["done_before"] == [] and set(again.data["done_before"]) == done
+    for t in leaves:  # what was done is never awarded again; the rest is
+        assert len(events(net, "awarded", task=t)) == (1 if t in done else 2), t
+    one_leader_per_team_term(net)
+
