@@ -301,6 +301,9 @@ class TeamState(_Protocol):
     relations: tuple[Relation, ...] = Field(default=(), max_length=4096)
     norms: Norms = Norms()
     members: tuple[RobotId, ...] = Field(default=(), max_length=256)  #: who may succeed the leader
+    #: the leader's parent was lost or replaced and it waits for the award of the parent's successor (which
+    #: answers with the award again: one sent while the leader did not know its sender as leader was lost)
+    parent_waits: bool = False
 
 
 class SocietyBook(_Protocol):

@@ -255,7 +255,7 @@ class Formation:
                     msg_id=self.port.new_id(), sender=self.port.me, term=m.term, team=team_id, to=to,
                     version=m.version, task=h.task, parent=h.manager, parent_team=h.team, parent_term=h.term,
                     auction_id=h.auction_id, price=h.price, goals=goals, relations=m.relations, norms=m.norms,
-                    members=tuple(members)), "inbox", to)
+                    members=tuple(members), parent_waits=h.orphaned_at is not None), "inbox", to)
 
     def _send_handover(self, team: Team) -> None:
         """Tell the parent manager (as it is now: a lost society leader's successor) that we hold the team's

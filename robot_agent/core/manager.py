@@ -1076,6 +1076,10 @@ class Manager:
             self.teams_version += 1  # the book says who may hand the goal over
         goal.team_term = max(goal.team_term, msg.term)
         goal.last_heard = now  # the team's heartbeat says its leader is on it
+        if msg.parent_waits and goal.state in (GoalState.AWARDED, GoalState.CONFIRMED):
+            # it waits for our award (we succeeded its lost manager, or it stepped down as the society's leader
+            # and awarded the goal to itself) and its heartbeat keeps supervision from asking: the award again
+            self._send_award(goal)
         said = [r.task.id for r in msg.goals if r.state == "done"] + [p for r in msg.goals for p in r.done_parts]
         self._learn_done(goal, said, msg)
 

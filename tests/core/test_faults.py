@@ -740,3 +740,33 @@ def test_a_team_formed_anew_for_a_task_does_not_do_its_done_parts_again(seed: in
         assert len(events(net, "awarded", task=t)) == (1 if t in done else 2), t
     one_leader_per_team_term(net)
 
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_team_leader_orphaned_by_a_frozen_society_leader_follows_its_successor_and_keeps_its_team(seed) -> None:
+    """The society's leader froze past its lease; its successor loaded the book and sent the holder of `area`
+    its award again, at the moment of its election: the holder, not yet knowing it as leader, refused it.
+    The holder's team state (the new leader is a member of the team) kept supervision from asking again, so
+    the holder's grace ran out and it dissolved its whole team, to form it anew from scratch (the sweep bench,
+    after a society leader paused). A team state now says that its leader waits for its parent, and the
+    parent answers it with the award."""
+    from harness.sim import HarnessSimNet
+
+    net = HarnessSimNet(seed=seed, lease_s=1.0)
+    for i in range(1, 6):
+        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
+    assert net.run_until(lambda: len(net.leaders()) == 1, 5.0)
+    (boss,) = net.leaders()
+    net.submit(AREA)
+    assert net.run_until(lambda: net.task_state("area") == "confirmed", 20.0)
+    holder = team_leader_of(net, "area")
+    assert holder != boss, "seed: the society's leader leads the team itself"
+    net.run_for(1.0)
+    net.pause(boss)
+    net.run_for(3.0)  # past its lease: its token goes, and the society elects a successor
+    net.resume(boss)
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0), net.task_state("area")
+    (successor,) = {e.data["leader"] for e in events(net, "elected") if e.robot == holder and e.data["leader"] != boss}
+    assert events(net, "followed", task="area", manager=successor)
+    assert not [e for e in net.log if e.robot == holder and e.name in ("orphaned", "released", "team_dissolved")
+                and "area" in (e.data.get("task"), e.data.get("team"))]
+    assert len(events(net, "team_formed", team="area")) == 1
