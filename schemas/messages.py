@@ -108,6 +108,9 @@ class Award(_Protocol):
     #: parts of ``task`` already done under an earlier team for it (its leader's word, passed up the tree):
     #: a team the receiver forms for ``task`` does not do them again
     done_parts: DoneParts = Field(default=(), max_length=MAX_DONE_PARTS)
+    #: the highest term heard of a team formed for each part of ``task`` (at any depth) under an earlier team
+    #: for it: a team formed for the part anew starts above it (and above its successor elections)
+    part_terms: KnownTerms = Field(default_factory=dict, max_length=MAX_DONE_PARTS)
 
 
 class Reject(_Protocol):
@@ -281,6 +284,8 @@ class GoalRecord(Frozen):
     team_term: int = Field(default=0, ge=0)  #: the highest term of that team heard of
     #: parts of the goal done below it, as its holder's team last replicated them (an open goal only)
     done_parts: DoneParts = Field(default=(), max_length=MAX_DONE_PARTS)
+    #: the highest term heard of a team formed for each part below it (an open goal only)
+    part_terms: KnownTerms = Field(default_factory=dict, max_length=MAX_DONE_PARTS)
 
 
 class TeamState(_Protocol):

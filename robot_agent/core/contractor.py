@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from typing import Callable
 
@@ -50,7 +50,7 @@ from ..kinds import DEFAULT_KINDS
 from ..kinds.base import LOW_BATTERY, BidContext
 from .directory import Directory
 from .effects import Abort, Execute
-from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, UNAVAILABLE, parts_below
+from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, UNAVAILABLE, parts_below, terms_below
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
@@ -98,6 +98,8 @@ class Held:
     held_since: float = -math.inf  #: when we confirmed it (core clock)
     #: parts of it done under an earlier team for it (the award says): a team we form for it skips them
     done_parts: frozenset[str] = frozenset()
+    #: the terms teams for its parts reached under an earlier team for it (the award says)
+    part_terms: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.awarded_term < 0:
@@ -372,11 +374,11 @@ class Contractor:
         if why is not None:
             self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=why), "inbox", msg.sender)
             return
-        done_parts = parts_below(msg.task.id, msg.done_parts)
-        if len(done_parts) < len(set(msg.done_parts)):
+        done_parts, part_terms = parts_below(msg.task.id, msg.done_parts), terms_below(msg.task.id, msg.part_terms)
+        if len(done_parts) < len(set(msg.done_parts)) or len(part_terms) < len(msg.part_terms):
             self.port.refuse("not_a_part", msg)  # parts named that are not the task's: those are ignored
         h = Held(msg.task, msg.sender, msg.team, msg.term, msg.auction_id, msg.price, msg.norms, msg.relations,
-                 team_term=msg.team_term, held_since=now, done_parts=done_parts)
+                 team_term=msg.team_term, held_since=now, done_parts=done_parts, part_terms=part_terms)
         self.held.append(h)
         self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
         self.port.record("confirmed", msg.term, task=msg.task.id, manager=msg.sender, price=msg.price)

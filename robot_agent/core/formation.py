@@ -89,11 +89,15 @@ class Formation:
         # (and above the terms its old instance's successor election may take: fresh_team_term)
         term = max(held.team_term, fresh_team_term(self.contractor.terms.get(team_id, 0)),
                    fresh_team_term(self.known_term(team_id)), fresh_team_term(earlier.term) if earlier is not None else 0)
-        # what an earlier team for the task did (the award's word, and our own earlier instance's)
-        done = held.done_parts
+        # what an earlier team for the task did, and how far its parts' teams went (the award's word, and our own
+        # earlier instance's)
+        done, terms = held.done_parts, dict(held.part_terms)
         if earlier is not None:
             done = parts_below(team_id, done | {g.task.id for g in earlier.goals.values() if g.state is GoalState.DONE}
                                | {p for g in earlier.goals.values() for p in g.done_parts})
+            for g in earlier.goals.values():
+                for k, v in [(g.task.id, g.team_term), *g.part_terms.items()]:
+                    terms[k] = max(terms.get(k, 0), v)
         m = Manager(self.port, team_id, term, norms, plan.relations, directory=self.contractor.directory)
         m.members = set(self.alive)
         self.managers[team_id] = m
@@ -104,12 +108,12 @@ class Formation:
                          goals=[t.id for t in plan.subtasks], parent=held.manager, award=held.auction_id,
                          done_before=sorted(t.id for t in plan.subtasks if t.id in done))
         # no earlier team for this task anywhere we could know of
-        first = term == 1 and earlier is None and not done
+        first = term == 1 and earlier is None and not done and not terms
         for sub in plan.subtasks:
             if sub.id in done:
                 m.done_before(sub, now)  # an earlier team for the task did it: not again
             else:
-                m.add_goal(sub, now, announce=False, fresh=first, done_parts=done)
+                m.add_goal(sub, now, announce=False, fresh=first, done_parts=done, part_terms=terms)
         m.handle_timer(now)  # one call for every goal of the new team
         return True
 

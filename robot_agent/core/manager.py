@@ -31,6 +31,7 @@ from __future__ import annotations
 import enum
 import heapq
 import logging
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from schemas import (
@@ -128,6 +129,9 @@ class Goal:
     #: parts of it done below, at any depth (its holders' teams said so): sent with its award, so that a
     #: team formed anew for it does not do them again
     done_parts: frozenset[str] = frozenset()
+    #: the highest term heard of a team formed for each part below it (those teams' states said so): a team
+    #: formed anew for a part starts above it, as ``team_term`` does for the goal's own team
+    part_terms: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -200,6 +204,11 @@ def parts_below(task_id: str, ids) -> frozenset[str]:
     and a dot: ``kinds.base.subtask_prefix``); at most ``MAX_DONE_PARTS`` of them."""
     prefix = f"{task_id}."
     return frozenset(sorted(i for i in ids if i.startswith(prefix))[:MAX_DONE_PARTS])
+
+
+def terms_below(task_id: str, terms: dict[str, int]) -> dict[str, int]:
+    """Those of ``terms`` (part id -> team term) about parts of ``task_id``, as :func:`parts_below` keeps ids."""
+    return {k: terms[k] for k in parts_below(task_id, terms)}
 
 
 def passing_refusal(reason: str) -> bool:
@@ -326,15 +335,16 @@ class Manager:
 
     # --- inputs ----------------------------------------------------------------------
     def add_goal(self, task: Task, now: float, announce: bool = True, fresh: bool = False,
-                 done_parts: frozenset[str] = frozenset()) -> bool:
+                 done_parts: frozenset[str] = frozenset(), part_terms: dict[str, int] | None = None) -> bool:
         """Take responsibility for ``task``; False if it was already known (idempotent). ``fresh``: no robot
         ever held it or a part of it (a new submission, the first team formed for a task); ``done_parts``:
-        its parts an earlier team for it did."""
+        its parts an earlier team for it did; ``part_terms``: the terms teams for it and its parts reached."""
         if task.id in self.goals:
             return False
         deadline = now + task.deadline_s if task.deadline_s is not None else None
         goal = Goal(task=task, accepted_at=now, deadline_at=deadline, waiting_since=now, fresh=fresh,
-                    done_parts=parts_below(task.id, done_parts))
+                    done_parts=parts_below(task.id, done_parts), part_terms=terms_below(task.id, part_terms or {}),
+                    team_term=(part_terms or {}).get(task.id, 0))
         self.goals[task.id] = goal
         self.active[task.id] = goal
         self.version += 1
@@ -888,7 +898,7 @@ class Manager:
         self.port.send(Award(**self._header(goal.holder), auction_id=goal.auction_id or "", task=goal.task,
                              price=goal.price, norms=self.norms, relations=self.relations,
                              team_term=fresh_team_term(goal.team_term), regret=goal.regret,
-                             done_parts=tuple(sorted(goal.done_parts))), "inbox", goal.holder)
+                             done_parts=tuple(sorted(goal.done_parts)), part_terms=goal.part_terms), "inbox", goal.holder)
 
     def _next_best(self, goal: Goal, now: float, why: str) -> None:
         """Award ``goal`` to the next cheapest bidder that is free, else back to pending."""
@@ -992,7 +1002,8 @@ class Manager:
         return tuple(GoalRecord(task=g.task, state=g.state.value, holder=g.holder, price=g.price,
                                 auction_id=g.auction_id, reason=g.reason[:300], team=tuple(sorted(g.team)),
                                 team_term=g.team_term,
-                                done_parts=tuple(sorted(g.done_parts)) if g.state not in FINAL else ())
+                                done_parts=tuple(sorted(g.done_parts)) if g.state not in FINAL else (),
+                                part_terms=g.part_terms if g.state not in FINAL else {})
                      for g in keep)
 
     def load(self, records: tuple[GoalRecord, ...], lost: str, now: float) -> None:
@@ -1004,7 +1015,8 @@ class Manager:
                 continue
             deadline = now + r.task.deadline_s if r.task.deadline_s is not None else None
             goal = Goal(task=r.task, accepted_at=now, deadline_at=deadline, auction_id=r.auction_id, reason=r.reason,
-                        team=frozenset(r.team), team_term=r.team_term, done_parts=parts_below(r.task.id, r.done_parts))
+                        team=frozenset(r.team), team_term=r.team_term, done_parts=parts_below(r.task.id, r.done_parts),
+                        part_terms=terms_below(r.task.id, r.part_terms))
             self.goals[r.task.id] = goal
             self.port.record("goal_accepted", self.term, task=r.task.id, team=self.team, taken_over_from=lost)
             if r.state in ("done", "failed"):
@@ -1039,8 +1051,8 @@ class Manager:
             self.load(unknown, sender, now)
         for r in records:
             goal = self.goals.get(r.task.id)
-            if goal is not None and r not in unknown and goal.state not in FINAL and r.done_parts:
-                self._learn_done(goal, r.done_parts)
+            if goal is not None and r not in unknown and goal.state not in FINAL:
+                self._learn_parts(goal, r.done_parts, r.part_terms.items())
             if goal is not None and r not in unknown and goal.state not in FINAL and r.state == "done":
                 if goal.holder is not None and goal.holder != r.holder:
                     self.port.send(Cancel(**self._header(goal.holder), task_id=goal.task.id,
@@ -1080,18 +1092,27 @@ class Manager:
             # it waits for our award (we succeeded its lost manager, or it stepped down as the society's leader
             # and awarded the goal to itself) and its heartbeat keeps supervision from asking: the award again
             self._send_award(goal)
-        said = [r.task.id for r in msg.goals if r.state == "done"] + [p for r in msg.goals for p in r.done_parts]
-        self._learn_done(goal, said, msg)
+        done = [r.task.id for r in msg.goals if r.state == "done"] + [p for r in msg.goals for p in r.done_parts]
+        terms = [(r.task.id, r.team_term) for r in msg.goals if r.team_term > 0]
+        terms += [kv for r in msg.goals for kv in r.part_terms.items()]
+        self._learn_parts(goal, done, terms, msg)
 
-    def _learn_done(self, goal: Goal, ids, msg: TeamState | None = None) -> None:
-        """Remember parts of ``goal`` said done (they go out with its next award, and in the book). A part
-        named that is not below the goal is refused: its sender may not speak of it."""
-        ids = set(ids)
-        below = parts_below(goal.task.id, ids)
-        if msg is not None and len(below) < len(ids):
+    def _learn_parts(self, goal: Goal, done: Iterable[str], terms: Iterable[tuple[str, int]],
+                     msg: TeamState | None = None) -> None:
+        """Remember parts of ``goal`` said done, and the terms teams for its parts reached (they go out with
+        its next award, and in the book). A part named that is not below the goal is refused: its sender may
+        not speak of it."""
+        done, terms = set(done), list(terms)
+        said = done | {k for k, _ in terms}
+        if msg is not None and len(parts_below(goal.task.id, said)) < len(said):
             self.port.refuse("not_a_part", msg)
-        if not below <= goal.done_parts:
-            goal.done_parts = parts_below(goal.task.id, goal.done_parts | below)
+        merged = dict(goal.part_terms)
+        for k, v in terms:
+            merged[k] = max(merged.get(k, 0), v)
+        done_parts = parts_below(goal.task.id, goal.done_parts | done)
+        part_terms = terms_below(goal.task.id, merged)
+        if (done_parts, part_terms) != (goal.done_parts, goal.part_terms):
+            goal.done_parts, goal.part_terms = done_parts, part_terms
             self.teams_version += 1  # the book (and our own team's next heartbeat) carries them up
 
     def _on_handover(self, msg: Handover, now: float) -> None:

@@ -770,3 +770,26 @@ def test_a_team_leader_orphaned_by_a_frozen_society_leader_follows_its_successor
     assert not [e for e in net.log if e.robot == holder and e.name in ("orphaned", "released", "team_dissolved")
                 and "area" in (e.data.get("task"), e.data.get("team"))]
     assert len(events(net, "team_formed", team="area")) == 1
+
+
+def test_a_team_formed_anew_awards_its_parts_above_the_terms_their_earlier_teams_reached() -> None:
+    """A society's leader gave `area` anew after a partition; its new leader awarded `area.3` in team term 1,
+    while the part's earlier team, cut off, still led in term 1: two leaders of one team and term (`hwrom
+    chaos -s sweep --sim` with a partition added, seed 93). The award names how far each part's teams went,
+    and the new team's awards start above (``fresh_team_term``), as for the task's own team."""
+    from robot_agent.core.manager import fresh_team_term
+
+    big = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 32, "y1": 32, "max_area_alone": 64})
+    net = society(12, seed=2)
+    (boss,) = net.leaders()
+    # the goal as a new society leader has it from its book: what the earlier tree did, how far its teams went
+    net.robots[boss].core.managers["society"].add_goal(big, net.now, done_parts=frozenset({"area.2", "area.3.4"}),
+                                                       part_terms={"area.3": 4, "area.3.1": 2})
+    net._after(boss)
+    assert net.run_until(lambda: all(events(net, "team_formed", team=t) for t in ("area.1", "area.3")), 30.0)
+    (formed,) = events(net, "team_formed", team="area")
+    assert formed.data["done_before"] == ["area.2"]
+    (formed,) = events(net, "team_formed", team="area.3")
+    assert formed.term == fresh_team_term(4) and formed.data["done_before"] == ["area.3.4"]
+    (first,) = events(net, "team_formed", team="area.1")  # a part no earlier team led starts at 1
+    assert first.term == 1

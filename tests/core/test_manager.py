@@ -420,9 +420,10 @@ def test_a_hand_over_wait_that_ends_during_a_call_leaves_no_timer_due_for_ever()
 
 
 def test_parts_a_holders_team_did_go_out_with_the_goals_next_award_and_in_its_record() -> None:
-    """A team formed anew for a task must not do again what an earlier team for it did: the holder's team
-    state says which parts are done (at any depth), the manager keeps them with the goal, sends them with
-    the goal's next award, and its book carries them. A part named that is not below the goal is refused."""
+    """A team formed anew for a task must not do again what an earlier team for it did, nor lead a part in a
+    term an earlier team for the part led in: the holder's team state says which parts are done and how far
+    their teams' terms went (at any depth), the manager keeps both with the goal, sends them with the goal's
+    next award, and its book carries them. A part named that is not below the goal is refused."""
     from schemas import TeamState
 
     m, port = manager(members=("m", "a", "b"))
@@ -434,18 +435,21 @@ def test_parts_a_holders_team_did_go_out_with_the_goals_next_award_and_in_its_re
     m.on_message(refuse("m", aid), 0.1)
     m.on_message(Confirm(**head("a"), auction_id=aid, task_id="area"), 0.2)
     assert m.goals["area"].state is C
-    part = lambda i, state, done=(): GoalRecord(task=Task(id=f"area.{i}", kind="sweep", parent="area", level=1),
-                                                state=state, holder="b", done_parts=done)
+    part = lambda i, state, done=(), term=0, terms=None: GoalRecord(
+        task=Task(id=f"area.{i}", kind="sweep", parent="area", level=1), state=state, holder="b", done_parts=done,
+        team_term=term, part_terms=terms or {})
     state = TeamState(msg_id="a:9", sender="a", term=1, team="area", to="m", version=3, task=area, parent="m",
                       parent_team="society", parent_term=1, auction_id=m.goals["area"].auction_id, price=5.0,
-                      goals=(part(1, "done"), part(2, "confirmed", ("area.2.3",)), part(3, "confirmed")),
+                      goals=(part(1, "done"), part(2, "confirmed", ("area.2.3",), 3, {"area.2.1": 2}),
+                             part(3, "confirmed")),
                       members=("a", "b"))
     clear(port)
     m.on_team_state(state, 0.5)
     assert m.goals["area"].done_parts == {"area.1", "area.2.3"}
+    assert m.goals["area"].part_terms == {"area.2": 3, "area.2.1": 2}  # how far the teams for its parts went
     assert port.stats["refused.not_a_part"] == 0
     (record,) = [r for r in m.records() if r.task.id == "area"]
-    assert record.done_parts == ("area.1", "area.2.3")
+    assert record.done_parts == ("area.1", "area.2.3") and record.part_terms == {"area.2": 3, "area.2.1": 2}
     forged = state.model_copy(update={"msg_id": "a:10", "goals": (part(3, "confirmed", ("other.1",)),)})
     m.on_team_state(forged, 0.6)
     assert port.stats["refused.not_a_part"] == 1 and m.goals["area"].done_parts == {"area.1", "area.2.3"}
@@ -458,3 +462,4 @@ def test_parts_a_holders_team_did_go_out_with_the_goals_next_award_and_in_its_re
     m.on_message(refuse("m", aid), 1.1)
     (award,) = sent(port, "award")
     assert award.to == "b" and award.done_parts == ("area.1", "area.2.3")
+    assert award.part_terms == {"area.2": 3, "area.2.1": 2}
