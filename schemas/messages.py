@@ -138,6 +138,9 @@ class Decline(_Protocol):
     auction_id: str
     task_id: TaskId
     reason: str = ""
+    #: we led a team for the task and were replaced while frozen or cut off: this robot leads it now (the
+    #: manager gives it the goal, as on its hand-over, if the team it knows names it)
+    successor: RobotId | None = None
 
 
 class Done(_Protocol):

@@ -50,7 +50,7 @@ from ..kinds import DEFAULT_KINDS
 from ..kinds.base import LOW_BATTERY, BidContext
 from .directory import Directory
 from .effects import Abort, Execute
-from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, UNAVAILABLE, parts_below, terms_below
+from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, SUPERSEDED, UNAVAILABLE, parts_below, terms_below
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
 
@@ -72,6 +72,8 @@ STILL_M = 1e-3
 #: s after confirming an award before a team state naming another holder of it counts: a state the leader
 #: sent before the award may be delivered after it
 STATE_SETTLE_S = 1.0
+#: team tasks remembered as passed on to the successor that replaced us (``Contractor.passed_on``)
+MAX_PASSED_ON = 64
 #: a robot that only leads teams may bid in the calls of the teams its own teams formed (see ``busy_for``)
 LEADERS_WORK_BELOW = True
 
@@ -148,6 +150,9 @@ class Contractor:
         self.income = 0.0
         #: reports (done / failure / withdraw) by (task id, auction id), re-sent when the manager asks again
         self.reports: OrderedDict[tuple[str, str], Done | Failure | Withdraw] = OrderedDict()
+        #: team tasks we let go to the successor that replaced us: (task id, auction id) -> the successor; an
+        #: award of one again (a manager that gave it back to us, not knowing) is declined, naming it
+        self.passed_on: OrderedDict[tuple[str, str], str] = OrderedDict()
         #: what this robot knows of the others (its managers call by it); the node gives it the society's frames
         self.directory = Directory(port.me, self.kinds, {port.me: profile})
         #: calls we bid in that have not decided yet: auction id -> (manager, until when it may still decide)
@@ -158,6 +163,8 @@ class Contractor:
         self._idle_moving = False  #: the body moved while it held nothing (it roams): drift at top speed
         #: is ``team``'s task a goal of a team this robot leads? (the node asks its formation)
         self.leads_parent_of: Callable[[str], bool] = lambda team: False
+        #: could this robot lead the team as its leader's successor (a member the team's state names)
+        self.may_succeed: Callable[[str, str], bool] = lambda team, robot: False
 
     # --- helpers ---------------------------------------------------------------
     def _fresh(self, msg: CallForProposals | Award | Cancel | Reject, remember: bool = True) -> bool:
@@ -317,6 +324,12 @@ class Contractor:
                 h.awaiting_parent = False
                 self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
                 return
+        successor = self.passed_on.get((msg.task.id, msg.auction_id))
+        if successor is not None:  # our old award: the team we led for it is our successor's now
+            self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id,
+                                   reason=f"{SUPERSEDED}: {successor} leads its team", successor=successor),
+                           "inbox", msg.sender)
+            return
         bid = self.open_bids.get(msg.auction_id)
         if bid is not None and bid[0] == msg.sender:
             del self.open_bids[msg.auction_id]
@@ -399,8 +412,11 @@ class Contractor:
             self.port.refuse("not_addressed", msg)
             return
         for i, h in enumerate(self.held):
-            # from its manager; or, while we wait for a lost manager's successor, from whoever leads the team now
-            ours = h.manager == msg.sender or h.orphaned_at is not None
+            # from its manager; or, while we wait for a lost manager's successor, from whoever leads the team now;
+            # or from a member of the team in a newer term: its successor, elected where we did not hear it (a
+            # partition), that gave our goal to another (we would go on beside the new holder)
+            ours = h.manager == msg.sender or h.orphaned_at is not None or (
+                msg.term > h.term and self.may_succeed(h.team, msg.sender))
             if h.task.id == msg.task_id and ours and h.team == msg.team:
                 if not self._fresh(msg):
                     return
@@ -586,6 +602,9 @@ class Contractor:
         for i in reversed(range(len(self.held))):
             h = self.held[i]
             if h.task.id == team:  # no abort: the team goes on under the successor
+                self.passed_on[(h.task.id, h.auction_id)] = state.sender
+                while len(self.passed_on) > MAX_PASSED_ON:
+                    self.passed_on.popitem(last=False)
                 self._release(i, None, now)
                 self.port.record("released", h.term, task=team, reason=f"superseded: {state.sender} leads the team")
             elif h.team == team and holders.get(h.task.id) == self.port.me:

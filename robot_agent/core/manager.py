@@ -155,6 +155,7 @@ class Auction:
 
 
 COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after winning another call
+SUPERSEDED = "superseded"  #: a decline of a goal whose team a successor leads now (``Decline.successor``)
 #: a refusal's reason prefix from a robot whose body cannot work now (``unavailable: actuator fault``)
 UNAVAILABLE = "unavailable"
 
@@ -949,11 +950,14 @@ class Manager:
             return
         goal.declined.add(msg.sender)
         self.port.record("declined", self.term, task=goal.task.id, robot=msg.sender, reason=msg.reason)
-        if msg.reason == COMMITTED_ELSEWHERE:
-            if self.directory is not None:
+        if msg.successor is not None and self._pass_on(goal, msg.sender, msg.successor, now):
+            return
+        if msg.reason == COMMITTED_ELSEWHERE or goal.state is GoalState.CONFIRMED:
+            if msg.reason == COMMITTED_ELSEWHERE and self.directory is not None:
                 self.directory.busy(msg.sender, now)
             # it won in another team's call at the same time: the other bids of our call are as stale,
-            # so ask again rather than walk them (that walk cascades through committed robots)
+            # so ask again rather than walk them (that walk cascades through committed robots); a goal given
+            # back (confirmed, its call long closed) that its holder declines is called for again too
             self._move(goal, GoalState.PENDING, now, f"declined by {msg.sender}: {msg.reason}")
             self._maybe_announce(now)
             return
@@ -973,6 +977,23 @@ class Manager:
         self._move(goal, GoalState.DONE, now)
         self.port.record("goal_done", self.term, task=goal.task.id, robot=msg.sender)
         self._maybe_announce(now)
+
+    def _pass_on(self, goal: Goal, previous: str, successor: str, now: float) -> bool:
+        """The holder we gave the goal back to was replaced as its team's leader: the goal is its successor's,
+        as on a hand-over, if the team we know for the goal names it (a live, unsuspected member); else
+        False. Before, the manager awarded it to another and two teams did the task."""
+        if successor not in goal.team or successor not in self.members or successor in self._suspected():
+            return False
+        if goal.state is GoalState.AWARDED:
+            self._move(goal, GoalState.CONFIRMED, now, f"{previous} replaced by {successor}")
+        goal.holder = successor
+        goal.confirmed_at = goal.last_heard = now
+        self.version += 1
+        self._status(goal, f"{previous} replaced by {successor}")
+        self.port.record("handed_over", self.term, task=goal.task.id, holder=successor, previous=previous,
+                         team_term=goal.team_term)
+        self._send_award(goal)  # it follows us as its manager
+        return True
 
     def _on_failure(self, msg: Failure, now: float) -> None:
         self._lost_holder(msg.task_id, msg.sender, f"failed at {msg.sender}: {msg.reason}", now, counts=True, msg=msg)

@@ -113,6 +113,12 @@ class TeamReplicas:
     def _majority(self, st: TeamState) -> int:
         return len(self._electorate(st)) // 2 + 1
 
+    def may_succeed(self, team: str, robot: str) -> bool:
+        """Could ``robot`` lead ``team`` as a successor of the leader whose state we keep: one of the members
+        that state names (a successor needs their majority, and is one of them)?"""
+        st = self.states.get(team)
+        return st is not None and robot != st.sender and robot in st.members
+
     # --- the leader's state ----------------------------------------------------------------
     def _vouched(self, msg: TeamState) -> bool:
         """Is the sender the team's leader as far as we know: the one whose state we keep, the one that

@@ -205,3 +205,45 @@ def test_an_award_naming_parts_of_another_task_done_keeps_only_its_own_and_refus
     (held,) = c.held
     assert held.done_parts == {"t1.2", "t1.3.1"}
     assert port.stats["refused.not_a_part"] == 1 and reply_kind(port) == "confirm"
+
+
+def test_a_cancel_from_a_member_that_may_have_succeeded_our_manager_in_a_newer_term_is_obeyed():
+    """A successor elected where we did not hear it (a partition) gave our goal to another: its cancel, in a
+    newer term, comes from a member of the team's state we keep (a successor is one of them). Before, only
+    the manager we knew could cancel: we worked on beside the new holder (simulated sweep with a partition,
+    seed 67). A cancel from anyone else, or not in a newer term, is not ours to obey."""
+    from schemas import Cancel
+
+    c, port = contractor()
+    c.may_succeed = lambda team, robot: team == "society" and robot == "s"
+    c.on_award(award(task(1)), 0.0)
+    cancel = lambda sender, term: Cancel(msg_id=f"{sender}:{next(_n)}", sender=sender, term=term, team="society",
+                                         to="c", task_id="t1", reason="award withdrawn: held by x")
+    c.on_cancel(cancel("x", 2), 1.0)  # no member of the team
+    c.on_cancel(cancel("s", 1), 1.0)  # not newer than our award
+    assert [h.task.id for h in c.held] == ["t1"] and port.stats["dropped.not_held"] == 2
+    c.on_cancel(cancel("s", 2), 1.0)
+    assert not c.held
+
+
+def test_an_award_of_a_team_task_we_passed_on_to_our_successor_is_declined_naming_it():
+    """Replaced as a team's leader while cut off, we let the team's task go to the successor; the parent's
+    successor, not knowing, gave it back to us and asked again: taking it formed a second team for the task
+    beside the successor's (simulated sweep with a partition, seed 94). It is declined, naming the successor."""
+    from schemas import Decline, TeamState
+
+    c, port = contractor(skills=frozenset({"sweep"}))
+    c.start = lambda h, now: True  # we lead a team for it
+    area = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 4, "y1": 4})
+    c.on_award(award(area, auction="a1"), 0.0)
+    state = TeamState(msg_id="s:1", sender="s", term=2, team="area", to="c", version=1, task=area, parent="m",
+                      parent_team="society", parent_term=1, auction_id="a1", price=5.0, members=("c", "s"))
+    c.superseded("area", state, 1.0)
+    assert not c.held
+    clear(port)
+    c.on_award(award(area, auction="a1"), 2.0)
+    (decline,) = [s.msg for s in sends(port) if isinstance(s.msg, Decline)]
+    assert decline.successor == "s" and decline.reason.startswith("superseded") and not c.held
+    clear(port)
+    c.on_award(award(area, auction="a2"), 3.0)  # a new award of it (another auction) is a new contract
+    assert [h.task.id for h in c.held] == ["area"]

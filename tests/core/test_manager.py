@@ -463,3 +463,30 @@ def test_parts_a_holders_team_did_go_out_with_the_goals_next_award_and_in_its_re
     (award,) = sent(port, "award")
     assert award.to == "b" and award.done_parts == ("area.1", "area.2.3")
     assert award.part_terms == {"area.2": 3, "area.2.1": 2}
+
+
+@pytest.mark.parametrize("successor,in_team", [("b", True), ("c", False)])
+def test_a_holder_replaced_as_its_teams_leader_passes_the_goal_to_its_successor(successor: str, in_team: bool):
+    """The goal was given back to its old holder (confirmed, its call long closed), which had meanwhile been
+    replaced as its team's leader: its decline names the successor. A successor the team we know names gets
+    the goal, as on a hand-over (its award is the receipt); anyone else does not, and the goal is called for
+    again (before, a decline of a confirmed goal walked the old call's bids: `ProtocolError` confirmed ->
+    awarded, simulated sweep with a partition, seed 23)."""
+    from schemas import Decline
+
+    m, port = manager(members=("m", "a", "b", "c"))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="a", price=3.0, auction_id="a0",
+                       team=("a", "b")),), "x", 0.0)
+    goal = m.goals["t1"]
+    assert goal.state is GoalState.CONFIRMED and goal.holder == "a"
+    goal.offers = [(2.0, "a"), (2.5, "c")]  # the bids of a call it once had
+    clear(port)
+    m.on_message(Decline(**head("a"), auction_id="a0", task_id="t1", reason="superseded: it leads its team",
+                         successor=successor), 1.0)
+    if in_team:
+        assert goal.holder == "b" and goal.state is GoalState.CONFIRMED
+        (award,) = sent(port, "award")
+        assert award.to == "b" and award.auction_id == "a0" and award.price == 3.0
+    else:
+        assert goal.holder is None and goal.state is GoalState.ANNOUNCED and not sent(port, "award")
+        assert sent(port, "cfp")
