@@ -171,6 +171,9 @@ class Cancel(_Protocol):
     to: RobotId
     task_id: TaskId
     reason: str = ""
+    #: who holds the goal now, if the manager knows another holder (a team's successor named as another
+    #: holder its own predecessor hands the goal over instead of letting its team go)
+    holder: RobotId | None = None
 
 
 # --- society ----------------------------------------------------------------

@@ -165,6 +165,10 @@ class Contractor:
         self.leads_parent_of: Callable[[str], bool] = lambda team: False
         #: could this robot lead the team as its leader's successor (a member the team's state names)
         self.may_succeed: Callable[[str, str], bool] = lambda team, robot: False
+        #: a cancel of a team task we lead as a successor, naming as the goal's holder the leader we replaced:
+        #: the formation hands the task over to the canceller instead (True), as to a parent that had not
+        #: heard of the succession
+        self.hand_over_again: Callable[[Held, Cancel, float], bool] = lambda h, msg, now: False
 
     # --- helpers ---------------------------------------------------------------
     def _fresh(self, msg: CallForProposals | Award | Cancel | Reject, remember: bool = True) -> bool:
@@ -419,6 +423,8 @@ class Contractor:
                 msg.term > h.term and self.may_succeed(h.team, msg.sender))
             if h.task.id == msg.task_id and ours and h.team == msg.team:
                 if not self._fresh(msg):
+                    return
+                if h.leading and msg.holder is not None and self.hand_over_again(h, msg, now):
                     return
                 self._release(i, f"cancelled: {msg.reason}", now)
                 return

@@ -274,6 +274,23 @@ class Formation:
         team.handover = team.handover.model_copy(update={"msg_id": self.port.new_id(), "to": parent, "term": term})
         self.port.send(team.handover, "inbox", parent)
 
+    def hand_over_again(self, held: Held, cancel, now: float) -> bool:
+        """Our parent's manager cancels the team's task we hold as an elected successor, naming the leader we
+        replaced as its holder: it never accepted our hand-over (a new society leader, whose book names our
+        predecessor, heard our confirm as a stranger's). Hand the task over to it again, instead of letting the
+        team go (that dissolved a successor's whole tree while its predecessor stepped down for it: two trees,
+        simulated sweep with a partition, seed 57). False if the named holder is not our predecessor."""
+        team = self.teams.get(held.task.id)
+        m = self.managers.get(held.task.id)
+        if team is None or m is None or team.previous is None or cancel.holder != team.previous:
+            return False
+        held.manager, held.term, held.awaiting_parent = cancel.sender, cancel.term, True
+        team.handover = Handover(msg_id=self.port.new_id(), sender=self.port.me, term=cancel.term, team=cancel.team,
+                                 to=cancel.sender, task_id=held.task.id, previous=team.previous, team_term=m.term)
+        self.port.record("handover_again", m.term, team=held.task.id, parent=cancel.sender, previous=team.previous)
+        self._send_handover(team)
+        return True
+
     def member_up(self, robot: str, now: float) -> None:
         """A robot (re)appeared: a leader we replaced hears our state at once (it steps down)."""
         for team_id in self._open:

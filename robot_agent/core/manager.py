@@ -936,8 +936,8 @@ class Manager:
                 # confirmed too late: the goal went elsewhere, so release that robot
                 self.port.drop("late", msg)
                 if goal is None or goal.holder != msg.sender:
-                    self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task_id,
-                                          reason="award withdrawn"), "inbox", msg.sender)
+                    self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task_id, reason="award withdrawn",
+                                          holder=goal.holder if goal is not None else None), "inbox", msg.sender)
             return
         goal.confirmed_at = goal.last_heard = now
         goal.award_until, goal.award_gen = None, None
@@ -980,9 +980,10 @@ class Manager:
 
     def _pass_on(self, goal: Goal, previous: str, successor: str, now: float) -> bool:
         """The holder we gave the goal back to was replaced as its team's leader: the goal is its successor's,
-        as on a hand-over, if the team we know for the goal names it (a live, unsuspected member); else
-        False. Before, the manager awarded it to another and two teams did the task."""
-        if successor not in goal.team or successor not in self.members or successor in self._suspected():
+        as on a hand-over, on the holder's own word (the team we know may be older or newer than the one that
+        elected it: a partition), if it is a live, unsuspected member; else False. Before, the manager awarded
+        it to another and two teams did the task."""
+        if successor not in self.members or successor in self._suspected() or successor == previous:
             return False
         if goal.state is GoalState.AWARDED:
             self._move(goal, GoalState.CONFIRMED, now, f"{previous} replaced by {successor}")
@@ -1102,7 +1103,8 @@ class Manager:
             # a deposed team leader (frozen, resumed): the goal has another holder now
             self.port.drop("not_holder", msg)
             self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task.id,
-                                  reason=f"award withdrawn: held by {goal.holder}"), "inbox", msg.sender)
+                                  reason=f"award withdrawn: held by {goal.holder}", holder=goal.holder), "inbox",
+                           msg.sender)
             return
         if goal.team != frozenset(msg.members):
             goal.team = frozenset(msg.members)

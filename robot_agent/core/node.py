@@ -106,6 +106,7 @@ class RobotCore:
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found, self._goal_open)
         self.contractor.may_succeed = lambda team, robot: self.teams.may_succeed(team, robot)
+        self.contractor.hand_over_again = self.formation.hand_over_again
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))

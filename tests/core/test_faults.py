@@ -793,3 +793,33 @@ def test_a_team_formed_anew_awards_its_parts_above_the_terms_their_earlier_teams
     assert formed.term == fresh_team_term(4) and formed.data["done_before"] == ["area.3.4"]
     (first,) = events(net, "team_formed", team="area.1")  # a part no earlier team led starts at 1
     assert first.term == 1
+
+
+def test_a_successor_cancelled_as_a_stranger_by_a_parent_that_names_its_predecessor_hands_over_again() -> None:
+    """A new society leader whose book names the lost team leader as the holder heard its successor's confirm
+    as a stranger's and cancelled it: the successor dissolved its whole team while the predecessor stepped
+    down for it, and the task was given anew (two trees: simulated sweep with a partition, seed 57). A cancel
+    naming the predecessor as the holder makes the successor hand over to the canceller instead."""
+    from schemas import Cancel
+
+    far = Task(id="area", kind="sweep", params={"x0": 14, "y0": 0, "x1": 30, "y1": 16, "max_area_alone": 64})
+    net = society(8, seed=1)
+    (boss,) = net.leaders()
+    net.submit(far)
+    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    leader = team_leader_of(net, "area")
+    assert leader != boss, "seed: the society's leader leads the team itself"
+    net.crash(leader)
+    assert net.run_until(lambda: bool(events(net, "handed_over", task="area")), net.now + 5.0)
+    (elected,) = events(net, "team_elected", team="area")
+    assert elected.robot != boss, "seed: the society's leader is the successor"
+    successor = net.robots[elected.robot].core
+    cancel = Cancel(msg_id=f"{boss}:c1", sender=boss, term=successor.society.leader_term, team="society",
+                    to=elected.robot, task_id="area", reason=f"award withdrawn: held by {leader}", holder=leader)
+    successor.receive(cancel, net.now)
+    net._after(elected.robot)
+    (again,) = events(net, "handover_again", team="area")
+    assert again.data == {"team": "area", "parent": boss, "previous": leader}
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 120.0), net.task_state("area")
+    assert not events(net, "team_dissolved", team="area") and len(events(net, "team_formed", team="area")) == 1
+    one_leader_per_team_term(net)

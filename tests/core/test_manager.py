@@ -465,13 +465,14 @@ def test_parts_a_holders_team_did_go_out_with_the_goals_next_award_and_in_its_re
     assert award.part_terms == {"area.2": 3, "area.2.1": 2}
 
 
-@pytest.mark.parametrize("successor,in_team", [("b", True), ("c", False)])
-def test_a_holder_replaced_as_its_teams_leader_passes_the_goal_to_its_successor(successor: str, in_team: bool):
+@pytest.mark.parametrize("successor,live", [("b", True), ("c", True), ("z", False)])
+def test_a_holder_replaced_as_its_teams_leader_passes_the_goal_to_its_successor(successor: str, live: bool):
     """The goal was given back to its old holder (confirmed, its call long closed), which had meanwhile been
-    replaced as its team's leader: its decline names the successor. A successor the team we know names gets
-    the goal, as on a hand-over (its award is the receipt); anyone else does not, and the goal is called for
-    again (before, a decline of a confirmed goal walked the old call's bids: `ProtocolError` confirmed ->
-    awarded, simulated sweep with a partition, seed 23)."""
+    replaced as its team's leader: its decline names the successor. A live member gets the goal on the
+    holder's word, as on a hand-over (its award is the receipt), also one the team we know does not name
+    (elected by an older state of the team, across a partition: simulated sweep with a partition, seed 57);
+    a robot we do not see does not, and the goal is called for again (before, a decline of a confirmed goal
+    walked the old call's bids: `ProtocolError` confirmed -> awarded, seed 23)."""
     from schemas import Decline
 
     m, port = manager(members=("m", "a", "b", "c"))
@@ -483,10 +484,10 @@ def test_a_holder_replaced_as_its_teams_leader_passes_the_goal_to_its_successor(
     clear(port)
     m.on_message(Decline(**head("a"), auction_id="a0", task_id="t1", reason="superseded: it leads its team",
                          successor=successor), 1.0)
-    if in_team:
-        assert goal.holder == "b" and goal.state is GoalState.CONFIRMED
+    if live:
+        assert goal.holder == successor and goal.state is GoalState.CONFIRMED
         (award,) = sent(port, "award")
-        assert award.to == "b" and award.auction_id == "a0" and award.price == 3.0
+        assert award.to == successor and award.auction_id == "a0" and award.price == 3.0
     else:
         assert goal.holder is None and goal.state is GoalState.ANNOUNCED and not sent(port, "award")
         assert sent(port, "cfp")
