@@ -15,7 +15,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Iterable
 
-from schemas.world import radio_group
+from schemas.world import partition_group
 
 INF = float("inf")
 HARNESS = "harness"  #: source of the events the fault harness records
@@ -128,8 +128,8 @@ def lives(events: list[dict]) -> Lives:
                 out.deaf[target].append((open_radio.pop(target), t))
             elif action == "partition":
                 v = d.get("value")
-                group = (radio_group(v if isinstance(v, (int, float)) else None) or 1) if d.get("active", True) else 0
-                out.groups[target].append((t, group))
+                group = partition_group(d.get("active", True), v if isinstance(v, (int, float)) else None)
+                out.groups[target].append((t, 1 if group is None else group))
             if action in KILLS:
                 out.deaths[target].append((t, e))
             elif action in PAUSES:

@@ -31,7 +31,7 @@ from robot_agent.core import ElectionTimes
 from robot_agent.simnet import LogEntry, SimNet
 from schemas import CooperativeRobot, Interface
 from schemas.scenario import Scenario
-from schemas.world import radio_group
+from schemas.world import partition_group
 
 from .check import INVARIANTS, Limits
 from .driver import Driver
@@ -164,7 +164,8 @@ class SimNemesis:
         elif action == "radio":
             (net.silent.add if active else net.silent.discard)(robot)
         elif action == "partition":
-            group = (radio_group(value) or 1) if active else 0
+            group = partition_group(active, value)
+            group = 1 if group is None else group  # (a nemesis file's value is checked when it is loaded)
             if group:
                 net.groups[robot] = group
             else:

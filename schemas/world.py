@@ -99,6 +99,12 @@ def radio_group(value: float | None) -> int | None:
     return int(v) if v == int(v) and 1 <= v <= MAX_RADIO_GROUP else None
 
 
+def partition_group(active: bool, value: float | None) -> int | None:
+    """The radio group a partition fault puts its robot in: ``radio_group(value)`` when ``active``, group 0
+    (everybody not partitioned) when not; None if ``value`` names no group."""
+    return radio_group(value) if active else 0
+
+
 class FaultInjection(Frozen):
     """Turn a fault on or off for one robot body."""
 

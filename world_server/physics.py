@@ -19,7 +19,7 @@ import pymunk.batch
 
 from schemas.robot import BODY_MASS_KG
 from schemas.scenario import BoxSpec, Circle, Rect, WorldSpec
-from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot, radio_group
+from schemas.world import BodyRequest, BodyState, FaultInjection, Sensing, WorldEvent, WorldSnapshot, partition_group
 
 from . import sensing, wire
 from .capture import capture_check
@@ -440,7 +440,7 @@ class World:
         elif fault.fault == "radio":
             rb.radio_fault[i] = on
         elif fault.fault == "partition":
-            group = radio_group(fault.value) if fault.active else 0
+            group = partition_group(fault.active, fault.value)
             if group is None:
                 return "a partition's value is its radio group, a whole number 1..1000"
             if group:

@@ -15,7 +15,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
-from schemas import CallForProposals, CooperativeRobot, Handover, Relation, TeamState
+from schemas import CallForProposals, Cancel, CooperativeRobot, Handover, Relation, TeamState
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
@@ -274,7 +274,7 @@ class Formation:
         team.handover = team.handover.model_copy(update={"msg_id": self.port.new_id(), "to": parent, "term": term})
         self.port.send(team.handover, "inbox", parent)
 
-    def hand_over_again(self, held: Held, cancel, now: float) -> bool:
+    def hand_over_again(self, held: Held, cancel: Cancel, now: float) -> bool:
         """Our parent's manager cancels the team's task we hold as an elected successor, naming the leader we
         replaced as its holder: it never accepted our hand-over (a new society leader, whose book names our
         predecessor, heard our confirm as a stranger's). Hand the task over to it again, instead of letting the

@@ -105,8 +105,6 @@ class RobotCore:
             team in self.managers[t].goals for t in self.formation.teams if t in self.managers)
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found, self._goal_open)
-        self.contractor.may_succeed = lambda team, robot: self.teams.may_succeed(team, robot)
-        self.contractor.hand_over_again = self.formation.hand_over_again
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))
@@ -114,6 +112,8 @@ class RobotCore:
         self.directory.suspected = self.suspected
         self.society.on_suspect = self.teams.on_suspect = self._suspect
         self.teams.on_state = self.contractor.team_state
+        self.contractor.may_succeed = self.teams.may_succeed
+        self.contractor.hand_over_again = self.formation.hand_over_again
         self.formation.on_lead = self.teams.lead
         # a team formed anew (a claim, a second award) starts above every term of it we know: as a member,
         # or from the society's book, whose goals say the highest term their teams reached (a finder that

@@ -177,10 +177,8 @@ def test_a_robot_stopped_before_the_first_election_stands_beyond_its_term_when_r
     assert [e for e in h if e["name"] == "elected" and e["data"]["leader"] == e["robot"] and e["term"] > 1]
 
 
-def test_members_cut_off_from_their_team_leader_by_a_partition_elect_no_successor_beside_it():
-    """A team's successor needs a majority of the members the leader last named, the leader among them while
-    its token is up (a partition keeps tokens): two of its three other members, cut off from it, are no
-    majority. Before, they elected a successor beside the live leader, and both gave leaves out."""
+def _area_under_way() -> HarnessSimNet:
+    """Eight robots sweeping `area` (a team of four leaves), every leaf confirmed."""
     from schemas import Task
 
     net = HarnessSimNet(seed=3, lease_s=1.0)
@@ -189,6 +187,14 @@ def test_members_cut_off_from_their_team_leader_by_a_partition_elect_no_successo
     net.run_for(1.0)
     net.submit(Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64}))
     assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    return net
+
+
+def test_members_cut_off_from_their_team_leader_by_a_partition_elect_no_successor_beside_it():
+    """A team's successor needs a majority of the members the leader last named, the leader among them while
+    its token is up (a partition keeps tokens): two of its three other members, cut off from it, are no
+    majority. Before, they elected a successor beside the live leader, and both gave leaves out."""
+    net = _area_under_way()
     net.run_for(1.5)  # the team's state replicated
     (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
     st = next(r.core.teams.states["area"] for rid, r in net.robots.items() if "area" in r.core.teams.states)
@@ -210,14 +216,8 @@ def test_a_member_cut_off_while_its_leaf_went_to_another_lets_it_go_once_it_hear
     cancel with it. It is no member any more, but the team's state goes to former members too: the first
     one after the heal names the new holder, and it lets the leaf go."""
     from harness.check import Limits, single_holder
-    from schemas import Task
 
-    net = HarnessSimNet(seed=3, lease_s=1.0)
-    for i in range(1, 9):
-        net.add_robot(f"r{i:02d}", (1.5 * i, 1.0), profile=make_profile(f"r{i:02d}"))
-    net.run_for(1.0)
-    net.submit(Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 16, "y1": 16, "max_area_alone": 64}))
-    assert net.run_until(lambda: all(net.task_state(f"area.{i}") == "confirmed" for i in range(1, 5)), 20.0)
+    net = _area_under_way()
     (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
     member = next(r for r, x in net.robots.items() if r != formed.robot and not x.core.is_leader and any(
         h.team == "area" for h in x.core.contractor.held))
