@@ -44,6 +44,8 @@ Position = tuple[Annotated[float, Field(allow_inf_nan=False, ge=-1e6, le=1e6)],
 Drift = Annotated[float, Field(ge=0.0, le=1e3, allow_inf_nan=False)]
 #: s, the largest regret an award carries (the awarding team cannot staff its goals without the robot)
 MAX_REGRET_S = 1e9
+#: the highest team term an award may name (``Award.team_term``)
+MAX_TEAM_TERM = 2**31
 #: parts (subtasks at any depth) of one task a record or an award may name as done: a sweep's leaves and
 #: the teams above them (``robot_agent/kinds/sweep.MAX_LEAVES`` leaves, a third as many teams)
 MAX_DONE_PARTS = 6144
@@ -101,7 +103,7 @@ class Award(_Protocol):
     norms: Norms = Norms()
     relations: tuple[Relation, ...] = ()
     #: the least term a team formed for ``task`` starts in: above every earlier team's for the same task
-    team_term: int = Field(default=1, ge=1, le=2**31)
+    team_term: int = Field(default=1, ge=1, le=MAX_TEAM_TERM)
     #: s, how much more the awarding team's assignment costs without the receiver: a robot awarded in two
     #: calls at once keeps the award with the greater regret and declines the other
     regret: float = Field(default=0.0, ge=0.0, le=MAX_REGRET_S, allow_inf_nan=False)

@@ -54,7 +54,7 @@ from schemas import (
     TaskStatus,
     Withdraw,
 )
-from schemas.messages import MAX_DONE_PARTS
+from schemas.messages import MAX_DONE_PARTS, MAX_TEAM_TERM
 
 from .assign import NO_BID, least_total
 from .directory import Directory
@@ -196,8 +196,10 @@ EXACT_REGRET_UP_TO = (16, 64)
 
 
 def fresh_team_term(known: int) -> int:
-    """The first term of a team formed anew for a task whose teams reached term ``known`` (0: none yet)."""
-    return known + 1 + SUCCESSION_TERMS if known > 0 else 1
+    """The first term of a team formed anew for a task whose teams reached term ``known`` (0: none yet), at
+    most ``MAX_TEAM_TERM``: a term heard of can be forged as high as anything (a team state's, a part's), and
+    an award beyond the bound could not be built, so its goal would never be given out again."""
+    return min(known + 1 + SUCCESSION_TERMS, MAX_TEAM_TERM) if known > 0 else 1
 
 
 def parts_below(task_id: str, ids) -> frozenset[str]:

@@ -491,3 +491,33 @@ def test_a_holder_replaced_as_its_teams_leader_passes_the_goal_to_its_successor(
     else:
         assert goal.holder is None and goal.state is GoalState.ANNOUNCED and not sent(port, "award")
         assert sent(port, "cfp")
+
+
+def test_a_forged_huge_team_term_in_a_holders_state_does_not_stop_its_goal_being_awarded_again():
+    """A holder's team state can name any term for its team and its parts; the goal's next award starts
+    above what it heard (``fresh_team_term``). Past the award's bound, the award could not be built and the
+    goal was never given out again (a `ValidationError` on every try); the award's term now stops there."""
+    from schemas import TeamState
+    from schemas.messages import MAX_TEAM_TERM
+
+    m, port = manager(members=("m", "a", "b"))
+    area = Task(id="area", kind="sweep", params={})
+    m.add_goal(area, 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"area": 5.0}), 0.1)
+    m.on_message(propose("b", aid, {"area": 6.0}), 0.1)
+    m.on_message(refuse("m", aid), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="area"), 0.2)
+    part = GoalRecord(task=Task(id="area.1", kind="sweep"), state="confirmed", holder="b", team_term=10**12,
+                      part_terms={"area.1.1": 10**12})
+    m.on_team_state(TeamState(msg_id="a:9", sender="a", term=10**12, team="area", to="m", version=3, task=area,
+                              parent="m", parent_team="society", parent_term=1, auction_id=aid, price=5.0,
+                              goals=(part,), members=("a",)), 0.5)
+    clear(port)
+    m.member_down("a", 1.0)
+    m.handle_timer(1.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("b", aid, {"area": 6.0}), 1.1)
+    m.on_message(refuse("m", aid), 1.1)
+    (award,) = sent(port, "award")
+    assert award.to == "b" and award.team_term == MAX_TEAM_TERM and award.part_terms["area.1"] == 10**12
