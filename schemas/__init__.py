@@ -9,6 +9,7 @@ Paper terms map to names here: the cooperative robot frame CR is
 from ._base import IDENT_PATTERN, PROTOCOL_VERSION, Frozen
 from .codec import Message, ProtocolMessage, RemoteInputError, WorldMessage, decode, encode
 from .messages import (
+    Ack,
     Award,
     Bid,
     CallForProposals,
@@ -59,6 +60,7 @@ __all__ = [
     "decode", "encode", "Capability", "CooperativeRobot", "Interface", "Motion", "Profile", "Resource",
     "Norms", "OrgNode", "Relation", "Task", "BodyRequest", "BodyState", "FaultInjection", "Neighbour",
     "Sensing", "Target", "VelocityCommand", "WorldEvent", "WorldSnapshot",
+    "Ack",
     "Award",
     "Bid",
     "CallForProposals",

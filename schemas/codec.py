@@ -7,6 +7,7 @@ from typing import Annotated, Union
 from pydantic import Field, TypeAdapter, ValidationError
 
 from .messages import (
+    Ack,
     Award,
     Bid,  # noqa: F401  (re-exported for convenience)
     CallForProposals,
@@ -54,6 +55,7 @@ ProtocolMessage = Union[
     Candidacy,
     Vote,
     Elected,
+    Ack,
     Claim,
     Sighting,
     TeamState,

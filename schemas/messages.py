@@ -213,6 +213,15 @@ class Elected(_Protocol):
     to: RobotId | None = None
 
 
+class Ack(_Protocol):
+    """A follower heard its society leader's ``beat`` (an ``elected``'s ``msg_id``), in ``term``: the leader
+    gives work only while a majority of the society has acknowledged a recent heartbeat (its lease)."""
+
+    kind: Literal["ack"] = "ack"
+    to: RobotId
+    beat: str = Field(min_length=1, max_length=128)
+
+
 class Claim(_Protocol):
     """The first finder of a target organises the task it raises (the paper's rule).
 

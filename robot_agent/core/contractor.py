@@ -92,6 +92,10 @@ class Held:
     relations: tuple[Relation, ...] = ()
     leading: bool = False  #: decomposed: this robot leads a team for it instead of doing it
     orphaned_at: float | None = None  #: its manager was lost then; the work goes on while a successor may come
+    #: we suspected its manager (heartbeats stopped, token up: it froze, or we are cut off from it): the team we
+    #: lead for it goes on, but gives no work anew until the manager sends the award again (meanwhile it may
+    #: have given the task to another: two teams would give the same parts out in the same terms)
+    parent_silent: bool = False
     team_term: int = 1  #: a team formed for it starts in this term at least (the award says)
     #: taken over as a lost leader's successor: the parent manager has not answered the hand-over yet
     awaiting_parent: bool = False
@@ -169,6 +173,9 @@ class Contractor:
         #: the formation hands the task over to the canceller instead (True), as to a parent that had not
         #: heard of the succession
         self.hand_over_again: Callable[[Held, Cancel, float], bool] = lambda h, msg, now: False
+        #: the manager of a task we lead a team for, silent for a while, gave us its award again: the team's
+        #: waiting work may go out (the node pokes that team's manager)
+        self.on_parent_back: Callable[[Held, float], None] | None = None
 
     # --- helpers ---------------------------------------------------------------
     def _fresh(self, msg: CallForProposals | Award | Cancel | Reject, remember: bool = True) -> bool:
@@ -246,6 +253,10 @@ class Contractor:
         if msg.team != "society" and self.authority(msg) is None:
             self.directory.heard_call(msg.sender, msg.team, msg.items, now)  # its leader holds the team's task
         if msg.bidders and self.port.me not in msg.bidders:
+            # not for us, but it may offer what we hold: then our copy may be superseded
+            offered = {t.id for t in msg.items}
+            if any(h.task.id in offered and h.team == msg.team for h in self.held) and self._fresh(msg, remember=False):
+                self._release_superseded(msg, now)
             return
         if not self._fresh(msg, remember=False):
             return
@@ -286,12 +297,17 @@ class Contractor:
             self.open_bids.pop(next(iter(self.open_bids)))
 
     def _release_superseded(self, msg: CallForProposals, now: float) -> None:
-        """A call that offers again a task we hold while waiting for our lost manager's successor: the
-        team formed again without us, so our copy of the work stops now (one holder per task)."""
+        """A call that offers again a task we hold, in its team, while we wait for our lost manager's
+        successor, or from another manager of the team in a newer term (the team was formed again without us:
+        our manager was cut off from its parent, which gave the team's task to another): our copy of the work
+        stops now (one holder per task). Before, a holder cut off from its silent manager by a partition worked
+        on beside the new team's holder until the heal."""
         offered = {t.id for t in msg.items}
         for i in reversed(range(len(self.held))):
             h = self.held[i]
-            if h.orphaned_at is not None and h.task.id in offered and h.team == msg.team:
+            if h.task.id not in offered or h.team != msg.team:
+                continue
+            if h.orphaned_at is not None or (msg.sender != h.manager and msg.term > h.term):
                 self._release(i, f"offered again by {msg.sender}: the team formed without us", now)
 
     def on_reject(self, msg: Reject, now: float) -> None:
@@ -327,6 +343,11 @@ class Contractor:
                 h.orphaned_at = None
                 h.awaiting_parent = False
                 self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
+                if h.parent_silent:
+                    h.parent_silent = False
+                    self.port.record("parent_back", msg.term, task=h.task.id, manager=msg.sender)
+                    if self.on_parent_back is not None:
+                        self.on_parent_back(h, now)
                 return
         successor = self.passed_on.get((msg.task.id, msg.auction_id))
         if successor is not None:  # our old award: the team we led for it is our successor's now
@@ -444,6 +465,13 @@ class Contractor:
     def release(self, index: int, reason: str, now: float) -> Held:
         """Give up ``held[index]`` without a report (its organiser changed)."""
         return self._release(index, reason, now)
+
+    def manager_suspected(self, robot: str) -> None:
+        """We suspect ``robot``: the teams we lead for what it gave us wait for its award again."""
+        for h in self.held:
+            if h.manager == robot and h.leading and not h.parent_silent:
+                h.parent_silent = True
+                self.port.record("parent_silent", h.term, task=h.task.id, manager=robot)
 
     def manager_lost(self, robot: str, now: float, successor: Callable[[Held], bool] = lambda h: False) -> None:
         """The manager of some held tasks is gone. Where ``successor(held)`` says one will come (the

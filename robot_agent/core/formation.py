@@ -15,7 +15,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
-from schemas import CallForProposals, Cancel, CooperativeRobot, Handover, Relation, TeamState
+from schemas import CallForProposals, Cancel, CooperativeRobot, Handover, Norms, Relation, TeamState
 
 from ..kinds.base import Plan
 from .contractor import Contractor, Held
@@ -98,9 +98,7 @@ class Formation:
             for g in earlier.goals.values():
                 for k, v in [(g.task.id, g.team_term), *g.part_terms.items()]:
                     terms[k] = max(terms.get(k, 0), v)
-        m = Manager(self.port, team_id, term, norms, plan.relations, directory=self.contractor.directory)
-        m.members = set(self.alive)
-        self.managers[team_id] = m
+        m = self._manager(team_id, term, norms, plan.relations, held)
         self.teams[team_id] = Team(held, plan)
         self.on_lead(team_id, term)
         self._open[team_id] = None
@@ -259,7 +257,7 @@ class Formation:
                     msg_id=self.port.new_id(), sender=self.port.me, term=m.term, team=team_id, to=to,
                     version=m.version, task=h.task, parent=h.manager, parent_team=h.team, parent_term=h.term,
                     auction_id=h.auction_id, price=h.price, goals=goals, relations=m.relations, norms=m.norms,
-                    members=tuple(members), parent_waits=h.orphaned_at is not None), "inbox", to)
+                    members=tuple(members), parent_waits=h.orphaned_at is not None or h.parent_silent), "inbox", to)
 
     def _send_handover(self, team: Team) -> None:
         """Tell the parent manager (as it is now: a lost society leader's successor) that we hold the team's
@@ -366,9 +364,7 @@ class Formation:
         team_id = state.team
         held = Held(state.task, state.parent, state.parent_team, state.parent_term, state.auction_id, state.price,
                     state.norms, leading=True)
-        m = Manager(self.port, team_id, term, state.norms, state.relations, directory=self.contractor.directory)
-        m.members = set(self.alive)
-        self.managers[team_id] = m
+        m = self._manager(team_id, term, state.norms, state.relations, held)
         handover = Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,
                             team=state.parent_team, to=state.parent, task_id=state.task.id,
                             previous=state.sender, team_term=term)
@@ -383,6 +379,23 @@ class Formation:
         m.load(state.goals, state.sender, now)
         self._send_handover(self.teams[team_id])
         m.handle_timer(now)
+
+    def _manager(self, team_id: str, term: int, norms: Norms, relations: tuple[Relation, ...], held: Held) -> Manager:
+        """The manager of a team we lead for ``held``: it gives no work anew while we suspect the parent."""
+        assert self.contractor is not None
+        m = Manager(self.port, team_id, term, norms, relations, directory=self.contractor.directory)
+        m.members = set(self.alive)
+        m.may_give = lambda now: not held.parent_silent
+        self.managers[team_id] = m
+        return m
+
+    def ask_parent(self, robot: str, now: float) -> None:
+        """``robot`` is heard again: each team we lead for work it gave us, waiting for its award, sends its
+        state now (it says ``parent_waits``: the award comes back, or a cancel if the task went to another)."""
+        for team_id in self._open:
+            team = self.teams[team_id]
+            if team.held.manager == robot and team.held.parent_silent:
+                team.next_beat = min(team.next_beat, now)
 
     def _forget_old(self, finished: str) -> None:
         """Keep the ``KEEP_FINISHED_TEAMS`` most recently finished teams; drop the rest entirely."""

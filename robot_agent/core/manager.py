@@ -31,7 +31,7 @@ from __future__ import annotations
 import enum
 import heapq
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from schemas import (
@@ -158,6 +158,8 @@ COMMITTED_ELSEWHERE = "committed elsewhere"  #: a contractor's decline after win
 SUPERSEDED = "superseded"  #: a decline of a goal whose team a successor leads now (``Decline.successor``)
 #: a refusal's reason prefix from a robot whose body cannot work now (``unavailable: actuator fault``)
 UNAVAILABLE = "unavailable"
+#: why a goal waits while the society's leader holds no lease (``Manager.may_give``)
+NO_LEASE = "waiting for a majority to hear the leader"
 
 #: s a goal whose holder led a team waits, after the holder is lost, for the team's successor to take it over
 HANDOVER_S = 1.0
@@ -250,6 +252,9 @@ class Manager:
         #: its next heartbeat, so that members joining a team below do not ripple states up the tree)
         self.teams_version = 0
         self.called = False  #: has this manager made a call yet (a sibling deferral applies to the first)
+        #: may we give work at ``now`` (call, award)? The society's leader may only while it holds its lease
+        #: (a majority heard it lately: ``Society.has_quorum``); what waits goes out when the lease is back
+        self.may_give: Callable[[float], bool] | None = None
 
     # --- helpers -------------------------------------------------------------------
     def _move(self, goal: Goal, new: GoalState, now: float, reason: str = "") -> None:
@@ -545,7 +550,12 @@ class Manager:
         handler(msg, now)
 
     # --- auction ---------------------------------------------------------------------
+    def _gives(self, now: float) -> bool:
+        return self.may_give is None or self.may_give(now)
+
     def _maybe_announce(self, now: float) -> None:
+        if not self._gives(now):
+            return
         if not self.called and SIBLING_DEFER_S > 0.0 and self.directory is not None and self.retry_at is None:
             rank = self.directory.sibling_rank(self.team)
             if rank:  # a sibling team calls first: its awards and reject are heard before ours
@@ -817,7 +827,8 @@ class Manager:
             self.goals[item].declined.clear()
         winners: dict[str, tuple[str, float]] = {}
         regrets: dict[str, float] = {}
-        if robots and items:
+        gives = self._gives(now)  # (no lease: every item waits, and no round counts against it)
+        if robots and items and gives:
             cost = [[a.bids[r][item] if item in a.bids[r] and not self._forbidden(r, item) else NO_BID
                      for item in items] for r in robots]
             won = least_total(cost)
@@ -832,9 +843,11 @@ class Manager:
                 robot, price = winners[item]
                 goal.regret = regrets.get(item, 0.0)
                 self._award(goal, robot, price, now)
+            elif not gives:
+                self._move(goal, GoalState.PENDING, now, NO_LEASE)
             else:
                 self._no_taker(goal, a, now)
-        if not winners:
+        if not winners and gives:
             self.retry_at = now + self.norms.cfp_timeout_s  # back off: nobody free took anything
         losers = set(a.bids) - {w for w, _ in winners.values()}
         if losers:
@@ -909,7 +922,7 @@ class Manager:
         offers = [(price, robot) for price, robot in goal.offers
                   if robot not in goal.declined and robot not in busy and robot in self.members
                   and not self._forbidden(robot, goal.task.id)]
-        if offers:
+        if offers and self._gives(now):
             price, robot = offers[0]
             goal.regret = round(offers[1][0] - price, 6) if len(offers) > 1 else MAX_REGRET_S
             self._award(goal, robot, price, now)

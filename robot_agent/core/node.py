@@ -114,6 +114,8 @@ class RobotCore:
         self.teams.on_state = self.contractor.team_state
         self.contractor.may_succeed = self.teams.may_succeed
         self.contractor.hand_over_again = self.formation.hand_over_again
+        self.contractor.on_parent_back = lambda h, now: self.managers[h.task.id].handle_timer(now) \
+            if h.task.id in self.managers else None
         self.formation.on_lead = self.teams.lead
         # a team formed anew (a claim, a second award) starts above every term of it we know: as a member,
         # or from the society's book, whose goals say the highest term their teams reached (a finder that
@@ -192,7 +194,9 @@ class RobotCore:
         self._seen[key] = None
         if len(self._seen) > _DEDUP_WINDOW:
             self._seen.popitem(last=False)
-        self.suspected.discard(msg.sender)  # heard again: it may be called and may stand again
+        if msg.sender in self.suspected:
+            self.suspected.discard(msg.sender)  # heard again: it may be called and may stand again
+            self.formation.ask_parent(msg.sender, now)  # and may give back (or take) what we lead for it
         if msg.sender in self.alive:  # (a stranger's forged sender ids must not grow it)
             self.heard_from[msg.sender] = now
         self.outbox.stats[f"recv.{msg.kind}"] += 1
@@ -248,6 +252,7 @@ class RobotCore:
             return
         self.suspected.add(robot)
         self.outbox.record("suspected", self.society.term, robot=robot)
+        self.contractor.manager_suspected(robot)
         for m in list(self.managers.values()):
             m.suspect(robot, now)
 
@@ -441,6 +446,10 @@ class RobotCore:
             self.society.on_elected(msg, now)
         elif kind == "vote":
             self.society.on_vote(msg, now)
+        elif kind == "ack":
+            m = self.managers.get(Society.TEAM)
+            if self.society.on_ack(msg, now) and m is not None:
+                m.handle_timer(now)  # the lease is back: what waited for it goes out
         elif kind == "team_state":
             if msg.team in self.formation.teams and msg.sender != self.me:
                 self.formation.step_down(msg, now)  # we were replaced while frozen or cut off
@@ -572,6 +581,7 @@ class RobotCore:
             if m is None:
                 m = self.managers[team] = Manager(self.outbox, team, self.society.leader_term, self.norms,
                                                   directory=self.directory)
+                m.may_give = self.society.has_quorum  # only while a majority hears us (the leader's lease)
                 m.members = set(self.alive)
                 if self.book is not None and self.book.sender != self.me:
                     # continue every task the last leader accepted: no client has to resubmit it
@@ -604,6 +614,7 @@ class RobotCore:
                         and not h.awaiting_parent:
                     h.manager, h.term = new, self.society.leader_term
                     self.outbox.record("followed", h.term, task=h.task.id, manager=new, previous=old)
+                    self.formation.ask_parent(new, now)  # (a team we lead for it waits for its award)
                     self.outbox.send(Confirm(msg_id=self.outbox.new_id(), sender=self.me, term=h.term, team=team,
                                              to=new, auction_id=h.auction_id, task_id=h.task.id), "inbox", new)
 

@@ -15,9 +15,18 @@ ability (:meth:`CooperativeRobot.leadership_score`):
    as we lose the leader too (followers notice a loss a few ms apart).
 3. A candidate with votes from a majority of the live robots it knows leads the
    term and announces ``Elected``; as leader it re-announces every heartbeat.
+4. Each follower answers every heartbeat of its leader with an ``Ack``. The
+   leader gives work (calls, awards) only while it holds a lease: a majority of
+   the live robots (itself among them) acknowledged a heartbeat sent less than
+   ``lease_s`` ago. A follower that heard a heartbeat suspects its leader no
+   earlier than ``suspect_s`` later, and ``lease_s`` is shorter, so a leader cut
+   off in a minority stops giving work before the majority can elect another
+   (Raft's check-quorum, as a lease: it keeps leading its side, and steps down
+   when it hears the newer leader).
 
 One vote per robot per term means at most one leader per term while the
-robots agree on who is alive (a partition can elect one leader per side).
+robots agree on who is alive (a partition can elect one leader per side; only
+the side with a majority of the society gives work).
 Terms only grow. A follower with a live leader does not vote, so a confused
 newcomer cannot depose a working leader: the leader answers it directly.
 """
@@ -25,10 +34,11 @@ newcomer cannot depose a working leader: the leader answers it directly.
 from __future__ import annotations
 
 import enum
+import math
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from schemas import Candidacy, CooperativeRobot, Elected, Hello, Vote
+from schemas import Ack, Candidacy, CooperativeRobot, Elected, Hello, Vote
 
 from .outbox import Outbox
 
@@ -38,6 +48,8 @@ MAX_TERM_AHEAD = 64
 MAX_HEARD_LEADERS = 256  #: leaderships remembered (see ``Society.heard_leaders``)
 #: CR frames kept at most; beyond, only the members' (and our own) are kept
 MAX_PROFILES = 4096
+#: our heartbeats a leader remembers the sending time of (an ack names one; an older one is stale)
+MAX_BEATS = 8
 
 
 class Role(enum.Enum):
@@ -58,6 +70,13 @@ class ElectionTimes:
     #: partition or a dead radio (its liveliness token lingers until the Zenoh lease ends), or a
     #: leader someone forged; it then stands or votes as if the leader were lost
     suspect_s: float = 3.0
+
+    @property
+    def lease_s(self) -> float:
+        """A leader gives work while a majority acknowledged a heartbeat it sent less than this ago: midway
+        between the heartbeat (an ack a little late is no lapse) and the suspicion (a follower that heard a
+        heartbeat votes for another leader no earlier than ``suspect_s`` after it)."""
+        return (self.heartbeat_s + self.suspect_s) / 2.0
 
 
 def _rank(score: float, robot_id: str) -> tuple[float, tuple[int, ...]]:
@@ -99,6 +118,12 @@ class Society:
         #: partition): such a leader's book may be merged into ours when it steps down
         self.heard_leaders: OrderedDict[tuple[str, int], None] = OrderedDict()
         self.on_change = None  #: set by the node: called with (old_leader, new_leader, now)
+        #: as leader: our recent heartbeats' ids, with when each was sent (the entry point's ``now``: it leaves
+        #: after that, so a lease counted from it ends early, never late)
+        self._beats: OrderedDict[str, float] = OrderedDict()
+        #: as leader: follower -> when the newest heartbeat it acknowledged was sent
+        self.acked: dict[str, float] = {}
+        self.lease_held = False  #: as last recorded (``lease_held`` / ``lease_lost`` events)
         self.whereabouts = dict  #: set by the node: ``at`` and ``drift`` for our hellos (where we are)
 
     # --- helpers -----------------------------------------------------------------
@@ -137,6 +162,10 @@ class Society:
         old = self.leader
         if self.role is Role.LEADER and leader != self.me:
             self.port.record("stepped_down", self.term, because=leader)
+        if not (self.role is Role.LEADER and leader == self.me and term == self.leader_term):
+            self._beats.clear()
+            self.acked.clear()  # a lease is of one leadership: this one starts with the acks of its first beat
+            self.lease_held = False
         self.leader, self.leader_term, self.leader_score = leader, term, score
         self.leader_heard = now
         self.term = max(self.term, term)
@@ -152,13 +181,71 @@ class Society:
             if self.on_change is not None:
                 self.on_change(old, leader, now)
 
-    def _announce(self, to: str | None = None) -> None:
+    def _announce(self, now: float, to: str | None = None) -> None:
         """Tell every robot (or one), and the clients watching task status, that we lead."""
-        if to is not None:
-            self.port.send(Elected(**self._header(self.leader_term, to), score=self.score), "inbox", to)
-            return
-        self.port.send(Elected(**self._header(self.leader_term), score=self.score))
-        self.port.send(Elected(**self._header(self.leader_term), score=self.score), "status")
+        self._beat(now, to)
+        if to is None:
+            self.port.send(Elected(**self._header(self.leader_term), score=self.score), "status")
+
+    def _beat(self, now: float, to: str | None = None) -> None:
+        """An ``Elected`` as heartbeat: to all, or to one robot; each follower acknowledges it."""
+        msg = Elected(**self._header(self.leader_term, to), score=self.score)
+        self._beats[msg.msg_id] = now
+        while len(self._beats) > MAX_BEATS:
+            self._beats.popitem(last=False)
+        if to is None:
+            self.port.send(msg)
+        else:
+            self.port.send(msg, "inbox", to)
+
+    def _ack(self, msg: Elected) -> None:
+        self.port.send(Ack(**self._header(msg.term, msg.sender), beat=msg.msg_id), "inbox", msg.sender)
+
+    # --- the leader's lease --------------------------------------------------------
+    def lease_until(self) -> float:
+        """Until when (our clock) we may give work as leader: a majority of the live robots, counting
+        ourselves, acknowledged heartbeats sent at most ``lease_s`` before it (-inf: not leader, or no
+        such majority)."""
+        if self.role is not Role.LEADER:
+            return -math.inf
+        need = self.majority() - 1
+        if need <= 0:
+            return math.inf  # alone
+        sent = sorted((t for r, t in self.acked.items() if r in self.members), reverse=True)
+        return sent[need - 1] + self.times.lease_s if len(sent) >= need else -math.inf
+
+    def has_quorum(self, now: float) -> bool:
+        return now < self.lease_until()
+
+    def _check_lease(self, now: float) -> bool:
+        """Record a lease gained or lost; True if it was just gained."""
+        held = self.has_quorum(now)
+        if held == self.lease_held:
+            return False
+        self.lease_held = held
+        acked = sum(1 for r, t in self.acked.items() if r in self.members and now < t + self.times.lease_s)
+        self.port.record("lease_held" if held else "lease_lost", self.leader_term, acked=acked,
+                         majority=self.majority())
+        return held
+
+    def on_ack(self, msg: Ack, now: float) -> bool:
+        """A follower heard one of our heartbeats; True if that gave us back the lease (work may go out)."""
+        if msg.to != self.me:
+            self.port.refuse("not_addressed", msg)
+            return False
+        if self.role is not Role.LEADER or msg.term != self.leader_term:
+            self.port.drop("stale", msg)
+            return False
+        if msg.sender not in self.members:
+            self.port.refuse("not_member", msg)
+            return False
+        sent = self._beats.get(msg.beat)
+        if sent is None:
+            self.port.drop("stale", msg)  # a beat too old to remember, or none of ours
+            return False
+        if sent > self.acked.get(msg.sender, -math.inf):
+            self.acked[msg.sender] = sent
+        return self._check_lease(now)
 
     # --- life --------------------------------------------------------------------
     def start(self, now: float) -> None:
@@ -167,7 +254,14 @@ class Society:
 
     def hello_again(self, now: float) -> None:
         """Resumed after a stop: announce ourselves again; with no leader we know, wait a grace for the
-        answers (the terms and the leader we missed) before standing."""
+        answers (the terms and the leader we missed) before standing. As leader, what our followers
+        acknowledged before the stop is no lease: our clock left the stop out, theirs did not, and they
+        may have elected another meanwhile: a heartbeat goes out now, and its acks (or a newer leader's
+        ``elected``) decide."""
+        self.acked.clear()
+        self._check_lease(now)
+        if self.role is Role.LEADER:
+            self._beat(now)
         self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
         if self.role is Role.FOLLOWER and self.leader is None and self.vote_at is None:
             self.timer = max(self.timer or now, now + self.times.grace_s)
@@ -210,7 +304,8 @@ class Society:
         self.votes.add(voter)
         if self.role is Role.CANDIDATE and len(self.votes & set(self.members)) >= self.majority():
             self._set_leader(self.me, self.term, self.score, now)
-            self._announce()
+            self._announce(now)
+            self._check_lease(now)
 
     def _suspect_at(self) -> float | None:
         if self.role is Role.FOLLOWER and self.leader is not None and self.leader != self.me:
@@ -218,6 +313,7 @@ class Society:
         return None
 
     def handle_timer(self, now: float) -> None:
+        self._check_lease(now)
         if self.vote_at is not None and now >= self.vote_at:
             self._cast_vote(now)
         suspect = self._suspect_at()
@@ -227,7 +323,7 @@ class Society:
             return
         self.timer = None
         if self.role is Role.LEADER:
-            self.port.send(Elected(**self._header(self.leader_term), score=self.score))
+            self._beat(now)
             self.timer = now + self.times.heartbeat_s
             return
         if self._leader_alive():
@@ -243,6 +339,8 @@ class Society:
 
     def next_timer(self) -> float | None:
         times = [t for t in (self.timer, self.vote_at, self._suspect_at()) if t is not None]
+        if self.lease_held and math.isfinite(self.lease_until()):
+            times.append(self.lease_until())  # (to record its end as it ends)
         return min(times, default=None)
 
     # --- messages ------------------------------------------------------------------
@@ -263,7 +361,7 @@ class Society:
             self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile, **self.whereabouts()),
                            "inbox", msg.sender)
             if self.role is Role.LEADER:
-                self._announce(msg.sender)
+                self._announce(now, msg.sender)
 
     def on_candidacy(self, msg: Candidacy, now: float) -> None:
         if msg.sender not in self.members:
@@ -273,7 +371,7 @@ class Society:
             return
         if self.role is Role.LEADER:
             self.port.drop("leader_alive", msg)
-            self._announce(msg.sender)  # someone missed us: tell it directly who leads
+            self._announce(now, msg.sender)  # someone missed us: tell it directly who leads
             return
         if self._leader_alive():
             self.port.drop("leader_alive", msg)  # our leader is alive and answers the candidate
@@ -308,6 +406,11 @@ class Society:
         self._count_vote(msg.sender, now)
 
     def on_elected(self, msg: Elected, now: float) -> None:
+        self._on_elected(msg, now)
+        if self.role is Role.FOLLOWER and self.leader == msg.sender and self.leader_term == msg.term:
+            self._ack(msg)  # a heartbeat of the leader we follow (maybe the one that made us follow it)
+
+    def _on_elected(self, msg: Elected, now: float) -> None:
         if msg.sender == self.leader and msg.term == self.leader_term:
             self.leader_heard = now
             return  # heartbeat
@@ -329,7 +432,7 @@ class Society:
                 self._set_leader(msg.sender, msg.term, msg.score, now)
             else:
                 self.port.drop("stale", msg)
-                self._announce(msg.sender)  # an older or worse leader: tell it
+                self._announce(now, msg.sender)  # an older or worse leader: tell it
             return
         same_term_better = (msg.term == self.leader_term and self.leader is not None and
                             _rank(msg.score, msg.sender) > _rank(self.leader_score, self.leader))

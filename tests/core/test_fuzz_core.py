@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from robot_agent.core.society import MAX_TERM_AHEAD
 from robot_agent.simnet import SimNet, make_profile
 from schemas import (
+    Ack,
     Award,
     Bid,
     CallForProposals,
@@ -67,7 +68,7 @@ def hostile(draw) -> tuple[str | None, object]:
     """(inbox it is put on, or None for the broadcast key; the message)."""
     kind = draw(st.sampled_from([
         "cfp", "propose", "refuse", "award", "reject", "confirm", "decline", "done", "failure", "withdraw",
-        "cancel", "hello", "candidacy", "vote", "elected", "claim", "sighting", "submit"]))
+        "cancel", "hello", "candidacy", "vote", "elected", "ack", "claim", "sighting", "submit"]))
     head = dict(msg_id=f"h:{next(_n)}", sender=draw(st.sampled_from(SENDERS)), term=draw(st.sampled_from(TERMS)),
                 team=draw(st.sampled_from(TEAMS)))
     to = draw(st.sampled_from(ROBOTS))
@@ -93,6 +94,8 @@ def hostile(draw) -> tuple[str | None, object]:
         "candidacy": lambda: Candidacy(**head, score=draw(st.sampled_from((0.0, 1.0, 1e300, -1e300)))),
         "vote": lambda: Vote(**head, to=to),
         "elected": lambda: Elected(**head, score=draw(st.sampled_from((0.0, 1e300)))),
+        # (a beat id like the leader's own: r1's ids are "r1:N"; a forged sender is for signed messages)
+        "ack": lambda: Ack(**head, to=to, beat=draw(st.sampled_from(("r1:3", "r2:1", "b" * 128)))),
         "claim": lambda: Claim(**head, task=task, organising=draw(st.booleans())),
         "sighting": lambda: Sighting(**head, target=draw(st.sampled_from(("e1", "b", "ghost"))), x=1.0, y=1.0),
         "submit": lambda: TaskSubmit(**head, task=task),

@@ -239,3 +239,126 @@ def test_a_member_cut_off_while_its_leaf_went_to_another_lets_it_go_once_it_hear
            "data": {"action": "partition", "target": member, "active": False}}]
     assert single_holder(sorted(h, key=lambda e: e["ts"]), Limits(settle_s=2.0)) == []
 
+
+
+def _history(net: HarnessSimNet, faults: list[dict] = ()) -> list[dict]:
+    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
+    return sorted(h + list(faults), key=lambda e: e["ts"])
+
+
+def _cut(net: HarnessSimNet, side: set[str]) -> list[dict]:
+    """Put ``side`` in radio group 1 (tokens stay); the harness's records of it."""
+    for rid in side:
+        net.groups[rid] = 1
+    return [{"ts": net.now, "robot": "harness", "term": 0, "name": "fault",
+             "data": {"action": "partition", "target": rid, "active": True, "value": 1}} for rid in sorted(side)]
+
+
+def _heal(net: HarnessSimNet) -> list[dict]:
+    out = [{"ts": net.now, "robot": "harness", "term": 0, "name": "fault",
+            "data": {"action": "partition", "target": rid, "active": False}} for rid in sorted(net.groups)]
+    net.groups.clear()
+    return out
+
+
+def test_a_society_leader_cut_off_in_a_minority_gives_no_work_there():
+    """The society's leader and two others are cut off from the five robots that hold the sweep's team. Its
+    lease (a majority acknowledged a recent heartbeat) ends before any of the five can suspect it, so it gives
+    nothing out on its side: it suspects the team's leader, but calls nobody for its task. Before, it awarded
+    the task anew in the minority, while the majority's new leader kept the team: after the heal the two
+    trees gave the same parts out in the same terms (sweep nemesis with a partition, seed 254)."""
+    from harness.check import Limits, check
+
+    net = _area_under_way()
+    net.run_for(1.5)
+    leader = next(r for r, x in net.robots.items() if x.core.is_leader)
+    (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
+    assert formed.robot != leader, "seed gave the team to the society's leader"
+    side = {leader} | set(sorted(r for r in net.robots if r not in (leader, formed.robot))[:2])
+    t_cut = net.now
+    faults = _cut(net, side)
+    net.run_for(6.0)  # past every suspicion
+    mine = [e for e in net.log if e.t > t_cut and e.robot == leader]
+    (lost,) = [e for e in mine if e.name == "lease_lost"]
+    assert lost.t - t_cut <= net.robots[leader].core.society.times.lease_s
+    assert [e for e in mine if e.name == "orphaned" and e.data["task"] == "area"], "it never suspected the team"
+    assert not [e for e in mine if e.name in ("cfp", "awarded") and e.t >= lost.t]
+    new = [e for e in net.log if e.t > t_cut and e.name == "elected" and e.robot == e.data["leader"]]
+    assert new and new[0].robot not in side and new[0].term > lost.term
+    faults += _heal(net)
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0)
+    net.run_for(3.0)
+    res = check(_history(net, faults), Limits(settle_s=2.0))
+    assert res.violations == [], [v.message for v in res.violations]
+
+
+def test_a_team_leader_cut_off_from_its_parent_gives_nothing_out_until_the_parent_answers():
+    """The sweep's team leader and one of its members are cut off from the society's leader, which gives the
+    team's task to another team. On the cut-off side the leader suspects its parent: its team goes on with
+    what it holds, but calls nobody for the leaves of members it lost, and after the heal its parent's cancel
+    ends it. Before, it gave those leaves out again the moment the partition healed, in the same team terms as
+    the new team (sweep nemesis with a partition, seed 228)."""
+    from harness.check import Limits, check
+
+    net = _area_under_way()
+    net.run_for(1.5)
+    leader = next(r for r, x in net.robots.items() if x.core.is_leader)
+    (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
+    head = formed.robot
+    assert head != leader, "seed gave the team to the society's leader"
+    st = net.robots[head].core.teams.states.get("area") or next(
+        r.core.teams.states["area"] for r in net.robots.values() if "area" in r.core.teams.states)
+    member = sorted(set(st.members) - {head, leader})[0]
+    t_cut = net.now
+    faults = _cut(net, {head, member})
+    assert net.run_until(lambda: any(e.t > t_cut and e.name == "parent_silent" and e.robot == head
+                                     for e in net.log), net.now + 6.0)
+    (silent,) = [e for e in net.log if e.t > t_cut and e.name == "parent_silent" and e.robot == head]
+    net.run_for(4.0)
+    gave = [e for e in net.log if e.t >= silent.t and e.robot == head and e.name in ("cfp", "awarded")
+            and any(t.startswith("area.") for t in e.data.get("items", [e.data.get("task", "")]))]
+    assert [e for e in net.log if e.t > t_cut and e.robot == head and e.name == "orphaned"], "lost no member"
+    assert not gave, gave
+    faults += _heal(net)
+    t_heal = net.now
+    assert net.run_until(lambda: any(e.t > t_heal and e.robot == head and e.name == "released"
+                                     and e.data["task"] == "area" for e in net.log), net.now + 5.0)
+    assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0)
+    net.run_for(3.0)
+    res = check(_history(net, faults), Limits(settle_s=2.0))
+    assert res.violations == [], [v.message for v in res.violations]
+
+
+def test_a_society_leader_no_majority_hears_gives_nothing_out_until_one_hears_it_again():
+    """Cut off with one other robot of five, the leader's lease ends within ``lease_s`` of the cut, before
+    anyone can suspect it. A task submitted then is accepted but waits: no call until the partition heals
+    and a majority acknowledges a heartbeat again; then it is done, by the same leader (nobody suspected
+    it: the cut was shorter than ``suspect_s``)."""
+    from robot_agent.core.society import ElectionTimes
+    from schemas import Task
+
+    # (a suspicion of 5 s: the lease, 3 s, ends a heartbeat and more before it, so the heal comes between)
+    net = HarnessSimNet(seed=1, lease_s=1.0, times=ElectionTimes(heartbeat_s=1.0, suspect_s=5.0))
+    for i in range(5):
+        net.add_robot(f"r{i}", (float(i), 0.0), profile=make_profile(f"r{i}"))
+    net.run_for(3.0)
+    leader = next(r for r, x in net.robots.items() if x.core.is_leader)
+    soc = net.robots[leader].core.society
+    assert soc.has_quorum(net.now) and soc.times.lease_s == 3.0
+    t_cut = net.now
+    _cut(net, {leader, sorted(set(net.robots) - {leader})[0]})
+    assert net.run_until(lambda: not soc.has_quorum(net.now), net.now + soc.times.lease_s)
+    net.run_for(0.01)
+    (lost,) = [e for e in net.log if e.t > t_cut and e.robot == leader and e.name == "lease_lost"]
+    assert lost.t - t_cut <= soc.times.lease_s
+    net.submit(Task(id="v", kind="visit", params={"x": 1.0, "y": 1.0}))
+    net.run_for(0.2)
+    assert [e for e in net.log if e.robot == leader and e.name == "goal_accepted" and e.data["task"] == "v"]
+    assert not [e for e in net.log if e.t > lost.t and e.robot == leader and e.name == "cfp"]
+    assert net.now - t_cut < soc.times.suspect_s
+    _heal(net)
+    assert net.run_until(lambda: net.task_state("v") == "done", net.now + 30.0)
+    (held,) = [e for e in net.log if e.t > lost.t and e.robot == leader and e.name == "lease_held"]
+    (call,) = [e for e in net.log if e.t > lost.t and e.robot == leader and e.name == "cfp"]
+    assert call.t >= held.t and call.data["items"] == ["v"]
+    assert not [e for e in net.log if e.t > t_cut and e.name in ("candidacy", "leader_lost")]

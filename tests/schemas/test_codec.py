@@ -31,6 +31,7 @@ SAMPLES = [
     s.Candidacy(**HEAD, score=0.5),
     s.Vote(**HEAD, to="r2"),
     s.Elected(**HEAD, score=0.5),
+    s.Ack(**HEAD, to="r2", beat="r1:7"),
     s.Claim(**HEAD, task=TASK),
     s.Sighting(**HEAD, target="e1", x=1.0, y=2.0),
     s.TeamState(**HEAD | {"team": "t0"}, to="r2", version=4, task=TASK, parent="r0", parent_team="society",
