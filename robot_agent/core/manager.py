@@ -1157,6 +1157,14 @@ class Manager:
         goal = self.goals.get(msg.task_id)
         if goal is None or goal.state in FINAL or msg.sender not in goal.team:
             self.port.refuse("handover", msg)
+            if goal is not None and goal.state not in FINAL and goal.holder not in (None, msg.sender) \
+                    and goal.team_term > msg.team_term:
+                # a successor in an older term of the team than the holder leads now (the leader it replaced
+                # was given the task back and formed the team anew): it must not go on beside that team.
+                # Before, it re-sent its hand-over every heartbeat and kept working until its grace ran out
+                self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task_id,
+                                      reason=f"award withdrawn: held by {goal.holder} in team term {goal.team_term}"),
+                               "inbox", msg.sender)
             return
         goal.team_term = max(goal.team_term, msg.team_term)
         if goal.holder == msg.sender and goal.state in (GoalState.CONFIRMED, GoalState.AWARDED):

@@ -365,6 +365,27 @@ def test_a_confirm_from_the_lost_holders_successor_waits_for_its_hand_over_and_c
     assert [a.to for a in sent(port, "award")] == ["s"]
 
 
+def test_a_hand_over_from_an_older_term_of_the_team_than_its_holder_leads_now_is_cancelled():
+    """A successor frozen past its lease (it had replaced ``x``, cut off, in team term 2) resumes after the
+    society's new leader gave the task back to ``x``, which formed the team anew in term 6: its hand-over
+    names ``x`` as predecessor, but ``x`` leads the team now. Before, it was refused without a word, and the
+    successor re-sent it every heartbeat and went on with its parts beside ``x``'s team until its grace ran
+    out (3.5 s of two holders: transport nemesis with a partition, seed 35). A hand-over from a robot not in
+    the team, and not older than its term, is only refused."""
+    m, port = manager(members=("m", "x", "s", "y"))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="x", price=3.0, auction_id="a0",
+                       team=("x", "y"), team_term=6),), "m", 0.0)
+    clear(port)
+    m.on_message(Handover(**head("s"), task_id="t1", previous="x", team_term=2), 0.01)
+    (cancel,) = sent(port, "cancel")
+    assert cancel.to == "s" and cancel.task_id == "t1" and cancel.holder is None and "team term 6" in cancel.reason
+    goal = m.goals["t1"]
+    assert goal.holder == "x" and goal.state is GoalState.CONFIRMED and port.stats["refused.handover"] == 1
+    clear(port)
+    m.on_message(Handover(**head("s"), task_id="t1", previous="x", team_term=7), 0.02)
+    assert not sent(port, "cancel") and port.stats["refused.handover"] == 2 and m.goals["t1"].holder == "x"
+
+
 def test_a_lost_holders_last_confirm_does_not_give_it_the_goal_back_and_its_token_decides():
     """A holder's confirm can arrive after its token went (sent just before it crashed): the goal was given
     back to the dead robot, and waited for supervision before it was called again. Now the token decides:

@@ -127,8 +127,8 @@ def test_a_world_fault_reaches_the_world(spawner, router, tmp_path: Path):
 # Each test is one small `hwrom chaos` run (``harness.chaos.run_chaos``, the command's own function) of a
 # sweep split in four leaves, under one fault aimed by role; it ends with every task done and the
 # checker (harness/check.py) finding no violation in the merged history. The robots start in a strip
-# 8 m left of the area, so each fault hits holders on their way. A partition on real processes is not in
-# the harness yet (only `--sim` has one), so "a partition healed" is not among these.
+# 8 m left of the area, so each fault hits holders on their way; the last one cuts a minority off and
+# heals it.
 
 SWEEP = """
 name = "faults-sweep"

@@ -14,7 +14,7 @@ def test_the_sweep_nemesis_on_many_seeds_finishes_every_sweep_with_no_violation(
     summary = run_seeds(load("sweep"), load_nemesis("sweep"), range(1, 13))
     assert summary["runs"] == 12 and summary["finished"] == 12
     assert summary["failing_seeds"] == [], summary["examples"]
-    assert set(summary["faults"]) == {"kill", "pause", "actuator", "radio"}
+    assert set(summary["faults"]) == {"kill", "pause", "actuator", "radio", "partition"}
     assert summary["faults"]["kill"]["not_recovered"] == 0
 
 
