@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 
 from schemas import Ack, Candidacy, CooperativeRobot, Elected, Hello, Vote
@@ -121,8 +121,11 @@ class Society:
         #: as leader: our recent heartbeats' ids, with when each was sent (the entry point's ``now``: it leaves
         #: after that, so a lease counted from it ends early, never late)
         self._beats: OrderedDict[str, float] = OrderedDict()
-        #: as leader: follower -> when the newest heartbeat it acknowledged was sent
+        #: as leader: follower -> when the newest heartbeat it acknowledged was sent (members only), and how many
+        #: followers' newest is each such time (a handful of distinct beats: the lease is read off it in
+        #: O(beats), not O(members), for every ack and call)
         self.acked: dict[str, float] = {}
+        self._acked_at: Counter[float] = Counter()
         self.lease_held = False  #: as last recorded (``lease_held`` / ``lease_lost`` events)
         self.whereabouts = dict  #: set by the node: ``at`` and ``drift`` for our hellos (where we are)
 
@@ -164,7 +167,7 @@ class Society:
             self.port.record("stepped_down", self.term, because=leader)
         if not (self.role is Role.LEADER and leader == self.me and term == self.leader_term):
             self._beats.clear()
-            self.acked.clear()  # a lease is of one leadership: this one starts with the acks of its first beat
+            self._forget_acks()  # a lease is of one leadership: this one starts with the acks of its first beat
             self.lease_held = False
         self.leader, self.leader_term, self.leader_score = leader, term, score
         self.leader_heard = now
@@ -211,8 +214,25 @@ class Society:
         need = self.majority() - 1
         if need <= 0:
             return math.inf  # alone
-        sent = sorted((t for r, t in self.acked.items() if r in self.members), reverse=True)
-        return sent[need - 1] + self.times.lease_s if len(sent) >= need else -math.inf
+        for sent in sorted(self._acked_at, reverse=True):
+            need -= self._acked_at[sent]
+            if need <= 0:
+                return sent + self.times.lease_s
+        return -math.inf
+
+    def _set_ack(self, robot: str, sent: float | None) -> None:
+        old = self.acked.pop(robot, None)
+        if old is not None:
+            self._acked_at[old] -= 1
+            if not self._acked_at[old]:
+                del self._acked_at[old]
+        if sent is not None:
+            self.acked[robot] = sent
+            self._acked_at[sent] += 1
+
+    def _forget_acks(self) -> None:
+        self.acked.clear()
+        self._acked_at.clear()
 
     def has_quorum(self, now: float) -> bool:
         return now < self.lease_until()
@@ -223,7 +243,7 @@ class Society:
         if held == self.lease_held:
             return False
         self.lease_held = held
-        acked = sum(1 for r, t in self.acked.items() if r in self.members and now < t + self.times.lease_s)
+        acked = sum(1 for t in self.acked.values() if now < t + self.times.lease_s)
         self.port.record("lease_held" if held else "lease_lost", self.leader_term, acked=acked,
                          majority=self.majority())
         return held
@@ -244,8 +264,9 @@ class Society:
             self.port.drop("stale", msg)  # a beat too old to remember, or none of ours
             return False
         if sent > self.acked.get(msg.sender, -math.inf):
-            self.acked[msg.sender] = sent
-        return self._check_lease(now)
+            self._set_ack(msg.sender, sent)
+        # (held: an ack only makes it longer; the timer records its end)
+        return False if self.lease_held else self._check_lease(now)
 
     # --- life --------------------------------------------------------------------
     def start(self, now: float) -> None:
@@ -258,7 +279,7 @@ class Society:
         acknowledged before the stop is no lease: our clock left the stop out, theirs did not, and they
         may have elected another meanwhile: a heartbeat goes out now, and its acks (or a newer leader's
         ``elected``) decide."""
-        self.acked.clear()
+        self._forget_acks()
         self._check_lease(now)
         if self.role is Role.LEADER:
             self._beat(now)
@@ -476,6 +497,7 @@ class Society:
 
     def member_down(self, robot: str, now: float) -> None:
         self.members.discard(robot)
+        self._set_ack(robot, None)  # (what it acknowledged counts only while its token is up)
         # its profile stays: a token that goes and comes back (a lease missed under load: every token of the
         # society goes at once for the robot whose session missed it) brings no new hello, and a robot whose
         # frame is unknown is called on every call (it cannot be bounded); a changed frame comes with a hello
