@@ -37,17 +37,21 @@ def open_transport(router: EmbeddedRouter) -> Iterator[Callable[..., Transport]]
             t.close()
 
 
-def put_until_heard(sender: Transport, receiver: Transport, key: str, timeout_s: float = DEADLINE_S) -> None:
-    """Publish probes until the receiver's subscription is routed (declarations travel asynchronously)."""
+def put_until_heard(sender: Transport, receiver: Transport, key: str, timeout_s: float = DEADLINE_S,
+                    payload: bytes = b"probe") -> list[bytes]:
+    """Publish ``payload`` until the receiver hears it (a subscription's declaration travels asynchronously,
+    and a session starved past its lease under load loses what was sent meanwhile); what it heard before."""
     deadline = time.monotonic() + timeout_s
+    before: list[bytes] = []
     while time.monotonic() < deadline:
-        sender.put(key, b"probe")
+        sender.put(key, payload)
         try:
             item = receiver.inbox.get(timeout=0.05)
         except queue.Empty:
             continue
-        if item.payload == b"probe":
-            return
+        if item.payload == payload:
+            return before
+        before.append(item.payload)
     raise AssertionError(f"nothing heard on {key}")
 
 
@@ -116,11 +120,10 @@ def test_a_remote_only_subscription_never_hears_its_own_session(open_transport) 
     me.subscribe("hwrom/t/bcast", "proto", remote_only=True)
     put_until_heard(other, me, "hwrom/t/bcast")
     me.put("hwrom/t/bcast", b"mine")
-    other.put("hwrom/t/bcast", b"theirs")
-    # zenoh keeps one publisher's order, not two's: wait for theirs, then give mine as long again
-    assert next_matching(me.inbox, lambda i: i.payload in (b"mine", b"theirs")).payload == b"theirs"
-    other.put("hwrom/t/bcast", b"again")
-    assert next_matching(me.inbox, lambda i: i.payload in (b"mine", b"again")).payload == b"again"
+    # zenoh keeps one publisher's order, not two's: wait for theirs, then give mine as long again (each
+    # published until heard: once, under the whole suite's load, a single put of theirs never came)
+    assert b"mine" not in put_until_heard(other, me, "hwrom/t/bcast", payload=b"theirs")
+    assert b"mine" not in put_until_heard(other, me, "hwrom/t/bcast", payload=b"again")
 
 
 def test_liveliness_put_then_delete_when_the_session_closes(open_transport) -> None:
