@@ -329,11 +329,9 @@ class Contractor:
         if not self._fresh(msg):
             return
         head = self._reply_header(msg)
-        report = self.reports.get((msg.task.id, msg.auction_id))
+        report = self.reports.get((msg.task.id, msg.auction_id)) or self._done(msg.task.id)
         if report is not None:  # our report was lost: say it again
-            again = report.model_copy(update={"msg_id": self.port.new_id(), "to": msg.sender, "term": msg.term,
-                                              "team": msg.team})  # to whoever manages the goal now
-            self.port.send(again, "inbox", msg.sender)
+            self._report_again(report, msg.sender, msg.team, msg.term)
             return
         for h in self.held:
             if h.task.id == msg.task.id:  # a repeated award: confirm again, hold once
@@ -536,6 +534,18 @@ class Contractor:
             self.port.record("failed", h.term, task=task_id, reason=reason)
         self._say_free()
 
+    def _done(self, task_id: str) -> Done | None:
+        """Our done of ``task_id`` under any award: a task done is not done again, whoever awards it now (a
+        team's successor holds its task under the award the lost leader had; the parent's award of it, after
+        the done was lost, named its own auction: the successor took the task again and formed a second team
+        for it in a term the team had meanwhile, in the sweep under a fault every 10 s)."""
+        return next((r for (t, _), r in reversed(self.reports.items()) if t == task_id and r.kind == "done"), None)
+
+    def _report_again(self, report: Done | Failure | Withdraw, to: str, team: str, term: int) -> None:
+        """A report that was lost, to whoever manages the goal now (in its team and term)."""
+        again = report.model_copy(update={"msg_id": self.port.new_id(), "to": to, "term": term, "team": team})
+        self.port.send(again, "inbox", to)
+
     def _report(self, h: Held, msg: Done | Failure | Withdraw) -> None:
         self.reports[(h.task.id, h.auction_id)] = msg
         while len(self.reports) > 256:
@@ -619,6 +629,14 @@ class Contractor:
         robot's is not ours any more (its cancel was lost: we were cut off, or frozen past the supervision
         asks). Not within ``STATE_SETTLE_S`` of our confirm: a state sent before our award may come after it."""
         records = {g.task.id: g for g in state.goals}
+        for r in state.goals:
+            report = self.reports.get((r.task.id, r.auction_id)) if r.holder == self.port.me else None
+            if report is not None and report.kind == "done" and r.state in ("awarded", "confirmed") \
+                    and report.team == state.team:
+                # the team's state still waits for what we did: our done was lost (its manager was cut off or
+                # frozen when it left). Before, a new team for the task did the work again: a capture ring
+                # closed while its leader's radio was cut was called for anew, and the evader got away
+                self._report_again(report, state.sender, state.team, state.term)
         for i in reversed(range(len(self.held))):
             h = self.held[i]
             r = records.get(h.task.id)

@@ -1112,6 +1112,16 @@ class Manager:
             self.port.drop("late", msg)
             return
         goal.team_term = max(goal.team_term, msg.term)
+        if goal.holder is None and goal.lost_holder == msg.sender:
+            # the holder we lost (suspected: cut off, or frozen) is heard again and still leads its team: it gets
+            # the goal back, as on its confirm, without waiting for a successor's hand-over (a successor's, if
+            # one comes, still replaces it). Before, its state was taken for a successor's, the goal was called
+            # for when the wait ended, and a new team did the team's work again (pursuit under a fault every
+            # 10 s: a capture ring closed while its leader's radio was cut was formed anew; the run timed out)
+            waited, goal.handover_until = goal.handover_until, None
+            if self._give_back(goal, msg.sender, now):
+                return
+            goal.handover_until = waited
         if goal.holder is None and goal.handover_until is not None and msg.sender in goal.team:
             return  # the lost holder's successor, its hand-over on the way
         if goal.holder != msg.sender:

@@ -247,3 +247,54 @@ def test_an_award_of_a_team_task_we_passed_on_to_our_successor_is_declined_namin
     clear(port)
     c.on_award(award(area, auction="a2"), 3.0)  # a new award of it (another auction) is a new contract
     assert [h.task.id for h in c.held] == ["area"]
+
+
+def test_a_done_the_teams_state_still_waits_for_is_said_again_to_the_states_sender():
+    """Our done left while our manager's radio was cut (or it was frozen): its team's state goes on naming us
+    the goal's holder, confirmed. We say the done again, to the state's sender in its term, on each such
+    state, until the state shows the goal done. Before, the report was said again only on a repeated award,
+    which a manager cut off never sent: a new team did the work again (a capture ring closed while its
+    leader's radio was cut, formed anew; the evader got away and the run timed out)."""
+    from schemas import Done, GoalRecord, TeamState
+
+    c, port = contractor()
+    t1 = task(1)
+    c.on_award(Award(msg_id="m:1", sender="m", term=3, team="area", to="c", auction_id="a1", task=t1, price=5.0,
+                     norms=Norms()), 0.0)
+    c.finished("t1", True, "", {}, 1.0)
+    assert [s.to for s in sends(port) if isinstance(s.msg, Done)] == ["m"]
+    clear(port)
+    area = Task(id="area", kind="sweep", params={"x0": 0, "y0": 0, "x1": 4, "y1": 4})
+
+    def state(sender: str, term: int, st: str, holder: str = "c", team: str = "area") -> TeamState:
+        return TeamState(msg_id=f"{sender}:{next(_n)}", sender=sender, term=term, team=team, to="c", version=1,
+                         task=area, parent="p", parent_team="society", parent_term=1, auction_id="x", price=1.0,
+                         members=("c", sender), goals=(GoalRecord(task=t1, state=st, holder=holder, auction_id="a1"),))
+
+    c.team_state(state("m", 3, "confirmed"), 2.0)
+    (again,) = [s for s in sends(port) if isinstance(s.msg, Done)]
+    assert (again.to, again.msg.team, again.msg.term, again.msg.task_id) == ("m", "area", 3, "t1")
+    clear(port)
+    c.team_state(state("s", 4, "confirmed"), 3.0)  # the team's successor, in its term: to it
+    assert [(s.to, s.msg.term) for s in sends(port) if isinstance(s.msg, Done)] == [("s", 4)]
+    clear(port)
+    for quiet in (state("s", 4, "done"), state("s", 4, "confirmed", holder="d"), state("s", 4, "confirmed", team="b")):
+        c.team_state(quiet, 4.0)  # done already, another's now, or another team's goal of that id
+    assert not [s for s in sends(port) if isinstance(s.msg, Done)]
+
+
+def test_an_award_of_a_task_we_did_under_another_award_is_answered_with_our_done():
+    """We held a team's task as its successor, under the lost leader's award (its auction id), and reported
+    it done; the report was lost (the parent was frozen). The parent's award of it again names its own
+    auction. Before, it was taken as a new contract: a second team for the task was formed, in a term the
+    task's other team had meanwhile (sweep under a fault every 10 s, seed 9). Now our done goes again."""
+    from schemas import Done
+
+    c, port = contractor()
+    t1 = task(1)
+    c.on_award(award(t1, auction="old"), 0.0)
+    c.finished("t1", True, "", {}, 1.0)
+    clear(port)
+    c.on_award(award(t1, auction="new", term=2), 2.0)
+    (again,) = [s for s in sends(port) if s.msg.kind != "free"]
+    assert isinstance(again.msg, Done) and again.to == "m" and again.msg.term == 2 and not c.held

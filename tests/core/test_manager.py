@@ -386,6 +386,27 @@ def test_a_hand_over_from_an_older_term_of_the_team_than_its_holder_leads_now_is
     assert not sent(port, "cancel") and port.stats["refused.handover"] == 2 and m.goals["t1"].holder == "x"
 
 
+def test_a_suspected_holder_heard_again_leading_its_team_gets_the_goal_back_at_once():
+    """The holder of a team's task was suspected (its radio cut), and the goal waits for a successor's
+    hand-over. Its own team state comes first: it still leads the team, so it gets the goal back, as on its
+    confirm. Before, its state was taken for a successor's, the goal was called for when the wait ended, and
+    a new team did the team's done work again (pursuit under a fault every 10 s: the run timed out)."""
+    from schemas import TeamState
+
+    m, port = manager(members=("m", "a", "x", "y"))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="a", price=3.0, auction_id="a0",
+                       team=("a", "x"), team_term=2),), "m", 0.0)
+    m.suspect("a", 1.0)
+    goal = m.goals["t1"]
+    assert goal.holder is None and goal.lost_holder == "a" and goal.handover_until is not None
+    clear(port)
+    m.on_team_state(TeamState(msg_id="a:7", sender="a", term=2, team="t1", to="m", version=3, task=visit(1),
+                              parent="m", parent_team="society", parent_term=1, auction_id="a0", price=3.0,
+                              members=("a", "x"), parent_waits=True), 1.2)
+    assert goal.holder == "a" and goal.state is GoalState.CONFIRMED and goal.handover_until is None
+    assert [a.to for a in sent(port, "award")] == ["a"] and not sent(port, "cancel")
+
+
 def test_a_lost_holders_last_confirm_does_not_give_it_the_goal_back_and_its_token_decides():
     """A holder's confirm can arrive after its token went (sent just before it crashed): the goal was given
     back to the dead robot, and waited for supervision before it was called again. Now the token decides:
