@@ -197,6 +197,15 @@ def build(sc: Scenario, seed: int) -> tuple[HarnessSimNet, dict[str, Cooperative
     return net, profiles, poses
 
 
+def history(net: SimNet, faults: Iterable[dict] = ()) -> list[dict]:
+    """The simulated network's log as one history, with the harness's ``faults`` (their ``ts`` on
+    ``SIM_EPOCH``): a fault first, then what it caused at the same simulated instant (the sort is stable)."""
+    events = list(faults) + [{"kind": "event", "ts": SIM_EPOCH + e.t, "robot": e.robot, "term": e.term,
+                              "name": e.name, "data": dict(e.data)} for e in net.log]
+    events.sort(key=lambda e: e["ts"])
+    return events
+
+
 def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()) -> dict:
     """One seeded simulated run under ``nemesis``: ``finished``, simulated seconds, the check."""
     net, profiles, poses = build(sc, seed)
@@ -223,11 +232,7 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
             nem.driver.step(net.now - t_start, nem.view, nem.do)
     nem.driver.end_all(nem.do)
     net.run_for(0.5)  # let the ends of the faults settle into the log
-    # a fault first, then what it caused at the same simulated instant (the sort is stable)
-    events = nem.faults + [{"kind": "event", "ts": SIM_EPOCH + e.t, "robot": e.robot, "term": e.term,
-                            "name": e.name, "data": dict(e.data)} for e in net.log]
-    events.sort(key=lambda e: e["ts"])
-    check = history_report(events, limits, max_witnesses=20)
+    check = history_report(history(net, nem.faults), limits, max_witnesses=20)
     return {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3),
             "states": {t: net.task_state(t) for t in wanted}, "fired": nem.driver.log,
             "violations": check["violations"], "violation_details": check["violation_details"],

@@ -360,8 +360,9 @@ class Society:
 
     def next_timer(self) -> float | None:
         times = [t for t in (self.timer, self.vote_at, self._suspect_at()) if t is not None]
-        if self.lease_held and math.isfinite(self.lease_until()):
-            times.append(self.lease_until())  # (to record its end as it ends)
+        until = self.lease_until() if self.lease_held else math.inf
+        if math.isfinite(until):
+            times.append(until)  # (to record its end as it ends)
         return min(times, default=None)
 
     # --- messages ------------------------------------------------------------------

@@ -51,6 +51,20 @@ def refuse(sender: str, auction: str, reason: str = "busy") -> Refuse:
     return Refuse(**head(sender), auction_id=auction, reason=reason)
 
 
+def area_held_by_a() -> tuple[Manager, Outbox, Task, str]:
+    """A sweep ``area`` called for, won by ``a`` (``b`` bid more) and confirmed: the manager, its port, the
+    task and the call's auction id."""
+    m, port = manager(members=("m", "a", "b"))
+    area = Task(id="area", kind="sweep", params={})
+    m.add_goal(area, 0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.on_message(propose("a", aid, {"area": 5.0}), 0.1)
+    m.on_message(propose("b", aid, {"area": 6.0}), 0.1)
+    m.on_message(refuse("m", aid), 0.1)
+    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="area"), 0.2)
+    return m, port, area, aid
+
+
 # --- the state table --------------------------------------------------------------
 
 ALL = list(GoalState)
@@ -468,14 +482,7 @@ def test_parts_a_holders_team_did_go_out_with_the_goals_next_award_and_in_its_re
     next award, and its book carries them. A part named that is not below the goal is refused."""
     from schemas import TeamState
 
-    m, port = manager(members=("m", "a", "b"))
-    area = Task(id="area", kind="sweep", params={})
-    m.add_goal(area, 0.0)
-    aid = sent(port, "cfp")[0].auction_id
-    m.on_message(propose("a", aid, {"area": 5.0}), 0.1)
-    m.on_message(propose("b", aid, {"area": 6.0}), 0.1)
-    m.on_message(refuse("m", aid), 0.1)
-    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="area"), 0.2)
+    m, port, area, aid = area_held_by_a()
     assert m.goals["area"].state is C
     part = lambda i, state, done=(), term=0, terms=None: GoalRecord(
         task=Task(id=f"area.{i}", kind="sweep", parent="area", level=1), state=state, holder="b", done_parts=done,
@@ -542,14 +549,7 @@ def test_a_forged_huge_team_term_in_a_holders_state_does_not_stop_its_goal_being
     from schemas import TeamState
     from schemas.messages import MAX_TEAM_TERM
 
-    m, port = manager(members=("m", "a", "b"))
-    area = Task(id="area", kind="sweep", params={})
-    m.add_goal(area, 0.0)
-    aid = sent(port, "cfp")[0].auction_id
-    m.on_message(propose("a", aid, {"area": 5.0}), 0.1)
-    m.on_message(propose("b", aid, {"area": 6.0}), 0.1)
-    m.on_message(refuse("m", aid), 0.1)
-    m.on_message(Confirm(**head("a"), auction_id=aid, task_id="area"), 0.2)
+    m, port, area, aid = area_held_by_a()
     part = GoalRecord(task=Task(id="area.1", kind="sweep"), state="confirmed", holder="b", team_term=10**12,
                       part_terms={"area.1.1": 10**12})
     m.on_team_state(TeamState(msg_id="a:9", sender="a", term=10**12, team="area", to="m", version=3, task=area,

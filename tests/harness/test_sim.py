@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from harness.nemesis import FaultSpec, Nemesis, load as load_nemesis
-from harness.sim import HarnessSimNet, build, run_seeds, run_sim
+from harness.sim import SIM_EPOCH, HarnessSimNet, build, history, run_seeds, run_sim
 from hwrom_cli.scenario import load
 from robot_agent.simnet import make_profile
 
@@ -147,7 +147,7 @@ def test_a_holder_resumed_after_its_goal_went_on_without_it_gives_it_up_or_gets_
     net.resume(holder)  # during the call for it again: its manager lost two holders of it, the last the other
     assert net.run_until(lambda: net.task_state("g") == "done", net.now + 120.0)
     net.run_for(5.0)
-    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
+    h = history(net)
     assert not [v.message for v in check(h, Limits(settle_s=2.0)).violations if v.invariant == "single_holder"]
 
 
@@ -172,7 +172,7 @@ def test_a_robot_stopped_before_the_first_election_stands_beyond_its_term_when_r
     net.run_for(2.5)
     net.resume(boss)
     net.run_for(3.0)
-    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
+    h = history(net)
     assert one_leader_per_term(h) == [], one_leader_per_term(h)[0].message
     assert [e for e in h if e["name"] == "elected" and e["data"]["leader"] == e["robot"] and e["term"] > 1]
 
@@ -232,30 +232,24 @@ def test_a_member_cut_off_while_its_leaf_went_to_another_lets_it_go_once_it_hear
     t_heal = net.now
     assert net.run_until(lambda: any(e.t > t_heal and e.name == "released" and e.robot == member
                                      for e in net.log), net.now + 3.0)
-    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
-    h += [{"ts": t_cut, "robot": "harness", "term": 0, "name": "fault",
-           "data": {"action": "partition", "target": member, "active": True}},
-          {"ts": t_heal, "robot": "harness", "term": 0, "name": "fault",
-           "data": {"action": "partition", "target": member, "active": False}}]
-    assert single_holder(sorted(h, key=lambda e: e["ts"]), Limits(settle_s=2.0)) == []
+    h = history(net, [{"ts": SIM_EPOCH + t_cut, "robot": "harness", "term": 0, "name": "fault",
+                       "data": {"action": "partition", "target": member, "active": True}},
+                      {"ts": SIM_EPOCH + t_heal, "robot": "harness", "term": 0, "name": "fault",
+                       "data": {"action": "partition", "target": member, "active": False}}])
+    assert single_holder(h, Limits(settle_s=2.0)) == []
 
-
-
-def _history(net: HarnessSimNet, faults: list[dict] = ()) -> list[dict]:
-    h = [{"ts": e.t, "robot": e.robot, "term": e.term, "name": e.name, "data": dict(e.data)} for e in net.log]
-    return sorted(h + list(faults), key=lambda e: e["ts"])
 
 
 def _cut(net: HarnessSimNet, side: set[str]) -> list[dict]:
     """Put ``side`` in radio group 1 (tokens stay); the harness's records of it."""
     for rid in side:
         net.groups[rid] = 1
-    return [{"ts": net.now, "robot": "harness", "term": 0, "name": "fault",
+    return [{"ts": SIM_EPOCH + net.now, "robot": "harness", "term": 0, "name": "fault",
              "data": {"action": "partition", "target": rid, "active": True, "value": 1}} for rid in sorted(side)]
 
 
 def _heal(net: HarnessSimNet) -> list[dict]:
-    out = [{"ts": net.now, "robot": "harness", "term": 0, "name": "fault",
+    out = [{"ts": SIM_EPOCH + net.now, "robot": "harness", "term": 0, "name": "fault",
             "data": {"action": "partition", "target": rid, "active": False}} for rid in sorted(net.groups)]
     net.groups.clear()
     return out
@@ -288,7 +282,7 @@ def test_a_society_leader_cut_off_in_a_minority_gives_no_work_there():
     faults += _heal(net)
     assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0)
     net.run_for(3.0)
-    res = check(_history(net, faults), Limits(settle_s=2.0))
+    res = check(history(net, faults), Limits(settle_s=2.0))
     assert res.violations == [], [v.message for v in res.violations]
 
 
@@ -325,7 +319,7 @@ def test_a_team_leader_cut_off_from_its_parent_gives_nothing_out_until_the_paren
                                      and e.data["task"] == "area" for e in net.log), net.now + 5.0)
     assert net.run_until(lambda: net.task_state("area") == "done", net.now + 200.0)
     net.run_for(3.0)
-    res = check(_history(net, faults), Limits(settle_s=2.0))
+    res = check(history(net, faults), Limits(settle_s=2.0))
     assert res.violations == [], [v.message for v in res.violations]
 
 

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
 from harness.check import Limits, check, one_leader_per_term, terms_monotonic
-from harness.sim import SIM_EPOCH, HarnessSimNet
+from harness.sim import SIM_EPOCH, HarnessSimNet, history
 from robot_agent.simnet import Faults, make_profile
 from schemas import Task
 
@@ -52,9 +52,7 @@ class FaultySociety(RuleBasedStateMachine):
         return [r for r, v in self.net.robots.items() if v.alive]
 
     def history(self) -> list[dict]:
-        events = self.faults + [{"ts": SIM_EPOCH + e.t, "robot": e.robot, "term": e.term, "name": e.name,
-                                 "data": dict(e.data)} for e in self.net.log]
-        return sorted(events, key=lambda e: e["ts"])
+        return history(self.net, self.faults)
 
     @precondition(lambda self: len(self.running()) > 2)
     @rule(which=st.integers(0, 100))
