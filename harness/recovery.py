@@ -10,7 +10,10 @@ some teams, holder of some tasks) decides what recovery means:
 * recovered: every one of these done: a new society leader elected in a higher term (if it
   led the society); each team it led led again by another robot or its task ended; each task
   it held awarded to, handed over to or confirmed by another robot, or ended. A target that led
-and held nothing has recovered when it is noticed (0 if it never is: nothing was lost).
+and held nothing has recovered when it is noticed (0 if it never is: nothing was lost);
+* kept: a role nobody else took that the target still had when its fault ended (a partition
+  whose side held the target's whole team, a short radio cut nobody needed to act on). It
+  needed no recovery and is listed under ``kept``, not counted as a step never done.
 
 Times are seconds from the fault's event. ``None``: not seen before the run ended (its first
 graceful ``stopped``: what peers see while a run shuts down is not detection).
@@ -101,7 +104,14 @@ def fault_metrics(events: list[dict], lv: Lives | None = None) -> list[dict]:
                 continue
             needs[f"task {task}"] = _first(window, i, lambda e, task=task: _task_taken(e, task, target, action))
         times = {k: (round(float(e["ts"]) - t0, 4) if e is not None else None) for k, e in needs.items()}
-        if not needs:  # it led and held nothing: recovered once noticed, or at once if nobody needed to
+        t_end = _fault_end(window, i, target, action)
+        spans = {"society leader": [s for term in led_terms for s in soc[term]]}
+        spans |= {f"team {team}": [s for (tm, _), ss in teams.items() if tm == team for s in ss] for team in led_teams}
+        spans |= {f"task {task}": held[task] for task in held_tasks}
+        kept = sorted(k for k, v in times.items()
+                      if v is None and t_end is not None and any(during(s) and s.end > t_end for s in spans[k]))
+        times = {k: v for k, v in times.items() if k not in kept}
+        if not times:  # it led and held nothing: recovered once noticed, or at once if nobody needed to
             recover = detect if detect is not None else 0.0
         elif all(v is not None for v in times.values()):
             recover = max(times.values())
@@ -114,9 +124,24 @@ def fault_metrics(events: list[dict], lv: Lives | None = None) -> list[dict]:
             "detect_s": round(detect, 4) if detect is not None else None,
             "recover_s": round(recover, 4) if recover is not None else None,
             "recovered": times,
+            "kept": kept,
             "detected_by": noticed,
         })
     return out
+
+
+def _fault_end(events: list[dict], i: int, target: str, action: str) -> float | None:
+    """When the fault started at ``events[i]`` ended for ``target`` (its resume, or the same world fault
+    turned off), or None if it did not end in ``events`` (a kill never does: a new process is new)."""
+    for e in events[i + 1:]:
+        d = data(e)
+        if not is_fault(e) or d.get("target") != target:
+            continue
+        a = d.get("action")
+        if (action == "pause" and a == "resume") or (action in WORLD_FAULTS and a == action
+                                                      and not d.get("active", True)):
+            return float(e["ts"])
+    return None
 
 
 def _team_taken(e: dict, team: str, target: str) -> bool:

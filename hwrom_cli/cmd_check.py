@@ -45,6 +45,8 @@ def print_report(report: dict) -> None:
     for f in report["faults"]:
         det = "not detected" if f["detect_s"] is None else f"detected in {f['detect_s'] * 1e3:.1f} ms"
         rec = "not recovered" if f["recover_s"] is None else f"recovered in {f['recover_s'] * 1e3:.1f} ms"
+        if f.get("kept"):  # (old reports have no "kept")
+            rec += f", kept {', '.join(f['kept'])} through it"
         roles = f["roles"]
         what = ", ".join([f"society leader" for _ in roles["society_leader_terms"][:1]] +
                          [f"leads {t}" for t in roles["teams"]] + [f"holds {t}" for t in roles["held"]]) or "idle"

@@ -82,3 +82,36 @@ def test_a_members_suspicion_of_its_team_leader_is_detection():
                 *tick("r02", 4))
     (m,) = fault_metrics(h)
     assert m["detect_s"] == pytest.approx(0.4, abs=1e-6) and m["recover_s"] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_a_partitioned_team_leader_whose_side_kept_its_team_kept_its_role_and_is_not_unrecovered():
+    # the minority held r01 and its whole team: nobody needed to take team a up, and r01 still leads it after
+    # the heal (before, this fault read "not recovered")
+    h = ordered(ev(0, "r01", "confirmed", 1, task="a", manager="r09"),
+                ev(0, "r01", "team_formed", 1, team="a", goals=["a.1"], parent="r09"),
+                fault(2, "partition", "r01", active=True, value=1),
+                ev(2.5, "r09", "suspected", 1, robot="r01"),
+                fault(6, "partition", "r01", active=False), *tick("r01", 9))
+    (m,) = fault_metrics(h)
+    assert m["kept"] == ["team a"] and m["recovered"] == {}  # (its task goes with its team)
+    assert m["recover_s"] == m["detect_s"] == pytest.approx(0.5, abs=1e-6)
+    assert summary([m])["partition"]["not_recovered"] == 0
+
+
+def test_a_role_taken_by_another_is_not_kept_and_one_lost_before_the_fault_ends_is_not_recovered():
+    formed = (ev(0, "r01", "confirmed", 1, task="a", manager="r09"),
+              ev(0, "r01", "team_formed", 1, team="a", goals=["a.1"], parent="r09"))
+    h = ordered(*formed, fault(2, "partition", "r01", active=True, value=1),
+                ev(4, "r02", "team_elected", 2, team="a", leader="r02", previous="r01"),
+                ev(4.1, "r09", "handed_over", 1, task="a", holder="r02", previous="r01"),
+                fault(6, "partition", "r01", active=False), *tick("r01", 9))
+    (m,) = fault_metrics(h)
+    assert m["kept"] == [] and m["recover_s"] == pytest.approx(2.0, abs=1e-6)
+    # still cut off at the end of the run: its role is neither taken nor kept
+    (m,) = fault_metrics(ordered(*formed, fault(2, "partition", "r01", active=True, value=1), *tick("r01", 9)))
+    assert m["kept"] == [] and m["recover_s"] is None
+    # it dropped its team while cut off and nobody took it up: not kept
+    (m,) = fault_metrics(ordered(*formed, fault(2, "partition", "r01", active=True, value=1),
+                                 ev(3, "r01", "team_dissolved", 1, team="a"), ev(3, "r01", "released", 1, task="a"),
+                                 fault(6, "partition", "r01", active=False), *tick("r01", 9)))
+    assert m["kept"] == [] and m["recover_s"] is None
