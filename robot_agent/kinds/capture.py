@@ -104,10 +104,13 @@ class Encircle(TaskKind):
         whose bearing from the target, or from where the target will be in
         ``LOOKAHEAD_S`` (the slots' centre), is near the slot's, and that is at
         most ``JOIN_M`` beyond the waiting ring; or by a known wall nearer than
-        the waiting ring in that direction. Robots that merely arrive together
+        the waiting ring in that direction. The ring closes only with ``of``
+        robots that near: a wall holds a sector but is not a pursuer (the world's
+        capture takes ``of`` robots). Robots that merely arrive together
         from one side do not close the ring (the target would flee through the
         open side); as the ring closes every robot stays in its sector, so the
-        ring does not open again. Each robot decides from its own sensing.
+        ring does not open again. A robot goes round the waiting ring to its slot,
+        the long way if the short one meets a wall. Each robot decides from its own sensing.
         Capture is the world's decision: the driver ends the task on its event.
         """
         p = self.params(task)
@@ -126,13 +129,23 @@ class Encircle(TaskKind):
         if p.bounds is None:  # no map: enough robots near the target (they may all be on one side)
             closed = len(bearings) >= 2 * p.of and math.dist(robots[0], here) <= reach
         else:
-            closed = all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
+            # walls hold sectors, but the world's capture takes ``of`` robots near the target all the same:
+            # before, a target by a wall or in a corner had its ring "closed" by one or two robots, which rushed
+            # in alone and chased it along the wall for a minute
+            near = sum(math.dist(r, here) <= reach for r in robots)
+            closed = near >= p.of and all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
         goal = self.slot(task, ahead, closed)
         mine = math.atan2(sensing.y - here[1], sensing.x - here[0])
         turn = _wrap(p.angle - mine)
         if not closed and abs(turn) > self.ORBIT_STEP and math.dist(robots[0], here) <= reach + self.JOIN_M:
-            # Round the waiting ring to our slot, not straight past the target (it would flee).
-            a = mine + math.copysign(self.ORBIT_STEP, turn)
+            # Round the waiting ring to our slot, not straight past the target (it would flee); the long way
+            # round if the short one meets a wall (clamped to it, the robot drove the target along the wall
+            # from behind, inside its flee range, round the arena)
+            short = math.copysign(self.ORBIT_STEP, turn)
+            a = mine + short
+            if p.bounds is not None and _to_bounds(ahead, a, p.bounds.as_tuple()) < p.far_m \
+                    and _to_bounds(ahead, mine - short, p.bounds.as_tuple()) >= p.far_m:
+                a = mine - short
             goal = (ahead[0] + p.far_m * math.cos(a), ahead[1] + p.far_m * math.sin(a))
         if p.bounds is not None:
             m = self.WALL_MARGIN_M

@@ -86,12 +86,35 @@ def test_the_ring_closes_once_every_sector_is_held() -> None:
     assert math.dist(goal, (16.0, 10.0)) < 1e-9  # the closed ring's slot, 1 m east
 
 
-def test_a_wall_holds_the_sector_it_blocks() -> None:
+def test_a_wall_holds_the_sector_it_blocks_but_is_not_a_pursuer() -> None:
     # target 1 m from the east wall: the slot at bearing 0 cannot be held by a robot, the wall holds it
     first, second, third = slots("e", 29.0, 10.0)
     ring = [(29.0 + 5.5 * math.cos(a), 10.0 + 5.5 * math.sin(a)) for a in (2 * math.pi / 3, 4 * math.pi / 3)]
+    closed = (29.0 + math.cos(2 * math.pi / 3), 10.0 + math.sin(2 * math.pi / 3))
+    goal = kind_of(second).steer(second, sensing(*ring[0], ring[1], (24.0, 10.0)), Seen(29.0, 10.0), None).goal
+    assert math.dist(goal, closed) < 1e-9
+    # two robots and the wall: the world's capture takes three robots, so the ring waits for a third (before,
+    # the two closed in and the target ran along the wall, a minute's chase)
     goal = kind_of(second).steer(second, sensing(*ring[0], ring[1]), Seen(29.0, 10.0), None).goal
-    assert math.dist(goal, (29.0 + math.cos(2 * math.pi / 3), 10.0 + math.sin(2 * math.pi / 3))) < 1e-9
+    assert math.dist(goal, (29.0, 10.0)) > 5.0
     blind = slots("e", 29.0, 10.0, bounds=None)[1]  # without the map the wall is unknown: count robots
     far = kind_of(blind).steer(blind, sensing(*ring[0], ring[1]), Seen(29.0, 10.0), None).goal
     assert math.dist(far, (29.0, 10.0)) > 3.0
+
+
+def test_a_robot_goes_round_the_waiting_ring_the_long_way_when_the_short_one_meets_a_wall() -> None:
+    # target 1 m off the south wall, a robot east of it whose slot (bearing 240 degrees) is the short way round
+    # through the wall: it goes round by the north, on the waiting ring (before, clamped to the wall it drove
+    # along it 3.6 m behind the target, inside its flee range, and chased it round the arena)
+    at, me = (15.0, 1.0), (20.4, 0.6)
+    third = slots("e", *at)[2]
+    goal = kind_of(third).steer(third, sensing(*me), Seen(*at), None).goal
+    assert goal[1] > at[1] + 3.0 and math.dist(goal, at) == pytest.approx(5.5)
+
+
+@pytest.mark.parametrize("evader, seed", [(0, 5), (1, 13), (1, 32)])
+def test_a_target_that_runs_along_the_walls_is_caught_within_a_chase_of_the_usual_length(evader: int, seed: int):
+    # the seeds of the longest chases before (70, 60 and 61 s: each target ran along a wall ahead of the ring);
+    # simulated time, deterministic: the median chase of these starts is 27 to 33 s
+    t = chase(evader, seed, 120.0)
+    assert t is not None and t < 45.0, t
