@@ -278,3 +278,37 @@ def recovery(
                   f"{fl['median_ms']} ms, p99 {fl['p99_ms']} ms over {fl['n']} samples ({fl['missed']} not seen)",
                   highlight=False, soft_wrap=True)
     _write(name, result, as_json, out)
+
+
+@app.command()
+def capture(
+    scenario: Annotated[str, typer.Option("--scenario", "-s", help="A scenario with evaders (built-in name or file)")]
+    = "pursuit",
+    seeds: Annotated[int, typer.Option("--seeds", min=1, max=10_000, help="Seeded starts per evader")] = 30,
+    seed: Annotated[int, typer.Option("--seed", help="First seed")] = 1,
+    seconds: Annotated[float, typer.Option("--seconds", min=1.0, max=3600.0,
+                                           help="A chase not caught by then counts as uncaught (simulated s)")] = 120.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/capture.json)")] = None,
+) -> None:
+    """How long a ring of pursuers takes to catch each evader, in-process with the world's physics and the
+    agent's own steering (simulated time, deterministic per seed), beside each chase's travel floor."""
+    from bench.capture import run_capture_bench
+
+    from .scenario import ScenarioError, load
+
+    try:
+        sc = load(scenario)
+    except ScenarioError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--scenario") from None
+    if not sc.world.evaders:
+        raise typer.BadParameter(f"{scenario!r} has no evaders", param_hint="--scenario")
+    result = run_capture_bench(sc, range(seed, seed + seeds), seconds, say=lambda line: err.print(line))
+    table = Table(title=f"hwrom bench capture ({sc.name}, {seeds} starts per evader, simulated s)")
+    cols = ("chases", "captured", "uncaught", "median_s", "p90_s", "max_s", "over_2x_median", "ratio_to_floor_median")
+    for c in ("evader", *cols):
+        table.add_column(c)
+    for name, row in [*result["evaders"].items(), ("all", result["all"])]:
+        table.add_row(name, *(str(row.get(c)) for c in cols))
+    _wide().print(table)
+    _write("capture", result, as_json, out)

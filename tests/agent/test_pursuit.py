@@ -7,62 +7,28 @@ pursuers catch one only by ringing it, with walls closing gaps too.
 from __future__ import annotations
 
 import math
-import random
 
 import pytest
 
-from robot_agent.body import BodyExecutor
-from robot_agent.kinds import Seen, kind_of
-from schemas import CooperativeRobot, Interface, Task
-from schemas.world import BodyRequest
+from bench.capture import chase as bench_chase
+from bench.capture import slots as bench_slots
 from hwrom_cli.scenario import load
-from world_server import World
+from robot_agent.kinds import Seen, kind_of
+from schemas import Task
 
 from .helpers import sensing
 
 SC = load("pursuit")  # the demo's arena, obstacles, evaders and robot profile
-BOUNDS = (0.0, 0.0, SC.world.width, SC.world.height)
 
 
-def slots(target: str, x: float, y: float, bounds=BOUNDS) -> list[Task]:
-    task = Task(id="c", kind="capture", params={"target": target, "x": x, "y": y, "pursuers": 3, "ring_m": 1.0,
-                                                 **({"bounds": bounds} if bounds else {})})
-    return list(kind_of(task).plan(task, None).subtasks)
+def slots(target: str, x: float, y: float, known_map: bool = True) -> list[Task]:
+    return bench_slots(SC, target, x, y, known_map)
 
 
 def chase(evader: int, seed: int, seconds: float = 90.0) -> float | None:
     """Three pursuers from the demo's spawn area after one evader, each driven by the agent's own body
-    executor; the capture time (s), or None."""
-    ev = SC.world.evaders[evader]
-    world = World(SC.world.model_copy(update={"evaders": (ev,)}), seed)
-    motion = SC.profile.capability.motion
-    rng = random.Random(seed * 7 + evader)
-    bodies: dict[str, BodyExecutor] = {}
-    for k, sub in enumerate(slots(ev.id, ev.x, ev.y)):
-        while True:
-            at = (rng.uniform(2, 6), rng.uniform(2, 18))
-            if all(math.dist(at, (b.x, b.y)) > 0.8 for b in world.snapshot().bodies):
-                break
-        world.add_robot(BodyRequest(robot=f"p{k}", motion=motion, sensing_range=8.0, at=at))
-        profile = CooperativeRobot(id=f"p{k}", capability=SC.profile.capability, interface=Interface(key_prefix="t"))
-        bodies[f"p{k}"] = BodyExecutor(profile)
-        assert bodies[f"p{k}"].execute(sub) is None
-    sightings: dict[str, tuple[float, float, float, float, float]] = {}
-    for step in range(int(seconds / world.dt)):
-        if step % 3 == 0:
-            sensed = world.sense(list(bodies))
-            # team-mates share sightings: anyone who sees it tells the others (as the cores do)
-            for s in sensed:
-                for t in s.targets:
-                    sightings[t.id] = (t.x, t.y, t.vx, t.vy, world.t)
-            for s in sensed:
-                out = bodies[s.robot].step(s, sightings, world.t)
-                assert out.finished is None, out.finished  # only the world's capture ends it
-                if out.velocity is not None:
-                    world.set_command(s.robot, *out.velocity)
-        if world.step():
-            return world.t
-    return None
+    executor (``hwrom bench capture``'s chase); the capture time (simulated s), or None."""
+    return bench_chase(SC, evader, seed, seconds)["captured_s"]
 
 
 @pytest.mark.parametrize("evader", [0, 1, 2])
@@ -97,7 +63,7 @@ def test_a_wall_holds_the_sector_it_blocks_but_is_not_a_pursuer() -> None:
     # the two closed in and the target ran along the wall, a minute's chase)
     goal = kind_of(second).steer(second, sensing(*ring[0], ring[1]), Seen(29.0, 10.0), None).goal
     assert math.dist(goal, (29.0, 10.0)) > 5.0
-    blind = slots("e", 29.0, 10.0, bounds=None)[1]  # without the map the wall is unknown: count robots
+    blind = slots("e", 29.0, 10.0, known_map=False)[1]  # without the map the wall is unknown: count robots
     far = kind_of(blind).steer(blind, sensing(*ring[0], ring[1]), Seen(29.0, 10.0), None).goal
     assert math.dist(far, (29.0, 10.0)) > 3.0
 
