@@ -69,6 +69,9 @@ class WorldSpec(Frozen):
     physics_hz: PosFloat = Field(default=60.0, le=1000.0)
     sensing_hz: PosFloat = Field(default=20.0, le=200.0)
     snapshot_hz: PosFloat = Field(default=2.0, le=60.0)
+    #: the world writes every body's place to its events file this often (0: never): the run history's
+    #: picture of the world, for replay and for a checker to see where the bodies were
+    trace_hz: float = Field(default=1.0, ge=0.0, le=60.0, allow_inf_nan=False)
     rays: int = Field(default=8, ge=0, le=64)
     obstacles: tuple[Rect | Circle, ...] = ()
     evaders: tuple[EvaderSpec, ...] = ()

@@ -187,12 +187,21 @@ class WorldDriver:
 
     # --- output ------------------------------------------------------------------
     def after_step(self) -> None:
-        """Publish what is due after the step just taken: events, sensing, snapshot."""
+        """Publish what is due after the step just taken: events, sensing, snapshot, trace."""
         w = self.world
         if _due(w.steps, w.spec.sensing_hz, w.spec.physics_hz):
             self.publish_sensing()
         if _due(w.steps, w.spec.snapshot_hz, w.spec.physics_hz):
             self._snapshot_pub.put(encode(w.snapshot()))
+        if w.spec.trace_hz > 0 and _due(w.steps, w.spec.trace_hz, w.spec.physics_hz):
+            self.write_trace()
+
+    def write_trace(self) -> None:
+        """Every body's place (cm) into the world's events file: ``trace`` ``{step, t, bodies: [[id, kind, x,
+        y], ...]}``. It reaches the file as it is taken, so the history has the world up to a crash."""
+        w = self.world
+        self.events.write("trace", step=w.steps, t=round(w.t, 3),
+                          bodies=[[b.id, b.kind, round(b.x, 2), round(b.y, 2)] for b in w.snapshot().bodies])
 
     def publish_sensing(self) -> None:
         ids = self.world.present_robot_ids()

@@ -226,3 +226,23 @@ def test_a_driver_with_a_sensing_shard_publishes_the_same_bytes(tmp_path: Path, 
             # A dead shard is dropped and the world senses in its own process.
             assert (driver.shard is None) == (kill_shard_at is not None)
     assert len(sent[0]) == 10 * 11 and sent[0] == sent[1]
+
+
+def test_every_bodys_place_is_traced_into_the_events_file_at_its_rate(tmp_path: Path) -> None:
+    for hz, traces in ((1.0, 2), (0.0, 0)):
+        world = World(WorldSpec(width=20, height=20, trace_hz=hz, evaders=[{"id": "e1", "x": 5.0, "y": 5.0}]), 0)
+        events = EventLog(tmp_path / str(hz), "world", flush_each=True)
+        driver = WorldDriver(world, FakeTransport(), K, events)  # type: ignore[arg-type]
+        driver.declare()
+        feed(driver, "body", K.body("r1"), encode(BodyRequest(robot="r1", at=(2.0, 3.0))))
+        for _ in range(120):  # two seconds
+            world.step()
+            driver.after_step()
+        lines = [json.loads(x) for x in (tmp_path / str(hz) / "world.events.jsonl").read_text().splitlines()]
+        trace = [e["data"] for e in lines if e["name"] == "trace"]
+        assert len(trace) == traces, (hz, trace)
+        if trace:  # read before the file is closed: each trace is on disk as it is taken
+            assert trace[0]["step"] == 60 and trace[1]["t"] == pytest.approx(2.0)
+            assert {b[0]: b[1] for b in trace[0]["bodies"]} == {"r1": "robot", "e1": "evader"}
+            assert [b[2:] for b in trace[0]["bodies"] if b[0] == "r1"] == [[2.0, 3.0]]  # it did not move
+        events.close()
