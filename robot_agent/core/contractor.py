@@ -165,6 +165,9 @@ class Contractor:
         self.waiting: dict[str, Award] = {}
         self.wait_until: float | None = None
         self._idle_moving = False  #: the body moved while it held nothing (it roams): drift at top speed
+        #: world bodies the world says are gone (captured evaders; the node shares its claims' set): a task
+        #: about one is done when its execution would start (its ring closed before we held it)
+        self.gone: set[str] = set()
         #: is ``team``'s task a goal of a team this robot leads? (the node asks its formation)
         self.leads_parent_of: Callable[[str], bool] = lambda team: False
         #: could this robot lead the team as its leader's successor (a member the team's state names)
@@ -428,7 +431,18 @@ class Contractor:
             self.finished(h.task.id, False, str(exc), {}, now)
             return
         if not h.leading and self._executing() is h:
-            self.port.execute(Execute(h.task))
+            self._execute(h, now)
+
+    def _execute(self, h: Held, now: float) -> None:
+        """Hand ``h`` to the body, or finish it at once if the body it is about is gone. Before, a slot given
+        again after its holder froze as the ring closed went to a robot that chased a captured evader, which the
+        world had taken out, until the run timed out (pursuit under a fault every 10 s, seed 9)."""
+        target = self.kinds.target(h.task)
+        if target is not None and target in self.gone:
+            self.port.record("target_gone", h.term, task=h.task.id, target=target)
+            self.finished(h.task.id, True, "", {"captured": target}, now)
+            return
+        self.port.execute(Execute(h.task))
 
     def on_cancel(self, msg: Cancel, now: float) -> None:
         if msg.to != self.port.me:
@@ -513,7 +527,7 @@ class Contractor:
         if was_executing:
             nxt = self._executing()
             if nxt is not None:
-                self.port.execute(Execute(nxt.task))
+                self._execute(nxt, now)
         return h
 
     def finished(self, task_id: str, ok: bool, reason: str, result: dict, now: float) -> None:

@@ -105,6 +105,7 @@ class RobotCore:
             team in self.managers[t].goals for t in self.formation.teams if t in self.managers)
         self.claims = Claims(self.outbox, profile, norms, self.society, self.contractor, self.kinds,
                              discovery or Discovery(), self._adopt_found, self._goal_open)
+        self.contractor.gone = self.claims.captured
         self.teams = TeamReplicas(self.outbox, self.society, self.formation, self.alive, times,
                                   managed_by=lambda team, robot: any(h.team == team and h.manager == robot
                                                                      for h in self.contractor.held))

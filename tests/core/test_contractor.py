@@ -298,3 +298,27 @@ def test_an_award_of_a_task_we_did_under_another_award_is_answered_with_our_done
     c.on_award(award(t1, auction="new", term=2), 2.0)
     (again,) = [s for s in sends(port) if s.msg.kind != "free"]
     assert isinstance(again.msg, Done) and again.to == "m" and again.msg.term == 2 and not c.held
+
+
+def test_a_slot_of_a_target_the_world_took_out_is_done_at_once_not_chased():
+    # a ring closed while one holder was frozen: its slot, given again, went to a robot that chased the
+    # captured evader (gone from the world) until the run timed out (pursuit under a fault every 10 s, seed 9)
+    slot = task(5, "encircle", target="e3", x=1.0, y=1.0, angle=0.0)
+    for gone, done in ((set(), False), ({"e3"}, True)):
+        c, port = contractor(skills=frozenset({"capture"}))
+        c.gone = gone
+        c.on_award(award(slot), 0.0)
+        kinds = [s.msg.kind for s in sends(port)]
+        assert kinds == (["confirm", "done", "free"] if done else ["confirm"]), kinds  # done, and free again
+        assert bool(executes(port)) is not done  # never handed to the body when its target is gone
+        assert not c.held if done else c.held
+        if done:
+            assert sends(port)[1].msg.result == {"captured": "e3"} and c.income == 5.0
+
+
+def test_a_robot_core_tells_its_contractor_what_the_world_took_out():
+    from .helpers import society
+
+    core = society(1).robots["r01"].core
+    core.world_event("capture", "e3", 1.0)
+    assert "e3" in core.contractor.gone
