@@ -312,6 +312,11 @@ class Contractor:
                 continue
             if h.orphaned_at is not None or (msg.sender != h.manager and msg.term > h.term):
                 self._release(i, f"offered again by {msg.sender}: the team formed without us", now)
+                # the call acted on what we held: its term is the team's now, and an award of the older instance
+                # is stale. Before, at a partition's heal the old leader's supervision sent the part's award again
+                # and we took it as new, beside the new team's holder: two leaders of a sweep's part in one team
+                # term (seed 594 of 1000), two holders of a crate's part (transport, seed 449)
+                self.terms[msg.team] = max(self.terms.get(msg.team, 0), msg.term)
 
     def on_reject(self, msg: Reject, now: float) -> None:
         """A call closed: the robots it awarded hold work now. If we bid in it and are not named, we lost it

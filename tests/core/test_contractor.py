@@ -322,3 +322,24 @@ def test_a_robot_core_tells_its_contractor_what_the_world_took_out():
     core = society(1).robots["r01"].core
     core.world_event("capture", "e3", 1.0)
     assert "e3" in core.contractor.gone
+
+
+def test_a_part_let_go_for_a_newer_instance_of_its_team_is_not_taken_again_from_the_old_one():
+    # a partition: the part's leader was cut off, the team was formed anew in term 6 and called for the part;
+    # at the heal the old leader's supervision sent its award again (before, it was taken as a new one: two
+    # leaders of a sweep's part in one team term, seed 594 of 1000)
+    def in_team(msg, sender: str, term: int):
+        return msg.model_copy(update={"team": "area", "sender": sender, "term": term})
+
+    c, port = contractor()
+    part = task(1)
+    c.on_award(in_team(award(part), "m", 1), 0.0)
+    assert c.held
+    c.on_cfp(in_team(cfp(part, bidders=("x",)), "n", 6), 1.0)
+    assert not c.held  # "offered again by n: the team formed without us"
+    clear(port)
+    c.on_award(in_team(award(part, auction="a1"), "m", 1), 2.0)
+    assert not c.held and not [s for s in sends(port) if s.msg.kind == "confirm"]
+    assert port.stats["dropped.stale"] == 1
+    c.on_award(in_team(award(part, auction="a9"), "n", 6), 3.0)  # the new instance's award is taken
+    assert c.held and c.held[0].manager == "n"
