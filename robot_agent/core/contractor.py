@@ -457,8 +457,9 @@ class Contractor:
             # from its manager; or, while we wait for a lost manager's successor, from whoever leads the team now;
             # or from a member of the team in a newer term: its successor, elected where we did not hear it (a
             # partition), that gave our goal to another (we would go on beside the new holder)
+            # or, while our hand-over waits for its receipt, from the society's leader we hand over to
             ours = h.manager == msg.sender or h.orphaned_at is not None or (
-                msg.term > h.term and self.may_succeed(h.team, msg.sender))
+                msg.term > h.term and self.may_succeed(h.team, msg.sender)) or (h.awaiting_parent and self.elected(msg))
             if h.task.id == msg.task_id and ours and h.team == msg.team:
                 if not self._fresh(msg):
                     return

@@ -1168,10 +1168,12 @@ class Manager:
         if goal is None or goal.state in FINAL or msg.sender not in goal.team:
             self.port.refuse("handover", msg)
             if goal is not None and goal.state not in FINAL and goal.holder not in (None, msg.sender) \
-                    and goal.team_term > msg.team_term:
+                    and (goal.team_term > msg.team_term or goal.holder != msg.previous):
                 # a successor in an older term of the team than the holder leads now (the leader it replaced
-                # was given the task back and formed the team anew): it must not go on beside that team.
-                # Before, it re-sent its hand-over every heartbeat and kept working until its grace ran out
+                # was given the task back and formed the team anew), or of another instance of the team than the
+                # holder's (it replaced a leader this book does not name: a new society leader's book, from a
+                # minority, names the old instance): it must not go on beside that team. Before, it re-sent its
+                # hand-over every heartbeat and kept working until its grace ran out (transport seed 449)
                 self.port.send(Cancel(**self._header(msg.sender), task_id=msg.task_id,
                                       reason=f"award withdrawn: held by {goal.holder} in team term {goal.team_term}"),
                                "inbox", msg.sender)

@@ -11,7 +11,7 @@ from robot_agent.core.outbox import Outbox
 from robot_agent.simnet import make_profile
 from schemas import Award, CallForProposals, Cancel, Norms, Reject, Task
 
-from .helpers import clear, executes, sends
+from .helpers import clear, executes, records, sends
 
 _n = itertools.count()
 
@@ -343,3 +343,21 @@ def test_a_part_let_go_for_a_newer_instance_of_its_team_is_not_taken_again_from_
     assert port.stats["dropped.stale"] == 1
     c.on_award(in_team(award(part, auction="a9"), "n", 6), 3.0)  # the new instance's award is taken
     assert c.held and c.held[0].manager == "n"
+
+
+def test_a_successor_awaiting_its_hand_overs_receipt_obeys_the_society_leaders_cancel():
+    # the successor holds the team's task from the leader it replaced (frozen) and hands it over to the
+    # society's leader, whose book names another instance of the team: that leader's cancel must stop it
+    # (before, it was refused as not from its manager: transport with a partition, seed 449 of 1000)
+    from robot_agent.core.contractor import Held
+
+    port = Outbox("c")
+    c = Contractor(port, make_profile("c"), elected=lambda msg: msg.team == "society")
+    h = Held(task(1), "old", "society", 1, "a0", 3.0, Norms(), leading=True)
+    c.take_over(h)
+    h.awaiting_parent = True
+    stranger = Cancel(msg_id="m:y", sender="leader", term=4, team="area", to="c", task_id="t1", reason="held by x")
+    c.on_cancel(stranger, 1.0)  # another team's cancel: not ours
+    assert c.held
+    c.on_cancel(stranger.model_copy(update={"team": "society"}), 1.0)
+    assert not c.held and records(port, "released")[0]["reason"] == "cancelled: held by x"

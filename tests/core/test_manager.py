@@ -563,3 +563,19 @@ def test_a_forged_huge_team_term_in_a_holders_state_does_not_stop_its_goal_being
     m.on_message(refuse("m", aid), 1.1)
     (award,) = sent(port, "award")
     assert award.to == "b" and award.team_term == MAX_TEAM_TERM and award.part_terms["area.1"] == 10**12
+
+
+def test_a_hand_over_from_a_successor_of_another_leader_than_the_holder_is_cancelled():
+    """A new society leader's book, from a minority, names the old instance of a team (held by ``x``); the
+    majority's instance was led by ``z`` and, ``z`` frozen, by its successor ``s``. ``s``'s hand-over names
+    ``z``, a leader this book never had: another instance of the team, which must not go on beside ``x``'s.
+    Before, it was refused without a word and ``s``'s team worked on beside ``x``'s (transport with a
+    partition, seed 449 of 1000: 7 s of two holders of a crate's part)."""
+    m, port = manager(members=("m", "x", "s", "y", "z"))
+    m.load((GoalRecord(task=visit(1), state="confirmed", holder="x", price=3.0, auction_id="a0",
+                       team=("x", "y"), team_term=1),), "m", 0.0)
+    clear(port)
+    m.on_message(Handover(**head("s"), task_id="t1", previous="z", team_term=7), 0.01)
+    (cancel,) = sent(port, "cancel")
+    assert cancel.to == "s" and cancel.task_id == "t1" and "held by x" in cancel.reason
+    assert m.goals["t1"].holder == "x" and m.goals["t1"].state is GoalState.CONFIRMED
