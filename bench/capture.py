@@ -85,7 +85,7 @@ def chase(sc: Scenario, evader: int, seed: int, seconds: float = 120.0) -> dict:
 
 def _row(samples: list[dict]) -> dict:
     times = [s["captured_s"] for s in samples if s["captured_s"] is not None]
-    ratios = sorted(s["captured_s"] / s["floor_s"] for s in samples if s["captured_s"] is not None)
+    ratios = [s["captured_s"] / s["floor_s"] for s in samples if s["captured_s"] is not None]
     med = statistics.median(times) if times else None
     ordered = sorted(times)
     return {

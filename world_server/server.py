@@ -23,7 +23,7 @@ from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming, NetConfig, Publisher, Transport
 from schemas.codec import RemoteInputError, decode, encode
 from schemas.scenario import WorldSpec
-from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent
+from schemas.world import BodyRequest, FaultInjection, VelocityCommand, WorldEvent, WorldSnapshot
 
 from . import kernels
 from .frame import sense_rows
@@ -191,17 +191,18 @@ class WorldDriver:
         w = self.world
         if _due(w.steps, w.spec.sensing_hz, w.spec.physics_hz):
             self.publish_sensing()
+        snap = None  # built once when the snapshot and the trace fall on one step (at the default rates, every trace)
         if _due(w.steps, w.spec.snapshot_hz, w.spec.physics_hz):
-            self._snapshot_pub.put(encode(w.snapshot()))
+            snap = w.snapshot()
+            self._snapshot_pub.put(encode(snap))
         if w.spec.trace_hz > 0 and _due(w.steps, w.spec.trace_hz, w.spec.physics_hz):
-            self.write_trace()
+            self.write_trace(snap if snap is not None else w.snapshot())
 
-    def write_trace(self) -> None:
+    def write_trace(self, snap: WorldSnapshot) -> None:
         """Every body's place (cm) into the world's events file: ``trace`` ``{step, t, bodies: [[id, kind, x,
         y], ...]}``. It reaches the file as it is taken, so the history has the world up to a crash."""
-        w = self.world
-        self.events.write("trace", step=w.steps, t=round(w.t, 3),
-                          bodies=[[b.id, b.kind, round(b.x, 2), round(b.y, 2)] for b in w.snapshot().bodies])
+        self.events.write("trace", step=snap.step, t=round(snap.t, 3),
+                          bodies=[[b.id, b.kind, round(b.x, 2), round(b.y, 2)] for b in snap.bodies])
 
     def publish_sensing(self) -> None:
         ids = self.world.present_robot_ids()

@@ -118,8 +118,8 @@ class Encircle(TaskKind):
         ahead = (target.x + target.vx * self.LOOKAHEAD_S, target.y + target.vy * self.LOOKAHEAD_S)
         robots = [(sensing.x, sensing.y)] + [(n.x, n.y) for n in sensing.neighbours]
         reach, width = p.far_m + self.JOIN_M, self.SECTOR * math.pi / p.of
-        bearings = [math.atan2(y - c[1], x - c[0]) for x, y in robots if math.dist((x, y), here) <= reach
-                    for c in (here, ahead)]
+        near = [(x, y) for x, y in robots if math.dist((x, y), here) <= reach]
+        bearings = [math.atan2(y - c[1], x - c[0]) for x, y in near for c in (here, ahead)]
 
         def held(a: float) -> bool:
             if p.bounds is not None and _to_bounds(here, a, p.bounds.as_tuple()) <= p.far_m:
@@ -127,13 +127,12 @@ class Encircle(TaskKind):
             return any(abs(_wrap(b - a)) <= width for b in bearings)
 
         if p.bounds is None:  # no map: enough robots near the target (they may all be on one side)
-            closed = len(bearings) >= 2 * p.of and math.dist(robots[0], here) <= reach
+            closed = len(near) >= p.of and math.dist(robots[0], here) <= reach
         else:
             # walls hold sectors, but the world's capture takes ``of`` robots near the target all the same:
             # before, a target by a wall or in a corner had its ring "closed" by one or two robots, which rushed
             # in alone and chased it along the wall for a minute
-            near = sum(math.dist(r, here) <= reach for r in robots)
-            closed = near >= p.of and all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
+            closed = len(near) >= p.of and all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
         goal = self.slot(task, ahead, closed)
         mine = math.atan2(sensing.y - here[1], sensing.x - here[0])
         turn = _wrap(p.angle - mine)
