@@ -156,9 +156,15 @@ def test_cutting_a_host_off_and_healing_it(society):
     start for both: the fault-free run is the same until the cut)."""
     society.start(client_timeout_s=35)
     assert society.wait(lambda: "submitted" in society.client_lines(), 90), society.logs()
+
+    def settled() -> bool:  # one leader, known to every robot on every host
+        seen = society.leaders("a")
+        return len(seen) == len(topo.ROBOTS) and len({v[0] for v in seen.values()}) == 1
+
+    # one society before the cut: a host whose router joined the others late elected its own leader of term 1,
+    # and the two settle once their heartbeats cross (asserted at once, it failed a fresh clone's CI)
+    assert society.wait(settled, 30), society.leaders("a")
     before = society.leaders("a")
-    assert len(before) == len(topo.ROBOTS), before
-    assert len({v[0] for v in before.values()}) == 1, before  # one society, before the cut
     settled_at = time.time()
     old = before["a1"][0]
     society.hosts.cut("c")
@@ -172,11 +178,6 @@ def test_cutting_a_host_off_and_healing_it(society):
 
     assert society.wait(other_side_elected, 30), (old, society.leaders(alone))
     society.hosts.heal("c")
-
-    def settled() -> bool:  # one leader, known to every robot on every host
-        seen = society.leaders("a")
-        return len(seen) == len(topo.ROBOTS) and len({v[0] for v in seen.values()}) == 1
-
     assert society.wait(settled, 30), society.leaders("a")
     assert society.wait(society.client_done, 120), society.logs()
     end = society.client_lines().get("end")
