@@ -17,7 +17,7 @@ $(STAMP): $(BIN)/python pyproject.toml
 # Our own sources compiled to bytecode once (pip does it for what it installs, not for an editable
 # install): with PYTHONDONTWRITEBYTECODE set, as on these machines, every robot process compiled them
 # again at its start. Only changed files are compiled again.
-SOURCES := schemas hwrom_net robot_agent world_server hwrom_cli harness bench
+SOURCES := schemas hwrom_net robot_agent world_server hwrom
 
 install: $(STAMP)
 	@$(BIN)/python -m compileall -q $(SOURCES)

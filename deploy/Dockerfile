@@ -8,9 +8,7 @@ COPY schemas ./schemas
 COPY hwrom_net ./hwrom_net
 COPY robot_agent ./robot_agent
 COPY world_server ./world_server
-COPY hwrom_cli ./hwrom_cli
-COPY harness ./harness
-COPY bench ./bench
+COPY hwrom ./hwrom
 RUN pip install --no-cache-dir . && mkdir -p /var/log/hwrom
 # the same files docker-compose.yml mounts (so the image also runs without the mounts)
 COPY deploy/zenoh/ /etc/zenoh/

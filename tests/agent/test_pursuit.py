@@ -10,9 +10,9 @@ import math
 
 import pytest
 
-from bench.capture import chase as bench_chase
-from bench.capture import slots as bench_slots
-from hwrom_cli.scenario import load
+from hwrom.bench.capture import chase as bench_chase
+from hwrom.bench.capture import slots as bench_slots
+from hwrom.cli.scenario import load
 from robot_agent.kinds import Seen, kind_of
 from schemas import Task
 

@@ -9,7 +9,7 @@ import importlib.util
 import subprocess
 import sys
 
-from bench.startup import callee_times, solver_times
+from hwrom.bench.startup import callee_times, solver_times
 
 #: A robot's modules, a society forming on the simulated network (calls with several goals closed by
 #: every robot's manager), and the velocity controller among walls and neighbours; then what got imported.
@@ -51,7 +51,7 @@ def test_the_solver_benchmark_checks_every_solver_against_scipy_and_keeps_every_
 
 
 def test_the_solver_benchmark_notices_a_solver_that_misses_the_optimum(monkeypatch):
-    import bench.startup
+    import hwrom.bench.startup
 
     monkeypatch.setattr(bench.startup, "least_total", lambda cost: [(0, 0)])
     out = solver_times(shapes=((6, 6),))

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from bench.auction import read_rounds, run_auction_bench
+from hwrom.bench.auction import read_rounds, run_auction_bench
 
 
 def line(name, source, **data):

@@ -7,9 +7,9 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from bench.capture import _row, run_capture_bench
-from hwrom_cli.main import app
-from hwrom_cli.scenario import load
+from hwrom.bench.capture import _row, run_capture_bench
+from hwrom.cli.main import app
+from hwrom.cli.scenario import load
 
 
 def test_each_evader_is_chased_from_each_seed_and_no_chase_beats_its_travel_floor():

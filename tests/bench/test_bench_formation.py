@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from bench.formation import (
+from hwrom.bench.formation import (
     depth_for,
     real_rounds,
     round_figures,
@@ -111,7 +111,7 @@ def test_run_real_reports_the_floor_and_the_ratio_per_level():
 
 
 def test_the_formation_bench_marks_each_count_against_its_goal(monkeypatch):
-    import bench.formation as f
+    import hwrom.bench.formation as f
 
     rows = {"10": {"median_ms": 20.0}, "50": {"median_ms": 61.5}, "100": {"median_ms": 99.0}}
     monkeypatch.setattr(f, "run_real", lambda counts, **kw: {k: dict(v) for k, v in rows.items()})

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from bench.quality import (
+from hwrom.bench.quality import (
     VARIANTS,
     exhaustive_cost,
     hierarchy_instance,

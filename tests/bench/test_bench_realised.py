@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bench.realised import ARENA_ROBOTS, drive_time, free_points, realised_instance
+from hwrom.bench.realised import ARENA_ROBOTS, drive_time, free_points, realised_instance
 from world_server.bench import bench_spec
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from bench.recovery_bench import (
+from hwrom.bench.recovery_bench import (
     FAST_DETECTION,
     MEASURES,
     liveliness_floor,
@@ -18,7 +18,7 @@ from bench.recovery_bench import (
     stats_ms,
     trial_scenario,
 )
-from hwrom_cli.main import app
+from hwrom.cli.main import app
 
 runner = CliRunner()
 

@@ -6,7 +6,7 @@ import os
 
 import pytest
 
-from bench.startup import import_ms, memory_mb, run_startup_bench
+from hwrom.bench.startup import import_ms, memory_mb, run_startup_bench
 
 
 def test_memory_of_this_process_is_read_from_proc():

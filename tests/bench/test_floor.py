@@ -13,7 +13,7 @@ from typing import Callable, Iterator
 
 import pytest
 
-from bench.floor import (
+from hwrom.bench.floor import (
     Responder,
     alive_all,
     alive_key,
@@ -131,7 +131,7 @@ def responder(router: EmbeddedRouter) -> Iterator[tuple[subprocess.Popen[bytes],
     """One responder process ``g1`` and a tester transport that has seen its token."""
     keys = Keys("floorgarbage")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "bench.floor", "responder", "--connect", router.endpoint,
+        [sys.executable, "-m", "hwrom.bench.floor", "responder", "--connect", router.endpoint,
          "--society", keys.society, "--id", "g1", "--lease-ms", "1000"],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     tester = Transport(NetConfig(mode="client", connect=(router.endpoint,)))

@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hwrom_cli.main import app
-from hwrom_cli.scenario import ScenarioError, builtin_names, load
+from hwrom.cli.main import app
+from hwrom.cli.scenario import ScenarioError, builtin_names, load
 
 runner = CliRunner()
 
@@ -83,7 +83,7 @@ def test_robot_with_a_bad_profile_names_the_field_and_starts_nothing(tmp_path: P
 
 
 def test_failure_detection_norms_reach_every_robots_command_line():
-    from hwrom_cli.run import RunOptions, robot_args
+    from hwrom.cli.run import RunOptions, robot_args
 
     sc = load("visit", failure_detection={"suspect_s": 2.5, "heartbeat_s": None})
     assert (sc.failure_detection.heartbeat_s, sc.failure_detection.suspect_s) == (1.0, 2.5)

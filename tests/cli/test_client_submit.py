@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import queue
 
-from hwrom_cli.client import SocietyClient
+from hwrom.cli.client import SocietyClient
 from hwrom_net.keys import Keys
 from schemas import Task, decode
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hwrom_cli.cluster_file import ClusterFileError, load_cluster, robot_id
-from hwrom_cli.main import app
+from hwrom.cli.cluster_file import ClusterFileError, load_cluster, robot_id
+from hwrom.cli.main import app
 
 ROOT = Path(__file__).resolve().parents[2]
 runner = CliRunner()

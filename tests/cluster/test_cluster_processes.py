@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from hwrom_cli.cluster import read_state
-from hwrom_cli.supervisor import kill_leftovers, same_process
+from hwrom.cli.cluster import read_state
+from hwrom.cli.supervisor import kill_leftovers, same_process
 
 from ..conftest import wait_until
 
@@ -42,7 +42,7 @@ healthcheck = { interval_s = 0.5, retries = 3, start_period_s = 15 }
 
 
 def hwrom(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hwrom_cli.main", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "hwrom.cli.main", *args], capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL)
 
 

@@ -1,6 +1,6 @@
 """The role column of `hwrom cluster ps`, from the organisation nodes the robots report."""
 
-from hwrom_cli.cluster import role_of
+from hwrom.cli.cluster import role_of
 from schemas import OrgNode
 
 

@@ -7,8 +7,8 @@ import time
 
 import pytest
 
-from hwrom_cli.procs import ProcessGroup
-from hwrom_cli.supervisor import Backoff, HealthCheck, RestartPolicy, Spec, Supervisor, kill_leftovers, same_process
+from hwrom.cli.procs import ProcessGroup
+from hwrom.cli.supervisor import Backoff, HealthCheck, RestartPolicy, Spec, Supervisor, kill_leftovers, same_process
 
 from ..conftest import wait_until
 

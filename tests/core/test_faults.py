@@ -431,8 +431,8 @@ def test_a_robot_leading_a_team_and_its_own_part_killed_one_team_goes_on_with_ea
     successor auctioned the part again and two teams swept it (two holders of each leaf, two leaders of
     one team term). Now the lower successor hears the call for its task, hands over to the caller, and
     the call closes without it."""
-    from harness.check import Limits, check
-    from harness.sim import SIM_EPOCH
+    from hwrom.harness.check import Limits, check
+    from hwrom.harness.sim import SIM_EPOCH
     from robot_agent.core import ElectionTimes
     from robot_agent.simnet import make_profile
 
@@ -749,7 +749,7 @@ def test_a_team_leader_orphaned_by_a_frozen_society_leader_follows_its_successor
     the holder's grace ran out and it dissolved its whole team, to form it anew from scratch (the sweep bench,
     after a society leader paused). A team state now says that its leader waits for its parent, and the
     parent answers it with the award."""
-    from harness.sim import HarnessSimNet
+    from hwrom.harness.sim import HarnessSimNet
 
     net = HarnessSimNet(seed=seed, lease_s=1.0)
     for i in range(1, 6):

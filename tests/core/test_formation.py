@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from hwrom_cli.org import assemble, levels
+from hwrom.cli.org import assemble, levels
 from robot_agent.kinds import Plan, TaskKind, Visit, VisitParams, register
 from robot_agent.simnet import SimNet
 from schemas import Norms, Relation, Task

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hwrom_cli.cluster_file import load_cluster
-from hwrom_cli.scenario import load
+from hwrom.cli.cluster_file import load_cluster
+from hwrom.cli.scenario import load
 from hwrom_net.transport import NetConfig
 from schemas import Norms, Profile
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from hwrom_cli.client import SocietyClient
+from hwrom.cli.client import SocietyClient
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig, Transport
 from schemas import Sensing, Task, VelocityCommand, encode

@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hwrom_cli.client import SocietyClient
-from hwrom_cli.main import app
-from hwrom_cli.run import robot_args, robot_ids, world_args, RunOptions
-from hwrom_cli.scenario import load
+from hwrom.cli.client import SocietyClient
+from hwrom.cli.main import app
+from hwrom.cli.run import robot_args, robot_ids, world_args, RunOptions
+from hwrom.cli.scenario import load
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig, Transport
 
@@ -95,7 +95,7 @@ def up(spawner, tmp_path: Path, toml: str, timeout_s: float):
     scenario = tmp_path / "scenario.toml"
     scenario.write_text(toml)
     out = tmp_path / "report.json"
-    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", str(scenario), "--json",
+    proc = spawner.spawn("up", "hwrom.cli.main", "up", "--scenario", str(scenario), "--json",
                          "--runs-dir", str(tmp_path / "runs"), stdout=out)
     assert wait_until(lambda: proc.poll() is not None, timeout_s, poll_s=0.5), "hwrom up did not finish"
     return proc, json.loads(out.read_text())

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from hwrom_cli.client import SocietyClient
-from hwrom_cli.run import RunOptions, run_scenario
-from hwrom_cli.scenario import load
+from hwrom.cli.client import SocietyClient
+from hwrom.cli.run import RunOptions, run_scenario
+from hwrom.cli.scenario import load
 from schemas import Award, CallForProposals, Elected, Sighting, Task, TaskSubmit, encode
 
 pytestmark = pytest.mark.processes

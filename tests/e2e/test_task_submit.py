@@ -7,7 +7,7 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from hwrom_cli.main import app
+from hwrom.cli.main import app
 
 from ..conftest import wait_until
 

@@ -33,7 +33,7 @@ def test_up_six_robots_visit_six_waypoints(spawner, tmp_path: Path):
     scenario.write_text(SIX_WAYPOINTS)
     runs = tmp_path / "runs"
     out = tmp_path / "report.stdout"
-    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", str(scenario), "--robots", "6", "--json",
+    proc = spawner.spawn("up", "hwrom.cli.main", "up", "--scenario", str(scenario), "--robots", "6", "--json",
                          "--runs-dir", str(runs), stdout=out)
     assert wait_until(lambda: proc.poll() is not None, 240, poll_s=0.5), "hwrom up did not finish"
     report = json.loads(out.read_text())  # --json: stdout holds the report and nothing else
@@ -60,7 +60,7 @@ def test_a_terminated_up_stops_the_processes_it_started(spawner, tmp_path: Path)
     import psutil
 
     runs = tmp_path / "runs"
-    proc = spawner.spawn("up", "hwrom_cli.main", "up", "--scenario", "visit", "--robots", "2",
+    proc = spawner.spawn("up", "hwrom.cli.main", "up", "--scenario", "visit", "--robots", "2",
                          "--runs-dir", str(runs))
     parent = psutil.Process(proc.pid)
     started = lambda: [p for p in parent.children(recursive=True) if "robot_agent" in " ".join(p.cmdline())]  # noqa: E731

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from hwrom_cli.main import app
+from hwrom.cli.main import app
 from hwrom_net.eventlog import read_events
 
 pytestmark = pytest.mark.processes

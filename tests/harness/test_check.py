@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from harness.check import (
+from hwrom.harness.check import (
     Limits,
     check,
     no_task_lost,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from hwrom_cli.main import app
+from hwrom.cli.main import app
 
 from .histories import ev, fault
 

@@ -12,14 +12,14 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from harness.chaos import run_chaos
-from harness.check import Limits
-from harness.faults import _state, find_robot_processes
-from harness.history import lives, team_leaderships
-from harness.nemesis import FaultSpec, Nemesis
-from hwrom_cli.main import app
-from hwrom_cli.run import RunOptions, robot_args, world_args
-from hwrom_cli.scenario import from_data, load
+from hwrom.harness.chaos import run_chaos
+from hwrom.harness.check import Limits
+from hwrom.harness.faults import _state, find_robot_processes
+from hwrom.harness.history import lives, team_leaderships
+from hwrom.harness.nemesis import FaultSpec, Nemesis
+from hwrom.cli.main import app
+from hwrom.cli.run import RunOptions, robot_args, world_args
+from hwrom.cli.scenario import from_data, load
 from hwrom_net.eventlog import read_events, read_run
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig, Transport

@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from harness.driver import Driver
-from harness.nemesis import FaultSpec, Nemesis, NemesisError, OrgView, builtin_names, load, org_view, pick, plan
-from hwrom_cli.main import app
+from hwrom.harness.driver import Driver
+from hwrom.harness.nemesis import FaultSpec, Nemesis, NemesisError, OrgView, builtin_names, load, org_view, pick, plan
+from hwrom.cli.main import app
 
 runner = CliRunner()
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from harness.recovery import fault_metrics, summary
-from harness.report import history_report
+from hwrom.harness.recovery import fault_metrics, summary
+from hwrom.harness.report import history_report
 
 from .histories import ev, fault, ordered, tick
 

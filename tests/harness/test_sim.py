@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from harness.nemesis import FaultSpec, Nemesis, load as load_nemesis
-from harness.sim import SIM_EPOCH, HarnessSimNet, build, history, run_seeds, run_sim
-from hwrom_cli.scenario import load
+from hwrom.harness.nemesis import FaultSpec, Nemesis, load as load_nemesis
+from hwrom.harness.sim import SIM_EPOCH, HarnessSimNet, build, history, run_seeds, run_sim
+from hwrom.cli.scenario import load
 from robot_agent.simnet import make_profile
 
 
@@ -122,7 +122,7 @@ def test_a_holder_resumed_after_its_goal_went_on_without_it_gives_it_up_or_gets_
     for it again. The call names a goal the resumed holder still holds (the cancel reached it frozen): it
     says so (a confirm of its award), and the manager cancels it, or gives the goal back to it. Before, it
     refused the calls as busy and worked on beside the next holder (the stateful hypothesis test)."""
-    from harness.check import Limits, check
+    from hwrom.harness.check import Limits, check
     from robot_agent.simnet import Faults
     from schemas import Task
 
@@ -156,7 +156,7 @@ def test_a_robot_stopped_before_the_first_election_stands_beyond_its_term_when_r
     turn: newcomers that never heard of term 1's leader elected it in term 1 too (the stateful hypothesis
     test). Resumed, a robot says hello again and hears the terms it missed; and a robot following a leader
     of a term has spent its vote of that term."""
-    from harness.check import one_leader_per_term
+    from hwrom.harness.check import one_leader_per_term
 
     net = HarnessSimNet(seed=10000, lease_s=1.0)
     for i in range(1, 6):
@@ -215,7 +215,7 @@ def test_a_member_cut_off_while_its_leaf_went_to_another_lets_it_go_once_it_hear
     """A leaf's holder, cut off past its manager's supervision asks, loses the leaf (holder_silent) and the
     cancel with it. It is no member any more, but the team's state goes to former members too: the first
     one after the heal names the new holder, and it lets the leaf go."""
-    from harness.check import Limits, single_holder
+    from hwrom.harness.check import Limits, single_holder
 
     net = _area_under_way()
     (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
@@ -261,7 +261,7 @@ def test_a_society_leader_cut_off_in_a_minority_gives_no_work_there():
     nothing out on its side: it suspects the team's leader, but calls nobody for its task. Before, it awarded
     the task anew in the minority, while the majority's new leader kept the team: after the heal the two
     trees gave the same parts out in the same terms (sweep nemesis with a partition, seed 254)."""
-    from harness.check import Limits, check
+    from hwrom.harness.check import Limits, check
 
     net = _area_under_way()
     net.run_for(1.5)
@@ -292,7 +292,7 @@ def test_a_team_leader_cut_off_from_its_parent_gives_nothing_out_until_the_paren
     what it holds, but calls nobody for the leaves of members it lost, and after the heal its parent's cancel
     ends it. Before, it gave those leaves out again the moment the partition healed, in the same team terms as
     the new team (sweep nemesis with a partition, seed 228)."""
-    from harness.check import Limits, check
+    from hwrom.harness.check import Limits, check
 
     net = _area_under_way()
     net.run_for(1.5)

@@ -14,8 +14,8 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, precondition, rule
 
-from harness.check import Limits, check, one_leader_per_term, terms_monotonic
-from harness.sim import SIM_EPOCH, HarnessSimNet, history
+from hwrom.harness.check import Limits, check, one_leader_per_term, terms_monotonic
+from hwrom.harness.sim import SIM_EPOCH, HarnessSimNet, history
 from robot_agent.simnet import Faults, make_profile
 from schemas import Task
 

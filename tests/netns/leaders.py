@@ -7,7 +7,7 @@ import argparse
 import json
 import sys
 
-from hwrom_cli.client import open_client
+from hwrom.cli.client import open_client
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig
 

@@ -11,8 +11,8 @@ import json
 import sys
 import time
 
-from hwrom_cli.client import open_client
-from hwrom_cli.scenario import load
+from hwrom.cli.client import open_client
+from hwrom.cli.scenario import load
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from hwrom_net.eventlog import write_merged
-from hwrom_cli.supervisor import Backoff, RestartPolicy, Spec, Supervisor
+from hwrom.cli.supervisor import Backoff, RestartPolicy, Spec, Supervisor
 
 from .hosts import Hosts, skip_reason
 
@@ -54,7 +54,7 @@ class Society:
         for name, c in self.cmds.items():  # routers first (the dict lists them first); their connects retry
             # restart on failure, as compose's `restart:` does: a client that finds its router not yet
             # listening exits 1 and comes back
-            self.sup.add(Spec(name, ["hwrom_cli.main", *c["argv"]], wrap=self.hosts.wrap(c["host"]),
+            self.sup.add(Spec(name, ["hwrom.cli.main", *c["argv"]], wrap=self.hosts.wrap(c["host"]),
                               env={"PYTHONPATH": str(ROOT)}, restart=RestartPolicy.parse("on-failure:5"),
                               backoff=Backoff(initial_s=0.3, max_s=2.0)), start=True)
         self.sup.add(Spec("client", ["tests.netns.society_client", "--connect", topo.router_endpoint("a"),

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from hwrom_cli.cluster import read_state
-from hwrom_cli.cluster_file import load_cluster
-from hwrom_cli.supervisor import kill_leftovers, same_process
+from hwrom.cli.cluster import read_state
+from hwrom.cli.cluster_file import load_cluster
+from hwrom.cli.supervisor import kill_leftovers, same_process
 
 from .hosts import Hosts, skip_reason
 
@@ -32,13 +32,13 @@ def test_cluster_file_across_three_hosts(tmp_path):
     runs = tmp_path / "runs"
 
     def hwrom(hosts: Hosts, host: str, *args: str, timeout: float = 90) -> subprocess.CompletedProcess:
-        return subprocess.run([*hosts.wrap(host), sys.executable, "-m", "hwrom_cli.main", *args], capture_output=True,
+        return subprocess.run([*hosts.wrap(host), sys.executable, "-m", "hwrom.cli.main", *args], capture_output=True,
                               text=True, timeout=timeout, cwd=ROOT, stdin=subprocess.DEVNULL)
 
     with Hosts(addresses) as hosts:
         seen: list[dict] = []
         try:
-            ups = {h: subprocess.Popen([*hosts.wrap(h), sys.executable, "-m", "hwrom_cli.main", "cluster", "up", "-f",
+            ups = {h: subprocess.Popen([*hosts.wrap(h), sys.executable, "-m", "hwrom.cli.main", "cluster", "up", "-f",
                                         str(FILE), "--host", h, "-d", "--runs-dir", str(runs), "--timeout-s", "60"],
                                        stderr=subprocess.PIPE, text=True, cwd=ROOT, stdin=subprocess.DEVNULL)
                    for h in addresses}
@@ -63,7 +63,7 @@ def test_cluster_file_across_three_hosts(tmp_path):
             assert done.returncode == 0, done.stderr
             assert json.loads(done.stdout.strip().splitlines()[-1])["state"] == "done"
         finally:
-            downs = [subprocess.Popen([*hosts.wrap(h), sys.executable, "-m", "hwrom_cli.main", "cluster", "down", "-f",
+            downs = [subprocess.Popen([*hosts.wrap(h), sys.executable, "-m", "hwrom.cli.main", "cluster", "down", "-f",
                                        str(FILE), "--host", h, "--runs-dir", str(runs)], cwd=ROOT,
                                       stdin=subprocess.DEVNULL, stderr=subprocess.DEVNULL) for h in addresses]
             for d in downs:  # all hosts at once, as three operators would

@@ -8,8 +8,8 @@ from typing import Annotated
 
 import typer
 
-from harness.check import Limits
-from harness.report import history_report
+from hwrom.harness.check import Limits
+from hwrom.harness.report import history_report
 from hwrom_net.eventlog import event_files, read_run, MERGED
 
 from .common import err, fail

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from harness.faults import FaultError, Injector, find_robot_processes
+from hwrom.harness.faults import FaultError, Injector, find_robot_processes
 from hwrom_net.eventlog import EventLog
 from hwrom_net.transport import Transport
 

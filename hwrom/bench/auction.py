@@ -29,9 +29,9 @@ from typing import Iterable
 
 import numpy as np
 
-from hwrom_cli.client import SocietyClient
-from hwrom_cli.procs import ProcessGroup
-from hwrom_cli.run import RunOptions, robot_args, robot_ids
+from hwrom.cli.client import SocietyClient
+from hwrom.cli.procs import ProcessGroup
+from hwrom.cli.run import RunOptions, robot_args, robot_ids
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
 from schemas import Norms, Task

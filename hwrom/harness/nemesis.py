@@ -31,7 +31,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hwrom_cli import tomlfile
+from hwrom.cli import tomlfile
 from schemas.world import radio_group
 
 Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio", "partition"]
@@ -42,7 +42,7 @@ END_OF = {"pause": "resume", "kill": "restart", "actuator": "actuator", "sensor"
           "radio": "radio", "partition": "partition"}
 
 #: the nemesis files that ship beside the built-in scenarios
-BUILTIN = Path(str(resources.files("hwrom_cli") / "scenarios" / "nemesis"))
+BUILTIN = Path(str(resources.files("hwrom.cli") / "scenarios" / "nemesis"))
 
 
 class NemesisError(ValueError):

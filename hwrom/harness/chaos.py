@@ -1,4 +1,4 @@
-"""A local run (``hwrom_cli.run``) under a nemesis: faults injected into real processes, then checked.
+"""A local run (``hwrom.cli.run``) under a nemesis: faults injected into real processes, then checked.
 
 The nemesis rides the run's loop (``run_scenario``'s ``tick`` hook): each turn it fires what is
 due, aiming at roles in the live organisation (the ``org/*`` queryables) and recording each fault
@@ -13,10 +13,10 @@ import json
 import time
 from pathlib import Path
 
-from hwrom_cli.client import SocietyClient
-from hwrom_cli.org import assemble
-from hwrom_cli.procs import ProcessGroup
-from hwrom_cli.run import Progress, RunOptions, run_scenario
+from hwrom.cli.client import SocietyClient
+from hwrom.cli.org import assemble
+from hwrom.cli.procs import ProcessGroup
+from hwrom.cli.run import Progress, RunOptions, run_scenario
 from hwrom_net.eventlog import EventLog, read_run, write_merged
 from schemas.scenario import Scenario
 

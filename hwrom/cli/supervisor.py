@@ -1,6 +1,6 @@
 """The one supervisor: starts, watches, restarts and always stops HWROM's processes.
 
-``hwrom up`` (through :class:`hwrom_cli.procs.ProcessGroup`), ``hwrom cluster`` and the
+``hwrom up`` (through :class:`hwrom.cli.procs.ProcessGroup`), ``hwrom cluster`` and the
 fault harness start every process through :class:`Supervisor`. It knows nothing of Zenoh:
 whoever can read a process's health (the cluster loop, from liveliness tokens and the
 ``stats`` queryable) reports it with :meth:`Supervisor.report_health`, and the supervisor

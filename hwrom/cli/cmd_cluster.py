@@ -1,6 +1,6 @@
 """``hwrom cluster up/ps/logs/scale/stop/start/restart/down``: a cluster file, driven from any terminal.
 
-``up`` starts a detached supervisor (``python -m hwrom_cli.cluster serve``); every other verb
+``up`` starts a detached supervisor (``python -m hwrom.cli.cluster serve``); every other verb
 reads its run directory (``cluster.json``) or appends a command to it (``control.jsonl``),
 so they work from another terminal and after the launching one is gone.
 """
@@ -114,7 +114,7 @@ def up(
     for stale in (STATE, CONTROL):
         (run_dir / stale).unlink(missing_ok=True)
     with open(run_dir / SUPERVISOR_LOG, "ab") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "hwrom_cli.cluster", "serve", str(file), "--host", h,
+        proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.cluster", "serve", str(file), "--host", h,
                                  "--run-dir", str(run_dir)], stdin=subprocess.DEVNULL, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
     err.print(f"cluster {cf.name}: supervisor pid {proc.pid}, run dir {run_dir}")

@@ -135,9 +135,9 @@ def real_rounds(endpoint: str, n: int, rounds: int, warmup: int, log_dir: Path, 
     from hwrom_net.transport import NetConfig, Transport
     from schemas.scenario import Scenario
 
-    from hwrom_cli.client import SocietyClient
-    from hwrom_cli.procs import ProcessGroup
-    from hwrom_cli.run import RunOptions, robot_args, robot_ids
+    from hwrom.cli.client import SocietyClient
+    from hwrom.cli.procs import ProcessGroup
+    from hwrom.cli.run import RunOptions, robot_args, robot_ids
 
     society = f"form{n}-{os.getpid()}"
     sc = Scenario(society=society, robots=n, norms=BENCH_NORMS)

@@ -8,8 +8,8 @@ from typing import Annotated
 
 import typer
 
-from harness.check import Limits
-from harness.nemesis import NemesisError, load as load_nemesis
+from hwrom.harness.check import Limits
+from hwrom.harness.nemesis import NemesisError, load as load_nemesis
 
 from .cmd_check import print_report
 from .common import HeartbeatS, LeaseMs, SuspectS, ZenohConfig, err, fail, given, setup_logging
@@ -54,7 +54,7 @@ def chaos(
     seed = nem.seed if seed is None else seed
     limits = Limits(settle_s=settle_s, reaward_s=reaward_s)
     if sim:
-        from harness.sim import run_seeds
+        from hwrom.harness.sim import run_seeds
 
         err.print(f"[bold]hwrom chaos --sim[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: "
                   f"{sc.robots} robots, seeds {seed}..{seed + seeds - 1}")
@@ -70,7 +70,7 @@ def chaos(
         if not summary["ok"]:
             raise typer.Exit(1)
         return
-    from harness.chaos import run_chaos
+    from hwrom.harness.chaos import run_chaos
 
     err.print(f"[bold]hwrom chaos[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: {sc.robots} robots, "
               f"{len(nem.fault)} fault lines, seed {seed}")

@@ -69,7 +69,7 @@ def auction(
 ) -> None:
     """One auction round between real robot processes (call out -> award published), interleaved with
     the raw Zenoh floor in the same run (ratio = median / floor median, target <= 2)."""
-    from bench.auction import run_auction_bench
+    from hwrom.bench.auction import run_auction_bench
 
     result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats, routers=routers)
     columns = ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms", "floor_missed", "ratio",
@@ -85,7 +85,7 @@ def startup(
 ) -> None:
     """A robot process's memory and time from spawn to joined, beside a bare Zenoh client started in the
     same run (targets: <= 45 MB RSS, <= 300 ms to join), and the robot's assignment solver beside scipy and lap."""
-    from bench.startup import report_lines, run_startup_bench
+    from hwrom.bench.startup import report_lines, run_startup_bench
 
     counts = _counts(robots)
     if any(n > 200 for n in counts):
@@ -128,7 +128,7 @@ def formation(
 ) -> None:
     """Formation latency of a 3-level organisation (submit -> every leaf confirmed): real robot
     processes beside the Zenoh floor, and the same core on the simulated network."""
-    from bench.formation import run_formation_bench
+    from hwrom.bench.formation import run_formation_bench
 
     real = _counts(robots)
     if any(n > 100 for n in real):
@@ -172,7 +172,7 @@ def quality(
     """Allocation quality: the core's awards against the optimal assignment (single level, whole
     hierarchy, and scored on realised physics travel times) and a sequential single-item auction
     baseline; messages per subtask against N."""
-    from bench.quality import run_quality_bench
+    from hwrom.bench.quality import run_quality_bench
 
     result = run_quality_bench(instances=instances, seed=seed, realised_instances=realised,
                                message_counts=tuple(_counts(message_robots)), with_breakdown=breakdown)
@@ -235,7 +235,7 @@ def recovery(
     """Time to recover from a fault on real processes (SIGKILL or SIGSTOP of a team leader, the society
     leader, a member), median and p99 beside the liveliness floor of the same run; or (--scenarios)
     pursuit and sweep under one fault every 10 s against fault-free runs of the same seeds."""
-    from bench import recovery_bench as rb
+    from hwrom.bench import recovery_bench as rb
 
     def say(line: str) -> None:
         err.print(line, highlight=False, soft_wrap=True)
@@ -293,7 +293,7 @@ def capture(
 ) -> None:
     """How long a ring of pursuers takes to catch each evader, in-process with the world's physics and the
     agent's own steering (simulated time, deterministic per seed), beside each chase's travel floor."""
-    from bench.capture import run_capture_bench
+    from hwrom.bench.capture import run_capture_bench
 
     from .scenario import ScenarioError, load
 

@@ -2,5 +2,5 @@
 
 ``floor`` is the raw Zenoh floor (one publish to N processes that decode and reply);
 ``auction``, ``formation``, ``quality`` and ``startup`` drive the product; the
-command line in ``hwrom_cli/cmd_bench.py`` only parses options and prints.
+command line in ``hwrom.cli/cmd_bench.py`` only parses options and prints.
 """

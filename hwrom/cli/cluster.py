@@ -1,6 +1,6 @@
 """A running cluster: the supervisor loop behind ``hwrom cluster``, and its run directory.
 
-The loop (``python -m hwrom_cli.cluster serve FILE --host H --run-dir D``) runs detached
+The loop (``python -m hwrom.cli.cluster serve FILE --host H --run-dir D``) runs detached
 from the terminal. Everything another terminal needs is in the run directory:
 
 - ``cluster.json``: the state, rewritten atomically each second (supervisor pid, endpoint,
@@ -117,7 +117,7 @@ class Cluster:
         return str(path)
 
     def add_router(self) -> None:
-        args = ["hwrom_cli.main", "router", "--host", self.address, "--port", str(self.port),
+        args = ["hwrom.cli.main", "router", "--host", self.address, "--port", str(self.port),
                 "--lease-ms", str(self.cf.lease_ms)]
         cfg = self._router_config()
         if cfg:
@@ -338,7 +338,7 @@ class Cluster:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hwrom_cli.cluster")
+    p = argparse.ArgumentParser(prog="python -m hwrom.cli.cluster")
     p.add_argument("command", choices=["serve"])
     p.add_argument("file", type=Path)
     p.add_argument("--host", default=None)

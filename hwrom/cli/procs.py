@@ -1,6 +1,6 @@
 """Starting and always stopping the processes of a local run (by pid, even on failure).
 
-A thin face of :class:`hwrom_cli.supervisor.Supervisor` (the one supervisor) for runs
+A thin face of :class:`hwrom.cli.supervisor.Supervisor` (the one supervisor) for runs
 that start everything at once and stop it at the end: ``hwrom up``, the benchmarks, the
 tests. The supervisor itself is at ``.supervisor`` for callers that want restarts.
 """

@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hwrom_cli.procs import ProcessGroup
-from hwrom_cli.run import RunOptions, robot_args, robot_ids
+from hwrom.cli.procs import ProcessGroup
+from hwrom.cli.run import RunOptions, robot_args, robot_ids
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, Incoming, NetConfig, Transport
 from robot_agent.core.assign import NO_BID, least_total
@@ -213,7 +213,7 @@ def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dic
             if kind == "robot":
                 args = robot_args(rid, sc, endpoint, log_dir / kind, RunOptions(), (float(i), 0.0))
             else:
-                args = ["bench.bare_client", "--connect", endpoint, "--society", society, "--id", rid]
+                args = ["hwrom.bench.bare_client", "--connect", endpoint, "--society", society, "--id", rid]
             spawned[rid] = time.perf_counter()
             pids[rid] = group.spawn(rid, args).popen.pid
         deadline = time.monotonic() + 30.0 + 1.0 * n

@@ -51,13 +51,13 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from harness.chaos import run_chaos
-from harness.check import INVARIANTS
-from harness.nemesis import FaultSpec, Nemesis
-from harness.report import history_report
-from hwrom_cli.procs import ProcessGroup
-from hwrom_cli.run import RunOptions, run_scenario
-from hwrom_cli.scenario import from_data, load
+from hwrom.harness.chaos import run_chaos
+from hwrom.harness.check import INVARIANTS
+from hwrom.harness.nemesis import FaultSpec, Nemesis
+from hwrom.harness.report import history_report
+from hwrom.cli.procs import ProcessGroup
+from hwrom.cli.run import RunOptions, run_scenario
+from hwrom.cli.scenario import from_data, load
 from hwrom_net.eventlog import read_run
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
@@ -192,7 +192,7 @@ class LivelinessFloor:
         """Start ``n`` bare clients, then SIGKILL them one at a time: ms from each kill to its token's
         deletion seen here (None: not seen within ``gone_timeout_s``)."""
         ids = [f"c{next(self._ids)}" for _ in range(n)]
-        procs = {cid: self.group.spawn(cid, ["bench.bare_client", "--connect", self.router.endpoint, "--society",
+        procs = {cid: self.group.spawn(cid, ["hwrom.bench.bare_client", "--connect", self.router.endpoint, "--society",
                                              self.keys.society, "--id", cid, "--lease-ms", str(self.lease_ms)])
                  for cid in ids}
         if not self._pump(lambda: set(ids) <= self.alive, self.start_timeout_s):

@@ -25,8 +25,8 @@ import random
 import statistics
 from typing import Iterable
 
-from hwrom_cli.org import assemble
-from hwrom_cli.run import robot_ids
+from hwrom.cli.org import assemble
+from hwrom.cli.run import robot_ids
 from robot_agent.core import ElectionTimes
 from robot_agent.simnet import LogEntry, SimNet
 from schemas import CooperativeRobot, Interface

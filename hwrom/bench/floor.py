@@ -216,7 +216,7 @@ class FloorRig:
                 err = tempfile.TemporaryFile()
                 self._logs.append(err)
                 self.procs.append(subprocess.Popen(
-                    [sys.executable, "-m", "bench.floor", "responder", "--connect", self.responder_endpoint,
+                    [sys.executable, "-m", "hwrom.bench.floor", "responder", "--connect", self.responder_endpoint,
                      "--society", self.keys.society, "--id", rid, "--lease-ms", str(self.lease_ms)],
                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err))
             _wait_alive(self.inbox, self.keys, self.ids, self.procs, self._logs,
