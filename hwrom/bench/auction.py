@@ -11,7 +11,7 @@ event file after the run.
 
 Every round is kept: one that closed at its deadline (the leader's
 ``auction_closed`` has ``missing`` > 0) is counted in ``at_deadline`` and keeps
-its slow time. The floor (``bench.floor``: one publish to N responder
+its slow time. The floor (``hwrom.bench.floor``: one publish to N responder
 processes that decode the same call and reply) runs in the same run, one floor
 round before each product round, so that whatever loads the machine loads
 both; floor rounds that lost a reply are counted in ``floor_missed``.

@@ -1,6 +1,6 @@
 """The floor of a robot process's start: a Zenoh client that only joins (a session and a token).
 
-``python -m bench.bare_client --connect ENDPOINT --society S --id ID`` opens a
+``python -m hwrom.bench.bare_client --connect ENDPOINT --society S --id ID`` opens a
 client session, declares the liveliness token a robot would (``alive/<id>``)
 and waits for SIGTERM or SIGINT, closing its session on the way out. It imports
 nothing of the product but the transport, so ``hwrom bench startup`` can set
@@ -19,7 +19,7 @@ from hwrom_net.transport import NetConfig, Transport, install_stop_handlers
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m bench.bare_client", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m hwrom.bench.bare_client", description=__doc__.split("\n")[0])
     p.add_argument("--connect", required=True)
     p.add_argument("--society", required=True)
     p.add_argument("--id", required=True, dest="client_id")

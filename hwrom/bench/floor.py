@@ -18,11 +18,11 @@ Key expressions, under ``hwrom/<society>/`` (to be listed in ``docs/protocol.md`
 
 Run a responder::
 
-    python -m bench.floor responder --connect tcp/127.0.0.1:7447 --society S --id ID --lease-ms 1000
+    python -m hwrom.bench.floor responder --connect tcp/127.0.0.1:7447 --society S --id ID --lease-ms 1000
 
 Measure (an embedded router on loopback unless ``--connect`` is given)::
 
-    python -m bench.floor measure --n 10 --n 30 --n 60 --rounds 200 --json floor.json
+    python -m hwrom.bench.floor measure --n 10 --n 30 --n 60 --rounds 200 --json floor.json
 """
 
 from __future__ import annotations
@@ -387,7 +387,7 @@ def summarise(samples: Sequence[float]) -> dict[str, float | int]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m bench.floor", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m hwrom.bench.floor", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     resp = sub.add_parser("responder", help="answer calls for proposals until SIGTERM")
     resp.add_argument("--connect", required=True, help="router endpoint, e.g. tcp/127.0.0.1:7447")

@@ -14,7 +14,7 @@ Two drivers run the same core:
 * real processes: N robot processes with fixed poses (``--fixed-pose``, no
   world: a leaf is done the moment it starts) against an embedded Zenoh
   router; wall-clock ``ts`` of their event files, read after they stop, beside
-  the raw Zenoh floor for N measured in the same run (``bench.floor``);
+  the raw Zenoh floor for N measured in the same run (``hwrom.bench.floor``);
 * :class:`~robot_agent.simnet.SimNet`: the simulated network with a manual
   clock, up to 1000 robots; latency in simulated milliseconds: the sim's
   delivery delays plus, in the charged rows (:func:`charged_simnet`), the CPU

@@ -394,7 +394,7 @@ def notes(single: dict, hier: dict) -> str:
 
 def run_quality_bench(instances: int = 50, seed: int = 0, message_counts: tuple[int, ...] = MESSAGE_COUNTS,
                       realised_instances: int = 0, with_breakdown: bool = True) -> dict:
-    """Every class; ``realised_instances`` > 0 adds the realised-cost class (:mod:`bench.realised`,
+    """Every class; ``realised_instances`` > 0 adds the realised-cost class (:mod:`hwrom.bench.realised`,
     about 10 s of CPU per instance: every robot drives to every visit in the physics);
     ``with_breakdown`` adds the hierarchy under each of ``VARIANTS``."""
     single = single_level(instances, seed)

@@ -13,7 +13,7 @@ construction. Here, on seeded ``visit`` instances in an arena with obstacles:
   arrived after ``3 * predicted + 10`` s is cut there and counted in ``cut``.
 
 Then per instance: the core's awards (the real manager and contractors of one
-call, :func:`bench.quality.core_single_call`) cost ``realised`` of the pairs
+call, :func:`hwrom.bench.quality.core_single_call`) cost ``realised`` of the pairs
 they chose; the ratio is that over the optimum of the ``realised`` matrix
 (scipy, independent of the product's solver). The baseline (sequential
 single-item auctions on the bids) is scored the same way. The cost model's

@@ -16,16 +16,16 @@ measure                    fault                                                
 ``pause_society_leader``   the same, of the society leader                        < 600 ms
 =========================  =====================================================  =========
 
-What is timed is the harness's own figure (:func:`harness.recovery.fault_metrics` on the
+What is timed is the harness's own figure (:func:`hwrom.harness.recovery.fault_metrics` on the
 run's merged history, wall-clock ``ts`` of every process's events file): from the fault's
 record (taken just before the signal) to the last recovery step, a successor leading each
 team the target led (or the society, in a higher term) and each task it held awarded to,
 handed over to or confirmed by another robot. ``detect`` is the first robot that noticed.
-Every trial's history is also checked (:func:`harness.check.check`) and its violations are
+Every trial's history is also checked (:func:`hwrom.harness.check.check`) and its violations are
 counted; a trial that never recovered, or recovered after the target, misses its deadline.
 
 The floor, measured in the same run between trials: a bare Zenoh client process
-(:mod:`bench.bare_client`: a session and a liveliness token, nothing else) SIGKILLed, timed
+(:mod:`hwrom.bench.bare_client`: a session and a liveliness token, nothing else) SIGKILLed, timed
 until a subscriber of another process sees its token go, on a router of the same lease.
 No detection by the product can beat it; a kill's ``detect`` is this plus a robot's loop.
 
@@ -278,12 +278,12 @@ def run_recovery_bench(trials: int = 10, measures: tuple[str, ...] = MEASURE_NAM
     return {
         "trials": trials, "seed": seed, "lease_ms": LEASE_MS, "fault_at_s": FAULT_AT_S, "pause_s": PAUSE_S,
         "scenario": TRIAL_SCENARIO,
-        "measured": "harness.recovery.fault_metrics on each run's merged history (wall-clock ts of every "
+        "measured": "hwrom.harness.recovery.fault_metrics on each run's merged history (wall-clock ts of every "
                     "process's events file): the fault's record, taken just before the signal -> the last "
                     "recovery step (successor leading each team it led or the society in a higher term, each "
                     "task it held awarded/handed over/confirmed elsewhere); detect: the first robot's notice",
         "floor": {"what": "SIGKILL of a bare Zenoh client process -> its liveliness token's deletion seen by a "
-                          "subscriber in another process, same router and lease (bench.bare_client)",
+                          "subscriber in another process, same router and lease (hwrom.bench.bare_client)",
                   **stats_ms(floor), "missed": sum(s is None for s in floor), "samples_ms": floor},
         "measures": {m.name: measure_row(m, results[m.name]) for m in chosen},
         "wall_s": round(time.monotonic() - t_start, 1),

@@ -3,7 +3,7 @@
 For each N, two sets of N processes are started at once, one set after the
 other, as clients of one embedded router:
 
-* ``bare``: ``python -m bench.bare_client`` (the transport, a session, a token);
+* ``bare``: ``python -m hwrom.bench.bare_client`` (the transport, a session, a token);
 * ``robot``: ``python -m robot_agent`` with a fixed pose (no world), as
   ``hwrom bench auction`` starts them.
 

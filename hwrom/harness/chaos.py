@@ -83,7 +83,7 @@ class RunNemesis:
 def run_chaos(sc: Scenario, nemesis: Nemesis, seed: int, opts: RunOptions = RunOptions(),
               limits: Limits = Limits(), progress: Progress | None = None) -> dict:
     """Run ``sc`` under ``nemesis`` (target picks seeded by ``seed``); the run's report with ``nemesis``
-    (its schedule as fired) and ``check`` (see :func:`harness.report.history_report`) added, also
+    (its schedule as fired) and ``check`` (see :func:`hwrom.harness.report.history_report`) added, also
     written to ``<run dir>/report.json``. ``report["ok"]``: every task done and no violation."""
     tick = RunNemesis(nemesis, seed, horizon_s=sc.timeout_s)
     report = run_scenario(sc, opts, progress, tick=tick)

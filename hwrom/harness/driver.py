@@ -1,7 +1,7 @@
 """Firing a nemesis plan as time passes: pure (the caller gives the time, the organisation and the hands).
 
-The same driver runs real processes (:mod:`harness.chaos`) and the simulated network
-(:mod:`harness.sim`); only ``view`` (the live organisation) and ``do`` (inject one action at
+The same driver runs real processes (:mod:`hwrom.harness.chaos`) and the simulated network
+(:mod:`hwrom.harness.sim`); only ``view`` (the live organisation) and ``do`` (inject one action at
 one robot) differ.
 """
 

@@ -1,6 +1,6 @@
 """The cost of recording one run event, with and without a user-space buffer (a benchmark).
 
-``python -m harness.evcost [--events N] [--repeats R] [--json FILE]`` prints, per way of
+``python -m hwrom.harness.evcost [--events N] [--repeats R] [--json FILE]`` prints, per way of
 writing, the median over ``R`` repeats of the time per event (µs): encoding alone, the old
 64 KiB-buffered file (lost on SIGKILL), and :class:`hwrom_net.eventlog.EventLog` (one
 ``write(2)`` per event, kept on SIGKILL). Every repeat is kept in the JSON. Noisy on a shared
@@ -63,7 +63,7 @@ def measure(events: int, repeats: int) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m harness.evcost", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m hwrom.harness.evcost", description=__doc__.splitlines()[0])
     p.add_argument("--events", type=int, default=20000)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", type=Path, default=None)

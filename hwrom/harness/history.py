@@ -2,8 +2,8 @@
 
 Pure functions over a list of run events (dicts with ``ts``, ``robot``, ``term``,
 ``name``, ``data``; see /work/notes/events.md and docs/harness.md), ordered by
-``ts``. No I/O, no clock: the checker (:mod:`harness.check`) and the fault
-metrics (:mod:`harness.recovery`) are built on these.
+``ts``. No I/O, no clock: the checker (:mod:`hwrom.harness.check`) and the fault
+metrics (:mod:`hwrom.harness.recovery`) are built on these.
 
 Times are the events' wall-clock ``ts`` (s). A span ends at ``inf`` when the
 history shows no end.

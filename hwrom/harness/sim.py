@@ -16,7 +16,7 @@ network offers:
 
 Evaders are sighted once by a seeded robot at the start (the simulation has no sensing).
 The simulated log and the faults become one history with wall-clock-like ``ts`` (``SIM_EPOCH``
-plus simulated seconds), checked by :func:`harness.report.history_report`.
+plus simulated seconds), checked by :func:`hwrom.harness.report.history_report`.
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ def test_the_solver_benchmark_checks_every_solver_against_scipy_and_keeps_every_
 def test_the_solver_benchmark_notices_a_solver_that_misses_the_optimum(monkeypatch):
     import hwrom.bench.startup
 
-    monkeypatch.setattr(bench.startup, "least_total", lambda cost: [(0, 0)])
+    monkeypatch.setattr(hwrom.bench.startup, "least_total", lambda cost: [(0, 0)])
     out = solver_times(shapes=((6, 6),))
     assert out["shapes"]["6x6"]["agree"] is False
 

@@ -124,7 +124,7 @@ def test_a_world_fault_reaches_the_world(spawner, router, tmp_path: Path):
 
 # --- the society survives faults: real processes, every task done, no violation ---------------------
 #
-# Each test is one small `hwrom chaos` run (``harness.chaos.run_chaos``, the command's own function) of a
+# Each test is one small `hwrom chaos` run (``hwrom.harness.chaos.run_chaos``, the command's own function) of a
 # sweep split in four leaves, under one fault aimed by role; it ends with every task done and the
 # checker (harness/check.py) finding no violation in the merged history. The robots start in a strip
 # 8 m left of the area, so each fault hits holders on their way; the last one cuts a minority off and

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from world_server import hwrom.bench
+from world_server import bench
 from world_server.bench import bench_spec, report_lines, run_world_bench
 
 
