@@ -48,6 +48,10 @@ from schemas.scenario import Scenario
 
 TARGET_RSS_MB = 45.0
 TARGET_JOINED_MS = 300.0
+#: a forked robot's goals (issue 25): private memory and join per robot at N = 100, PSS at N = 1000
+TARGET_USS_MB = 10.0
+TARGET_PSS_MB = 10.0
+TARGET_FORK_JOINED_MS = 150.0
 IMPORT_SAMPLES = 5
 SETTLE_S = 1.0  #: s after the last join before memory is read (a robot's first heartbeats and election)
 
@@ -77,14 +81,33 @@ def memory_mb(pid: int) -> tuple[float, float]:
     Raises:
         OSError: the process is gone.
     """
-    def kb(path: str, field: str) -> float:
-        for line in Path(path).read_text().splitlines():
-            if line.startswith(field + ":"):
-                return float(line.split()[1])
-        raise OSError(f"{field} not in {path}")
+    m = memory_detail(pid)
+    return m["rss_mb"], m["pss_mb"]
 
-    return (round(kb(f"/proc/{pid}/status", "VmRSS") * 1024 / 1e6, 2),
-            round(kb(f"/proc/{pid}/smaps_rollup", "Pss") * 1024 / 1e6, 2))
+
+def memory_detail(pid: int) -> dict:
+    """A live process's RSS, PSS and USS (private pages: what ending it frees) in MB, and its threads.
+
+    Raises:
+        OSError: the process is gone.
+    """
+    def kb(path: str, *fields: str) -> float:
+        found = {}
+        for line in Path(path).read_text().splitlines():
+            name = line.split(":", 1)[0]
+            if name in fields:
+                found[name] = float(line.split()[1])
+        if len(found) != len(fields):
+            raise OSError(f"{', '.join(set(fields) - set(found))} not in {path}")
+        return sum(found.values())
+
+    def mb(k: float) -> float:
+        return round(k * 1024 / 1e6, 2)
+
+    rollup = f"/proc/{pid}/smaps_rollup"
+    return {"rss_mb": mb(kb(f"/proc/{pid}/status", "VmRSS")), "pss_mb": mb(kb(rollup, "Pss")),
+            "uss_mb": mb(kb(rollup, "Private_Clean", "Private_Dirty")),
+            "threads": int(kb(f"/proc/{pid}/status", "Threads"))}
 
 
 def solver_times(shapes: tuple[tuple[int, int], ...] = SOLVER_SHAPES, seed: int = 0) -> dict:
@@ -197,20 +220,27 @@ def report_lines(result: dict) -> list[str]:
     return lines
 
 
+#: the sets of processes started for each N: a bare client and a robot by exec, and a robot forked
+SETS = {"bare": "exec", "robot": "exec", "fork": "fork"}
+
+
 def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dict:
-    """Start ``n`` processes of ``kind`` at once; times to join and memory, then stop them all."""
+    """Start ``n`` processes of ``kind`` (:data:`SETS`) at once; times to join and memory, then stop them all.
+
+    A ``fork`` set's first spawn includes starting the fork server (its imports), as a run's does.
+    """
     society = f"startup{tag}{kind}"
     keys = Keys(society)
     ids = robot_ids(n)
     sc = Scenario(society=society, robots=max(n, 1), norms=Norms())
     inbox: "queue.SimpleQueue[Incoming]" = queue.SimpleQueue()
     joined: dict[str, float] = {}
-    with Transport(NetConfig(connect=(endpoint,)), inbox=inbox) as t, ProcessGroup(log_dir / kind) as group:  # type: ignore[arg-type]
+    with Transport(NetConfig(connect=(endpoint,)), inbox=inbox) as t, ProcessGroup(log_dir / kind, spawn=SETS[kind]) as group:  # type: ignore[arg-type]
         t.watch_alive(keys.alive_all, "alive")
         spawned: dict[str, float] = {}
         pids: dict[str, int] = {}
         for i, rid in enumerate(ids):
-            if kind == "robot":
+            if kind in ("robot", "fork"):
                 args = robot_args(rid, sc, endpoint, log_dir / kind, RunOptions(), (float(i), 0.0))
             else:
                 args = ["hwrom.bench.bare_client", "--connect", endpoint, "--society", society, "--id", rid]
@@ -232,11 +262,14 @@ def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dic
             if item.alive and rid in spawned and rid not in joined:
                 joined[rid] = time.perf_counter()
         time.sleep(SETTLE_S)  # a benchmark may wait: memory after the first heartbeats, not during start
-        mem = [memory_mb(pids[rid]) for rid in ids]
+        mem = [memory_detail(pids[rid]) for rid in ids]
     joined_ms = [(joined[r] - spawned[r]) * 1e3 for r in ids]
-    rss = [m[0] for m in mem]
-    pss = [m[1] for m in mem]
+    rss = [m["rss_mb"] for m in mem]
+    pss = [m["pss_mb"] for m in mem]
+    uss = [m["uss_mb"] for m in mem]
     return {
+        "uss_mb_median": round(float(np.median(uss)), 2), "uss_mb": uss,
+        "threads_median": float(np.median([m["threads"] for m in mem])),
         "joined_ms_median": round(float(np.median(joined_ms)), 1), "joined_ms_max": round(max(joined_ms), 1),
         "per_process_ms": round((max(joined.values()) - min(spawned.values())) * 1e3 / n, 1),
         "rss_mb_median": round(float(np.median(rss)), 2), "rss_mb_max": round(max(rss), 2),
@@ -251,19 +284,28 @@ def run_startup_bench(robot_counts: list[int]) -> dict:
     Raises:
         RuntimeError: a process exited or did not join within 30 s + 1 s per process.
     """
-    out: dict = {"targets": {"rss_mb": TARGET_RSS_MB, "joined_ms": TARGET_JOINED_MS},
+    out: dict = {"targets": {"rss_mb": TARGET_RSS_MB, "joined_ms": TARGET_JOINED_MS, "fork_uss_mb": TARGET_USS_MB,
+                             "fork_pss_mb": TARGET_PSS_MB, "fork_joined_ms": TARGET_FORK_JOINED_MS},
                  "import_ms": {kind: import_ms(kind) for kind in IMPORTS}, "assignment": solver_times(),
                  "callees": callee_times(), "robots": {}}
     with EmbeddedRouter() as router, tempfile.TemporaryDirectory(prefix="hwrom-startup-") as tmp:
         for n in robot_counts:
             bare = _start_set("bare", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")
             robot = _start_set("robot", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")
+            fork = _start_set("fork", n, router.endpoint, Path(tmp) / f"n{n}", f"n{n}")
             out["robots"][str(n)] = {
+                "fork_pss_mb": fork["pss_mb_median"], "fork_uss_mb": fork["uss_mb_median"],
+                "uss_mb": robot["uss_mb_median"], "fork_joined_ms": fork["joined_ms_median"],
+                "fork_per_process_ms": fork["per_process_ms"], "fork_threads": fork["threads_median"],
+                "fork": fork,
                 "rss_mb": robot["rss_mb_median"], "bare_rss_mb": bare["rss_mb_median"],
                 "pss_mb": robot["pss_mb_median"], "bare_pss_mb": bare["pss_mb_median"],
                 "joined_ms": robot["joined_ms_median"], "bare_joined_ms": bare["joined_ms_median"],
                 "joined_ms_max": robot["joined_ms_max"],
                 "per_process_ms": robot["per_process_ms"], "bare_per_process_ms": bare["per_process_ms"],
+                "fork_uss_met": fork["uss_mb_median"] <= TARGET_USS_MB,
+                "fork_pss_met": fork["pss_mb_median"] <= TARGET_PSS_MB,
+                "fork_joined_met": fork["joined_ms_median"] <= TARGET_FORK_JOINED_MS,
                 "rss_met": robot["rss_mb_median"] <= TARGET_RSS_MB,
                 "joined_met": robot["joined_ms_median"] <= TARGET_JOINED_MS,
                 "robot": robot, "bare": bare,

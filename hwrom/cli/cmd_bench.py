@@ -83,16 +83,19 @@ def startup(
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/startup.json)")] = None,
 ) -> None:
-    """A robot process's memory and time from spawn to joined, beside a bare Zenoh client started in the
-    same run (targets: <= 45 MB RSS, <= 300 ms to join), and the robot's assignment solver beside scipy and lap."""
+    """A robot process's memory and time from spawn to joined, started by exec and forked from the fork
+    server, beside a bare Zenoh client started in the same run (targets: <= 45 MB RSS, <= 300 ms to join),
+    and the robot's assignment solver beside scipy and lap."""
     from hwrom.bench.startup import report_lines, run_startup_bench
 
     counts = _counts(robots)
     if any(n > 200 for n in counts):
         raise typer.BadParameter(f"{robots!r}: at most 200 processes", param_hint="--robots")
     result = run_startup_bench(counts)
-    _emit("startup", result, as_json, out, ["rss_mb", "bare_rss_mb", "pss_mb", "joined_ms", "bare_joined_ms",
-                                             "per_process_ms", "bare_per_process_ms", "rss_met", "joined_met"])
+    _emit("startup", result, as_json, out, ["rss_mb", "bare_rss_mb", "pss_mb", "uss_mb", "fork_pss_mb",
+                                             "fork_uss_mb", "joined_ms", "bare_joined_ms", "fork_joined_ms",
+                                             "per_process_ms", "bare_per_process_ms", "fork_per_process_ms",
+                                             "fork_threads", "rss_met", "joined_met"])
     for line in report_lines(result):
         err.print(line, soft_wrap=True)
 

@@ -17,15 +17,17 @@ Proc = Replica
 
 
 class ProcessGroup:
-    """Child processes started with ``subprocess`` (never fork after zenoh is open).
+    """Child processes started with ``subprocess``, robots forked from a fork server (never a fork of a
+    process with Zenoh open: :mod:`hwrom.cli.forkserver`).
 
     Use as a context manager: leaving it stops every child, SIGTERM first and
     SIGKILL after ``grace_s``. Nothing is restarted (policy ``no``).
     """
 
-    def __init__(self, log_dir: Path, grace_s: float = 5.0) -> None:
+    def __init__(self, log_dir: Path, grace_s: float = 5.0, spawn: str | None = None) -> None:
+        """``spawn``: ``fork`` or ``exec`` for the robots (:class:`Supervisor`; default :func:`default_spawn`)."""
         self.log_dir = log_dir
-        self.supervisor = Supervisor(log_dir, grace_s=grace_s)
+        self.supervisor = Supervisor(log_dir, grace_s=grace_s, spawn=spawn)
 
     @property
     def procs(self) -> list[Proc]:

@@ -24,7 +24,21 @@ from pathlib import Path
 
 import psutil
 
+from . import forkserver
+
 _POLICY = re.compile(r"^(no|always|on-failure)(?::(\d+))?$")
+#: modules whose processes are forked from the fork server rather than started by exec
+FORKABLE = ("robot_agent",)
+SPAWN_MODES = ("fork", "exec")
+
+
+def default_spawn() -> str:
+    """``fork`` (robots forked from a fork server) where it works, else ``exec``; ``HWROM_SPAWN``
+    chooses (``exec``: every process its own interpreter, as on hosts with only ``spawn``)."""
+    mode = os.environ.get("HWROM_SPAWN", "fork")
+    if mode not in SPAWN_MODES:
+        raise ValueError(f"HWROM_SPAWN={mode!r}: expected fork or exec")
+    return mode if forkserver.fork_supported() else "exec"
 
 
 @dataclass(frozen=True)
@@ -156,11 +170,15 @@ class Supervisor:
     Leaving the context manager stops every replica: SIGTERM, then SIGKILL after ``grace_s``.
     """
 
-    def __init__(self, log_dir: Path, grace_s: float = 5.0, new_session: bool = False) -> None:
+    def __init__(self, log_dir: Path, grace_s: float = 5.0, new_session: bool = False,
+                 spawn: str | None = None) -> None:
         self.log_dir = log_dir
         self.grace_s = grace_s
         self.new_session = new_session  #: True: children do not get the terminal's Ctrl-C
+        #: ``fork``: robots (:data:`FORKABLE`) are forked from one fork server; ``exec``: every process by exec
+        self.spawn = spawn or default_spawn()
         self.replicas: dict[str, Replica] = {}
+        self._forker: forkserver.ForkServer | None = None
 
     # --- declaring --------------------------------------------------------------------
     def add(self, spec: Spec, start: bool = False) -> Replica:
@@ -191,9 +209,15 @@ class Supervisor:
         try:
             fh.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} start {rep.name} (restart {rep.restarts})\n".encode())
             fh.flush()
-            rep.popen = subprocess.Popen([*rep.spec.wrap, rep.spec.executable, "-m", *rep.spec.argv], stdout=fh,
-                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                         env={**os.environ, **rep.spec.env}, start_new_session=self.new_session)
+            env = {**os.environ, **rep.spec.env}
+            forker = self._fork_server() if self._forkable(rep.spec) else None
+            if forker is not None:
+                rep.popen = forker.spawn(rep.spec.argv[0], rep.spec.argv[1:], env, rep.log_path,
+                                         new_session=self.new_session)
+            else:
+                rep.popen = subprocess.Popen([*rep.spec.wrap, rep.spec.executable, "-m", *rep.spec.argv], stdout=fh,
+                                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                             env=env, start_new_session=self.new_session)
         finally:
             fh.close()
         rep.pid = rep.popen.pid
@@ -205,6 +229,20 @@ class Supervisor:
         rep.health = "starting" if rep.spec.health else "-"
         rep.bad_probes = 0
         rep.started_mono, rep.started_at = time.monotonic(), time.time()
+
+    def _forkable(self, spec: Spec) -> bool:
+        return (self.spawn == "fork" and bool(spec.argv) and spec.argv[0] in FORKABLE and not spec.wrap
+                and spec.executable == sys.executable)
+
+    def _fork_server(self) -> forkserver.ForkServer | None:
+        """The fork server, started on first use; None (and ``exec`` from then on) if it cannot start."""
+        if self._forker is None:
+            try:
+                self._forker = forkserver.ForkServer(self.log_dir / "forkserver.log")
+            except (RuntimeError, OSError) as exc:
+                print(f"warning: {exc}; starting robots by exec", file=sys.stderr)
+                self.spawn = "exec"
+        return self._forker
 
     def start(self, name: str) -> None:
         """Start a stopped replica now (``hwrom cluster start``); a running one is left alone."""
@@ -336,6 +374,9 @@ class Supervisor:
             self._wait_or_kill([r for r in reps if r.popen is not None])
             for r in reps:
                 self._reap(r, by_user=True)
+        if self._forker is not None:
+            self._forker.close()
+            self._forker = None
         return {r.name: (r.popen.returncode if r.popen is not None else None) for r in self.replicas.values()}
 
     def __enter__(self) -> "Supervisor":

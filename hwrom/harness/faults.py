@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import time
@@ -84,12 +85,19 @@ def find_robot_processes(robot: str, society: str, proc_root: Path = Path("/proc
             argv = [a.decode(errors="replace") for a in (d / "cmdline").read_bytes().split(b"\0") if a]
         except OSError:
             continue
+        forked = len(argv) == 1  # a fork server's child shows its command line as one title
+        if forked:
+            try:
+                argv = shlex.split(argv[0])
+            except ValueError:
+                continue
         state = _state(proc_root, int(d.name)) if _is_robot(argv, robot, society) else None
         if state in (None, "Z", "X"):
             continue
         env: dict[str, str] = {}
         try:
-            for item in (d / "environ").read_bytes().split(b"\0"):
+            # a title overwrites the environment block /proc shows: a forked robot's is not its own
+            for item in [] if forked else (d / "environ").read_bytes().split(b"\0"):
                 k, sep, v = item.decode(errors="replace").partition("=")
                 if sep:
                     env[k] = v
