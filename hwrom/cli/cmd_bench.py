@@ -101,6 +101,30 @@ def startup(
 
 
 @app.command()
+def scale(
+    robots: Annotated[str, typer.Option("--robots", help="Comma-separated robot process counts (<= 1000)")] = "100,300",
+    seed: Annotated[int, typer.Option("--seed", help="Scenario seed")] = 0,
+    spawn: Annotated[str | None, typer.Option("--spawn", help="fork or exec (default: fork where it works)")] = None,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where each run's directory goes")] = Path("runs"),
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/scale.json)")] = None,
+) -> None:
+    """N robot processes and one world join one society and sweep an area sized to N: join p50/p99 from one
+    common start, formation, messages per subtask, PSS/USS per robot, the harness's CPU, the world's pace."""
+    from hwrom.bench.scale import run_scale_bench
+
+    counts = _counts(robots)
+    if any(n > 1000 for n in counts):
+        raise typer.BadParameter(f"{robots!r}: at most 1000 robots", param_hint="--robots")
+    if spawn not in (None, "fork", "exec"):
+        raise typer.BadParameter(f"{spawn!r}: expected fork or exec", param_hint="--spawn")
+    result = run_scale_bench(counts, runs_dir, seed=seed, spawn=spawn)
+    _emit("scale", result, as_json, out, ["result", "joined", "join_p50_ms", "join_p99_ms", "formation_ms",
+                                           "makespan_s", "subtasks", "messages_per_subtask", "pss_mb_median",
+                                           "uss_mb_median", "harness_cpu_per_s", "world_rtf", "duration_s"])
+
+
+@app.command()
 def world(
     robots: Annotated[str, typer.Option("--robots", help="Comma-separated robot counts")] = "100,1000",
     seconds: Annotated[float, typer.Option("--seconds", min=0.5, max=600, help="Simulated seconds per count")] = 5.0,

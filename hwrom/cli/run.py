@@ -31,6 +31,7 @@ class RunOptions:
     zenoh_config: str | None = None
     start_timeout_s: float = 60.0
     with_world: bool = True  #: False: robots hold fixed poses and finish tasks at once
+    spawn: str | None = None  #: ``fork`` or ``exec`` for the robots; None: the supervisor's default
 
 
 class RunFailed(RuntimeError):
@@ -120,7 +121,7 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
         transport = Transport(net)
         try:
             client = SocietyClient(transport, keys, "hwrom-up")
-            group = ProcessGroup(run_dir)
+            group = ProcessGroup(run_dir, spawn=opts.spawn)
             try:
                 if opts.with_world:
                     group.spawn("world", world_args(sc, router.endpoint, run_dir, opts))

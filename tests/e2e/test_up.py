@@ -63,7 +63,17 @@ def test_a_terminated_up_stops_the_processes_it_started(spawner, tmp_path: Path)
     proc = spawner.spawn("up", "hwrom.cli.main", "up", "--scenario", "visit", "--robots", "2",
                          "--runs-dir", str(runs))
     parent = psutil.Process(proc.pid)
-    started = lambda: [p for p in parent.children(recursive=True) if "robot_agent" in " ".join(p.cmdline())]  # noqa: E731
+    def started() -> list[psutil.Process]:
+        """Its live robots (a child may end, or be a zombie not yet reaped, between the listing and the read)."""
+        out = []
+        for p in parent.children(recursive=True):
+            try:
+                if p.cmdline()[1:3] == ["-m", "robot_agent"]:  # not the fork server, which preloads it
+                    out.append(p)
+            except psutil.Error:
+                pass
+        return out
+
     assert wait_until(lambda: len(started()) == 2, 60, poll_s=0.2), spawner.log("up")[-2000:]
     children = parent.children(recursive=True)
     proc.send_signal(signal.SIGTERM)
