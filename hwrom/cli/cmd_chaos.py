@@ -28,6 +28,8 @@ def chaos(
                                                     "(overrides the scenario)")] = None,
     sim: Annotated[bool, typer.Option("--sim", help="On the simulated network (robot_agent.simnet), no processes")] = False,
     seeds: Annotated[int, typer.Option("--seeds", min=1, max=100_000, help="--sim: this many seeds, from --seed")] = 1,
+    wall_s: Annotated[float, typer.Option("--wall-s", min=0.0, help="--sim: wall-clock seconds one run may take "
+                                          "(the guard ends it, reported)")] = 600.0,
     settle_s: Annotated[float, typer.Option("--settle-s", min=0.0, help="Two live holders tolerated this long, s")]
     = Limits.settle_s,
     reaward_s: Annotated[float, typer.Option("--reaward-s", min=0.001, help="Orphans taken up again within, s")]
@@ -58,13 +60,17 @@ def chaos(
 
         err.print(f"[bold]hwrom chaos --sim[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: "
                   f"{sc.robots} robots, seeds {seed}..{seed + seeds - 1}")
-        summary = run_seeds(sc, nem, range(seed, seed + seeds), limits)
+        summary = run_seeds(sc, nem, range(seed, seed + seeds), limits, wall_s=wall_s)
         if as_json:
             print(json.dumps(summary, indent=2))
         v = summary["violations"]
         err.print(f"{summary['runs']} runs: {summary['finished']} finished, {sum(v.values())} violations "
                   f"({', '.join(f'{k} {n}' for k, n in v.items())}); failing seeds: {summary['failing_seeds'][:20]}",
                   highlight=False)
+        walled = {s: g for s, g in summary["guards"].items() if g.startswith("wall")}
+        if walled:
+            err.print(f"[yellow]{len(walled)} runs ended by the wall-clock guard[/]: seeds {sorted(walled)[:20]}",
+                      highlight=False)
         for seed_, error in list(summary["errors"].items())[:5]:
             err.print(f"[red]seed {seed_}: the core raised[/] {error}", highlight=False)
         if not summary["ok"]:

@@ -48,8 +48,9 @@ class RunNemesis:
             self.log.close()
             return
         assert self.t0 is not None
-        if (due := self.driver.next_due()) is not None and time.monotonic() - self.t0 >= due:
-            self.driver.step(time.monotonic() - self.t0, self._view, self._do)
+        elapsed_ms = int((time.monotonic() - self.t0) * 1000)  # whole ms, as the schedule's times are
+        if (due := self.driver.next_due_ms()) is not None and elapsed_ms >= due:
+            self.driver.step(elapsed_ms, self._view, self._do)
 
     def _view(self) -> OrgView:
         assert self.client is not None

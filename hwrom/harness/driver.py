@@ -13,7 +13,7 @@ import random
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .nemesis import END_OF, Nemesis, OrgView, Planned, pick, plan
+from .nemesis import END_OF, Nemesis, OrgView, Planned, ms, pick, plan
 
 #: ``do(action, robot, active, value)``: inject; raises to say it could not (the driver logs why)
 Do = Callable[[str, str, bool, "float | None"], None]
@@ -23,8 +23,10 @@ Do = Callable[[str, str, bool, "float | None"], None]
 class Driver:
     """Fires every planned fault whose time has come; schedules each fault's end after its duration.
 
-    Times are seconds from the start of the schedule (the tasks' submission). ``log`` keeps one
-    entry per start, end or skip, for the run's report.
+    Times are whole milliseconds from the start of the schedule (the tasks' submission): the caller
+    brings its clock to a due time and passes that time, so no due time is ever compared in floats
+    (a clock that subtracts its start time lands a hair before 3.1 s and never reached it). ``log``
+    keeps one entry per start, end or skip, for the run's report (its ``t_s`` in s).
     """
 
     nemesis: Nemesis
@@ -39,17 +41,18 @@ class Driver:
         self._seq = itertools.count(len(self._queue))
         self.down: set[str] = set()  #: robots under a kill or pause, not aimed at again until it ends
 
-    def next_due(self) -> float | None:
-        return self._queue[0].t if self._queue else None
+    def next_due_ms(self) -> int | None:
+        """When the next start or end is due (ms from the schedule's start), None when nothing is left."""
+        return self._queue[0].t_ms if self._queue else None
 
     def pending_ends(self) -> int:
         return sum(p.end for p in self._queue)
 
-    def step(self, t: float, view: Callable[[], OrgView], do: Do) -> list[dict]:
-        """Fire everything due at or before ``t``; returns the log entries added."""
+    def step(self, t_ms: int, view: Callable[[], OrgView], do: Do) -> list[dict]:
+        """Fire everything due at or before ``t_ms`` (ms); returns the log entries added."""
         added = []
         snapshot: OrgView | None = None
-        while self._queue and self._queue[0].t <= t:
+        while self._queue and self._queue[0].t_ms <= t_ms:
             p = heapq.heappop(self._queue)
             if p.end:
                 added += self._end(p, do)
@@ -57,7 +60,7 @@ class Driver:
             if snapshot is None:
                 snapshot = view()
             targets = pick(p.spec, snapshot, self.rng, self.down)
-            entry = {"t_s": round(p.t, 3), "fault": p.index, "action": p.spec.action, "role": p.spec.target,
+            entry = {"t_s": p.t, "fault": p.index, "action": p.spec.action, "role": p.spec.target,
                      "level": p.spec.level, "targets": list(targets)}
             if not targets:
                 entry["skipped"] = f"no {p.spec.target} to aim at"
@@ -75,7 +78,8 @@ class Driver:
             if p.spec.action in ("kill", "pause"):
                 self.down |= set(done)
             if p.spec.duration_s is not None and done and p.spec.action in END_OF:
-                heapq.heappush(self._queue, Planned(p.t + p.spec.duration_s, next(self._seq), p.spec, p.index,
+                end_ms = p.t_ms + max(1, ms(p.spec.duration_s))  # an end strictly after its start
+                heapq.heappush(self._queue, Planned(end_ms, next(self._seq), p.spec, p.index,
                                                     end=True, targets=tuple(done)))
             snapshot = None  # the organisation changes under a fault
         self.log += added
@@ -83,7 +87,7 @@ class Driver:
 
     def _end(self, p: Planned, do: Do) -> list[dict]:
         action = "start" if p.spec.action == "kill" else END_OF[p.spec.action]  # a killed robot comes back
-        entry = {"t_s": round(p.t, 3), "fault": p.index, "action": action, "end_of": p.spec.action,
+        entry = {"t_s": p.t, "fault": p.index, "action": action, "end_of": p.spec.action,
                  "targets": list(p.targets)}
         for robot in p.targets:
             try:

@@ -117,30 +117,45 @@ def load(ref: str | Path) -> Nemesis:
 
 # --- timing -------------------------------------------------------------------------------------------
 
+def ms(seconds: float) -> int:
+    """Seconds as whole milliseconds: every due time is compared in these, never in floats."""
+    return round(seconds * 1000)
+
+
 @dataclass(order=True)
 class Planned:
-    """One timed action: a fault starting (``end`` False) or ending."""
+    """One timed action: a fault starting (``end`` False) or ending, due ``t_ms`` (ms from the schedule's start)."""
 
-    t: float
+    t_ms: int
     seq: int
     spec: FaultSpec = field(compare=False)
     index: int = field(compare=False)  #: which line of the schedule
     end: bool = field(default=False, compare=False)
     targets: tuple[str, ...] = field(default=(), compare=False)  #: an end: whom the start hit
 
+    @property
+    def t(self) -> float:
+        """The due time in s (for reports; compare ``t_ms``)."""
+        return self.t_ms / 1000
+
 
 def plan(nemesis: Nemesis, horizon_s: float) -> list[Planned]:
-    """Every fault start due before ``horizon_s`` (s), in time order (ends are added as starts fire)."""
+    """Every fault start due before ``horizon_s`` (s), in time order (ends are added as starts fire).
+
+    Times are whole milliseconds (:func:`ms`), so a rate's k-th time is exact and a due time compares
+    equal to the clock that reached it.
+    """
     out = []
     seq = 0
+    horizon = ms(horizon_s)
     for i, spec in enumerate(nemesis.fault):
         if spec.at_s is not None:
-            times = [spec.at_s] if spec.at_s < horizon_s else []
+            times = [ms(spec.at_s)] if ms(spec.at_s) < horizon else []
         else:
-            until = min(spec.until_s or horizon_s, horizon_s)
             assert spec.every_s is not None
-            n = int((until - spec.from_s) / spec.every_s + 1e-9)
-            times = [spec.from_s + k * spec.every_s for k in range(n + 1) if spec.from_s + k * spec.every_s < until]
+            start, step = ms(spec.from_s), max(1, ms(spec.every_s))
+            until = min(ms(spec.until_s) if spec.until_s is not None else horizon, horizon)
+            times = list(range(start, until, step))
         for t in times:
             out.append(Planned(t, seq, spec, i))
             seq += 1

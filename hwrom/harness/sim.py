@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import random
 import statistics
-from typing import Iterable
+import time
+from typing import Callable, Iterable
 
 from hwrom.cli.org import assemble
 from hwrom.cli.run import robot_ids
@@ -36,12 +37,14 @@ from schemas.world import partition_group
 from .check import INVARIANTS, Limits
 from .driver import Driver
 from .faults import SOURCE
-from .nemesis import Nemesis, OrgView, org_view
+from .nemesis import Nemesis, OrgView, ms, org_view
 from .report import history_report
 
 SIM_EPOCH = 1_700_000_000.0  #: ts of simulated time 0
 WARM_UP_S = 2.0  #: simulated seconds for the society to elect its leader before the tasks
 SIM_TIME_FACTOR = 10.0  #: a simulated run may last this many times the scenario's timeout (sim bodies are slow)
+WALL_S = 600.0  #: wall-clock seconds one simulated run may take before the guard ends it (reported)
+SLICE_MS = 5000  #: the sim advances at most this far (simulated ms) between two looks at the wall clock
 
 
 class HarnessSimNet(SimNet):
@@ -206,8 +209,14 @@ def history(net: SimNet, faults: Iterable[dict] = ()) -> list[dict]:
     return events
 
 
-def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()) -> dict:
-    """One seeded simulated run under ``nemesis``: ``finished``, simulated seconds, the check."""
+def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits(), wall_s: float = WALL_S) -> dict:
+    """One seeded simulated run under ``nemesis``: ``finished``, simulated seconds, the check.
+
+    The run ends by its horizon (the scenario's timeout times ``SIM_TIME_FACTOR``, s simulated) whatever
+    the nemesis, or when ``wall_s`` seconds of wall time have passed (``guard`` says which ended an
+    unfinished run). The schedule's clock is whole ms: the sim is brought to each due time and the
+    driver fires what is due at that very time (no due time is compared in floats).
+    """
     net, profiles, poses = build(sc, seed)
     net.run_for(WARM_UP_S)
     rng = random.Random(seed + 1)
@@ -222,31 +231,47 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
         return all(net.task_state(t) in ("done", "failed") for t in wanted)
 
     horizon = sc.timeout_s * SIM_TIME_FACTOR
+    horizon_ms = ms(horizon)
     nem = SimNemesis(net, profiles, poses, nemesis, seed, horizon)
     t_start = net.now
-    while not finished() and net.now < t_start + horizon:
-        due = nem.driver.next_due()
-        until = t_start + horizon if due is None else min(t_start + due, t_start + horizon)
-        net.run_until(finished, until)
-        if due is not None and net.now >= t_start + due and not finished():
-            nem.driver.step(net.now - t_start, nem.view, nem.do)
+    wall_end = time.monotonic() + wall_s
+    now_ms, guard = 0, None
+    while now_ms < horizon_ms and not finished() and guard is None:
+        due = nem.driver.next_due_ms()
+        target = horizon_ms if due is None else min(due, horizon_ms)
+        while now_ms < target and not finished():
+            now_ms = min(target, now_ms + SLICE_MS)
+            net.run_until(finished, t_start + now_ms / 1000)
+            if time.monotonic() > wall_end:
+                guard = f"wall clock: {wall_s:g} s of wall time used at {net.now - t_start:.1f} s simulated"
+                break
+        if due is not None and due <= now_ms and not finished() and guard is None:
+            nem.driver.step(due, nem.view, nem.do)
+    if guard is None and not finished():
+        guard = f"horizon: {horizon:g} s simulated"
     nem.driver.end_all(nem.do)
     net.run_for(0.5)  # let the ends of the faults settle into the log
     check = history_report(history(net, nem.faults), limits, max_witnesses=20)
-    return {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3),
+    return {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3), "guard": guard,
             "states": {t: net.task_state(t) for t in wanted}, "fired": nem.driver.log,
             "violations": check["violations"], "violation_details": check["violation_details"],
             "faults": check["faults"], "ok": finished() and check["ok"]}
 
 
-def run_seeds(sc: Scenario, nemesis: Nemesis, seeds: Iterable[int], limits: Limits = Limits()) -> dict:
-    """Many seeded simulated runs: per-invariant totals, failing seeds, and per-action fault times."""
+def run_seeds(sc: Scenario, nemesis: Nemesis | Callable[[int], Nemesis], seeds: Iterable[int],
+              limits: Limits = Limits(), wall_s: float = WALL_S, keep_runs: bool = False) -> dict:
+    """Many seeded simulated runs: per-invariant totals, failing seeds, and per-action fault times.
+
+    ``nemesis``: one for every seed, or a function of the seed (a generated nemesis per seed).
+    ``keep_runs``: also return each run's own result under ``runs_detail`` (for the drawn distribution).
+    """
     runs = []
     for s in seeds:
+        nem = nemesis(s) if callable(nemesis) else nemesis
         try:
-            runs.append(run_sim(sc, nemesis, s, limits))
+            runs.append(run_sim(sc, nem, s, limits, wall_s))
         except Exception as exc:  # noqa: BLE001 - a core that raises is a finding, reported with its seed
-            runs.append({"seed": s, "finished": False, "ok": False, "states": {}, "faults": [], "fired": [],
+            runs.append({"seed": s, "finished": False, "ok": False, "states": {}, "faults": [], "fired": [], "guard": None,
                          "violations": {k: 0 for k in INVARIANTS}, "violation_details": [],
                          "error": f"{type(exc).__name__}: {exc}"})
     totals = {k: sum(r["violations"][k] for r in runs) for k in INVARIANTS}
@@ -267,9 +292,14 @@ def run_seeds(sc: Scenario, nemesis: Nemesis, seeds: Iterable[int], limits: Limi
                   "not_recovered": len(v["none"])} for a, v in sorted(by_action.items())}
     failing = [r["seed"] for r in runs if not r["ok"]]
     errors = {r["seed"]: r["error"] for r in runs if "error" in r}
-    return {"scenario": sc.name, "nemesis": nemesis.name, "runs": len(runs),
-            "finished": sum(r["finished"] for r in runs), "violations": totals, "failing_seeds": failing,
-            "errors": errors,
-            "faults": faults, "ok": not failing,
-            "examples": [{"seed": r["seed"], "finished": r["finished"], "states": r["states"], "error": r.get("error"),
-                          "violation_details": r["violation_details"][:3]} for r in runs if not r["ok"]][:5]}
+    guards = {r["seed"]: r["guard"] for r in runs if r.get("guard")}
+    name = "random" if callable(nemesis) else nemesis.name
+    out = {"scenario": sc.name, "nemesis": name, "runs": len(runs),
+           "finished": sum(r["finished"] for r in runs), "violations": totals, "failing_seeds": failing,
+           "errors": errors, "guards": guards,
+           "faults": faults, "ok": not failing,
+           "examples": [{"seed": r["seed"], "finished": r["finished"], "states": r["states"], "error": r.get("error"),
+                         "violation_details": r["violation_details"][:3]} for r in runs if not r["ok"]][:5]}
+    if keep_runs:
+        out["runs_detail"] = runs
+    return out

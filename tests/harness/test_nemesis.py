@@ -89,10 +89,10 @@ def test_members_lead_nothing_and_minorities_and_majorities_have_their_size():
 def run_driver(nem: Nemesis, seed: int, until: float) -> tuple[list[tuple], list[dict]]:
     done: list[tuple] = []
     d = Driver(nem, seed, horizon_s=100)
-    t = 0.0
-    while t <= until:
-        d.step(t, lambda: VIEW, lambda a, r, active, v: done.append((round(t, 1), a, r, active)))
-        t += 0.5
+    t_ms = 0
+    while t_ms <= until * 1000:
+        d.step(t_ms, lambda: VIEW, lambda a, r, active, v: done.append((t_ms / 1000, a, r, active)))
+        t_ms += 500
     return done, d.log
 
 
@@ -119,10 +119,22 @@ def test_end_all_ends_pauses_and_world_faults_but_leaves_the_dead_dead():
     done: list[tuple] = []
     d = Driver(nem, 0, 100)
     hands = lambda a, r, active, v: done.append((a, r, active))  # noqa: E731
-    d.step(0.0, lambda: VIEW, hands)
+    d.step(0, lambda: VIEW, hands)
     d.end_all(hands)
     assert done[3:] == [("resume", "r02", False), ("actuator", "r04", False)]
-    assert d.next_due() is None
+    assert d.next_due_ms() is None
+
+
+def test_due_times_are_whole_milliseconds_so_a_clock_that_subtracts_its_start_still_reaches_them():
+    nem = Nemesis(fault=(FaultSpec(action="kill", target="member", at_s=3.1, duration_s=0.7),
+                         FaultSpec(action="pause", target="member", every_s=0.1, from_s=0.2, until_s=0.5,
+                                   duration_s=0.0001)))
+    assert (2 + 3.1) - 2 < 3.1  # the float clock the schedule must not depend on
+    assert [p.t_ms for p in plan(nem, 100)] == [200, 300, 400, 3100]  # 0.2 + 3 * 0.1 == 0.5 is not a fourth
+    d = Driver(nem, 0, 100)
+    d.step(3100, lambda: VIEW, lambda *a: None)
+    assert d.next_due_ms() == 3800  # the kill's end: exact, not 3.1 + 0.7 in floats
+    assert [e["t_s"] for e in d.log if "end_of" not in e] == [0.2, 0.3, 0.4, 3.1]
 
 
 def test_chaos_with_a_bad_nemesis_is_a_one_line_error(tmp_path: Path):

@@ -356,3 +356,24 @@ def test_a_society_leader_no_majority_hears_gives_nothing_out_until_one_hears_it
     (call,) = [e for e in net.log if e.t > lost.t and e.robot == leader and e.name == "cfp"]
     assert call.t >= held.t and call.data["items"] == ["v"]
     assert not [e for e in net.log if e.t > t_cut and e.name in ("candidacy", "leader_lost")]
+
+
+def test_a_fault_at_a_time_like_3_1_s_fires_then_and_the_run_returns():
+    nem = Nemesis(fault=(FaultSpec(action="kill", target="member", at_s=3.1, duration_s=6.0),))
+    r = run_sim(load("visit"), nem, 2)
+    start, end = r["fired"]
+    assert start["t_s"] == 3.1 and start["targets"] and end["t_s"] == 9.1 and end["action"] == "start"
+    assert r["faults"][0]["at_s"] == pytest.approx(3.1 + 2.0, abs=1e-6)  # after the 2 s warm-up
+    assert r["guard"] is None and r["finished"]
+
+
+def test_a_run_that_cannot_finish_ends_by_its_horizon_and_says_so():
+    everyone = Nemesis(fault=tuple(FaultSpec(action="kill", target="random", at_s=0.5 + i / 10) for i in range(20)))
+    r = run_sim(load("visit", timeout_s=2.0), everyone, 1)
+    assert not r["finished"] and not r["ok"] and r["guard"] == "horizon: 20 s simulated"
+    assert r["sim_s"] == pytest.approx(20.0, abs=0.6)
+
+
+def test_the_wall_clock_guard_ends_a_run_and_is_reported():
+    r = run_sim(load("sweep"), load_nemesis("sweep"), 1, wall_s=0.0)
+    assert not r["finished"] and r["guard"].startswith("wall clock: 0 s of wall time used at 4.0 s simulated")  # its first due time
