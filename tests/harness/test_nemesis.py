@@ -50,7 +50,7 @@ def test_a_file_without_faults_or_not_toml_or_missing_is_an_error(tmp_path: Path
         load(write(tmp_path, 'name = "x"\n'))
     with pytest.raises(NemesisError, match="not valid TOML"):
         load(write(tmp_path, "[[fault]\n"))
-    with pytest.raises(NemesisError, match="no such file.*built-in: pursuit"):
+    with pytest.raises(NemesisError, match="no such file.*built-in: hostile, pursuit"):
         load(tmp_path / "nope.toml")
 
 
@@ -158,3 +158,15 @@ def test_a_holder_is_a_member_that_holds_a_leaf_of_the_organisation():
     assert pick(holder, view, random.Random(1), exclude={"r03"}) == ()
     member = FaultSpec(action="kill", at_s=0, target="member")
     assert {pick(member, view, random.Random(i)) for i in range(30)} == {("r03",), ("r04",)}
+
+
+def test_the_hostile_nemesis_is_the_one_issue_21_describes():
+    nem = load("hostile")
+    starts = [(p.t, p.spec.action, p.spec.target, p.spec.level, p.spec.duration_s) for p in plan(nem, 30)]
+    assert starts[:2] == [(3.1, "kill", "society_leader", None, 6.0), (3.1, "kill", "team_leader", 1, 6.0)]
+    assert [t for t, a, *_ in starts if a == "pause"] == [7.0, 14.0, 21.0, 28.0]
+    assert all(r == "team_leader" and lv == 2 and d == 2.5 for _, a, r, lv, d in starts if a == "pause")
+    assert [(t, d) for t, a, r, _, d in starts if a == "kill" and r == "holder"] == [(9.0, None), (18.0, None), (27.0, None)]
+    assert [x for x in starts if x[1] in ("partition", "battery")] == [(14.0, "partition", "majority", None, 5.0),
+                                                                       (20.0, "battery", "member", None, None)]
+    assert [(t, r, d) for t, a, r, _, d in starts if a == "radio"] == [(11.0, "holder", 3.0), (22.0, "holder", 3.0)]
