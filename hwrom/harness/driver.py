@@ -35,7 +35,7 @@ class Driver:
     log: list[dict] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.rng = random.Random(self.seed)
+        self._picks: dict[str, int] = {}  #: how many starts of one key have picked (two equal lines differ)
         self._queue: list[Planned] = plan(self.nemesis, self.horizon_s)
         heapq.heapify(self._queue)
         self._seq = itertools.count(len(self._queue))
@@ -59,7 +59,7 @@ class Driver:
                 continue
             if snapshot is None:
                 snapshot = view()
-            targets = pick(p.spec, snapshot, self.rng, self.down)
+            targets = pick(p.spec, snapshot, self._rng(p), self.down)
             entry = {"t_s": p.t, "fault": p.index, "action": p.spec.action, "role": p.spec.target,
                      "level": p.spec.level, "targets": list(targets)}
             if not targets:
@@ -84,6 +84,15 @@ class Driver:
             snapshot = None  # the organisation changes under a fault
         self.log += added
         return added
+
+    def _rng(self, p: Planned) -> random.Random:
+        """The seeded RNG of one start's pick, keyed by the seed, its time and what it aims at, not by
+        the picks before it: dropping another line (a shrink) leaves this one's pick as it was, given
+        the same organisation."""
+        s = p.spec
+        key = f"{self.seed}/{p.t_ms}/{s.action}/{s.target}/{s.level}/{s.robot}"
+        n = self._picks[key] = self._picks.get(key, -1) + 1
+        return random.Random(f"{key}/{n}")
 
     def _end(self, p: Planned, do: Do) -> list[dict]:
         action = "start" if p.spec.action == "kill" else END_OF[p.spec.action]  # a killed robot comes back
