@@ -20,7 +20,8 @@ from .scenario import ScenarioError, load
 def chaos(
     scenario: Annotated[str, typer.Option("--scenario", "-s", help="Scenario TOML file or built-in name")] = "sweep",
     nemesis: Annotated[str | None, typer.Option("--nemesis", help="Nemesis TOML file or built-in name "
-                                                "(default: the scenario's own, e.g. sweep)")] = None,
+                                                "(default: the scenario's own, e.g. sweep), or random: "
+                                                "one drawn per seed")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the nemesis's target picks (and, with --sim, "
                                              "of the network); default: the nemesis file's")] = None,
     robots: Annotated[int | None, typer.Option("--robots", "-n", min=1, max=1000, help="Robots (overrides the file)")] = None,
@@ -30,6 +31,9 @@ def chaos(
     seeds: Annotated[int, typer.Option("--seeds", min=1, max=100_000, help="--sim: this many seeds, from --seed")] = 1,
     wall_s: Annotated[float, typer.Option("--wall-s", min=0.0, help="--sim: wall-clock seconds one run may take "
                                           "(the guard ends it, reported)")] = 600.0,
+    shrink: Annotated[int, typer.Option("--shrink", min=0, help="--sim: shrink this many failing seeds to a "
+                                        "smallest failing nemesis file")] = 1,
+    shrink_runs: Annotated[int, typer.Option("--shrink-runs", min=1, help="--sim: runs one shrink may take")] = 80,
     settle_s: Annotated[float, typer.Option("--settle-s", min=0.0, help="Two live holders tolerated this long, s")]
     = Limits.settle_s,
     reaward_s: Annotated[float, typer.Option("--reaward-s", min=0.001, help="Orphans taken up again within, s")]
@@ -49,20 +53,25 @@ def chaos(
                   failure_detection={"heartbeat_s": heartbeat_s, "suspect_s": suspect_s})
     except ScenarioError as exc:
         fail(str(exc) + given(heartbeat_s=heartbeat_s, suspect_s=suspect_s))
+    drawn = nemesis == "random"
     try:
-        nem = load_nemesis(nemesis or sc.name)
+        nem = None if drawn else load_nemesis(nemesis or sc.name)
     except NemesisError as exc:
         fail(str(exc))
-    seed = nem.seed if seed is None else seed
+    seed = (1 if nem is None else nem.seed) if seed is None else seed
     limits = Limits(settle_s=settle_s, reaward_s=reaward_s)
+    out_dir = runs_dir / f"nemesis-{sc.name}-{'random' if nem is None else nem.name}"
     if sim:
-        from hwrom.harness.sim import run_seeds
+        from hwrom.harness.hunt import hunt
 
-        err.print(f"[bold]hwrom chaos --sim[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: "
-                  f"{sc.robots} robots, seeds {seed}..{seed + seeds - 1}")
-        summary = run_seeds(sc, nem, range(seed, seed + seeds), limits, wall_s=wall_s)
+        err.print(f"[bold]hwrom chaos --sim[/] scenario [cyan]{sc.name}[/] nemesis "
+                  f"[cyan]{'random' if nem is None else nem.name}[/]: {sc.robots} robots, seeds {seed}..{seed + seeds - 1}")
+        summary = hunt(sc, nem, range(seed, seed + seeds), limits, wall_s=wall_s, out_dir=out_dir,
+                       shrink_seeds=shrink, shrink_runs=shrink_runs, progress=lambda m: err.print(m, highlight=False))
         if as_json:
             print(json.dumps(summary, indent=2))
+        if "distribution" in summary:
+            print_distribution(summary)
         v = summary["violations"]
         err.print(f"{summary['runs']} runs: {summary['finished']} finished, {sum(v.values())} violations "
                   f"({', '.join(f'{k} {n}' for k, n in v.items())}); failing seeds: {summary['failing_seeds'][:20]}",
@@ -73,10 +82,20 @@ def chaos(
                       highlight=False)
         for seed_, error in list(summary["errors"].items())[:5]:
             err.print(f"[red]seed {seed_}: the core raised[/] {error}", highlight=False)
+        for seed_, sh in summary["shrunk"].items():
+            err.print(f"seed {seed_} ({', '.join(sh['signature'])}) shrunk from {sh['lines_before']} to {sh['lines']} "
+                      f"fault lines in {sh['runs']} runs{' (budget used up)' if sh['exhausted'] else ''}: "
+                      f"{sh.get('file', '')}", highlight=False)
         if not summary["ok"]:
             raise typer.Exit(1)
         return
     from hwrom.harness.chaos import run_chaos
+
+    if nem is None:  # the same draw as in the sim; the targets are picked live
+        from hwrom.harness.generate import draw, probe, write
+
+        nem = draw(seed, probe(sc))
+        err.print(f"drawn nemesis: {write(nem, out_dir / f'seed-{seed}.toml')}", highlight=False)
 
     err.print(f"[bold]hwrom chaos[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: {sc.robots} robots, "
               f"{len(nem.fault)} fault lines, seed {seed}")
@@ -98,3 +117,19 @@ def chaos(
         err.print(f"[red]failed:[/] {report['reason'] or 'invariant violations'}", highlight=False)
         raise typer.Exit(1)
     err.print("[green]every task done, no violation[/]")
+
+
+def print_distribution(summary: dict) -> None:
+    """The drawn nemeses' distribution, on stderr: per seed, by kind and role, fired against drawn."""
+    d = summary["distribution"]
+    n = d["seeds"]
+    err.print(f"drawn nemeses (span {summary['space']['span_s']} s, team levels {summary['space']['levels']}): "
+              f"{d['faults_fired']} of {d['faults_drawn']} fault starts fired on a robot holding the role; "
+              f"fired per seed {d['fired_per_seed']}", highlight=False)
+    err.print(f"  seeds with 3..10 fired {d['seeds_with_3_to_10_fired']}/{n}, a leader hit "
+              f"{d['seeds_with_a_leader_hit']}/{n}, faults overlapping {d['seeds_with_overlap']}/{n}, "
+              f"a partition {d['seeds_with_a_partition']}/{n}; durations {d['duration_s']}", highlight=False)
+    err.print("  " + ", ".join(f"{k} {v['fired']}/{v['drawn']}" for k, v in d["by_kind_and_role"].items()),
+              highlight=False)
+    if "nemesis_files" in summary:
+        err.print(f"  each seed's nemesis: {summary['nemesis_files']}/seed-N.toml", highlight=False)

@@ -209,13 +209,15 @@ def history(net: SimNet, faults: Iterable[dict] = ()) -> list[dict]:
     return events
 
 
-def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits(), wall_s: float = WALL_S) -> dict:
+def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits(), wall_s: float = WALL_S,
+            keep_history: bool = False) -> dict:
     """One seeded simulated run under ``nemesis``: ``finished``, simulated seconds, the check.
 
     The run ends by its horizon (the scenario's timeout times ``SIM_TIME_FACTOR``, s simulated) whatever
     the nemesis, or when ``wall_s`` seconds of wall time have passed (``guard`` says which ended an
     unfinished run). The schedule's clock is whole ms: the sim is brought to each due time and the
     driver fires what is due at that very time (no due time is compared in floats).
+    ``keep_history``: the run's whole history (events) under ``history`` too.
     """
     net, profiles, poses = build(sc, seed)
     net.run_for(WARM_UP_S)
@@ -251,8 +253,9 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
         guard = f"horizon: {horizon:g} s simulated"
     nem.driver.end_all(nem.do)
     net.run_for(0.5)  # let the ends of the faults settle into the log
-    check = history_report(history(net, nem.faults), limits, max_witnesses=20)
-    return {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3), "guard": guard,
+    events = history(net, nem.faults)
+    check = history_report(events, limits, max_witnesses=20)
+    return ({"history": events} if keep_history else {}) | {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3), "guard": guard,
             "states": {t: net.task_state(t) for t in wanted}, "fired": nem.driver.log,
             "violations": check["violations"], "violation_details": check["violation_details"],
             "faults": check["faults"], "ok": finished() and check["ok"]}
