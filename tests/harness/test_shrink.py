@@ -3,9 +3,19 @@ predicate (exact answer known) and on a real simulated failure (a shipped regres
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import pytest
+
+from hwrom.cli.scenario import load
+from hwrom.cli.scenario import builtin_names as scenario_names
 from hwrom.harness.generate import Space, draw
-from hwrom.harness.nemesis import FaultSpec, Nemesis, plan
-from hwrom.harness.shrink import shrink, unroll
+from hwrom.harness.nemesis import FaultSpec, Nemesis, load as load_nemesis, plan
+from hwrom.harness.shrink import shrink, signature, sim_predicate, unroll
+from hwrom.harness.sim import run_sim
+
+#: shrunk failures of the core measured before its fixes (docs/harness.md): regression inputs
+NEMESES = Path(__file__).parent / "nemeses"
 
 
 def needs_leader_kill_and_long_cut(nem: Nemesis) -> bool:
@@ -45,3 +55,29 @@ def test_unroll_turns_a_periodic_line_into_its_starts_in_order():
     assert [(f.at_s, f.action) for f in flat.fault] == [(7.0, "pause"), (14.0, "pause"), (14.0, "kill"),
                                                         (21.0, "pause"), (28.0, "pause")]
     assert [p.t_ms for p in plan(flat, 30.0)] == [p.t_ms for p in plan(nem, 30.0)]
+
+
+def test_the_regression_nemeses_load_and_name_a_scenario_and_a_seed():
+    files = sorted(NEMESES.glob("*.toml"))
+    assert len(files) >= 4
+    for path in files:
+        nem = load_nemesis(path)
+        assert path.name.split("-")[0] in scenario_names() and nem.seed > 0 and 1 <= len(nem.fault) <= 10
+
+
+def test_a_real_simulated_failure_with_noise_added_shrinks_back_and_still_fails():
+    path = NEMESES / "transport-random-15.toml"
+    nem = load_nemesis(path)
+    sc = load("transport")
+    run = run_sim(sc, nem, nem.seed)
+    if run["ok"]:
+        pytest.skip(f"{path.name}: the core no longer fails this nemesis (nothing to shrink)")
+    noisy = nem.model_copy(update={"fault": nem.fault + (
+        FaultSpec(action="sensor", target="member", at_s=0.777, duration_s=3.0, value=1.0),
+        FaultSpec(action="actuator", target="member", at_s=29.5, duration_s=1.0))})  # after the run
+    fails = sim_predicate(sc, nem.seed, signature(run))
+    assert fails(noisy)
+    out = shrink(noisy, fails, max_runs=30)
+    assert fails(out.nemesis) and not out.exhausted
+    assert len(out.nemesis.fault) <= len(nem.fault)
+    assert not any(f.action in ("sensor", "actuator") for f in out.nemesis.fault)
