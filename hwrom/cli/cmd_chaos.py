@@ -84,7 +84,8 @@ def chaos(
             err.print(f"[red]seed {seed_}: the core raised[/] {error}", highlight=False)
         for seed_, sh in summary["shrunk"].items():
             err.print(f"seed {seed_} ({', '.join(sh['signature'])}) shrunk from {sh['lines_before']} to {sh['lines']} "
-                      f"fault lines in {sh['runs']} runs{' (budget used up)' if sh['exhausted'] else ''}: "
+                      f"fault lines in {sh['runs']} runs{' (budget used up)' if sh['exhausted'] else ''}"
+                      f"{'' if sh['verified'] else ' (NOT failing on the full horizon)'}: "
                       f"{sh.get('file', '')}", highlight=False)
         if not summary["ok"]:
             raise typer.Exit(1)

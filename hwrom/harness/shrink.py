@@ -110,16 +110,35 @@ def signature(run: dict) -> set[str]:
     return sig
 
 
+#: a shrink judges "unfinished" at this fraction of the run's horizon: a run that has not finished by
+#: then (600 s simulated for the sweep, 20 times its fault-free length) is taken not to, and each
+#: candidate that keeps failing costs a quarter of the wall time (the shrunk file is checked at the
+#: full horizon once, :func:`verified`)
+UNFINISHED_HORIZON = 0.25
+
+
 def sim_predicate(sc, seed: int, want: set[str], limits=None, wall_s: float = 120.0) -> Fails:
     """``fails(nemesis)`` for scenario ``sc`` simulated with ``seed``: a run whose :func:`signature`
-    shares something with ``want`` (the original failure's)."""
+    shares something with ``want`` (the original failure's); "unfinished" is judged at
+    ``UNFINISHED_HORIZON`` of the horizon."""
     from .check import Limits
     from .sim import run_sim
 
+    short = sc.model_copy(update={"timeout_s": sc.timeout_s * UNFINISHED_HORIZON}) if "unfinished" in want else sc
+
     def fails(nem: Nemesis) -> bool:
         try:
-            run = run_sim(sc, nem, seed, limits or Limits(), wall_s)
+            run = run_sim(short, nem, seed, limits or Limits(), wall_s)
         except Exception:  # noqa: BLE001 - a core that raises fails too
             return "error" in want
         return bool(signature(run) & want) and not run["ok"]
     return fails
+
+
+def verified(sc, nem: Nemesis, want: set[str], limits=None, wall_s: float = 600.0) -> bool:
+    """Does ``nem`` fail as ``want`` says on the scenario's full horizon (its own seed)?"""
+    from .check import Limits
+    from .sim import run_sim
+
+    run = run_sim(sc, nem, nem.seed, limits or Limits(), wall_s)
+    return bool(signature(run) & want) and not run["ok"]

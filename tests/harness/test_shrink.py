@@ -81,3 +81,16 @@ def test_a_real_simulated_failure_with_noise_added_shrinks_back_and_still_fails(
     assert fails(out.nemesis) and not out.exhausted
     assert len(out.nemesis.fault) <= len(nem.fault)
     assert not any(f.action in ("sensor", "actuator") for f in out.nemesis.fault)
+
+
+def test_a_shrink_judges_unfinished_at_a_quarter_of_the_horizon_and_checks_the_result_on_the_whole():
+    from hwrom.harness.shrink import verified
+
+    sc = load("visit", timeout_s=12.0)  # 120 s simulated; a fault-free visit takes 15 to 17
+    everyone = Nemesis(seed=1, fault=tuple(FaultSpec(action="kill", target="random", at_s=0.5 + i / 10)
+                                           for i in range(8)))
+    fails = sim_predicate(sc, 1, {"unfinished"})
+    assert fails(everyone) and verified(sc, everyone, {"unfinished"})
+    assert not fails(Nemesis(seed=1, fault=(FaultSpec(action="sensor", target="member", at_s=1.0, duration_s=1.0),)))
+    run = run_sim(sc.model_copy(update={"timeout_s": 3.0}), everyone, 1)
+    assert run["guard"] == "horizon: 30 s simulated"  # the quarter the predicate judges at
