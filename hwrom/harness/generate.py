@@ -14,8 +14,8 @@
   (a minority or a majority cut off), actuator, battery, sensor; at members, holders, random
   robots, leaders; durations from 0.2 s to 10 s (log-uniform);
 * in 55% of the seeds a partition (a majority two times in three, 1 to 10 s), with one or two other
-  faults started inside it (half of them at a leader); in most
-  seeds a burst: two or three faults within a few hundred ms; sometimes a periodic line.
+  faults started inside it (half of them at a leader); in 75% a burst: two or three faults within
+  0.4 s; in a quarter a periodic line (2 or 3 starts).
 
 :func:`fired` reads what actually fired, on whom, and whether that robot held the role then (from
 the run's history, not from the lines drawn); :func:`distribution` sums it over seeds.
@@ -127,7 +127,7 @@ def draw(seed: int, space: Space = Space()) -> Nemesis:
         t = _seconds(rng, t0, span)
         for _ in range(rng.randint(2, 3)):
             lines.append(_fault(rng, _seconds(rng, t, t + 0.4), space, kills))
-    used = len(lines)
+    used = len(lines)  # at most 8 so far: the periodic line and the rest keep the starts within n <= 10
     if used < n and rng.random() < 0.25:  # a periodic line: 2 or 3 starts
         k = min(rng.randint(2, 3), n - used)
         every = _seconds(rng, 1.0, max(1.5, span / 3))
@@ -142,15 +142,9 @@ def draw(seed: int, space: Space = Space()) -> Nemesis:
     while used < n:
         lines.append(_fault(rng, _seconds(rng, t0, span), space, kills))
         used += 1
-    lines = lines[:MAX_FAULTS]
     lines.sort(key=lambda x: x.get("at_s", x.get("from_s", 0.0)))
     return Nemesis(name=f"random-{seed}", description=f"drawn by hwrom.harness.generate for seed {seed}", seed=seed,
                    fault=tuple(FaultSpec(**x) for x in lines))
-
-
-def starts(nem: Nemesis, horizon_s: float = 1e6) -> int:
-    """How many fault starts ``nem`` plans (a periodic line counts each of its starts)."""
-    return len(plan(nem, horizon_s))
 
 
 # --- writing a nemesis -------------------------------------------------------------------------------
