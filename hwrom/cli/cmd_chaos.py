@@ -83,8 +83,8 @@ def chaos(
         for seed_, error in list(summary["errors"].items())[:5]:
             err.print(f"[red]seed {seed_}: the core raised[/] {error}", highlight=False)
         for seed_, sh in summary["shrunk"].items():
-            err.print(f"seed {seed_} ({', '.join(sh['signature'])}) shrunk from {sh['lines_before']} to {sh['lines']} "
-                      f"fault lines in {sh['runs']} runs{' (budget used up)' if sh['exhausted'] else ''}"
+            err.print(f"seed {seed_} ({', '.join(sh['signature'])}) shrunk from {sh['lines_before']} fault lines "
+                      f"({sh['starts_before']} starts) to {sh['lines']} in {sh['runs']} runs{' (budget used up)' if sh['exhausted'] else ''}"
                       f"{'' if sh['verified'] else ' (NOT failing on the full horizon)'}: "
                       f"{sh.get('file', '')}", highlight=False)
         if not summary["ok"]:

@@ -15,7 +15,7 @@ from schemas.scenario import Scenario
 
 from .check import Limits
 from .generate import Space, distribution, draw, probe, seed_figures, write
-from .nemesis import Nemesis
+from .nemesis import Nemesis, plan
 from .shrink import shrink, signature, sim_predicate, verified
 from .sim import WALL_S, run_seeds
 
@@ -56,7 +56,8 @@ def hunt(sc: Scenario, nemesis: Nemesis | None, seeds: range, limits: Limits = L
         start = nem_of(seed).model_copy(update={"seed": seed})
         result = shrink(start, sim_predicate(sc, seed, want, limits, wall_s), max_runs=shrink_runs,
                         until_s=r["sim_s"])
-        entry = {"signature": sorted(want), "lines_before": len(start.fault), "lines": len(result.nemesis.fault),
+        entry = {"signature": sorted(want), "lines_before": len(start.fault),
+                 "starts_before": len(plan(start, r["sim_s"])), "lines": len(result.nemesis.fault),
                  "runs": result.runs, "exhausted": result.exhausted, "steps": result.steps,
                  "verified": "unfinished" not in want or verified(sc, result.nemesis, want, limits, wall_s)}
         if out_dir is not None:

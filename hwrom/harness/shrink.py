@@ -10,7 +10,9 @@ Steps, each kept only while the nemesis still fails:
 
 1. a periodic line is unrolled into its starts before the run's end (one line each), if the
    unrolled nemesis still fails, so each start can be dropped alone;
-2. drop one line at a time, again and again, until no single line can go;
+2. a nemesis of more than ``CHUNKED`` lines (an unrolled one can have hundreds) first loses chunks:
+   half its lines, then quarters, and so on (ddmin's complements); then one line at a time, again
+   and again, until no single line can go;
 3. halve each duration (down to 0.2 s, whole ms), then try each fault without its duration where
    a fault may have none (a kill that never comes back is not tried: it is a harder fault).
 """
@@ -24,6 +26,7 @@ from .nemesis import FaultSpec, Nemesis, plan
 
 Fails = Callable[[Nemesis], bool]
 MIN_DURATION_S = 0.2
+CHUNKED = 8  #: a nemesis of more lines than this first loses chunks of lines (ddmin), then single ones
 
 
 @dataclass
@@ -76,6 +79,15 @@ def shrink(nem: Nemesis, fails: Fails, max_runs: int = 80, until_s: float | None
     try:
         if until_s is not None and any(f.every_s is not None for f in nem.fault):
             ask(unroll(nem, until_s), "unrolled the periodic lines")
+        size = len(out.nemesis.fault) // 2 if len(out.nemesis.fault) > CHUNKED else 0
+        while size > 1:  # a long nemesis (an unrolled one) first loses chunks, halving their size
+            i = 0
+            while i < len(out.nemesis.fault) and len(out.nemesis.fault) > size:
+                faults = list(out.nemesis.fault)
+                if not ask(_with(out.nemesis, faults[:i] + faults[i + size:]),
+                           f"dropped {size} lines from line {i}"):
+                    i += size
+            size //= 2
         changed = True
         while changed and len(out.nemesis.fault) > 1:
             changed = False

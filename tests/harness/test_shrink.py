@@ -94,3 +94,11 @@ def test_a_shrink_judges_unfinished_at_a_quarter_of_the_horizon_and_checks_the_r
     assert not fails(Nemesis(seed=1, fault=(FaultSpec(action="sensor", target="member", at_s=1.0, duration_s=1.0),)))
     run = run_sim(sc.model_copy(update={"timeout_s": 3.0}), everyone, 1)
     assert run["guard"] == "horizon: 30 s simulated"  # the quarter the predicate judges at
+
+
+def test_a_long_unrolled_nemesis_loses_chunks_first_and_shrinks_within_a_small_budget():
+    lines = [FaultSpec(action="pause", target="member", at_s=1.0 + i, duration_s=1.0) for i in range(400)]
+    lines[137] = FaultSpec(action="kill", target="society_leader", at_s=138.0, duration_s=4.0)
+    lines[311] = FaultSpec(action="partition", target="majority", at_s=312.0, duration_s=2.0, value=1.0)
+    out = shrink(Nemesis(fault=tuple(lines)), needs_leader_kill_and_long_cut, max_runs=80)
+    assert not out.exhausted and len(out.nemesis.fault) == 2, (out.runs, len(out.nemesis.fault))
