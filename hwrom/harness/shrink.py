@@ -1,5 +1,5 @@
 """Shrinking a failing nemesis to a smallest one that still fails (delta debugging, in the manner of
-QuickCheck's shrinking and Zeller's ddmin, made greedy: the nemeses are small).
+QuickCheck's shrinking and Zeller's ddmin: chunks of a long nemesis first, then single lines).
 
 :func:`shrink` is pure over a failure predicate ``fails(nemesis) -> bool``; :func:`sim_predicate`
 makes one from a failing simulated seed: the same seed (network and target picks), the same
