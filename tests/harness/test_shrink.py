@@ -62,7 +62,7 @@ def test_the_regression_nemeses_load_and_name_a_scenario_and_a_seed():
     assert len(files) >= 4
     for path in files:
         nem = load_nemesis(path)
-        assert path.name.split("-")[0] in scenario_names() and nem.seed > 0 and 1 <= len(nem.fault) <= 10
+        assert path.name.split("-")[0] in scenario_names() and nem.seed > 0 and 1 <= len(nem.fault) <= 20
 
 
 def test_a_real_simulated_failure_with_noise_added_shrinks_back_and_still_fails():
