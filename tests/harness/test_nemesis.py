@@ -50,7 +50,7 @@ def test_a_file_without_faults_or_not_toml_or_missing_is_an_error(tmp_path: Path
         load(write(tmp_path, 'name = "x"\n'))
     with pytest.raises(NemesisError, match="not valid TOML"):
         load(write(tmp_path, "[[fault]\n"))
-    with pytest.raises(NemesisError, match="no such file.*built-in: pursuit"):
+    with pytest.raises(NemesisError, match="no such file.*built-in: hostile, pursuit"):
         load(tmp_path / "nope.toml")
 
 
@@ -89,10 +89,10 @@ def test_members_lead_nothing_and_minorities_and_majorities_have_their_size():
 def run_driver(nem: Nemesis, seed: int, until: float) -> tuple[list[tuple], list[dict]]:
     done: list[tuple] = []
     d = Driver(nem, seed, horizon_s=100)
-    t = 0.0
-    while t <= until:
-        d.step(t, lambda: VIEW, lambda a, r, active, v: done.append((round(t, 1), a, r, active)))
-        t += 0.5
+    t_ms = 0
+    while t_ms <= until * 1000:
+        d.step(t_ms, lambda: VIEW, lambda a, r, active, v: done.append((t_ms / 1000, a, r, active)))
+        t_ms += 500
     return done, d.log
 
 
@@ -119,10 +119,22 @@ def test_end_all_ends_pauses_and_world_faults_but_leaves_the_dead_dead():
     done: list[tuple] = []
     d = Driver(nem, 0, 100)
     hands = lambda a, r, active, v: done.append((a, r, active))  # noqa: E731
-    d.step(0.0, lambda: VIEW, hands)
+    d.step(0, lambda: VIEW, hands)
     d.end_all(hands)
     assert done[3:] == [("resume", "r02", False), ("actuator", "r04", False)]
-    assert d.next_due() is None
+    assert d.next_due_ms() is None
+
+
+def test_due_times_are_whole_milliseconds_so_a_clock_that_subtracts_its_start_still_reaches_them():
+    nem = Nemesis(fault=(FaultSpec(action="kill", target="member", at_s=3.1, duration_s=0.7),
+                         FaultSpec(action="pause", target="member", every_s=0.1, from_s=0.2, until_s=0.5,
+                                   duration_s=0.0001)))
+    assert (2 + 3.1) - 2 < 3.1  # the float clock the schedule must not depend on
+    assert [p.t_ms for p in plan(nem, 100)] == [200, 300, 400, 3100]  # 0.2 + 3 * 0.1 == 0.5 is not a fourth
+    d = Driver(nem, 0, 100)
+    d.step(3100, lambda: VIEW, lambda *a: None)
+    assert d.next_due_ms() == 3800  # the kill's end: exact, not 3.1 + 0.7 in floats
+    assert [e["t_s"] for e in d.log if "end_of" not in e] == [0.2, 0.3, 0.4, 3.1]
 
 
 def test_chaos_with_a_bad_nemesis_is_a_one_line_error(tmp_path: Path):
@@ -146,3 +158,15 @@ def test_a_holder_is_a_member_that_holds_a_leaf_of_the_organisation():
     assert pick(holder, view, random.Random(1), exclude={"r03"}) == ()
     member = FaultSpec(action="kill", at_s=0, target="member")
     assert {pick(member, view, random.Random(i)) for i in range(30)} == {("r03",), ("r04",)}
+
+
+def test_the_hostile_nemesis_is_the_one_issue_21_describes():
+    nem = load("hostile")
+    starts = [(p.t, p.spec.action, p.spec.target, p.spec.level, p.spec.duration_s) for p in plan(nem, 30)]
+    assert starts[:2] == [(3.1, "kill", "society_leader", None, 6.0), (3.1, "kill", "team_leader", 1, 6.0)]
+    assert [t for t, a, *_ in starts if a == "pause"] == [7.0, 14.0, 21.0, 28.0]
+    assert all(r == "team_leader" and lv == 2 and d == 2.5 for _, a, r, lv, d in starts if a == "pause")
+    assert [(t, d) for t, a, r, _, d in starts if a == "kill" and r == "holder"] == [(9.0, None), (18.0, None), (27.0, None)]
+    assert [x for x in starts if x[1] in ("partition", "battery")] == [(14.0, "partition", "majority", None, 5.0),
+                                                                       (20.0, "battery", "member", None, None)]
+    assert [(t, r, d) for t, a, r, _, d in starts if a == "radio"] == [(11.0, "holder", 3.0), (22.0, "holder", 3.0)]
