@@ -164,4 +164,7 @@ def _box(flag: str, arg: str | None) -> tuple[float, float, float, float] | None
 
 
 if __name__ == "__main__":
+    from hwrom_net.lifecycle import die_with_parent
+
+    die_with_parent()  # started by a supervisor: end with it, however it ends
     sys.exit(main())

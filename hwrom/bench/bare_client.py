@@ -35,4 +35,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from hwrom_net.lifecycle import die_with_parent
+
+    die_with_parent()  # started by a supervisor: end with it, however it ends
     sys.exit(main())

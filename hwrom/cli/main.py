@@ -6,6 +6,8 @@ import signal
 
 import typer
 
+from hwrom_net.lifecycle import die_with_parent
+
 from . import cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_org, cmd_task, cmd_up
 
 app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_args_is_help=True,
@@ -31,11 +33,13 @@ def _terminate(signum: int, frame: object) -> None:
 
 
 def main() -> None:
-    """The ``hwrom`` entry point: a SIGTERM leaves through every ``with`` and ``finally``, as Ctrl-C does,
-    so the processes a command started are stopped and its Zenoh sessions closed (before, a terminated
-    ``hwrom bench`` or ``hwrom up`` left its world and robots running). Commands that serve until told
-    to stop install their own handlers."""
+    """The ``hwrom`` entry point: a SIGTERM or a SIGHUP (its terminal closed) leaves through every ``with``
+    and ``finally``, as Ctrl-C does, so the processes a command started are stopped and its Zenoh sessions
+    closed. Commands that serve until told to stop install their own handlers. Started by a supervisor
+    (a cluster's router), it dies with it (:func:`hwrom_net.lifecycle.die_with_parent`)."""
+    die_with_parent()
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGHUP, _terminate)
     app()
 
 

@@ -5,7 +5,8 @@ fault harness start every process through :class:`Supervisor`. It knows nothing 
 whoever can read a process's health (the cluster loop, from liveliness tokens and the
 ``stats`` queryable) reports it with :meth:`Supervisor.report_health`, and the supervisor
 applies the restart policy. It never forks after Zenoh is open: children are started by
-``subprocess`` (fork + exec), see ``ZENOH_NOTES.md``.
+``subprocess`` (fork + exec), see ``ZENOH_NOTES.md``. Each child gets ``HWROM_PARENT_PID``,
+so it dies with the supervisor whatever kills it (:mod:`hwrom_net.lifecycle`).
 
 Times are seconds: ``time.monotonic()`` for decisions, ``time.time()`` (unix) for what is
 shown or saved.
@@ -23,6 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import psutil
+
+from hwrom_net.lifecycle import PARENT_ENV
 
 from . import forkserver
 
@@ -215,9 +218,11 @@ class Supervisor:
                 rep.popen = forker.spawn(rep.spec.argv[0], rep.spec.argv[1:], env, rep.log_path,
                                          new_session=self.new_session)
             else:
+                # an exec'd child asks for its own parent-death signal (a forked one has the server's)
                 rep.popen = subprocess.Popen([*rep.spec.wrap, rep.spec.executable, "-m", *rep.spec.argv], stdout=fh,
                                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                             env=env, start_new_session=self.new_session)
+                                             env={**os.environ, PARENT_ENV: str(os.getpid()), **rep.spec.env},
+                                             start_new_session=self.new_session)
         finally:
             fh.close()
         rep.pid = rep.popen.pid
