@@ -15,7 +15,7 @@ import queue
 import signal
 import socket
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Literal, NamedTuple, Union
 
@@ -59,6 +59,8 @@ class NetConfig:
     config_file: str | None = None
     override: bool = True
     extra: tuple[tuple[str, str], ...] = field(default=())  #: (key, json5 value) pairs
+    #: s a client keeps trying to reach a router when its session opens (0: fail at once)
+    wait_router_s: float = 0.0
 
     @classmethod
     def from_env(cls, **kw: Any) -> "NetConfig":
@@ -86,9 +88,64 @@ class NetConfig:
         elif self.mode == "client":
             cfg.insert_json5("listen/endpoints", "[]")
         cfg.insert_json5("transport/link/tx/lease", str(int(self.lease_ms)))
+        if self.mode == "client" and self.wait_router_s > 0:
+            cfg.insert_json5("connect/timeout_ms", json.dumps({"client": int(self.wait_router_s * 1000)}))
         for key, value in self.extra:
             cfg.insert_json5(key, value)
         return cfg
+
+
+class RouterUnreachable(ConnectionError):
+    """No Zenoh router answered at any of ``endpoints`` (within ``waited_s``)."""
+
+    #: what a user does about it, the same from every command
+    hint = "start one (`hwrom router`, or `hwrom up`) or point --connect at yours"
+
+    def __init__(self, endpoints: tuple[str, ...], waited_s: float) -> None:
+        self.endpoints, self.waited_s = endpoints, waited_s
+        after = f" after {waited_s:g} s" if waited_s > 0 else ""
+        super().__init__(f"no router at {', '.join(endpoints)}{after}")
+
+
+class ListenError(OSError):
+    """A router cannot listen on ``endpoint``: ``reason`` is "in use" or "not an address of this machine"."""
+
+    def __init__(self, endpoint: str, reason: str) -> None:
+        self.endpoint, self.reason = endpoint, reason
+        super().__init__(f"{endpoint} is {reason}")
+
+
+def open_session(net: NetConfig) -> Any:
+    """``zenoh.open`` for ``net``; a client that has to wait for its router logs a warning first.
+
+    Raises:
+        RouterUnreachable: a client reached no router (within ``net.wait_router_s``).
+        ListenError: a router's listening address is taken or not this machine's.
+        zenoh.ZError: anything else.
+    """
+    waits = net.mode == "client" and net.wait_router_s > 0
+    try:
+        return zenoh.open((replace(net, wait_router_s=0.0) if waits else net).to_zenoh())
+    except zenoh.ZError as exc:
+        _raise_known(net, exc, 0.0)
+        if not waits or "Unable to connect" not in str(exc):
+            raise
+    log.warning("no router at %s yet: waiting up to %g s for one", ", ".join(net.connect), net.wait_router_s)
+    try:
+        return zenoh.open(net.to_zenoh())
+    except zenoh.ZError as exc:
+        _raise_known(net, exc, net.wait_router_s)
+        raise
+
+
+def _raise_known(net: NetConfig, exc: Exception, waited_s: float) -> None:
+    """Turn zenoh's text for a failure the user can fix into our exception (it carries no code)."""
+    text = str(exc)
+    if "Address already in use" in text or "Cannot assign requested address" in text:
+        where = next((e for e in net.listen if e in text), ", ".join(net.listen))
+        raise ListenError(where, "in use" if "in use" in text else "not an address of this machine") from None
+    if net.mode == "client" and "Unable to connect" in text and (waited_s > 0 or net.wait_router_s <= 0):
+        raise RouterUnreachable(net.connect, waited_s) from None
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
@@ -118,7 +175,8 @@ class Transport:
         net: how to connect.
         inbox: the queue callbacks feed; a new one if omitted.
     Raises:
-        zenoh.ZError: the session could not be opened.
+        RouterUnreachable: a client reached no router (within ``net.wait_router_s``).
+        zenoh.ZError: the session could not be opened for another reason.
     """
 
     def __init__(self, net: NetConfig, inbox: "Inbox | None" = None) -> None:
@@ -128,7 +186,7 @@ class Transport:
         # auction round showed costing about 30 us per message on zenoh's callback threads.
         # Its put is also safe from a signal handler.
         self.inbox: Inbox = inbox if inbox is not None else queue.SimpleQueue()
-        self._session = zenoh.open(net.to_zenoh())
+        self._session = open_session(net)
         self._entities: list[Any] = []
         self._publishers: dict[str, Publisher] = {}
         self._closed = False
@@ -271,13 +329,17 @@ class EmbeddedRouter:
 
     def __init__(self, port: int = 0, host: str = "127.0.0.1", lease_ms: int = 1000,
                  config_file: str | None = None, connect: tuple[str, ...] = ()) -> None:
-        """``connect``: endpoints of other routers to link with (their clients then reach ours)."""
+        """``connect``: endpoints of other routers to link with (their clients then reach ours).
+
+        Raises:
+            ListenError: ``host:port`` is in use or not an address of this machine.
+        """
         self.port = port or free_tcp_port(host)
         self.endpoint = f"tcp/{host}:{self.port}"
         extra = (("connect/endpoints", json.dumps(list(connect))),) if connect else ()
         net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file,
                         extra=extra)
-        self._session = zenoh.open(net.to_zenoh())
+        self._session = open_session(net)
 
     def close(self) -> None:
         try:

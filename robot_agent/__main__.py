@@ -18,7 +18,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from hwrom_net.keys import Keys
-from hwrom_net.transport import NetConfig
+from hwrom_net.transport import NetConfig, RouterUnreachable
 from schemas import CooperativeRobot, Interface, Norms, Profile
 from schemas.scenario import FailureDetection
 
@@ -75,6 +75,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--zenoh-config", default=env("ZENOH_CONFIG"), help="Zenoh JSON5 config file")
     p.add_argument("--lease-ms", type=int, default=int(env("HWROM_LEASE_MS", "1000")),
                    help="Zenoh link lease (ms): how fast a frozen peer is noticed")
+    p.add_argument("--wait-router-s", type=float, default=env("HWROM_WAIT_ROUTER_S", "30"),
+                   help="started before its router: wait this long for it (s; 0 fails at once)")
     p.add_argument("--profile", "--profile-json", dest="profile", default=None,
                    help="profile: a TOML/JSON file or inline JSON")
     p.add_argument("--norms", "--norms-json", dest="norms", default=None, help="norms: a TOML/JSON file or inline JSON")
@@ -124,13 +126,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: robot {a.id}: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     connect = a.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
-    net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config)
+    net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config,
+                             wait_router_s=max(0.0, a.wait_router_s))
     times = ElectionTimes(grace_s=a.election_grace_s, heartbeat_s=detection.heartbeat_s,
                           suspect_s=detection.suspect_s)
     opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=times,
                         discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m, bounds=arena),
                         wander=wander)
-    return run_robot(profile, net, keys, norms, opts, install_signals=True)
+    try:
+        return run_robot(profile, net, keys, norms, opts, install_signals=True)
+    except RouterUnreachable as exc:
+        print(f"error: robot {a.id}: {exc}: {exc.hint}", file=sys.stderr)
+        return 1
 
 
 def _detection(heartbeat_s: float, suspect_s: float) -> FailureDetection:

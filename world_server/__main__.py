@@ -18,7 +18,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from hwrom_net.keys import Keys
-from hwrom_net.transport import NetConfig, install_stop_handlers
+from hwrom_net.transport import NetConfig, RouterUnreachable, install_stop_handlers
 from schemas.scenario import WorldSpec
 
 from .server import run_world
@@ -36,6 +36,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--spec-json", default=None, help="WorldSpec as JSON (default: WorldSpec())")
     p.add_argument("--log-dir", type=Path, default=None, help="write world.events.jsonl here")
     p.add_argument("--lease-ms", type=int, default=int(env("HWROM_LEASE_MS", "1000")), help="Zenoh link lease, ms")
+    p.add_argument("--wait-router-s", type=float, default=env("HWROM_WAIT_ROUTER_S", "30"),
+                   help="started before its router: wait this long for it (s; 0 fails at once)")
     p.add_argument("--zenoh-config", default=env("ZENOH_CONFIG"), help="Zenoh JSON5 config file (or ZENOH_CONFIG)")
     p.add_argument("--sensing-shard", action="store_true",
                    help="sense part of the robots in a second process (worth it from about 500 robots)")
@@ -59,10 +61,15 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     connect = args.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
     net = NetConfig.from_env(mode=args.mode, connect=tuple(connect),
-                             lease_ms=args.lease_ms, config_file=args.zenoh_config)
+                             lease_ms=args.lease_ms, config_file=args.zenoh_config,
+                             wait_router_s=max(0.0, args.wait_router_s))
     stop = threading.Event()
     install_stop_handlers(stop.set)
-    return run_world(spec, args.seed, net, keys, stop=stop, log_dir=args.log_dir, sensing_shard=args.sensing_shard)
+    try:
+        return run_world(spec, args.seed, net, keys, stop=stop, log_dir=args.log_dir, sensing_shard=args.sensing_shard)
+    except RouterUnreachable as exc:
+        print(f"error: world: {exc}: {exc.hint}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -280,13 +280,18 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
         0 after a clean stop, 1 if the loop died of an internal error (logged).
         The Transport is closed on every path.
     Raises:
-        zenoh.ZError (via Transport): the session could not be opened.
+        RouterUnreachable, zenoh.ZError (via Transport): the session could not be opened.
     """
     stop = stop if stop is not None else threading.Event()
     world = World(spec, seed)
     kernels.warm_up()  # compile the ray kernel before the real-time loop, not in its first tick
     shard = SensingShard() if sensing_shard else None  # spawned before the Zenoh session opens
-    transport = Transport(net)
+    try:
+        transport = Transport(net)
+    except BaseException:  # no router (RouterUnreachable): the shard, already started, ends too
+        if shard is not None:
+            shard.close()
+        raise
     events: EventLog | None = None
     driver: WorldDriver | None = None
     code = 0

@@ -22,6 +22,7 @@ import os
 import sys
 import threading
 import time
+from datetime import datetime
 from pathlib import Path
 
 from .cluster_file import ClusterFile, load_cluster, robot_id
@@ -33,8 +34,24 @@ STATE_EVERY_S = 1.0
 
 
 def run_dir_for(runs_dir: Path, cf: ClusterFile, host: str) -> Path:
+    """Where every verb finds the cluster: a link to the run directory of its latest ``up``."""
     suffix = "" if host == "local" else f"-{host}"
     return runs_dir / f"cluster-{cf.name}{suffix}"
+
+
+def new_run_dir(runs_dir: Path, cf: ClusterFile, host: str) -> Path:
+    """A fresh run directory for one ``cluster up`` (``cluster-NAME.<time>``), and the link of
+    :func:`run_dir_for` moved to it, so ``hwrom check`` on the link reads this run's history only."""
+    link = run_dir_for(runs_dir, cf, host)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    real = link.with_name(f"{link.name}.{stamp}")
+    real.mkdir(parents=True)
+    if link.is_dir() and not link.is_symlink():  # one directory reused by every up, as runs once were kept
+        link.rename(link.with_name(f"{link.name}.before-{stamp}"))
+    tmp = link.with_name(f".{link.name}.{stamp}")
+    tmp.symlink_to(real.name)
+    os.replace(tmp, link)  # atomic: a verb run meanwhile sees the old run or the new one
+    return real
 
 
 def read_state(run_dir: Path) -> dict | None:

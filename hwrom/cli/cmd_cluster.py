@@ -7,6 +7,7 @@ so they work from another terminal and after the launching one is gone.
 
 from __future__ import annotations
 
+import errno
 import json
 import signal
 import socket
@@ -20,7 +21,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .cluster import CONTROL, STATE, SUPERVISOR_LOG, read_state, run_dir_for, send, supervisor_alive
+from .cluster import SUPERVISOR_LOG, new_run_dir, read_state, run_dir_for, send, supervisor_alive
 from .cluster_file import ClusterFile, ClusterFileError, load_cluster
 from .common import err, fail
 from .supervisor import kill_leftovers
@@ -108,16 +109,18 @@ def up(
              f"see `hwrom cluster ps -f {file}`", 1)
     addr = cf.hosts[h].address if h in cf.hosts else "127.0.0.1"
     port = (cf.hosts[h].port if h in cf.hosts else None) or cf.router.port
-    if port and not _port_free(addr, port):
-        fail(f"{file}: field router.port: {addr}:{port} is in use (another router?); set port = 0 for a free one")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    for stale in (STATE, CONTROL):
-        (run_dir / stale).unlink(missing_ok=True)
+    port_field = f"hosts.{h}.port" if h in cf.hosts and cf.hosts[h].port else "router.port"
+    problem = port_problem(addr, port) if port else None
+    if problem == "in use":
+        fail(f"{file}: field {port_field}: {addr}:{port} is in use (another router?); set port = 0 for a free one")
+    if problem is not None:
+        fail(f"{file}: field hosts.{h}.address: {addr} is not an address of this machine (is --host {h} this one?)")
+    link, run_dir = run_dir, new_run_dir(runs_dir, cf, h)
     with open(run_dir / SUPERVISOR_LOG, "ab") as log:
         proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.cluster", "serve", str(file), "--host", h,
                                  "--run-dir", str(run_dir)], stdin=subprocess.DEVNULL, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
-    err.print(f"cluster {cf.name}: supervisor pid {proc.pid}, run dir {run_dir}")
+    err.print(f"cluster {cf.name}: supervisor pid {proc.pid}, run dir {run_dir} (the latest: {link})")
     if detach:
         state = _wait_state(run_dir, lambda s: _settled(s) or proc.poll() is not None, timeout_s)
         if proc.poll() is not None:
@@ -138,13 +141,18 @@ def up(
     _follow(run_dir, None, proc, stop_on_interrupt=True)
 
 
-def _port_free(address: str, port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+def port_problem(address: str, port: int) -> str | None:
+    """Why a router could not listen on ``address:port``: "in use", "not an address of this machine",
+    or None. Bound as the router binds (SO_REUSEADDR), so the last run's TIME-WAIT sockets do not count."""
+    with socket.socket(socket.AF_INET6 if ":" in address else socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((address, port))
-            return True
-        except OSError:
-            return False
+            return None
+        except OSError as exc:
+            if exc.errno == errno.EADDRNOTAVAIL:
+                return "not an address of this machine"
+            return "in use"
 
 
 def _log_files(run_dir: Path, state: dict | None, service: str | None) -> list[tuple[str, Path]]:

@@ -18,14 +18,26 @@ def router(
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Run a Zenoh router (our embedded one) until Ctrl-C: robots and the world connect to it."""
-    from hwrom_net.transport import EmbeddedRouter, install_stop_handlers
+    from hwrom_net.transport import EmbeddedRouter, ListenError, install_stop_handlers
 
     stop = threading.Event()
-    with EmbeddedRouter(port=port, host=host, lease_ms=lease_ms, config_file=zenoh_config) as r:
+    try:
+        r = EmbeddedRouter(port=port, host=host, lease_ms=lease_ms, config_file=zenoh_config)
+    except ListenError as exc:
+        fail(listen_advice(exc, host, "--port", "--host"), 1)
+    with r:
         install_stop_handlers(stop.set)
         err.print(f"router listening on {r.endpoint}; Ctrl-C stops it")
         while not stop.wait(0.5):
             pass
+
+
+def listen_advice(exc, host: str, port_field: str, host_field: str) -> str:
+    """One line for a router that cannot listen: taken (another router?) or not this machine's address."""
+    if exc.reason == "in use":
+        return f"cannot listen on {exc.endpoint}: it is in use (another router?); stop that one or pick another {port_field}"
+    return (f"cannot listen on {exc.endpoint}: {host} is not an address of this machine; "
+            f"pick one of its own with {host_field}")
 
 
 def world(ctx: typer.Context) -> None:

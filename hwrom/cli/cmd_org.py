@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .client import open_client
-from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for
+from .common import (DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for,
+                     open_client_or_fail)
 from .org import as_rich, assemble, levels
 
 
@@ -21,7 +21,7 @@ def org(
     zenoh_config: ZenohConfig = None,
 ) -> None:
     """Ask every robot for its own organisation node and print the assembled tree."""
-    transport, client = open_client(net_for(connect, lease_ms, zenoh_config), keys_for(society), "cli-org")
+    transport, client = open_client_or_fail(net_for(connect, lease_ms, zenoh_config), keys_for(society), "cli-org")
     try:
         nodes = client.org_nodes(timeout_s)
     finally:

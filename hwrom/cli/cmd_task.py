@@ -13,8 +13,8 @@ from pydantic import ValidationError
 from robot_agent.kinds import kind_of
 from schemas import Task
 
-from .client import open_client
-from .common import DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for
+from .common import (DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for,
+                     open_client_or_fail)
 
 app = typer.Typer(help="Tasks of a running society.", no_args_is_help=True)
 
@@ -54,7 +54,7 @@ def submit(
         fail(str(exc.args[0] if isinstance(exc, KeyError) else exc))
     # the client's own id names its inbox key: short and unique per run, whatever the task id is
     client_id = f"cli-{os.getpid()}-{secrets.token_hex(4)}"
-    transport, client = open_client(net_for(connect, lease_ms, zenoh_config), keys_for(society), client_id)
+    transport, client = open_client_or_fail(net_for(connect, lease_ms, zenoh_config), keys_for(society), client_id)
     try:
         track = client.submit(task)
         if not client.wait_for(lambda: track.accepted or track.rejected is not None, timeout_s):

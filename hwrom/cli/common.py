@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 
 from hwrom_net.keys import Keys
-from hwrom_net.transport import NetConfig
+from hwrom_net.transport import NetConfig, RouterUnreachable
 
 #: Everything human-readable goes to stderr, so ``--json`` output on stdout stays clean.
 err = Console(stderr=True)
@@ -43,6 +43,21 @@ def fail(message: str, code: int = 2) -> NoReturn:
     """Print a one-line error and exit."""
     err.print(f"[red]error:[/] {message}", highlight=False, soft_wrap=True)
     raise typer.Exit(code)
+
+
+def unreachable(exc: RouterUnreachable) -> NoReturn:
+    """The one-line error for a command that found no router (exit 1)."""
+    fail(f"{exc}: {exc.hint}", 1)
+
+
+def open_client_or_fail(net: NetConfig, keys: Keys, client_id: str):
+    """:func:`hwrom.cli.client.open_client`, or the one-line error when no router answers."""
+    from .client import open_client
+
+    try:
+        return open_client(net, keys, client_id)
+    except RouterUnreachable as exc:
+        unreachable(exc)
 
 
 def keys_for(society: str) -> Keys:
