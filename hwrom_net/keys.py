@@ -121,6 +121,11 @@ class Keys:
         return f"{self.root}/world/events"
 
     @property
+    def world_spec(self) -> str:
+        """Queryable of the world server: its WorldSpec (walls, obstacles, boxes) as JSON."""
+        return f"{self.root}/world/spec"
+
+    @property
     def world_alive(self) -> str:
         """Liveliness token of the world server."""
         return f"{self.root}/world/alive"

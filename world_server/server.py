@@ -85,6 +85,7 @@ class WorldDriver:
         t.watch_alive(k.alive_all, "alive")
         self._snapshot_pub = t.publisher(k.snapshot, drop_when_congested=True)
         self._events_pub = t.publisher(k.world_events)
+        t.queryable(k.world_spec, "spec")
         t.token(k.world_alive)
 
     # --- input -------------------------------------------------------------------
@@ -106,6 +107,10 @@ class WorldDriver:
         try:
             if item.tag == "alive":
                 self._on_alive(item)
+                return
+            if item.tag == "spec":  # a client checks a task's goal against the walls and obstacles
+                self.transport.reply(item.query, item.key, self.world.spec.model_dump_json().encode())
+                self.transport.finish(item.query)
                 return
             handler = self._handlers.get(item.tag)
             if handler is None:

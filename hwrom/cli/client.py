@@ -5,13 +5,16 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import math
 import queue
 import time
 from dataclasses import dataclass, field
 
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming, NetConfig, Transport
+from robot_agent.kinds import kind_of
 from schemas import OrgNode, RemoteInputError, Task, TaskStatus, TaskSubmit, WorldEvent, WorldSnapshot, decode, encode
+from schemas.scenario import WorldSpec
 
 log = logging.getLogger("hwrom.client")
 
@@ -37,7 +40,12 @@ class TaskTrack:
         return self.rejected is not None or self.state in FINAL_STATES
 
 
+class TaskRefused(ValueError):
+    """A task refused before it was sent; the message names the field (``params.x, params.y: ...``)."""
+
+
 PUMP_MAX = 10_000  #: messages one pump handles at most
+WORLD_ASK_EVERY_S = 5.0  #: s, how often a client without a world's spec asks for it again
 
 
 class SocietyClient:
@@ -65,6 +73,8 @@ class SocietyClient:
         self.term = 0
         self.malformed = 0
         self._ids = itertools.count(1)
+        self._world_spec: WorldSpec | None = None
+        self._world_asked = -math.inf
         transport.subscribe(keys.inbox(client_id), "reply")
         transport.subscribe(keys.status, "status")
         transport.subscribe(keys.snapshot, "world")
@@ -90,8 +100,48 @@ class SocietyClient:
     def world_up(self) -> bool:
         return bool(self.t.alive_now(self.keys.world_alive, timeout_s=0.5))
 
+    def world_spec(self, timeout_s: float = 1.0) -> WorldSpec | None:
+        """The running world's walls, obstacles and boxes (kept once known); None while no world answers
+        (asked again at most every ``WORLD_ASK_EVERY_S``)."""
+        if self._world_spec is None and self.elapsed() - self._world_asked >= WORLD_ASK_EVERY_S:
+            self._world_asked = self.elapsed()
+            for key, data in self.t.get(self.keys.world_spec, timeout_s=timeout_s):
+                try:
+                    self._world_spec = WorldSpec.model_validate_json(data)
+                    break
+                except ValueError as exc:
+                    log.warning("bad world spec from %s: %s", key, exc)
+        return self._world_spec
+
     # --- tasks ------------------------------------------------------------------------
-    def submit(self, task: Task) -> TaskTrack:
+    def check(self, task: Task) -> None:
+        """Check ``task`` before it is submitted: its kind's params, and every place it sends a robot or
+        a body against the running world's walls and obstacles (skipped when no world answers).
+
+        Raises:
+            TaskRefused: ``params...: <why>``, naming the field.
+        """
+        from .geometry import check_task
+
+        try:
+            kind_of(task).params(task)
+            world = self.world_spec()
+            if world is not None:
+                check_task(task, world)
+        except KeyError as exc:
+            raise TaskRefused(f"kind: {exc.args[0]}") from None
+        except ValueError as exc:
+            raise TaskRefused(str(exc).split(": ", 1)[-1] if str(exc).startswith(f"{task.kind} task") else str(exc)) \
+                from None
+
+    def submit(self, task: Task, check: bool = True) -> TaskTrack:
+        """Submit ``task`` (again: harmless, by its id) and follow it.
+
+        Raises:
+            TaskRefused: with ``check``, a task the society could not do (:meth:`check`); nothing is sent.
+        """
+        if check and task.id not in self.tracks:
+            self.check(task)
         track = self.tracks.setdefault(task.id, TaskTrack(task))
         self._send_submit(track)
         return track

@@ -13,6 +13,7 @@ from pydantic import ValidationError
 from robot_agent.kinds import kind_of
 from schemas import Task
 
+from .client import TaskRefused
 from .common import (DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for,
                      open_client_or_fail)
 
@@ -56,7 +57,10 @@ def submit(
     client_id = f"cli-{os.getpid()}-{secrets.token_hex(4)}"
     transport, client = open_client_or_fail(net_for(connect, lease_ms, zenoh_config), keys_for(society), client_id)
     try:
-        track = client.submit(task)
+        try:
+            track = client.submit(task)  # checked against the running world's walls and obstacles first
+        except TaskRefused as exc:
+            fail(f"field {exc}")
         if not client.wait_for(lambda: track.accepted or track.rejected is not None, timeout_s):
             fail(f"task {task_id} was not accepted within {timeout_s:.1f} s: no society leader answered", 1)
         if track.rejected is not None:

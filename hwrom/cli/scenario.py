@@ -8,6 +8,7 @@ from robot_agent.kinds import kind_of
 from schemas.scenario import Scenario
 
 from . import tomlfile
+from .geometry import check_task, check_world
 
 BUILTIN = Path(__file__).parent / "scenarios"
 
@@ -47,7 +48,8 @@ def load(ref: str | Path, **overrides: object) -> Scenario:
 
 def from_data(data: dict, path: str | Path = "<scenario>") -> Scenario:
     """A scenario from its parsed TOML (a dict), validated as a file's is (``path`` names it in errors);
-    each task completed and checked by its kind.
+    each task completed and checked by its kind, and every place a task or a body is put checked against the
+    world's walls and obstacles (:mod:`.geometry`).
 
     Raises:
         ScenarioError: a field that does not validate.
@@ -55,15 +57,23 @@ def from_data(data: dict, path: str | Path = "<scenario>") -> Scenario:
     scenario = tomlfile.validate(Path(path), data, Scenario, ScenarioError)
     if not scenario.tasks and not scenario.world.evaders:
         raise ScenarioError(f"{path}: field tasks: a scenario needs tasks or world.evaders, or nothing would finish")
+    try:
+        check_world(scenario.world)
+    except ValueError as exc:
+        raise ScenarioError(f"{path}: field {exc}") from None
     tasks = []
     for i, task in enumerate(scenario.tasks):
         try:
             task = kind_of(task).complete(task, scenario)
             kind_of(task).params(task)
-            tasks.append(task)
         except KeyError as exc:
             raise ScenarioError(f"{path}: field tasks.{i}.kind: {exc.args[0]}") from None
         except ValueError as exc:
             detail = str(exc).split(": ", 1)[-1]
             raise ScenarioError(f"{path}: field tasks.{i}.{detail}") from None
+        try:
+            check_task(task, scenario.world)
+        except ValueError as exc:  # already "params.x, params.y: ...": no kind's prefix to drop
+            raise ScenarioError(f"{path}: field tasks.{i}.{exc}") from None
+        tasks.append(task)
     return scenario.model_copy(update={"tasks": tuple(tasks)})

@@ -15,6 +15,7 @@ from .base import (
     Discovery,
     KindParams,
     KindRegistry,
+    Place,
     Plan,
     Seen,
     Steer,
@@ -47,7 +48,7 @@ def kind_of(task: Task) -> TaskKind:
 
 
 __all__ = [
-    "ORGANISE_PENALTY_S", "BidContext", "Bounds", "Coord", "Discovery", "KindParams", "KindRegistry", "Plan",
+    "ORGANISE_PENALTY_S", "BidContext", "Bounds", "Coord", "Discovery", "KindParams", "KindRegistry", "Place", "Plan",
     "Seen", "Steer", "TaskKind", "all_parallel", "subtask_prefix", "Capture", "CaptureParams", "Encircle",
     "EncircleParams", "MAX_LANES", "MAX_LEAVES", "Sweep", "SweepParams", "PUSH_STAGE_M", "Push", "PushParams",
     "Transport", "TransportParams", "push_steer", "Visit", "VisitParams", "DEFAULT_KINDS", "register", "kind_of",

@@ -103,6 +103,22 @@ class Steer:
     done: bool = False  #: the task is finished: the robot reports it done
 
 
+@dataclass(frozen=True)
+class Place:
+    """Somewhere a task sends a robot or a body, checked against the world's walls and obstacles before
+    the task is accepted (at scenario load and by a client of a running society): a point
+    (``w`` = ``h`` = 0) or a ``w`` x ``h`` m rectangle centred at ``x``, ``y`` (m)."""
+
+    field: str  #: the params it comes from, as an error names them: ``params.x, params.y``
+    x: float
+    y: float
+    w: float = 0.0
+    h: float = 0.0
+    #: True: an area the robots cover (a sweep): it must lie in the world and may hold obstacles;
+    #: False: a place to reach or to put a body: it must lie in the world, clear of every obstacle
+    covered: bool = False
+
+
 def subtask_prefix(task: Task, attempt: int) -> str:
     """Ids of a plan's subtasks start with this: a re-decomposition (``attempt`` > 0) gets fresh ids."""
     return f"{task.id}." if attempt == 0 else f"{task.id}.r{attempt}-"
@@ -213,6 +229,14 @@ class TaskKind:
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         """The places (m) a robot doing ``task`` alone drives through, in order."""
         return []
+
+    def places(self, task: Task) -> tuple[Place, ...]:
+        """Where ``task`` sends a robot or a body, for the check against the world (none by default).
+
+        Raises:
+            ValueError: as :meth:`params`.
+        """
+        return ()
 
     def reach(self, task: Task) -> float:
         """How near (m) a waypoint of ``task`` counts as reached when the robot cannot get nearer (a

@@ -8,7 +8,7 @@ from pydantic import Field, model_validator
 
 from schemas import CooperativeRobot, Task
 
-from .base import Coord, KindParams, Plan, TaskKind, all_parallel, subtask_prefix
+from .base import Coord, KindParams, Place, Plan, TaskKind, all_parallel, subtask_prefix
 
 #: lanes one robot sweeps at most: a thinner or longer area is refused, never driven without end
 MAX_LANES = 512
@@ -105,6 +105,11 @@ class Sweep(TaskKind):
             ends = [(p.x0 + inset, y), (p.x1 - inset, y)]
             pts += ends if i % 2 == 0 else ends[::-1]
         return pts
+
+    def places(self, task: Task) -> tuple[Place, ...]:
+        p = self.params(task)
+        return (Place("params.x0, params.y0, params.x1, params.y1", (p.x0 + p.x1) / 2, (p.y0 + p.y1) / 2,
+                      p.x1 - p.x0, p.y1 - p.y0, covered=True),)
 
     def reach(self, task: Task) -> float:
         """One lane's spacing: a body standing on a lane's end keeps a robot about that far off (the

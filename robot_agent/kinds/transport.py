@@ -11,7 +11,7 @@ from pydantic import Field, model_validator
 from schemas import CooperativeRobot, Motion, Sensing, Task
 from schemas.robot import BODY_MASS_KG
 
-from .base import Coord, KindParams, Plan, Seen, Steer, TaskKind, all_parallel, subtask_prefix
+from .base import Coord, KindParams, Place, Plan, Seen, Steer, TaskKind, all_parallel, subtask_prefix
 
 if TYPE_CHECKING:
     from schemas.scenario import Scenario
@@ -160,6 +160,11 @@ class Transport(TaskKind):
         if p.pushers > scenario.robots:
             raise ValueError(f"{where}.pushers: {p.pushers} pushers, but the scenario has {scenario.robots} robots")
         return task
+
+    def places(self, task: Task) -> tuple[Place, ...]:
+        """The box where it is to end up (its start is the world's, checked with the world)."""
+        p = self.params(task)
+        return (Place("params.gx, params.gy", p.gx, p.gy, p.w, p.h),)
 
     def plan(self, task: Task, profile: CooperativeRobot, attempt: int = 0) -> Plan | None:
         p = self.params(task)

@@ -6,7 +6,7 @@ from pydantic import Field
 
 from schemas import Task
 
-from .base import Coord, KindParams, TaskKind
+from .base import Coord, KindParams, Place, TaskKind
 
 
 class VisitParams(KindParams):
@@ -25,3 +25,7 @@ class Visit(TaskKind):
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         p = self.params(task)
         return [(p.x, p.y)]
+
+    def places(self, task: Task) -> tuple[Place, ...]:
+        p = self.params(task)
+        return (Place("params.x, params.y", p.x, p.y),)

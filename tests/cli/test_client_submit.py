@@ -23,6 +23,9 @@ class RecordingTransport:
     def put(self, key: str, payload: bytes) -> None:
         self.puts.append((key, payload))
 
+    def get(self, selector: str, timeout_s: float = 2.0) -> list:
+        return []  # no world answers: tasks are checked by their kind alone
+
 
 def test_the_first_submit_goes_to_the_known_leader_and_repeats_to_every_robot() -> None:
     t, keys = RecordingTransport(), Keys("s1")

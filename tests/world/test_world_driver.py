@@ -50,6 +50,15 @@ class FakeTransport:
     def token(self, key: str) -> None:
         self.declared.append(("token", key))
 
+    def queryable(self, key: str, tag: str) -> None:
+        self.declared.append(("query", key))
+
+    def reply(self, query: object, key: str, data: bytes) -> None:
+        self.sent.append((key, data))
+
+    def finish(self, query: object) -> None:
+        self.sent.append(("finished", b""))
+
     def publisher(self, key: str, **kw) -> FakePublisher:
         return FakePublisher(key, self.sent)
 
@@ -73,7 +82,13 @@ def feed(driver: WorldDriver, tag: str, key: str, payload: bytes | None = None, 
 def test_declares_every_world_key(rig) -> None:
     _, tr, _ = rig
     assert set(tr.declared) == {("sub", K.cmd_all), ("sub", K.body_all), ("sub", K.fault_all),
-                                ("alive", K.alive_all), ("token", K.world_alive)}
+                                ("alive", K.alive_all), ("token", K.world_alive), ("query", K.world_spec)}
+
+
+def test_a_spec_query_is_answered_with_the_worlds_walls_and_obstacles(rig) -> None:
+    driver, tr, _ = rig
+    feed(driver, "spec", K.world_spec, None)
+    assert tr.sent == [(K.world_spec, driver.world.spec.model_dump_json().encode()), ("finished", b"")]
 
 
 def test_hostile_input_is_counted_and_dropped(rig) -> None:
