@@ -1,10 +1,21 @@
 # Two commands for a newcomer: `make demo` and `make test`.
-PYTHON ?= python3.11
+# Every python3.1x from 3.11 to 3.13 (pyproject's range) that runs here, newest first: on PATH, or under
+# pyenv (whose shims on PATH run only the version pyenv has selected). The newest is the default; choose
+# another with `make PYTHON=python3.11 install` (a new one needs `make clean` first).
+FIND_PYTHONS = for v in 13 12 11; do \
+	  for py in python3.$$v $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.$$v*/bin/python3.$$v; do \
+	    if $$py -c '' >/dev/null 2>&1; then command -v $$py; break; fi; \
+	  done; \
+	done
+PYTHONS := $(shell $(FIND_PYTHONS))
+ifeq ($(origin PYTHON),undefined)
+PYTHON := $(or $(firstword $(PYTHONS)),python3)
+endif
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test install clean bench
+.PHONY: demo test test-pythons install clean bench
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +44,17 @@ test: install
 	$(BIN)/python -m pytest -q -m processes; a=$$?; \
 	wait $$pid; b=$$?; echo "--- in-process tests:"; cat .pytest-inprocess.log; exit $$(( a || b ))
 
+# The in-process suite on every interpreter of PYTHONS, each in its own venv (.venv-3.X); not part of
+# `make test`, which stays on one. Prints one line per interpreter and fails if any failed.
+test-pythons:
+	@rc=0; summary=""; for py in $(PYTHONS); do \
+	  v=$$($$py -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
+	  $(MAKE) --no-print-directory VENV=.venv-$$v PYTHON=$$py install > .pytest-$$v.log 2>&1 && \
+	  .venv-$$v/bin/python -m pytest -q -m "not processes" -p no:cacheprovider >> .pytest-$$v.log 2>&1; \
+	  code=$$?; [ $$code -eq 0 ] || rc=1; \
+	  summary="$$summary\n$$v ($$py): $$(tail -n 1 .pytest-$$v.log) (exit $$code, log .pytest-$$v.log)"; \
+	done; printf "$$summary\n"; exit $$rc
+
 # Each benchmark prints its figures beside its target and floor and writes bench-results/<name>.json.
 bench: install
 	$(BIN)/hwrom bench auction --robots 10,30,60
@@ -42,4 +64,4 @@ bench: install
 	$(BIN)/hwrom bench world --robots 100,1000,5000
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) .venv-3.* build dist *.egg-info
