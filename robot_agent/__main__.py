@@ -125,6 +125,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: robot {a.id}: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
+    from .kinds.installed import load_installed
+
+    for broken in load_installed().broken:  # the robot runs on without it: its tasks are refused as unknown
+        print(f"warning: robot {a.id}: {broken}", file=sys.stderr)
     connect = a.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
     net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config,
                              wait_router_s=max(0.0, a.wait_router_s))

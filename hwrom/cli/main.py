@@ -8,7 +8,8 @@ import typer
 
 from hwrom_net.lifecycle import die_with_parent
 
-from . import cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_org, cmd_task, cmd_up
+from . import (cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_kinds, cmd_org, cmd_task,
+               cmd_up)
 
 app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -21,6 +22,7 @@ app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options"
                                "help_option_names": []})(cmd_components.robot)
 app.command()(cmd_org.org)
 app.command()(cmd_check.check)
+app.command()(cmd_kinds.kinds)
 app.command()(cmd_chaos.chaos)
 app.add_typer(cmd_task.app, name="task")
 app.add_typer(cmd_fault.app, name="fault")

@@ -2,7 +2,8 @@
 
 ``DEFAULT_KINDS`` is the registry a robot process uses unless told otherwise;
 :func:`register` adds a user's kind to it (subclass :class:`TaskKind`, no core
-change), :func:`kind_of` looks one up.
+change), :func:`kind_of` looks one up. Kinds of installed packages come through the ``hwrom.kinds``
+entry points (:mod:`.installed`): every robot process loads them at start.
 """
 
 from __future__ import annotations
@@ -39,12 +40,19 @@ def register(kind: TaskKind) -> TaskKind:
 
 
 def kind_of(task: Task) -> TaskKind:
-    """The default registry's kind of ``task``.
+    """The default registry's kind of ``task``, the installed plug-ins loaded first (once).
 
     Raises:
-        KeyError: no such kind is registered.
+        KeyError: no such kind is registered (naming the plug-in of that name that failed to load).
     """
-    return DEFAULT_KINDS.get(task)
+    from .installed import broken_for, load_installed
+
+    load_installed()
+    try:
+        return DEFAULT_KINDS.get(task)
+    except KeyError as exc:
+        broken = broken_for(task.kind)
+        raise KeyError(f"{exc.args[0]} ({broken})" if broken else exc.args[0]) from None
 
 
 __all__ = [
