@@ -180,7 +180,7 @@ class WorldDriver:
             detail["value"] = f.value
         if f.fault == "partition":
             detail["group"] = float(self.world.radio_groups.get(f.robot, 0))
-        log.info("fault %s %s on %s", f.fault, "on" if f.active else "off", f.robot)
+        log.info("fault %s turned %s for %s", f.fault, "on" if f.active else "off", f.robot)
         self.events.write("fault", subject=f.robot, fault=f.fault, active=f.active, value=f.value)
         self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=f.robot, detail=detail))
 

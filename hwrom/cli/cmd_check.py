@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich.console import Console
 
 from hwrom.harness.check import Limits
 from hwrom.harness.report import history_report
@@ -22,8 +24,9 @@ def witness_line(e: dict, t0: float) -> str:
     return f"+{float(e['ts']) - t0:.3f} s {e.get('robot')} {e.get('name')} term {e.get('term', 0)} {brief}".rstrip()
 
 
-def print_report(report: dict) -> None:
-    """The report for a person, on stderr."""
+def print_report(report: dict, out: Console = err) -> None:
+    """The report for a person, on ``out`` (stderr unless told: ``hwrom check`` gives it stdout)."""
+    err = out  # every line below goes to ``out``
     t0 = report.get("start_ts", 0.0)
     status = "[green]ok[/]" if report["ok"] else f"[red]{report['violations_total']} violation(s)[/]"
     # every "+N s" below counts from the history's first event
@@ -61,7 +64,8 @@ def check(
     reaward_s: Annotated[float, typer.Option("--reaward-s", min=0.001, help="An orphaned task must be taken up "
                                              "again within this, s")] = Limits.reaward_s,
 ) -> None:
-    """Check a run's history (every process's events, and the faults the harness injected): exit 1 on a violation."""
+    """Check a run's history (every process's events, and the faults the harness injected): the report on
+    stdout (or ``--json``); exit 1 on a violation."""
     if not run_dir.is_dir():
         fail(f"run directory {run_dir}: no such directory")
     if not event_files(run_dir) and not (run_dir / MERGED).is_file():
@@ -72,6 +76,6 @@ def check(
     if as_json:
         print(json.dumps(report, indent=2))
     else:
-        print_report(report)
+        print_report(report, Console(width=None if sys.stdout.isatty() else 200, soft_wrap=True))
     if not report["ok"]:
         raise typer.Exit(1)

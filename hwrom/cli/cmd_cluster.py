@@ -215,8 +215,8 @@ def ps(
 @app.command()
 def logs(
     service: Annotated[str | None, typer.Argument(help="SERVICE or SERVICE.N (default: all)")] = None,
-    follow: Annotated[bool, typer.Option("--follow", "-f", help="Keep printing new lines")] = False,
-    file: Annotated[Path, typer.Option("--file", envvar="HWROM_CLUSTER_FILE", help="Cluster file")] = DEFAULT_FILE,
+    follow: Annotated[bool, typer.Option("--follow", help="Keep printing new lines")] = False,
+    file: File = DEFAULT_FILE,
     host: Host = None, runs_dir: RunsDir = Path("runs"),
 ) -> None:
     """Print the processes' output, each line prefixed with its replica."""

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import argparse
+import sys
 import threading
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
+from rich import box
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
 
 from .common import LeaseMs, ZenohConfig, err, fail
 from .scenario import ScenarioError, load
@@ -40,6 +46,32 @@ def listen_advice(exc, host: str, port_field: str, host_field: str) -> str:
             f"pick one of its own with {host_field}")
 
 
+def show_help(p: argparse.ArgumentParser, prog: str, doc: str | None) -> NoReturn:
+    """The help of a component whose options argparse defines once (``python -m robot_agent`` is the same
+    program), laid out as typer lays out every other command's, each option with its default."""
+    table = Table(box=box.ROUNDED, show_header=False, title="Options", title_justify="left", expand=True)
+    table.add_column(style="bold cyan", no_wrap=True)
+    table.add_column(style="yellow", no_wrap=True)
+    table.add_column()
+    for a in p._actions:  # argparse has no public list of its options
+        if not a.option_strings:
+            continue
+        meta = "" if a.nargs == 0 else (a.metavar or (a.type.__name__ if callable(a.type) else "text")).upper()
+        text = a.help or ""
+        if a.required:
+            text += " [required]"
+        elif a.default is not None and a.default is not False and a.default != argparse.SUPPRESS:
+            text += f" [default: {a.default}]"
+        if a.option_strings == ["-h", "--help"]:
+            text = "Show this message and exit."
+        table.add_row(", ".join(sorted(a.option_strings, key=len, reverse=True)), meta, escape(text))
+    out = Console(width=None if sys.stdout.isatty() else 120)
+    out.print(f"\n Usage: {prog} [OPTIONS]\n", highlight=False)
+    out.print(" " + escape(" ".join((doc or "").split())) + "\n", highlight=False)
+    out.print(table)
+    raise typer.Exit(0)
+
+
 def world(ctx: typer.Context) -> None:
     """Run the world server until Ctrl-C (the options of ``python -m world_server``, plus ``--scenario``:
     take the world and seed from a scenario file or built-in name; --help lists them)."""
@@ -48,10 +80,8 @@ def world(ctx: typer.Context) -> None:
     args = list(ctx.args)
     if any(a in ("-h", "--help") for a in args):
         p = parser()
-        p.prog = "hwrom world"
         p.add_argument("--scenario", "-s", help="take the world and seed from this scenario (file or built-in name)")
-        typer.echo(p.format_help())
-        raise typer.Exit(0)
+        show_help(p, "hwrom world", world.__doc__)
     for flag in ("--scenario", "-s"):
         if flag in args:
             i = args.index(flag)
@@ -75,8 +105,5 @@ def robot(ctx: typer.Context) -> None:
     if any(a in ("-h", "--help") for a in ctx.args):
         from robot_agent.__main__ import parser
 
-        p = parser()
-        p.prog = "hwrom robot"
-        typer.echo(p.format_help())
-        raise typer.Exit(0)
+        show_help(parser(), "hwrom robot", robot.__doc__)
     raise typer.Exit(main(list(ctx.args)))

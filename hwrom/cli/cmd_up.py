@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -30,6 +31,27 @@ def _progress_table(client: SocietyClient, phase: str) -> Table:
         table.add_row(t.task.id, t.task.kind, f"[{colour}]{t.rejected and 'rejected' or t.state}[/]",
                       t.robot or "-", f"{t.price:.2f}" if t.price is not None else "-")
     return table
+
+
+def say_changes(client: SocietyClient, phase: str, seen: dict[str, tuple]) -> None:
+    """One plain line on stderr per change (a phase, a leader, a task's state): what a pipe or a log file
+    gets instead of the live table, as it happens."""
+    lines = []
+    if seen.get("") != (phase, client.leader, client.term):
+        if seen.get("", (None,))[0] != phase:
+            lines.append(phase)
+        if client.leader is not None and seen.get("", (None, None))[1:] != (client.leader, client.term):
+            lines.append(f"leader {client.leader} term {client.term}")
+        seen[""] = (phase, client.leader, client.term)
+    for t in list(client.tracks.values()) + list(client.discovered.values()):
+        state = ("rejected" if t.rejected else t.state, t.robot)
+        if seen.get(t.task.id) != state:
+            seen[t.task.id] = state
+            by = f" by {t.robot}" if t.robot else ""
+            price = f" at {t.price:.2f}" if t.price is not None else ""
+            lines.append(f"task {t.task.id} ({t.task.kind}) {state[0]}{by}{price}")
+    for line in lines:
+        print(f"{client.elapsed():7.1f} s  {line}", file=sys.stderr, flush=True)
 
 
 def run_and_report(scenario: str, robots: int | None, seed: int | None, society: str | None, as_json: bool,
@@ -62,7 +84,10 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
 
             report = run_scenario(sc, opts, progress)
     else:
+        seen: dict[str, tuple] = {}
+
         def progress(client: SocietyClient, phase: str) -> None:
+            say_changes(client, phase, seen)
             if phase == "finished":
                 last_table[:] = [_progress_table(client, phase)]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+from typing import Annotated
 
 import typer
 
@@ -28,6 +29,23 @@ app.add_typer(cmd_task.app, name="task")
 app.add_typer(cmd_fault.app, name="fault")
 app.add_typer(cmd_bench.app, name="bench")
 app.add_typer(cmd_cluster.app, name="cluster")
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            typer.echo(f"hwrom {version('hwrom')}")
+        except PackageNotFoundError:  # run from a source tree that was never installed
+            typer.echo("hwrom (not installed)")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                                help="Print the version and exit")] = False) -> None:
+    """HWROM: self-organising robot societies on Zenoh."""
 
 
 def _terminate(signum: int, frame: object) -> None:

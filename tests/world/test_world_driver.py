@@ -261,3 +261,12 @@ def test_every_bodys_place_is_traced_into_the_events_file_at_its_rate(tmp_path: 
             assert {b[0]: b[1] for b in trace[0]["bodies"]} == {"r1": "robot", "e1": "evader"}
             assert [b[2:] for b in trace[0]["bodies"] if b[0] == "r1"] == [[2.0, 3.0]]  # it did not move
         events.close()
+
+
+def test_an_applied_fault_is_logged_in_words(rig, caplog) -> None:
+    driver, _, _ = rig
+    feed(driver, "body", K.body("movers-1"), encode(BodyRequest(robot="movers-1")))
+    with caplog.at_level("INFO", logger="world_server.server"):
+        feed(driver, "fault", K.fault("movers-1"), encode(FaultInjection(robot="movers-1", fault="partition",
+                                                                         value=1.0)))
+    assert "fault partition turned on for movers-1" in caplog.messages
