@@ -29,7 +29,16 @@ def test_every_child_of_up_ends_with_it(spawner, tmp_path: Path, sig: int):
         except psutil.NoSuchProcess:
             return []
 
-    started = lambda: [p for p in children() if "robot_agent" in " ".join(p.cmdline())]  # noqa: E731
+    def started() -> list[psutil.Process]:
+        out = []
+        for p in children():
+            try:
+                if p.cmdline()[1:3] == ["-m", "robot_agent"]:  # not the fork server, which preloads it
+                    out.append(p)
+            except psutil.Error:  # ended between the listing and the read
+                pass
+        return out
+
     assert wait_until(lambda: len(started()) == 2, 60, poll_s=0.2), spawner.log("up")[-2000:]
     robot = started()[0].cmdline()
     endpoint = robot[robot.index("--connect") + 1]
