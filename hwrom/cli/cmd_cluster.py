@@ -236,17 +236,22 @@ def logs(
                 print(f"{name} | {line}")
 
 
-def _target(state: dict, what: str) -> None:
+def _target(state: dict, what: str) -> str:
+    """The service or replica ``what`` names: ``scouts``, ``scouts.3``, or the robot id ``scouts-3`` that
+    ``ps``, the logs and the society show (the same replica)."""
+    by_id = {r["id"]: r["name"] for r in state["replicas"] if r.get("id")}
+    what = by_id.get(what, what)
     names = {r["name"] for r in state["replicas"]} | {r["service"] for r in state["replicas"]}
     if what not in names:
         raise typer.BadParameter(f"no service or replica {what!r} (have: {', '.join(sorted(names))})",
                                  param_hint="SERVICE[.N]")
+    return what
 
 
 def _control(op: str, what: str, file: Path, host: str | None, runs_dir: Path, timeout_s: float) -> None:
     cf, _, run_dir = _open(file, host, runs_dir)
     state = _running(cf, run_dir)
-    _target(state, what)
+    what = _target(state, what)
     t0 = time.time()
     send(run_dir, op, target=what)
 

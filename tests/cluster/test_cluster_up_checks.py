@@ -85,3 +85,12 @@ def test_each_up_gets_a_fresh_run_directory_and_the_link_names_the_latest(tmp_pa
     assert (first / "cluster.json").is_file()  # the last run is kept, apart
     kept = [p for p in runs.iterdir() if p.name.startswith("cluster-u.before-")]
     assert len(kept) == 1 and (kept[0] / "robot.events.jsonl").is_file()
+
+
+def test_a_replica_is_named_by_its_robot_id_too():
+    from hwrom.cli.cmd_cluster import _target
+
+    state = {"replicas": [{"name": "scouts.3", "service": "scouts", "id": "scouts-3"},
+                          {"name": "world", "service": "world"}]}
+    assert _target(state, "scouts-3") == "scouts.3" == _target(state, "scouts.3")
+    assert _target(state, "scouts") == "scouts"
