@@ -85,6 +85,7 @@ class WorldDriver:
         t.watch_alive(k.alive_all, "alive")
         self._snapshot_pub = t.publisher(k.snapshot, drop_when_congested=True)
         self._events_pub = t.publisher(k.world_events)
+        t.queryable(k.world_spec, "spec")
         t.token(k.world_alive)
 
     # --- input -------------------------------------------------------------------
@@ -106,6 +107,10 @@ class WorldDriver:
         try:
             if item.tag == "alive":
                 self._on_alive(item)
+                return
+            if item.tag == "spec":  # a client checks a task's goal against the walls and obstacles
+                self.transport.reply(item.query, item.key, self.world.spec.model_dump_json().encode())
+                self.transport.finish(item.query)
                 return
             handler = self._handlers.get(item.tag)
             if handler is None:
@@ -175,7 +180,7 @@ class WorldDriver:
             detail["value"] = f.value
         if f.fault == "partition":
             detail["group"] = float(self.world.radio_groups.get(f.robot, 0))
-        log.info("fault %s %s on %s", f.fault, "on" if f.active else "off", f.robot)
+        log.info("fault %s turned %s for %s", f.fault, "on" if f.active else "off", f.robot)
         self.events.write("fault", subject=f.robot, fault=f.fault, active=f.active, value=f.value)
         self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=f.robot, detail=detail))
 
@@ -280,13 +285,18 @@ def run_world(spec: WorldSpec, seed: int, net: NetConfig, keys: Keys, *,
         0 after a clean stop, 1 if the loop died of an internal error (logged).
         The Transport is closed on every path.
     Raises:
-        zenoh.ZError (via Transport): the session could not be opened.
+        RouterUnreachable, zenoh.ZError (via Transport): the session could not be opened.
     """
     stop = stop if stop is not None else threading.Event()
     world = World(spec, seed)
     kernels.warm_up()  # compile the ray kernel before the real-time loop, not in its first tick
     shard = SensingShard() if sensing_shard else None  # spawned before the Zenoh session opens
-    transport = Transport(net)
+    try:
+        transport = Transport(net)
+    except BaseException:  # no router (RouterUnreachable): the shard, already started, ends too
+        if shard is not None:
+            shard.close()
+        raise
     events: EventLog | None = None
     driver: WorldDriver | None = None
     code = 0

@@ -7,6 +7,7 @@ so they work from another terminal and after the launching one is gone.
 
 from __future__ import annotations
 
+import errno
 import json
 import signal
 import socket
@@ -20,7 +21,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .cluster import CONTROL, STATE, SUPERVISOR_LOG, read_state, run_dir_for, send, supervisor_alive
+from .cluster import SUPERVISOR_LOG, new_run_dir, read_state, run_dir_for, send, supervisor_alive
 from .cluster_file import ClusterFile, ClusterFileError, load_cluster
 from .common import err, fail
 from .supervisor import kill_leftovers
@@ -108,16 +109,18 @@ def up(
              f"see `hwrom cluster ps -f {file}`", 1)
     addr = cf.hosts[h].address if h in cf.hosts else "127.0.0.1"
     port = (cf.hosts[h].port if h in cf.hosts else None) or cf.router.port
-    if port and not _port_free(addr, port):
-        fail(f"{file}: field router.port: {addr}:{port} is in use (another router?); set port = 0 for a free one")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    for stale in (STATE, CONTROL):
-        (run_dir / stale).unlink(missing_ok=True)
+    port_field = f"hosts.{h}.port" if h in cf.hosts and cf.hosts[h].port else "router.port"
+    problem = port_problem(addr, port) if port else None
+    if problem == "in use":
+        fail(f"{file}: field {port_field}: {addr}:{port} is in use (another router?); set port = 0 for a free one")
+    if problem is not None:
+        fail(f"{file}: field hosts.{h}.address: {addr} is not an address of this machine (is --host {h} this one?)")
+    link, run_dir = run_dir, new_run_dir(runs_dir, cf, h)
     with open(run_dir / SUPERVISOR_LOG, "ab") as log:
         proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.cluster", "serve", str(file), "--host", h,
                                  "--run-dir", str(run_dir)], stdin=subprocess.DEVNULL, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
-    err.print(f"cluster {cf.name}: supervisor pid {proc.pid}, run dir {run_dir}")
+    err.print(f"cluster {cf.name}: supervisor pid {proc.pid}, run dir {run_dir} (the latest: {link})")
     if detach:
         state = _wait_state(run_dir, lambda s: _settled(s) or proc.poll() is not None, timeout_s)
         if proc.poll() is not None:
@@ -138,13 +141,18 @@ def up(
     _follow(run_dir, None, proc, stop_on_interrupt=True)
 
 
-def _port_free(address: str, port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+def port_problem(address: str, port: int) -> str | None:
+    """Why a router could not listen on ``address:port``: "in use", "not an address of this machine",
+    or None. Bound as the router binds (SO_REUSEADDR), so the last run's TIME-WAIT sockets do not count."""
+    with socket.socket(socket.AF_INET6 if ":" in address else socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             sock.bind((address, port))
-            return True
-        except OSError:
-            return False
+            return None
+        except OSError as exc:
+            if exc.errno == errno.EADDRNOTAVAIL:
+                return "not an address of this machine"
+            return "in use"
 
 
 def _log_files(run_dir: Path, state: dict | None, service: str | None) -> list[tuple[str, Path]]:
@@ -207,8 +215,8 @@ def ps(
 @app.command()
 def logs(
     service: Annotated[str | None, typer.Argument(help="SERVICE or SERVICE.N (default: all)")] = None,
-    follow: Annotated[bool, typer.Option("--follow", "-f", help="Keep printing new lines")] = False,
-    file: Annotated[Path, typer.Option("--file", envvar="HWROM_CLUSTER_FILE", help="Cluster file")] = DEFAULT_FILE,
+    follow: Annotated[bool, typer.Option("--follow", help="Keep printing new lines")] = False,
+    file: File = DEFAULT_FILE,
     host: Host = None, runs_dir: RunsDir = Path("runs"),
 ) -> None:
     """Print the processes' output, each line prefixed with its replica."""
@@ -228,17 +236,22 @@ def logs(
                 print(f"{name} | {line}")
 
 
-def _target(state: dict, what: str) -> None:
+def _target(state: dict, what: str) -> str:
+    """The service or replica ``what`` names: ``scouts``, ``scouts.3``, or the robot id ``scouts-3`` that
+    ``ps``, the logs and the society show (the same replica)."""
+    by_id = {r["id"]: r["name"] for r in state["replicas"] if r.get("id")}
+    what = by_id.get(what, what)
     names = {r["name"] for r in state["replicas"]} | {r["service"] for r in state["replicas"]}
     if what not in names:
         raise typer.BadParameter(f"no service or replica {what!r} (have: {', '.join(sorted(names))})",
                                  param_hint="SERVICE[.N]")
+    return what
 
 
 def _control(op: str, what: str, file: Path, host: str | None, runs_dir: Path, timeout_s: float) -> None:
     cf, _, run_dir = _open(file, host, runs_dir)
     state = _running(cf, run_dir)
-    _target(state, what)
+    what = _target(state, what)
     t0 = time.time()
     send(run_dir, op, target=what)
 

@@ -50,6 +50,15 @@ class FakeTransport:
     def token(self, key: str) -> None:
         self.declared.append(("token", key))
 
+    def queryable(self, key: str, tag: str) -> None:
+        self.declared.append(("query", key))
+
+    def reply(self, query: object, key: str, data: bytes) -> None:
+        self.sent.append((key, data))
+
+    def finish(self, query: object) -> None:
+        self.sent.append(("finished", b""))
+
     def publisher(self, key: str, **kw) -> FakePublisher:
         return FakePublisher(key, self.sent)
 
@@ -73,7 +82,13 @@ def feed(driver: WorldDriver, tag: str, key: str, payload: bytes | None = None, 
 def test_declares_every_world_key(rig) -> None:
     _, tr, _ = rig
     assert set(tr.declared) == {("sub", K.cmd_all), ("sub", K.body_all), ("sub", K.fault_all),
-                                ("alive", K.alive_all), ("token", K.world_alive)}
+                                ("alive", K.alive_all), ("token", K.world_alive), ("query", K.world_spec)}
+
+
+def test_a_spec_query_is_answered_with_the_worlds_walls_and_obstacles(rig) -> None:
+    driver, tr, _ = rig
+    feed(driver, "spec", K.world_spec, None)
+    assert tr.sent == [(K.world_spec, driver.world.spec.model_dump_json().encode()), ("finished", b"")]
 
 
 def test_hostile_input_is_counted_and_dropped(rig) -> None:
@@ -246,3 +261,12 @@ def test_every_bodys_place_is_traced_into_the_events_file_at_its_rate(tmp_path: 
             assert {b[0]: b[1] for b in trace[0]["bodies"]} == {"r1": "robot", "e1": "evader"}
             assert [b[2:] for b in trace[0]["bodies"] if b[0] == "r1"] == [[2.0, 3.0]]  # it did not move
         events.close()
+
+
+def test_an_applied_fault_is_logged_in_words(rig, caplog) -> None:
+    driver, _, _ = rig
+    feed(driver, "body", K.body("movers-1"), encode(BodyRequest(robot="movers-1")))
+    with caplog.at_level("INFO", logger="world_server.server"):
+        feed(driver, "fault", K.fault("movers-1"), encode(FaultInjection(robot="movers-1", fault="partition",
+                                                                         value=1.0)))
+    assert "fault partition turned on for movers-1" in caplog.messages
