@@ -37,7 +37,18 @@ def die_with_parent(sig: int = signal.SIGKILL) -> bool:
         the platform has no parent-death signal (not Linux).
     """
     raw = os.environ.pop(PARENT_ENV, None)
-    if raw is None or not raw.isdigit() or not sys.platform.startswith("linux"):
+    if raw is None or not raw.isdigit():
+        return False
+    return die_with(int(raw), sig)
+
+
+def die_with(parent_pid: int, sig: int = signal.SIGKILL) -> bool:
+    """Arrange to receive ``sig`` when ``parent_pid``, our parent, ends; raise it now if it already has.
+
+    Returns:
+        True if the request is in place, False where there is no parent-death signal (not Linux).
+    """
+    if not sys.platform.startswith("linux"):
         return False
     try:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -45,6 +56,6 @@ def die_with_parent(sig: int = signal.SIGKILL) -> bool:
             return False
     except (OSError, AttributeError):
         return False
-    if os.getppid() != int(raw):  # reparented already: the parent died before the prctl
+    if os.getppid() != parent_pid:  # reparented already: the parent died before the prctl
         os.kill(os.getpid(), sig)
     return True

@@ -32,7 +32,6 @@ with ``subprocess`` as before.
 from __future__ import annotations
 
 import argparse
-import ctypes
 import gc
 import importlib
 import json
@@ -48,6 +47,8 @@ import threading
 import traceback
 from pathlib import Path
 
+from hwrom_net.lifecycle import die_with
+
 try:
     import setproctitle
 except ImportError:  # then ``ps`` shows the fork server's command line for its children
@@ -57,23 +58,11 @@ except ImportError:  # then ``ps`` shows the fork server's command line for its 
 PRELOAD = ("zenoh", "pydantic", "schemas", "schemas.scenario", "hwrom_net.transport", "robot_agent.agent")
 READY_TIMEOUT_S = 60.0  #: the server's imports on a loaded machine
 SPAWN_TIMEOUT_S = 30.0
-_PR_SET_PDEATHSIG = 1
 
 
 def fork_supported() -> bool:
     """Whether robots can be forked here (a POSIX ``fork`` and Linux's parent-death signal)."""
     return hasattr(os, "fork") and sys.platform.startswith("linux")
-
-
-def die_with_parent(parent_pid: int, sig: int = signal.SIGKILL) -> None:
-    """Ask the kernel to send ``sig`` to this process when its parent ends; if the parent is already
-    gone (we were reparented before asking), end now."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != parent_pid:
-        os.kill(os.getpid(), sig)
 
 
 # --- the server --------------------------------------------------------------------------------
@@ -138,7 +127,7 @@ def _fork(req: dict, sock: socket.socket, wake: tuple[int, int], server_pid: int
         os.close(wake[1])
         if req.get("new_session"):
             os.setsid()
-        die_with_parent(server_pid)
+        die_with(server_pid)
         code = _run_child(req)
     finally:
         try:
@@ -222,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--parent", type=int, required=True, help="pid of the client: we die with it")
     p.add_argument("--preload", action="append", default=None, help="module to import before forking")
     a = p.parse_args(argv)
-    die_with_parent(a.parent, signal.SIGTERM)
+    die_with(a.parent, signal.SIGTERM)
     sock = socket.socket(fileno=a.fd)
     try:
         return serve(sock, tuple(a.preload) if a.preload else PRELOAD)
