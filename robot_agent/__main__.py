@@ -12,6 +12,7 @@ import argparse
 import json
 import logging
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -20,10 +21,11 @@ from pydantic import ValidationError
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig
 from schemas import CooperativeRobot, Interface, Norms, Profile
+from schemas._base import IDENT_PATTERN
 from schemas.scenario import FailureDetection
 
 from .agent import AgentOptions, run_robot
-from .core import ElectionTimes
+from .core import ElectionTimes, Quorum
 from .kinds.base import Bounds, Discovery
 
 PROG = "python -m robot_agent"
@@ -86,6 +88,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--suspect-s", type=float, default=env("HWROM_SUSPECT_S", str(ElectionTimes.suspect_s)),
                    help="suspect a leader (society or team) not heard for this long, and elect another (s); "
                         "must exceed --heartbeat-s")
+    p.add_argument("--voters", default=env("HWROM_VOTERS", ""),
+                   help="id,id,...: the society's first roster of voters, the same for every robot "
+                        "(docs/protocol.md); none: the first leader makes one")
+    p.add_argument("--max-voters", type=int, default=int(env("HWROM_MAX_VOTERS", "5")),
+                   help="the roster's bound; the other robots are members without a vote")
     p.add_argument("--capture-pursuers", type=int, default=Discovery.pursuers, help="ring size of a capture")
     p.add_argument("--capture-ring-m", type=float, default=Discovery.ring_m, help="ring radius, m")
     p.add_argument("--wander", default=None, help="x0,y0,x1,y1: idle robots roam this box")
@@ -117,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         if not 100 <= a.lease_ms <= 600_000:
             raise ValueError(f"--lease-ms takes 100..600000, got {a.lease_ms}")
         detection = _detection(a.heartbeat_s, a.suspect_s)
+        quorum = _quorum(a.voters, a.max_voters)
     except ValidationError as exc:
         print(f"error: robot {a.id}: {_first_error(exc)}", file=sys.stderr)
         return 2
@@ -127,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config)
     times = ElectionTimes(grace_s=a.election_grace_s, heartbeat_s=detection.heartbeat_s,
                           suspect_s=detection.suspect_s)
-    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=times,
+    opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=times, quorum=quorum,
                         discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m, bounds=arena),
                         wander=wander)
     return run_robot(profile, net, keys, norms, opts, install_signals=True)
@@ -146,6 +154,23 @@ def _detection(heartbeat_s: float, suspect_s: float) -> FailureDetection:
         field, msg = ".".join(str(x) for x in e["loc"]), e["msg"].removeprefix("Value error, ")
         if not field:  # the check across both fields names its field first
             field, msg = msg.split(": ", 1)
+        raise ValueError(f"--{field.replace('_', '-')}: {msg}") from None
+
+
+def _quorum(voters: str, max_voters: int) -> Quorum:
+    """``--voters id,id,...`` and ``--max-voters`` as a :class:`Quorum`.
+
+    Raises:
+        ValueError: naming the flag (``--voters: 6 ids, more than max_voters (5)``).
+    """
+    ids = tuple(v.strip() for v in voters.split(",") if v.strip())
+    for rid in ids:
+        if not re.fullmatch(IDENT_PATTERN, rid):
+            raise ValueError(f"--voters: {rid!r} is not a robot id")
+    try:
+        return Quorum(voters=ids, max_voters=max_voters)
+    except ValueError as exc:
+        field, msg = str(exc).split(": ", 1)
         raise ValueError(f"--{field.replace('_', '-')}: {msg}") from None
 
 

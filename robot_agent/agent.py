@@ -37,7 +37,7 @@ from schemas import (
 from schemas.codec import PROTOCOL_KINDS
 
 from .body import BodyExecutor, Finished
-from .core import Abort, ElectionTimes, Execute, Record, RobotCore, Send
+from .core import Abort, ElectionTimes, Execute, Quorum, Record, RobotCore, Send
 from .kinds.base import Discovery
 
 log = logging.getLogger("hwrom.robot")
@@ -62,6 +62,7 @@ class AgentOptions:
     fixed_pose: tuple[float, float] | None = None
     body_retry_s: float = 0.5
     times: ElectionTimes = ElectionTimes()
+    quorum: Quorum = Quorum()  #: the society's first roster and its bound
     discovery: Discovery = Discovery()
     #: idle robots roam to seeded random points in this box (x0, y0, x1, y1), to find things
     wander: tuple[float, float, float, float] | None = None
@@ -79,7 +80,8 @@ class RobotAgent:
         self.me = profile.id
         self.keys = keys
         self.opts = opts
-        self.core = RobotCore(profile, norms, opts.times, opts.discovery, incarnation=new_incarnation())
+        self.core = RobotCore(profile, norms, opts.times, opts.discovery, incarnation=new_incarnation(),
+                              quorum=opts.quorum)
         self.body = BodyExecutor(profile, wander=opts.wander)
         self.events = EventLog(opts.log_dir, self.me)
         self.counters: Counter[str] = Counter()

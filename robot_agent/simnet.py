@@ -17,7 +17,7 @@ from typing import Callable
 
 from schemas import CooperativeRobot, Interface, Norms, Task, TaskSubmit, decode, encode
 
-from .core import Abort, Effect, ElectionTimes, Execute, Record, RobotCore, Send
+from .core import Abort, Effect, ElectionTimes, Execute, Quorum, Record, RobotCore, Send
 from .core.plugins import KindRefused
 from .cost import route_time
 from .kinds import DEFAULT_KINDS, KindRegistry
@@ -72,8 +72,14 @@ class SimNet:
     """Drive many :class:`RobotCore` instances over a fake, seeded, hostile network."""
 
     def __init__(self, seed: int = 0, faults: Faults | None = None, codec: bool = True,
-                 norms: Norms = Norms(), times: ElectionTimes = ElectionTimes()) -> None:
+                 norms: Norms = Norms(), times: ElectionTimes = ElectionTimes(),
+                 voters: int | tuple[str, ...] = 5) -> None:
+        """``voters``: the society's first roster is the first ``voters`` robots added before the network
+        first runs (as a launcher passes the scenario's first ids), or these ids; 0: no roster, the first
+        leader makes one."""
         self.rng = random.Random(seed)
+        self.voters = voters if isinstance(voters, int) else max(5, len(voters))
+        self.roster: tuple[str, ...] | None = (None if voters else ()) if isinstance(voters, int) else voters
         self.faults = faults or Faults()
         self.codec = codec
         self.norms = norms
@@ -103,8 +109,17 @@ class SimNet:
     def at(self, t: float, fn: Callable[[], None]) -> None:
         heapq.heappush(self._queue, (t, next(self._seq), fn))
 
+    def _fix_roster(self) -> None:
+        """The first run: the robots added so far are the deployment; its first ``voters`` are the roster."""
+        if self.roster is not None:
+            return
+        self.roster = tuple(list(self.robots)[:self.voters])
+        for r in self.robots.values():
+            r.core.society.set_roster(self.roster, max(self.voters, len(self.roster)), self.now)
+
     def run_until(self, done: Callable[[], bool], max_time: float) -> bool:
         """Process events in time order until ``done()`` or the clock passes ``max_time`` (s)."""
+        self._fix_roster()
         while self._queue:
             if done():
                 return True
@@ -131,8 +146,9 @@ class SimNet:
         profile = profile or make_profile(robot_id)
         # a robot added again (a restart) is a new life, as a new process is: its message ids say so
         self._lives[robot_id] = life = self._lives.get(robot_id, 0) + 1
+        quorum = Quorum(voters=self.roster, max_voters=self.voters) if self.roster else Quorum()
         core = RobotCore(profile, norms or self.norms, self.times, kinds=kinds,
-                         incarnation="" if life == 1 else f"life{life}")
+                         incarnation="" if life == 1 else f"life{life}", quorum=quorum)
         r = SimRobot(core, pose)
         self.robots[robot_id] = r
         r.core.update_body(pose, 1.0, True, self.now)

@@ -191,11 +191,18 @@ class Hello(_Protocol):
     drift: Drift | None = None
 
 
+#: a count that orders replicated state (a roster's or a book's term or version)
+_Count = Annotated[int, Field(ge=0, le=2**62)]
+
+
 class Candidacy(_Protocol):
     """Competitive bid to lead the society in ``term``: the highest score wins, ties to the lower id."""
 
     kind: Literal["candidacy"] = "candidacy"
     score: FiniteFloat
+    #: the candidate's replicated state: its roster's (term, version), then its society book's (term,
+    #: version); a voter whose own is newer does not vote for it (Raft's up-to-date rule)
+    state: tuple[_Count, _Count, _Count, _Count] = (0, 0, 0, 0)
 
 
 class Vote(_Protocol):
@@ -211,6 +218,11 @@ class Elected(_Protocol):
     kind: Literal["elected"] = "elected"
     score: FiniteFloat
     to: RobotId | None = None
+    #: the society's roster as its leader holds it (empty: a team's leader, or no roster yet), its (term,
+    #: version), and the (term, version) of the newest roster a majority of voters acknowledged
+    voters: tuple[RobotId, ...] = Field(default=(), max_length=64)
+    roster: tuple[_Count, _Count] = (0, 0)
+    committed: tuple[_Count, _Count] = (0, 0)
 
 
 class Ack(_Protocol):
@@ -220,6 +232,7 @@ class Ack(_Protocol):
     kind: Literal["ack"] = "ack"
     to: RobotId
     beat: str = Field(min_length=1, max_length=128)
+    roster: tuple[_Count, _Count] = (0, 0)  #: the (term, version) of the roster the follower holds now
 
 
 class Claim(_Protocol):

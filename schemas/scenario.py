@@ -127,6 +127,9 @@ class Scenario(Frozen):
     seed: int = 0
     timeout_s: PosFloat = 120.0
     robots: int = Field(default=6, ge=1, le=1000)
+    #: the society's voters at most (its roster, docs/protocol.md): the first this many robot ids are the
+    #: first roster; the other robots are members without a vote
+    voters: int = Field(default=5, ge=1, le=15)
     profile: Profile = Profile()
     world: WorldSpec = WorldSpec()
     norms: Norms = Norms()

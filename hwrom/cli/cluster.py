@@ -143,7 +143,9 @@ class Cluster:
             return
         rid = robot_id(group, index)
         pose = None if self.cf.world.enabled else (float(index), float(list(self.cf.robots).index(group)))
-        args = robot_args(rid, self.sc, self.endpoint, self.run_dir, self.opts, pose, grp.profile)
+        # every host derives the same first roster from the file: its groups' first replicas, in order
+        voters = [robot_id(g, i) for g, gr in self.cf.robots.items() for i in range(1, gr.replicas + 1)]
+        args = robot_args(rid, self.sc, self.endpoint, self.run_dir, self.opts, pose, grp.profile, voters)
         if grp.zenoh_config:
             args += ["--zenoh-config", grp.zenoh_config]
         spec = Spec(f"{group}.{index}", args, service=group, **self._common(grp))

@@ -51,13 +51,21 @@ def robot_ids(n: int) -> list[str]:
 
 
 def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions,
-               fixed_pose: tuple[float, float] | None = None, profile: Profile | None = None) -> list[str]:
+               fixed_pose: tuple[float, float] | None = None, profile: Profile | None = None,
+               voters: list[str] | None = None) -> list[str]:
+    """``voters``: the society's first roster (default: the scenario's first ``voters`` ids, when the robot
+    is one of the scenario's ids; else none, and the first leader makes one: docs/protocol.md)."""
+    if voters is None:
+        ids = robot_ids(sc.robots)
+        voters = ids[:sc.voters] if robot_id in ids else []
     args = ["robot_agent", "--id", robot_id, "--society", sc.society, "--connect", endpoint,
             "--lease-ms", str(opts.lease_ms), "--log-dir", str(run_dir),
             "--profile", (profile or sc.profile).model_dump_json(),
             "--norms", sc.norms.model_dump_json(),
             "--heartbeat-s", repr(sc.failure_detection.heartbeat_s),
             "--suspect-s", repr(sc.failure_detection.suspect_s)]
+    if voters:
+        args += ["--voters", ",".join(voters[:sc.voters]), "--max-voters", str(sc.voters)]
     if opts.zenoh_config:
         args += ["--zenoh-config", opts.zenoh_config]
     if fixed_pose is not None:

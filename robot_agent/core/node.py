@@ -40,6 +40,7 @@ from .formation import Formation
 from .manager import FINAL, Manager
 from .outbox import Outbox
 from .plugins import KindGuard, KindRefused
+from .roster import Quorum
 from .society import MAX_TERM_AHEAD, ElectionTimes, Role, Society
 from .teams import TeamReplicas
 
@@ -79,7 +80,7 @@ class RobotCore:
 
     def __init__(self, profile: CooperativeRobot, norms: Norms = Norms(), times: ElectionTimes = ElectionTimes(),
                  discovery: Discovery | None = None, kinds: KindRegistry = DEFAULT_KINDS,
-                 incarnation: str = "") -> None:
+                 incarnation: str = "", quorum: Quorum = Quorum()) -> None:
         self.profile = profile
         self.me = profile.id
         self.norms = norms
@@ -87,7 +88,7 @@ class RobotCore:
         # (sender, msg_id) as a duplicate, and a new life counting from 1 again repeated the old one's
         self.outbox = Outbox(self.me, incarnation)
         self.kinds = KindGuard(kinds, self.me, self.outbox.stats)
-        self.society = Society(self.outbox, profile, times)
+        self.society = Society(self.outbox, profile, times, quorum)
         self.society.on_change = self._leader_changed
         self.alive: set[str] = {self.me}
         self.heard_from: dict[str, float] = {}  #: robot -> when we last received any message of it
@@ -126,6 +127,7 @@ class RobotCore:
         self.formation.parent_of = lambda h: ((self.society.leader, self.society.leader_term)
                                               if h.team == Society.TEAM else (h.manager, h.term))
         self.book: SocietyBook | None = None  #: the society leader's book, as last replicated to us
+        self.society.book_key = self._book_key
         self._book_sent = (-1, -1)  #: the versions of our own book (as leader) last broadcast
         #: as leader: each task's record as last broadcast, the version and term it was sent in, and when the
         #: whole book is due (changes went out as deltas since the last whole book)
@@ -334,6 +336,12 @@ class RobotCore:
         self._publish_whole_book(now)
         while self.outbox.local:  # our own share of what was published (a team state to ourselves as parent)
             self._dispatch(self.outbox.local.pop(0), now)
+
+    def _book_key(self) -> tuple[int, int]:
+        """The newest society book we hold, (term, version): the one replicated to us, or our own as leader."""
+        mine = (self._book_term, self._book_version) if self._book_term >= 0 else (0, 0)
+        held = (self.book.term, self.book.version) if self.book is not None else (0, 0)
+        return max(mine, held)
 
     def _book_team_term(self, team: str) -> int:
         """The highest term of ``team`` (a society goal's team) the society's book knows: ours if we lead."""

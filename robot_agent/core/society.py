@@ -1,46 +1,55 @@
 """Society membership and the competitive election of the society leader (level 0).
 
-Every robot knows the CR frame of the others from their ``Hello``. The leader
-is chosen by competitive bid on organisation, communication and technical
-ability (:meth:`CooperativeRobot.leadership_score`):
+Every robot knows the CR frame of the others from their ``Hello``. The voters
+are the society's roster (``roster.py``: a bounded list its leader replicates
+and changes one member at a time); the other robots are members without a
+vote. The leader is chosen by competitive bid on organisation, communication
+and technical ability (:meth:`CooperativeRobot.leadership_score`), among the
+voters:
 
-1. A robot that knows no live leader, and no better live robot, broadcasts a
-   ``Candidacy`` for a new term (others wait a little longer before they do).
-2. Each robot that hears candidacies for a term casts its single ``Vote`` of
+1. A voter that knows no live leader, and no better live voter, broadcasts a
+   ``Candidacy`` for a new term, with its replicated state (its roster's and
+   its book's term and version); the others wait a little longer before they do.
+2. Each voter that hears candidacies for a term casts its single ``Vote`` of
    that term for the best candidate it heard (highest score, ties to the lower
-   id): at once when that candidate is the best live robot it knows (nobody
-   better can still stand) and the society had a leader before, else after one
-   voting window. A candidacy heard
-   while our leader still seems alive is kept for a window and counted as soon
-   as we lose the leader too (followers notice a loss a few ms apart).
-3. A candidate with votes from a majority of the live robots it knows leads the
-   term and announces ``Elected``; as leader it re-announces every heartbeat.
-4. Each follower answers every heartbeat of its leader with an ``Ack``. The
-   leader gives work (calls, awards) only while it holds a lease: a majority of
-   the live robots (itself among them) acknowledged a heartbeat sent less than
-   ``lease_s`` ago. A follower that heard a heartbeat suspects its leader no
-   earlier than ``suspect_s`` later, and ``lease_s`` is shorter, so a leader cut
-   off in a minority stops giving work before the majority can elect another
-   (Raft's check-quorum, as a lease: it keeps leading its side, and steps down
-   when it hears the newer leader).
+   id) whose state is no older than its own (Raft's up-to-date rule): at once
+   when that candidate is the best live voter it knows (nobody better can
+   still stand) and the society had a leader before, else after one voting
+   window. A candidacy heard while our leader still seems alive is kept for a
+   window and counted as soon as we lose the leader too (followers notice a
+   loss a few ms apart). A robot that starts (maybe a restart that forgot its
+   votes) votes only after a window and a patience, when any election it
+   could have voted in is over.
+3. A candidate with votes from a majority of the roster (live or not) leads the
+   term and announces ``Elected``; as leader it re-announces every heartbeat,
+   with the roster.
+4. Each follower answers every heartbeat of its leader with an ``Ack`` naming
+   the roster it holds. The leader gives work (calls, awards) only while it
+   holds a lease: a majority of the roster (itself among them) acknowledged a
+   heartbeat sent less than ``lease_s`` ago. A follower that heard a heartbeat
+   suspects its leader no earlier than ``suspect_s`` later, and ``lease_s`` is
+   shorter, so a leader cut off in a minority stops giving work before the
+   majority can elect another (Raft's check-quorum, as a lease: it keeps
+   leading its side, and steps down when it hears the newer leader).
 
-One vote per robot per term means at most one leader per term while the
-robots agree on who is alive (a partition can elect one leader per side; only
-the side with a majority of the society gives work).
-Terms only grow. A follower with a live leader does not vote, so a confused
-newcomer cannot depose a working leader: the leader answers it directly.
+One vote per voter per term and a majority of one roster mean at most one
+leader per term, whoever is alive and whatever a partition cuts: two majorities
+of one roster (or of two rosters one change apart) share a voter. Terms only
+grow. A follower with a live leader does not vote, so a confused newcomer
+cannot depose a working leader: the leader answers it directly.
 """
 
 from __future__ import annotations
 
-import enum
 import math
-from collections import Counter, OrderedDict
+from collections import OrderedDict
 from dataclasses import dataclass
 
 from schemas import Ack, Candidacy, CooperativeRobot, Elected, Hello, Vote
 
 from .outbox import Outbox
+from .quorum import QuorumRole, Role, _rank
+from .roster import Quorum, Roster, RosterKey, bootstrap
 
 #: a society term more than this ahead of the highest one seen is refused: terms move by elections,
 #: one at a time, and a forged huge term must not become everyone's
@@ -50,12 +59,6 @@ MAX_HEARD_LEADERS = 256  #: leaderships remembered (see ``Society.heard_leaders`
 MAX_PROFILES = 4096
 #: our heartbeats a leader remembers the sending time of (an ack names one; an older one is stale)
 MAX_BEATS = 8
-
-
-class Role(enum.Enum):
-    FOLLOWER = "follower"
-    CANDIDATE = "candidate"
-    LEADER = "leader"
 
 
 @dataclass(frozen=True)
@@ -79,16 +82,24 @@ class ElectionTimes:
         return (self.heartbeat_s + self.suspect_s) / 2.0
 
 
-def _rank(score: float, robot_id: str) -> tuple[float, tuple[int, ...]]:
-    """Sort key of a candidate: higher is better; ties go to the lower id."""
-    return (score, tuple(-ord(c) for c in robot_id) + (1,))
-
-
-class Society:
+class Society(QuorumRole):
     TEAM = "society"
 
-    def __init__(self, port: Outbox, profile: CooperativeRobot, times: ElectionTimes = ElectionTimes()) -> None:
+    def __init__(self, port: Outbox, profile: CooperativeRobot, times: ElectionTimes = ElectionTimes(),
+                 quorum: Quorum = Quorum()) -> None:
         self.port = port
+        self.quorum = quorum
+        #: the voters (see roster.py); None: none configured and no leader made one yet (bootstrap)
+        self.roster: Roster | None = Roster(frozenset(quorum.voters)) if quorum.voters else None
+        self.committed: RosterKey = (0, 0)  #: the newest roster key a majority acknowledged, as we know it
+        self._old_voters: frozenset[str] = frozenset()  #: as leader: the roster a pending change replaces
+        self.roster_acked: dict[str, RosterKey] = {}  #: as leader: follower -> the roster key it holds
+        self.down_since: dict[str, float] = {}  #: voters whose token went, and when
+        #: a restarted robot forgets how it voted: it votes again only after any election it could have
+        #: voted in is over (set at start)
+        self.votes_from = -math.inf
+        #: the society book's (term, version) as we hold it (set by the node), for the up-to-date rule
+        self.book_key = lambda: (0, 0)
         self.me = port.me
         self.profile = profile
         self.times = times
@@ -121,11 +132,9 @@ class Society:
         #: as leader: our recent heartbeats' ids, with when each was sent (the entry point's ``now``: it leaves
         #: after that, so a lease counted from it ends early, never late)
         self._beats: OrderedDict[str, float] = OrderedDict()
-        #: as leader: follower -> when the newest heartbeat it acknowledged was sent (members only), and how many
-        #: followers' newest is each such time (a handful of distinct beats: the lease is read off it in
-        #: O(beats), not O(members), for every ack and call)
+        #: as leader: follower -> when the newest heartbeat it acknowledged was sent (members only); the lease
+        #: is read off the voters' entries, a handful (the roster's bound)
         self.acked: dict[str, float] = {}
-        self._acked_at: Counter[float] = Counter()
         self.lease_held = False  #: as last recorded (``lease_held`` / ``lease_lost`` events)
         self.whereabouts = dict  #: set by the node: ``at`` and ``drift`` for our hellos (where we are)
 
@@ -139,11 +148,8 @@ class Society:
     def _best_known(self) -> str:
         """The best live candidate we know the frame of (maybe ourselves)."""
         live = [(round(self.profiles[r].leadership_score(), 9), r) for r in self.members
-                if r in self.profiles and (r not in self.suspected or r == self.me)]
-        return max(live, key=lambda sr: _rank(*sr))[1]
-
-    def majority(self) -> int:
-        return len(self.members) // 2 + 1
+                if r in self.profiles and (r not in self.suspected or r == self.me) and self.is_voter(r)]
+        return max(live, key=lambda sr: _rank(*sr))[1] if live else ""
 
     def _too_far_ahead(self, msg: Hello | Candidacy | Elected) -> bool:
         """Refuse (and count) a term no election could have reached yet."""
@@ -169,6 +175,10 @@ class Society:
             self._beats.clear()
             self._forget_acks()  # a lease is of one leadership: this one starts with the acks of its first beat
             self.lease_held = False
+            self.roster_acked = {}
+            # a roster inherited uncommitted is committed by a majority of itself acknowledging our term's
+            # heartbeats (Raft's leader commits an entry of its own term before it changes the configuration)
+            self._old_voters = self.roster.voters if self.roster is not None else frozenset()
         self.leader, self.leader_term, self.leader_score = leader, term, score
         self.leader_heard = now
         self.term = max(self.term, term)
@@ -188,11 +198,12 @@ class Society:
         """Tell every robot (or one), and the clients watching task status, that we lead."""
         self._beat(now, to)
         if to is None:
-            self.port.send(Elected(**self._header(self.leader_term), score=self.score), "status")
+            self.port.send(Elected(**self._header(self.leader_term), score=self.score, **self._roster_fields()),
+                           "status")
 
     def _beat(self, now: float, to: str | None = None) -> None:
-        """An ``Elected`` as heartbeat: to all, or to one robot; each follower acknowledges it."""
-        msg = Elected(**self._header(self.leader_term, to), score=self.score)
+        """An ``Elected`` as heartbeat, with the roster: to all, or to one robot; each follower acknowledges it."""
+        msg = Elected(**self._header(self.leader_term, to), score=self.score, **self._roster_fields())
         self._beats[msg.msg_id] = now
         while len(self._beats) > MAX_BEATS:
             self._beats.popitem(last=False)
@@ -202,74 +213,13 @@ class Society:
             self.port.send(msg, "inbox", to)
 
     def _ack(self, msg: Elected) -> None:
-        self.port.send(Ack(**self._header(msg.term, msg.sender), beat=msg.msg_id), "inbox", msg.sender)
-
-    # --- the leader's lease --------------------------------------------------------
-    def lease_until(self) -> float:
-        """Until when (our clock) we may give work as leader: a majority of the live robots, counting
-        ourselves, acknowledged heartbeats sent at most ``lease_s`` before it (-inf: not leader, or no
-        such majority)."""
-        if self.role is not Role.LEADER:
-            return -math.inf
-        need = self.majority() - 1
-        if need <= 0:
-            return math.inf  # alone
-        for sent in sorted(self._acked_at, reverse=True):
-            need -= self._acked_at[sent]
-            if need <= 0:
-                return sent + self.times.lease_s
-        return -math.inf
-
-    def _set_ack(self, robot: str, sent: float | None) -> None:
-        old = self.acked.pop(robot, None)
-        if old is not None:
-            self._acked_at[old] -= 1
-            if not self._acked_at[old]:
-                del self._acked_at[old]
-        if sent is not None:
-            self.acked[robot] = sent
-            self._acked_at[sent] += 1
-
-    def _forget_acks(self) -> None:
-        self.acked.clear()
-        self._acked_at.clear()
-
-    def has_quorum(self, now: float) -> bool:
-        return now < self.lease_until()
-
-    def _check_lease(self, now: float) -> bool:
-        """Record a lease gained or lost; True if it was just gained."""
-        held = self.has_quorum(now)
-        if held == self.lease_held:
-            return False
-        self.lease_held = held
-        acked = sum(1 for t in self.acked.values() if now < t + self.times.lease_s)
-        self.port.record("lease_held" if held else "lease_lost", self.leader_term, acked=acked,
-                         majority=self.majority())
-        return held
-
-    def on_ack(self, msg: Ack, now: float) -> bool:
-        """A follower heard one of our heartbeats; True if that gave us back the lease (work may go out)."""
-        if msg.to != self.me:
-            self.port.refuse("not_addressed", msg)
-            return False
-        if self.role is not Role.LEADER or msg.term != self.leader_term:
-            self.port.drop("stale", msg)
-            return False
-        if msg.sender not in self.members:
-            self.port.refuse("not_member", msg)
-            return False
-        sent = self._beats.get(msg.beat)
-        if sent is None:
-            self.port.drop("stale", msg)  # a beat too old to remember, or none of ours
-            return False
-        if sent > self.acked.get(msg.sender, -math.inf):
-            self._set_ack(msg.sender, sent)
-        # (held: an ack only makes it longer; the timer records its end)
-        return False if self.lease_held else self._check_lease(now)
+        key = self.roster.key if self.roster is not None else (0, 0)
+        self.port.send(Ack(**self._header(msg.term, msg.sender), beat=msg.msg_id, roster=key), "inbox", msg.sender)
 
     # --- life --------------------------------------------------------------------
     def start(self, now: float) -> None:
+        if self.roster is not None:
+            self.votes_from = now + self.times.window_s + self.times.patience_s
         self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
         self.timer = now + self.times.grace_s
 
@@ -288,11 +238,14 @@ class Society:
             self.timer = max(self.timer or now, now + self.times.grace_s)
 
     def _campaign(self, term: int, now: float) -> None:
+        if not self.is_voter():
+            self._join_election(term, now)  # a member without a vote follows whoever the voters elect
+            return
         self.role = Role.CANDIDATE
         self.term = term
         self.candidates = {self.me: self.score}
         self.votes = set()
-        self.port.send(Candidacy(**self._header(term), score=self.score))
+        self.port.send(Candidacy(**self._header(term), score=self.score, state=self.state_key()))
         self.port.record("candidacy", term, score=self.score)
         self.vote_at = now + self.times.window_s
         self.timer = now + self.times.window_s + self.times.patience_s
@@ -310,7 +263,10 @@ class Society:
 
     def _cast_vote(self, now: float) -> None:
         self.vote_at = None
-        if self.term in self.voted or not self.candidates:
+        if self.term in self.voted or not self.candidates or not self.is_voter():
+            return
+        if now < self.votes_from:
+            self.vote_at = self.votes_from
             return
         best = max(self.candidates.items(), key=lambda kv: _rank(kv[1], kv[0]))[0]
         self.voted[self.term] = best
@@ -323,7 +279,12 @@ class Society:
 
     def _count_vote(self, voter: str, now: float) -> None:
         self.votes.add(voter)
-        if self.role is Role.CANDIDATE and len(self.votes & set(self.members)) >= self.majority():
+        if self.role is Role.CANDIDATE and len(self.votes & self._electorate()) >= self.majority():
+            if self.roster is None:
+                self.roster = bootstrap(self.me, self.members - self.suspected, self.quorum,
+                                        lambda r: _rank(self._score_of(r), r), self.term)
+                self.committed = self.roster.key
+                self.port.record("roster", self.term, voters=sorted(self.roster.voters), key=list(self.roster.key))
             self._set_leader(self.me, self.term, self.score, now)
             self._announce(now)
             self._check_lease(now)
@@ -346,6 +307,7 @@ class Society:
         if self.role is Role.LEADER:
             self._beat(now)
             self.timer = now + self.times.heartbeat_s
+            self._plan_roster(now)
             return
         if self._leader_alive():
             return
@@ -403,6 +365,13 @@ class Society:
         if msg.term < self.term:
             self.port.drop("stale", msg)
             return
+        if not self.is_voter(msg.sender) or tuple(msg.state) < self.state_key():
+            # a member without a vote does not stand; a candidate that missed state we hold must not lead
+            # (it could undo a committed roster or book): no vote, but the term moves on, and we may stand
+            self.port.drop("not_voter" if not self.is_voter(msg.sender) else "not_up_to_date", msg)
+            if msg.term > self.term:
+                self._campaign(msg.term, now)
+            return
         if msg.term > self.term:
             if _rank(self.score, self.me) > _rank(msg.score, msg.sender):
                 self._campaign(msg.term, now)  # we could win this one: stand too
@@ -430,6 +399,7 @@ class Society:
     def on_elected(self, msg: Elected, now: float) -> None:
         self._on_elected(msg, now)
         if self.role is Role.FOLLOWER and self.leader == msg.sender and self.leader_term == msg.term:
+            self._adopt_roster(msg)
             self._ack(msg)  # a heartbeat of the leader we follow (maybe the one that made us follow it)
 
     def _on_elected(self, msg: Elected, now: float) -> None:
@@ -495,9 +465,12 @@ class Society:
         # its profile arrives with its Hello; we answer that Hello, not the token, because a
         # newcomer's token can be visible before its inbox subscription is routed
         self.members.add(robot)
+        self.down_since.pop(robot, None)
 
     def member_down(self, robot: str, now: float) -> None:
         self.members.discard(robot)
+        if self.roster is not None and robot in self.roster.voters:
+            self.down_since.setdefault(robot, now)
         self._set_ack(robot, None)  # (what it acknowledged counts only while its token is up)
         # its profile stays: a token that goes and comes back (a lease missed under load: every token of the
         # society goes at once for the robot whose session missed it) brings no new hello, and a robot whose
@@ -505,5 +478,5 @@ class Society:
         self.candidates.pop(robot, None)
         if robot == self.leader:
             self._lose_leader("gone", now)
-        elif self.role is Role.CANDIDATE and self.votes:
-            self._count_vote(next(iter(self.votes)), now)  # a smaller society may make our votes a majority
+        elif self.role is Role.CANDIDATE and self.votes and self.roster is None:
+            self._count_vote(next(iter(self.votes)), now)  # (bootstrap) fewer live robots: maybe a majority now

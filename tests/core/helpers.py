@@ -30,9 +30,10 @@ def clear(port: Outbox) -> None:
     port.local.clear()
 
 
-def society(n: int, seed: int = 0) -> SimNet:
-    """``n`` robots ``r01``.. on a line, 1.5 m apart, once they agree on one society leader."""
-    net = SimNet(seed=seed)
+def society(n: int, seed: int = 0, voters: int | tuple[str, ...] = 5) -> SimNet:
+    """``n`` robots ``r01``.. on a line, 1.5 m apart, once they agree on one society leader (``voters``: the
+    first roster, as :class:`SimNet` takes it)."""
+    net = SimNet(seed=seed, voters=voters)
     for i in range(1, n + 1):
         net.add_robot(f"r{i:02d}", (1.5 * i, 1.0))
     assert net.run_until(lambda: len(net.leaders()) == 1 and len(

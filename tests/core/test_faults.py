@@ -392,29 +392,34 @@ def test_after_a_partition_heals_every_task_is_done_once_by_one_holder() -> None
 
 
 def test_a_leader_that_steps_down_after_a_heal_hands_its_book_to_the_new_one() -> None:
-    """Each side of a 12 s partition goes on: the cut-off side elects its own leader (a higher term) and
-    works the book it took over, the old leader's side finishes tasks meanwhile. When the old leader steps
-    down after the heal it sends its book: what it saw done is done at the new leader too, and the new
-    side's holders of those tasks stop (no `done` after the merge)."""
+    """The leader is cut off for 12 s with two members without a vote: its side is no majority of the
+    roster, so it gives no work; the other side (four of the five voters) elects a leader of a higher term
+    and works the book it holds. When the old leader hears it after the heal it steps down and sends its
+    book: what it saw done is done at the new leader too (no `done` after the merge). Before the roster,
+    a minority cut off from its leader elected one of its own; now only a majority of the voters can."""
     net = society(8, seed=1)
     ids = sorted(net.robots)
-    cut = set(ids[-3:])
+    old_id = next(iter(net.leaders()))
+    cut = {old_id, ids[-2], ids[-1]}
     tasks = [Task(id=f"wp{i}", kind="visit", params={"x": 1.5 * (i + 1), "y": 12.0}) for i in range(1, 7)]
     for t in tasks:
         net.submit(t, tries=0)
     assert net.run_until(lambda: all(net.task_state(t.id) == "confirmed" for t in tasks), 10.0)
     net.partition(set(ids) - cut, cut)
     net.run_for(12.0)
+    # the cut-off side elected nobody; the majority did, in a higher term
+    assert not [e for e in events(net, "elected") if e.robot in cut and e.data["leader"] != old_id]
+    assert [e for e in events(net, "elected") if e.robot not in cut and e.data["leader"] not in cut]
     net.heal()
     assert net.run_until(lambda: bool(events(net, "book_merged")), net.now + 10.0)
     (merge,) = events(net, "book_merged")
-    assert merge.robot in cut and merge.data["sender"] == ids[0] and merge.data["done"] >= 1
+    assert merge.robot not in cut and merge.data["sender"] == old_id
     merged = {e.data["task"] for e in events(net, "goal_done") if e.data.get("merged_from")}
     assert len(merged) == merge.data["done"]
     # the old leader has the new one's book as soon as it follows it (it answered the merged book with its
     # own). Before, none until the book next changed: elected again, it knew only its own old book, and
     # cancelled or re-auctioned what others held
-    old = net.robots[ids[0]].core
+    old = net.robots[old_id].core
     assert net.run_until(lambda: old.society.leader == merge.robot, net.now + 5.0)
     assert old.book is not None and (old.book.sender, old.book.term) == (merge.robot, merge.term)
     assert net.run_until(lambda: all(net.task_state(t.id) == "done" for t in tasks), net.now + 200.0)
@@ -722,15 +727,20 @@ def test_a_team_formed_anew_for_a_task_does_not_do_its_done_parts_again(seed: in
     decompose the task from scratch and sweep its done parts again (a sweep under a fault every 10 s formed
     its whole tree anew three times and timed out). The parent knows from the lost team's state which parts
     were done: the new team starts with them done and calls for the rest only."""
-    net = society(9, seed=seed)
+    # the roster's voters are the robots at the far end of the line: the team is most of the society, and a
+    # society that lost most of its voters for good elects nobody (and must not)
+    net = society(9, seed=seed, voters=("r09", "r08", "r07", "r06", "r05"))
     net.submit(AREA)
     leaves = [f"area.{i}" for i in range(1, 5)]
     assert net.run_until(lambda: any(net.task_state(t) == "done" for t in leaves), 120.0)
     net.run_for(1.5)  # the team's state, naming what is done, reaches the society's leader, and its book
     done = {t for t in leaves if net.task_state(t) == "done"}
+    net.run_for(1.5)  # (a part done just now reaches the book too)
+    assert done == {t for t in leaves if net.task_state(t) == "done"}, "seed: a part was done meanwhile"
     assert done != set(leaves), "seed: every part was done before the crash"
     leader = team_leader_of(net, "area")
     team = {leader} | {e.robot for e in events(net, "confirmed") if e.data["task"] in leaves}
+    assert len(team & set(net.roster)) < 3, "seed: the team holds most of the voters"
     for rid in sorted(team):  # (the society's leader too, if it did a part: its successor has the book)
         net.crash(rid)
     assert net.run_until(lambda: net.task_state("area") == "done", 300.0), net.task_state("area")

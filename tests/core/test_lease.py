@@ -77,17 +77,21 @@ def test_acks_that_do_not_count():
     assert port.stats["refused.not_addressed"] == 1
 
 
-def test_a_robot_whose_token_goes_stops_counting_and_a_newcomer_raises_the_majority():
+def test_a_robot_whose_token_goes_stops_counting_and_newcomers_are_members_without_a_vote():
     soc, port, beat = leader_of()
+    assert soc.roster is not None and soc.roster.voters == set("abcde")  # the first leader's roster
     for r in "bc":
         soc.on_ack(ack(r, beat), 0.61)
-    soc.member_down("c", 0.7)  # four left: b and the leader are no majority of them
+    soc.member_down("c", 0.7)  # its ack no longer counts: b and the leader are two of five voters
     assert not soc.has_quorum(0.7) and "c" not in soc.acked
     soc.on_ack(ack("d", beat), 0.71)
     assert soc.has_quorum(0.71)
     soc.member_up("f", 0.8)
-    soc.member_up("g", 0.8)  # six: a, b and d are no majority
-    assert not soc.has_quorum(0.8)
+    soc.member_up("g", 0.8)  # members without a vote: the majority is still three of the five voters
+    assert soc.has_quorum(0.8) and soc.majority() == 3
+    soc.on_ack(ack("f", beat), 0.81)
+    soc.member_down("d", 0.82)  # f's ack is no voter's: two of five
+    assert not soc.has_quorum(0.82)
 
 
 def test_alone_the_leader_always_holds_it_and_a_stop_ends_it_until_fresh_acks():

@@ -161,7 +161,9 @@ def test_messages_per_subtask_stay_bounded_at_200_robots():
     assert subtasks >= 21
     # every put counted: a first call and its reject go to each robot they name (a broadcast would be one put,
     # but 199 deliveries); the figure is flat in N (``hwrom bench quality`` shows 10 to 1000 robots)
-    assert len(sent) / subtasks <= 14.0, str(({k: sum(1 for m in sent if m.kind == k) for k in {m.kind for m in sent}}, subtasks))
+    # (14.5: the leader is one of the roster's five voters, no longer the best of the 200, and its place
+    # shapes the tree: 14.05 at this seed)
+    assert len(sent) / subtasks <= 14.5, str(({k: sum(1 for m in sent if m.kind == k) for k in {m.kind for m in sent}}, subtasks))
     assert answers / subtasks <= 4.0  # every robot answering every call would be about 200 per call
 
 

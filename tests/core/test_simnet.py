@@ -154,18 +154,21 @@ def test_same_seed_same_history():
     assert history(11) != history(12)
 
 
-def test_leaders_elected_apart_settle_on_the_better_one_when_they_meet():
+def test_robots_that_start_apart_elect_nobody_until_they_meet():
+    """Both are voters of the first roster (hosts whose routers have not met yet): neither is a majority of
+    it, so neither leads until they meet. Before the roster, each elected itself in term 1 (two leaders of
+    one term) and the worse stepped down when they met."""
     net = SimNet(seed=9)
     net.add_robot("r05")
     net.add_robot("r02")
-    net.partition({"r05"}, {"r02"})  # they start apart: each elects itself in term 1
+    net.partition({"r05"}, {"r02"})
     net.run_for(3.0)
-    assert sorted(net.leaders()) == ["r02", "r05"]
-    assert {r.core.society.leader_term for r in net.robots.values()} == {1}
+    assert net.leaders() == [] and net.roster == ("r05", "r02")
     net.heal()
     net.run_for(3.0)
     assert net.leaders() == ["r02"]  # same score: the lower id is the better candidate
     assert net.robots["r05"].core.society.leader == "r02"
+    assert net.leader_overlaps() == []
 
 
 def test_a_robot_restarted_with_its_id_is_heard_not_dropped_as_a_duplicate():

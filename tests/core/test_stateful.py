@@ -33,11 +33,20 @@ class Society(RuleBasedStateMachine):
         self.n += 1
         self.net.add_robot(f"r{self.n:03d}", (x, y))
 
+    def keeps_voters(self, robot: str) -> bool:
+        """Does every roster a live robot holds keep a live majority without ``robot``? (Progress needs one:
+        a society that lost most of its voters for good elects nobody, and must not.)"""
+        live = set(self.live()) - {robot}
+        rosters = {r.core.society.roster for r in self.net.robots.values() if r.alive}
+        return all(ro is not None and len(ro.voters & live) >= ro.majority() for ro in rosters)
+
     @precondition(lambda self: len(self.live()) > 2)
     @rule(which=st.integers(0, 100))
     def crash(self, which):
         live = self.live()
-        self.net.crash(live[which % len(live)])
+        robot = live[which % len(live)]
+        if self.keeps_voters(robot):
+            self.net.crash(robot)
 
     @rule(x=st.floats(0, 30), y=st.floats(0, 30))
     def submit(self, x, y):

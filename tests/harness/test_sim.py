@@ -174,7 +174,10 @@ def test_a_robot_stopped_before_the_first_election_stands_beyond_its_term_when_r
     net.run_for(3.0)
     h = history(net)
     assert one_leader_per_term(h) == [], one_leader_per_term(h)[0].message
-    assert [e for e in h if e["name"] == "elected" and e["data"]["leader"] == e["robot"] and e["term"] > 1]
+    # it stands beyond the term it missed (nobody elects it: the voters still follow the frozen boss, and the
+    # newcomers have no vote; before the roster, the newcomers elected one of their own)
+    assert [e for e in h if e["name"] == "candidacy" and e["robot"] == "r03" and e["term"] > 1]
+    assert not [e for e in h if e["name"] == "candidacy" and e["robot"] in ("r06", "r07")]
 
 
 def _area_under_way() -> HarnessSimNet:
@@ -268,7 +271,9 @@ def test_a_society_leader_cut_off_in_a_minority_gives_no_work_there():
     leader = next(r for r, x in net.robots.items() if x.core.is_leader)
     (formed,) = [e for e in net.log if e.name == "team_formed" and e.data["team"] == "area"]
     assert formed.robot != leader, "seed gave the team to the society's leader"
-    side = {leader} | set(sorted(r for r in net.robots if r not in (leader, formed.robot))[:2])
+    # a minority of the roster's voters: the leader and two members without a vote (three of eight robots
+    # that held three of the five voters would be the majority that keeps the lease)
+    side = {leader} | set(sorted(r for r in net.robots if r not in (leader, formed.robot, *net.roster))[:2])
     t_cut = net.now
     faults = _cut(net, side)
     net.run_for(6.0)  # past every suspicion

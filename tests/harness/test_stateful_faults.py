@@ -54,11 +54,20 @@ class FaultySociety(RuleBasedStateMachine):
     def history(self) -> list[dict]:
         return history(self.net, self.faults)
 
+    def keeps_voters(self, robot: str) -> bool:
+        """Does every roster a live robot holds keep a live majority without ``robot``? Kills here are for
+        good, and a society that lost most of its voters for good elects nobody (and must not)."""
+        live = set(self.running()) - {robot}
+        rosters = {r.core.society.roster for r in self.net.robots.values() if r.alive}
+        return all(ro is not None and len(ro.voters & live) >= ro.majority() for ro in rosters)
+
     @precondition(lambda self: len(self.running()) > 2)
     @rule(which=st.integers(0, 100))
     def kill(self, which):
         live = self.running()
         rid = live[which % len(live)]
+        if not self.keeps_voters(rid):
+            return
         self._record("kill", rid)
         self.net.crash(rid)
 
