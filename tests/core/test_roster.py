@@ -181,3 +181,21 @@ def test_robots_whose_routers_meet_late_never_elect_two_leaders():
     (leader,) = net.leaders()
     assert all(r.core.society.leader == leader for r in net.robots.values())
     assert net.leader_overlaps() == []
+
+
+def test_the_launcher_passes_the_scenarios_first_ids_and_a_bad_roster_is_a_one_line_error(monkeypatch, capsys):
+    from pathlib import Path
+
+    import robot_agent.__main__ as robot_main
+    from hwrom.cli.run import RunOptions, robot_args
+    from schemas.scenario import Scenario
+
+    args = robot_args("r07", Scenario(robots=8, voters=3), "tcp/127.0.0.1:1", Path("/tmp"), RunOptions())
+    assert args[args.index("--voters") + 1] == "r01,r02,r03" and args[args.index("--max-voters") + 1] == "3"
+    got = []
+    monkeypatch.setattr(robot_main, "run_robot", lambda profile, net, keys, norms, opts, **kw: got.append(opts) or 0)
+    assert robot_main.main(["--id", "r07", *args[args.index("--voters"):args.index("--voters") + 4]]) == 0
+    assert got[0].quorum == Quorum(voters=("r01", "r02", "r03"), max_voters=3)
+    assert robot_main.main(["--id", "r01", "--voters", "r01,r02,r03", "--max-voters", "2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: robot r01: --voters: 3 ids, more than max_voters (2)"]
