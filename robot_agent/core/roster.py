@@ -82,11 +82,14 @@ def plan_change(roster: Roster, me: str, members: set[str], eligible: Callable[[
                 down_since: dict[str, float], now: float, quorum: Quorum,
                 rank: Callable[[str], tuple]) -> tuple[str, str] | None:
     """The next change a leader makes to ``roster``, or None: add the best live member without a vote while
-    the roster is below its bound; else remove a voter whose token has been gone ``replace_after_s`` when a
-    live member can take its place (a roster is never shrunk for nothing: a voter back from a restart keeps
-    its seat). The leader itself is never removed."""
+    the roster is below its bound, two at a time from an odd size (an even roster tolerates no more lost
+    voters than the odd one below it, and a society scaled down again would lose the majority of it); else
+    remove a voter whose token has been gone ``replace_after_s`` when a live member can take its place (a
+    roster is never shrunk for nothing: a voter back from a restart keeps its seat). The leader itself is
+    never removed."""
     learners = [m for m in members if m not in roster.voters and eligible(m)]
-    if learners and len(roster.voters) < quorum.max_voters:
+    room = quorum.max_voters - len(roster.voters)
+    if learners and room > 0 and (len(roster.voters) % 2 == 0 or (len(learners) >= 2 and room >= 2)):
         return ("add", max(learners, key=rank))
     gone = sorted(v for v in roster.voters if v != me and v not in members
                   and now - down_since.get(v, now) >= quorum.replace_after_s)

@@ -111,7 +111,7 @@ def ack(r: str, beat: str, key=(0, 0), n=iter(range(10**6))) -> Ack:
 
 
 def test_a_change_is_committed_by_a_majority_of_the_old_and_of_the_new_roster():
-    soc, port, beat = leader_a()
+    soc, port, beat = leader_a(members="abcdf")  # (two members without a vote: the roster grows to five)
     soc.on_ack(ack("b", beat), 0.81)  # the lease: a and b of a, b, c
     assert soc.has_quorum(0.81)
     soc.handle_timer(soc.timer)  # a heartbeat: d, a member without a vote, is added
@@ -119,11 +119,23 @@ def test_a_change_is_committed_by_a_majority_of_the_old_and_of_the_new_roster():
     assert change["op"] == "add" and change["robot"] == "d" and soc.roster.voters == set("abcd")
     beat2 = heartbeats(port)[-1]
     assert beat2.voters == ("a", "b", "c", "d") and beat2.committed == (0, 0)
+    clear(port)
     new = soc.roster.key
     soc.on_ack(ack("d", beat2.msg_id, new), 1.9)  # a and d: a majority of neither a, b, c nor a, b, c, d
     assert soc.committed == (0, 0)
     soc.on_ack(ack("b", beat2.msg_id, new), 1.91)  # a, b, d: three of four, two of three
     assert soc.committed == new and records(port, "roster_committed")
+    (change,) = records(port, "roster_change")  # the next at once: f, the fifth
+    assert change["robot"] == "f" and len(soc.roster.voters) == 5
+
+
+def test_the_roster_grows_two_at_a_time_from_an_odd_size():
+    """With one member without a vote, a roster of three stays three: four would tolerate no more lost
+    voters, and a society scaled down by two again would hold two of its four."""
+    soc, port, beat = leader_a(members="abcd")
+    soc.on_ack(ack("b", beat), 0.81)
+    soc.handle_timer(soc.timer)
+    assert soc.has_quorum(soc.timer - TIMES.heartbeat_s) and not records(port, "roster_change")
 
 
 def test_the_roster_never_grows_beyond_its_bound_and_a_gone_voter_is_replaced():
