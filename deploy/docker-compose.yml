@@ -83,6 +83,8 @@ services:
     - /etc/hwrom/norms.toml
     - --log-dir
     - /var/log/hwrom
+    - --voters
+    - a1,a2,b1,b2,c1
     volumes:
     - ./zenoh:/etc/zenoh:ro
     - ./hwrom:/etc/hwrom:ro
@@ -112,6 +114,8 @@ services:
     - /etc/hwrom/norms.toml
     - --log-dir
     - /var/log/hwrom
+    - --voters
+    - a1,a2,b1,b2,c1
     volumes:
     - ./zenoh:/etc/zenoh:ro
     - ./hwrom:/etc/hwrom:ro
@@ -141,6 +145,8 @@ services:
     - /etc/hwrom/norms.toml
     - --log-dir
     - /var/log/hwrom
+    - --voters
+    - a1,a2,b1,b2,c1
     volumes:
     - ./zenoh:/etc/zenoh:ro
     - ./hwrom:/etc/hwrom:ro
@@ -170,6 +176,8 @@ services:
     - /etc/hwrom/norms.toml
     - --log-dir
     - /var/log/hwrom
+    - --voters
+    - a1,a2,b1,b2,c1
     volumes:
     - ./zenoh:/etc/zenoh:ro
     - ./hwrom:/etc/hwrom:ro
@@ -199,6 +207,8 @@ services:
     - /etc/hwrom/norms.toml
     - --log-dir
     - /var/log/hwrom
+    - --voters
+    - a1,a2,b1,b2,c1
     volumes:
     - ./zenoh:/etc/zenoh:ro
     - ./hwrom:/etc/hwrom:ro
@@ -228,6 +238,8 @@ services:
     - /etc/hwrom/norms.toml
     - --log-dir
     - /var/log/hwrom
+    - --voters
+    - a1,a2,b1,b2,c1
     volumes:
     - ./zenoh:/etc/zenoh:ro
     - ./hwrom:/etc/hwrom:ro

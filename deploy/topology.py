@@ -18,6 +18,9 @@ SCENARIO = "visit"  #: built into hwrom; its world and tasks (pursuit takes ~90 
 PORT = 7447
 WORLD_HOST = "a"
 ROBOTS = {"a1": "a", "a2": "a", "b1": "b", "b2": "b", "c1": "c", "c2": "c"}  #: robot id -> host
+#: the society's first roster, the same on every host (docs/protocol.md): hosts whose routers meet late
+#: need a majority of this one list to elect, so two of them never both do
+VOTERS = ("a1", "a2", "b1", "b2", "c1")
 IMAGE = "hwrom:0.1.0"
 ZENOH_IMAGE = "eclipse/zenoh:1.10.2"  #: the router image, same Zenoh release as our eclipse-zenoh wheel
 #: where the files live inside every container (compose mounts deploy/zenoh and deploy/hwrom there)
@@ -45,7 +48,7 @@ def commands(zenoh_dir: str, conf_dir: str, log_dir: str) -> dict[str, dict]:
         out[f"robot-{rid}"] = {"host": h, "argv": [
             "robot", "--id", rid, "--society", SOCIETY, "--connect", router_endpoint(h),
             "--zenoh-config", f"{zenoh_dir}/robot.json5", "--profile", f"{conf_dir}/profile.toml",
-            "--norms", f"{conf_dir}/norms.toml", "--log-dir", log_dir]}
+            "--norms", f"{conf_dir}/norms.toml", "--log-dir", log_dir, "--voters", ",".join(VOTERS)]}
     return out
 
 

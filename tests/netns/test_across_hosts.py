@@ -165,18 +165,23 @@ def test_cutting_a_host_off_and_healing_it(society):
     # and the two settle once their heartbeats cross (asserted at once, it failed a fresh clone's CI)
     assert society.wait(settled, 30), society.leaders("a")
     before = society.leaders("a")
-    settled_at = time.time()
     old = before["a1"][0]
     society.hosts.cut("c")
-    # each side goes on: the side without the society leader elects one of its own
-    alone = "c" if host_of(old) != "c" else "a"
-    mine = {r for r, h in topo.ROBOTS.items() if (h == "c") == (alone == "c")}
+    # the side with a majority of the roster (hosts a and b hold four of its five voters) goes on, and elects
+    # a successor if the leader was on c; c, a minority of the voters, elects nobody (before the roster, the
+    # side without the leader elected one of its own, in a term of its own)
+    major = {r for r, h in topo.ROBOTS.items() if h != "c"}
+    minor = set(topo.ROBOTS) - major
 
-    def other_side_elected() -> bool:
-        seen = society.leaders(alone)
-        return bool(seen) and set(seen) <= mine and all(v[0] in mine for v in seen.values())
+    def major_side_led() -> bool:
+        seen = society.leaders("a")
+        return bool(seen) and set(seen) <= major and all(v[0] in major for v in seen.values())
 
-    assert society.wait(other_side_elected, 30), (old, society.leaders(alone))
+    def minor_side_elected() -> bool:
+        return any(v[0] in minor and v[0] != old for v in society.leaders("c").values())
+
+    assert society.wait(major_side_led, 30), (old, society.leaders("a"))
+    assert not society.wait(minor_side_elected, 8), (old, society.leaders("c"))  # (past every suspicion)
     society.hosts.heal("c")
     assert society.wait(settled, 30), society.leaders("a")
     assert society.wait(society.client_done, 120), society.logs()
@@ -185,10 +190,10 @@ def test_cutting_a_host_off_and_healing_it(society):
     events = society.events()
     workers = {e["robot"] for e in events if e.get("name") == "done"}
     assert len({host_of(r) for r in workers}) >= 2, workers  # robots on several hosts did the work
-    # from the first time the whole society agreed on one leader: before it, a host whose router joined the
-    # others late is a partition at the routers, and each side may elect its own leader in term 1 (seen once,
-    # under the load of the whole suite; a quorum over a known membership is the open fix, README "Not yet")
-    assert not one_leader_per_term([e for e in events if e["ts"] >= settled_at])
+    # over the whole run, the start included: a host whose router joined the others late is a partition at
+    # the routers, and before the roster each side could elect its own leader of term 1 (seen once, under the
+    # suite's load); now each side needs a majority of the same five voters
+    assert not one_leader_per_term(events), one_leader_per_term(events)[:1]
     assert not lost_tasks(events)
     # after the heal the higher term leads: a holder from the other side is given its task back or told to
     # stop, and the leader that stepped down hands its book over (what it saw done is done): every task is
