@@ -9,8 +9,8 @@ import typer
 
 from hwrom_net.lifecycle import die_with_parent
 
-from . import (cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_kinds, cmd_org, cmd_task,
-               cmd_up)
+from . import (cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_keys, cmd_kinds, cmd_org,
+               cmd_task, cmd_up)
 
 app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -29,6 +29,7 @@ app.add_typer(cmd_task.app, name="task")
 app.add_typer(cmd_fault.app, name="fault")
 app.add_typer(cmd_bench.app, name="bench")
 app.add_typer(cmd_cluster.app, name="cluster")
+app.add_typer(cmd_keys.app, name="keys")
 
 
 def _version(value: bool) -> None:
