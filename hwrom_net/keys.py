@@ -12,6 +12,11 @@ from dataclasses import dataclass
 from schemas import IDENT_PATTERN
 
 _IDENT = re.compile(IDENT_PATTERN)  #: the wire contract's identifier rule, one definition (schemas)
+#: Keys every member writes to: each put goes one level down, under its writer's id (``bcast/<from>``,
+#: ``inbox/<to>/<from>``, ``tasks/status/<from>``, ``tasks/submit/<from>``), so a router's access
+#: control can pin every writer (``docs/security.md``); subscribers take ``<key>/**``, which also
+#: matches the key itself, so a writer that names no id is still heard.
+_PINNED = re.compile(r"^hwrom/[^/]+/(bcast|tasks/status|tasks/submit|inbox/[^/]+)$")
 
 
 def check_ident(value: str, what: str) -> str:
@@ -147,6 +152,16 @@ class Keys:
     @property
     def floor_alive_all(self) -> str:
         return f"{self.root}/floor/alive/*"
+
+    @staticmethod
+    def written_by(key: str, writer: str | None) -> str:
+        """The key a put on ``key`` by ``writer`` goes to: one level down for a shared key, else ``key``."""
+        return f"{key}/{writer}" if writer is not None and _PINNED.match(key) else key
+
+    @staticmethod
+    def heard_on(key: str) -> str:
+        """The key expression a subscription to ``key`` takes, so it hears every writer of a shared key."""
+        return f"{key}/**" if _PINNED.match(key) else key
 
     @staticmethod
     def last_segment(key: str) -> str:

@@ -21,6 +21,8 @@ from typing import Any, Callable, Literal, NamedTuple, Union
 
 import zenoh
 
+from .keys import Keys
+
 log = logging.getLogger(__name__)
 
 #: every payload of the product is JSON: declared, so Zenoh tools show it as text, not base64
@@ -61,6 +63,9 @@ class NetConfig:
     extra: tuple[tuple[str, str], ...] = field(default=())  #: (key, json5 value) pairs
     #: s a client keeps trying to reach a router when its session opens (0: fail at once)
     wait_router_s: float = 0.0
+    #: the id this process writes as (its certificate's CN when secured): shared keys are put one level
+    #: down, under it (``Keys.written_by``); None keeps the key as given
+    writer: str | None = None
 
     @classmethod
     def from_env(cls, **kw: Any) -> "NetConfig":
@@ -211,7 +216,7 @@ class Transport:
                 put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
 
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self._entities.append(self._session.declare_subscriber(key, on_sample, allowed_origin=origin))
+        self._entities.append(self._session.declare_subscriber(Keys.heard_on(key), on_sample, allowed_origin=origin))
 
     def watch_alive(self, key: str, tag: str) -> None:
         """Deliver liveliness PUT/DELETE of tokens matching ``key``; existing tokens replay as PUT."""
@@ -242,8 +247,8 @@ class Transport:
         pub = self._publishers.get(key)
         if pub is None:
             cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
-            pub = Publisher(self._session.declare_publisher(key, encoding=JSON, congestion_control=cc,
-                                                            express=express))
+            pub = Publisher(self._session.declare_publisher(Keys.written_by(key, self.net.writer), encoding=JSON,
+                                                            congestion_control=cc, express=express))
             self._publishers[key] = pub
         return pub
 
@@ -328,15 +333,17 @@ class EmbeddedRouter:
     """A Zenoh session in router mode on loopback: a local run needs no zenohd."""
 
     def __init__(self, port: int = 0, host: str = "127.0.0.1", lease_ms: int = 1000,
-                 config_file: str | None = None, connect: tuple[str, ...] = ()) -> None:
+                 config_file: str | None = None, connect: tuple[str, ...] = (), *, protocol: str = "tcp",
+                 extra: tuple[tuple[str, str], ...] = ()) -> None:
         """``connect``: endpoints of other routers to link with (their clients then reach ours).
+        ``protocol`` ``tls`` with ``extra`` from :func:`hwrom_net.secure.router_pairs`: a secured router.
 
         Raises:
             ListenError: ``host:port`` is in use or not an address of this machine.
         """
         self.port = port or free_tcp_port(host)
-        self.endpoint = f"tcp/{host}:{self.port}"
-        extra = (("connect/endpoints", json.dumps(list(connect))),) if connect else ()
+        self.endpoint = f"{protocol}/{host}:{self.port}"
+        extra = ((("connect/endpoints", json.dumps(list(connect))),) if connect else ()) + tuple(extra)
         net = NetConfig(mode="router", listen=(self.endpoint,), lease_ms=lease_ms, config_file=config_file,
                         extra=extra)
         self._session = open_session(net)

@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"warning: robot {a.id}: {broken}", file=sys.stderr)
     connect = a.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
     net = NetConfig.from_env(connect=tuple(connect), lease_ms=a.lease_ms, config_file=a.zenoh_config,
-                             wait_router_s=max(0.0, a.wait_router_s))
+                             wait_router_s=max(0.0, a.wait_router_s), writer=a.id)
     times = ElectionTimes(grace_s=a.election_grace_s, heartbeat_s=detection.heartbeat_s,
                           suspect_s=detection.suspect_s)
     opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=times,

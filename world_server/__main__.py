@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     connect = args.connect or [e for e in os.environ.get("HWROM_CONNECT", "").split(",") if e] or ["tcp/127.0.0.1:7447"]
     net = NetConfig.from_env(mode=args.mode, connect=tuple(connect),
                              lease_ms=args.lease_ms, config_file=args.zenoh_config,
-                             wait_router_s=max(0.0, args.wait_router_s))
+                             wait_router_s=max(0.0, args.wait_router_s), writer="world")
     stop = threading.Event()
     install_stop_handlers(stop.set)
     try:

@@ -54,16 +54,30 @@ def say_changes(client: SocietyClient, phase: str, seen: dict[str, tuple]) -> No
         print(f"{client.elapsed():7.1f} s  {line}", file=sys.stderr, flush=True)
 
 
+def _run(sc, opts: RunOptions, progress) -> dict:
+    """``run_scenario``, a keystore that cannot serve the run ending it with one line (``--secure``)."""
+    if not opts.secure:
+        return run_scenario(sc, opts, progress)
+    from hwrom.secure.keystore import KeystoreError
+
+    try:
+        return run_scenario(sc, opts, progress)
+    except KeystoreError as exc:
+        fail(f"--keys: {exc}" if opts.keys_dir else str(exc))
+
+
 def run_and_report(scenario: str, robots: int | None, seed: int | None, society: str | None, as_json: bool,
                    runs_dir: Path, lease_ms: int, zenoh_config: str | None, verbose: bool,
-                   heartbeat_s: float | None = None, suspect_s: float | None = None) -> None:
+                   heartbeat_s: float | None = None, suspect_s: float | None = None, secure: bool = False,
+                   keys_dir: Path | None = None) -> None:
     setup_logging(verbose)
     try:
         sc = load(scenario, robots=robots, seed=seed, society=society,
                   failure_detection={"heartbeat_s": heartbeat_s, "suspect_s": suspect_s})
     except ScenarioError as exc:
         fail(str(exc) + given(heartbeat_s=heartbeat_s, suspect_s=suspect_s))
-    opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config)
+    opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config,
+                      secure=secure or keys_dir is not None, keys_dir=keys_dir)
     evaders = f", {len(sc.world.evaders)} evaders" if sc.world.evaders else ""
     err.print(f"[bold]hwrom up[/] scenario [cyan]{sc.name}[/]: {sc.robots} robots, {len(sc.tasks)} tasks{evaders}, "
               f"seed {sc.seed}, society {sc.society}", soft_wrap=not err.is_terminal)
@@ -82,7 +96,7 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
                     last[0] = client.elapsed()
                     live.update(_progress_table(client, phase))
 
-            report = run_scenario(sc, opts, progress)
+            report = _run(sc, opts, progress)
     else:
         seen: dict[str, tuple] = {}
 
@@ -91,7 +105,7 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
             if phase == "finished":
                 last_table[:] = [_progress_table(client, phase)]
 
-        report = run_scenario(sc, opts, progress)
+        report = _run(sc, opts, progress)
         for table in last_table:
             err.print(table, soft_wrap=True)
     err.print()
@@ -121,10 +135,14 @@ def up(
     suspect_s: SuspectS = None,
     zenoh_config: ZenohConfig = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
+    secure: Annotated[bool, typer.Option("--secure", help="Mutual TLS and the society's access control on every "
+                                         "link; without --keys, throwaway keys in the run directory")] = False,
+    keys_dir: Annotated[Path | None, typer.Option("--keys", help="A keystore (hwrom keys init) for a secured "
+                                                  "run; implies --secure")] = None,
 ) -> None:
     """Start a router, the world and N robots; run the scenario's tasks; write runs/<time>/report.json."""
     run_and_report(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, verbose,
-                   heartbeat_s, suspect_s)
+                   heartbeat_s, suspect_s, secure, keys_dir)
 
 
 def demo(

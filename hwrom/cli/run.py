@@ -11,7 +11,7 @@ from collections import Counter
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from hwrom_net.eventlog import write_merged
 from hwrom_net.keys import Keys
@@ -23,6 +23,9 @@ from .client import SocietyClient
 from .org import assemble, levels
 from .procs import ProcessGroup
 
+if TYPE_CHECKING:
+    from hwrom.secure.run import SecureRun
+
 
 @dataclass(frozen=True)
 class RunOptions:
@@ -32,6 +35,8 @@ class RunOptions:
     start_timeout_s: float = 60.0
     with_world: bool = True  #: False: robots hold fixed poses and finish tasks at once
     spawn: str | None = None  #: ``fork`` or ``exec`` for the robots; None: the supervisor's default
+    secure: bool = False  #: mutual TLS and the society's access control on every link (docs/security.md)
+    keys_dir: Path | None = None  #: the keystore of a secured run; None: throwaway keys in the run directory
 
 
 class RunFailed(RuntimeError):
@@ -51,7 +56,8 @@ def robot_ids(n: int) -> list[str]:
 
 
 def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions,
-               fixed_pose: tuple[float, float] | None = None, profile: Profile | None = None) -> list[str]:
+               fixed_pose: tuple[float, float] | None = None, profile: Profile | None = None,
+               secure: "SecureRun | None" = None) -> list[str]:
     args = ["robot_agent", "--id", robot_id, "--society", sc.society, "--connect", endpoint,
             "--lease-ms", str(opts.lease_ms), "--log-dir", str(run_dir),
             "--profile", (profile or sc.profile).model_dump_json(),
@@ -60,6 +66,8 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
             "--suspect-s", repr(sc.failure_detection.suspect_s)]
     if opts.zenoh_config:
         args += ["--zenoh-config", opts.zenoh_config]
+    if secure is not None:
+        args += ["--zenoh-config", secure.config_for(robot_id)]
     if fixed_pose is not None:
         args += ["--fixed-pose", f"{fixed_pose[0]},{fixed_pose[1]}"]
     w = sc.world
@@ -71,9 +79,12 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
     return args
 
 
-def world_args(sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions) -> list[str]:
+def world_args(sc: Scenario, endpoint: str, run_dir: Path, opts: RunOptions,
+               secure: "SecureRun | None" = None) -> list[str]:
     args = ["world_server", "--connect", endpoint, "--society", sc.society, "--seed", str(sc.seed),
             "--spec-json", sc.world.model_dump_json(), "--log-dir", str(run_dir), "--lease-ms", str(opts.lease_ms)]
+    if secure is not None:
+        args += ["--zenoh-config", secure.config_for("world")]
     return args
 
 
@@ -116,18 +127,25 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
     client: SocietyClient | None = None
     org_history: list[dict] = []
     (run_dir / "scenario.json").write_text(sc.model_dump_json(indent=2))
-    with EmbeddedRouter(lease_ms=opts.lease_ms, config_file=None) as router:
-        net = NetConfig(connect=(router.endpoint,), lease_ms=opts.lease_ms, config_file=opts.zenoh_config)
+    secure = None
+    if opts.secure:  # raises KeystoreError, naming the member, before any process starts
+        from hwrom.secure.run import SecureRun
+
+        secure = SecureRun.prepare(run_dir, sc.society, ids, opts.keys_dir)
+    with EmbeddedRouter(lease_ms=opts.lease_ms, config_file=None, **(secure.router_kwargs() if secure else {})) \
+            as router:
+        net = secure.client_net(router.endpoint, opts.lease_ms) if secure else \
+            NetConfig(connect=(router.endpoint,), lease_ms=opts.lease_ms, config_file=opts.zenoh_config)
         transport = Transport(net)
         try:
             client = SocietyClient(transport, keys, "hwrom-up")
             group = ProcessGroup(run_dir, spawn=opts.spawn)
             try:
                 if opts.with_world:
-                    group.spawn("world", world_args(sc, router.endpoint, run_dir, opts))
+                    group.spawn("world", world_args(sc, router.endpoint, run_dir, opts, secure))
                 for i, rid in enumerate(ids):
                     pose = None if opts.with_world else (float(i), 0.0)
-                    group.spawn(rid, robot_args(rid, sc, router.endpoint, run_dir, opts, pose))
+                    group.spawn(rid, robot_args(rid, sc, router.endpoint, run_dir, opts, pose, secure=secure))
                 say = progress or (lambda c, msg: None)
                 say(client, f"starting {len(ids)} robots")
                 up = client.wait_for(lambda: len(client.alive_robots()) >= len(ids) and
