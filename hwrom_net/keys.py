@@ -16,7 +16,7 @@ _IDENT = re.compile(IDENT_PATTERN)  #: the wire contract's identifier rule, one 
 #: ``inbox/<to>/<from>``, ``tasks/status/<from>``, ``tasks/submit/<from>``), so a router's access
 #: control can pin every writer (``docs/security.md``); subscribers take ``<key>/**``, which also
 #: matches the key itself, so a writer that names no id is still heard.
-_PINNED = re.compile(r"^hwrom/[^/]+/(bcast|tasks/status|tasks/submit|inbox/[^/]+)$")
+_PINNED = re.compile(r"^hwrom/[^/]+/(bcast|tasks/status|tasks/submit|inbox/(?!\*\*$)[^/]+)$")
 
 
 def check_ident(value: str, what: str) -> str:

@@ -15,6 +15,7 @@ import queue
 import signal
 import socket
 import threading
+from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Literal, NamedTuple, Union
@@ -153,6 +154,18 @@ def _raise_known(net: NetConfig, exc: Exception, waited_s: float) -> None:
         raise RouterUnreachable(net.connect, waited_s) from None
 
 
+def _signing(cfg: zenoh.Config, counters: "Counter[str] | None") -> tuple[Any, Any]:
+    """The signer and verifier a config's ``metadata/hwrom_signing`` asks for, or (None, None)."""
+    try:
+        meta = json.loads(cfg.get_json("metadata"))
+    except (zenoh.ZError, ValueError, TypeError):
+        return None, None
+    from .signing import SigningFiles, from_files  # PyNaCl only in secured processes
+
+    files = SigningFiles.from_metadata(meta)
+    return (None, None) if files is None else from_files(files, counters)
+
+
 def free_tcp_port(host: str = "127.0.0.1") -> int:
     """A TCP port that was free a moment ago on ``host``."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -161,14 +174,16 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 class Publisher:
-    """A declared publisher; ``put`` never raises on a closed session (it logs)."""
+    """A declared publisher; ``put`` never raises on a closed session (it logs). ``seal``: a secured
+    process's signer for a shared protocol key (``hwrom_net.signing``)."""
 
-    def __init__(self, pub: Any) -> None:
+    def __init__(self, pub: Any, seal: Callable[[bytes], bytes] | None = None) -> None:
         self._pub = pub
+        self._seal = seal
 
     def put(self, data: bytes) -> None:
         try:
-            self._pub.put(data)
+            self._pub.put(self._seal(data) if self._seal is not None else data)
         except zenoh.ZError as exc:  # session closing: nothing to deliver to
             log.debug("put failed: %s", exc)
 
@@ -179,13 +194,17 @@ class Transport:
     Args:
         net: how to connect.
         inbox: the queue callbacks feed; a new one if omitted.
+        counters: where refusals of a secured process's verifier are counted (``refused.<reason>``).
     Raises:
         RouterUnreachable: a client reached no router (within ``net.wait_router_s``).
         zenoh.ZError: the session could not be opened for another reason.
+        ValueError: the config's ``metadata/hwrom_signing`` names files that cannot be read.
     """
 
-    def __init__(self, net: NetConfig, inbox: "Inbox | None" = None) -> None:
+    def __init__(self, net: NetConfig, inbox: "Inbox | None" = None, counters: "Counter[str] | None" = None) -> None:
         self.net = net
+        cfg = net.to_zenoh()
+        self._signer, self._verifier = _signing(cfg, counters)
         # SimpleQueue by default: its put is one C call under the GIL, where queue.Queue's
         # takes a lock and notifies a Condition, which a profile of a robot through an
         # auction round showed costing about 30 us per message on zenoh's callback threads.
@@ -207,8 +226,16 @@ class Transport:
         its own broadcasts in-process; their echo would only be decoded and dropped).
         """
         put = self.inbox.put_nowait
+        heard = Keys.heard_on(key)
+        if self._verifier is not None and heard != key:  # a shared protocol key: only signed messages pass
+            open_ = self._verifier.open
 
-        if with_encoding:
+            def on_sample(sample: zenoh.Sample) -> None:
+                payload = open_(sample.payload.to_bytes())
+                if payload is not None:
+                    put(Incoming(tag, str(sample.key_expr), payload,
+                                 encoding=str(sample.encoding) if with_encoding else None))
+        elif with_encoding:
             def on_sample(sample: zenoh.Sample) -> None:
                 put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes(), encoding=str(sample.encoding)))
         else:
@@ -216,7 +243,7 @@ class Transport:
                 put(Incoming(tag, str(sample.key_expr), sample.payload.to_bytes()))
 
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
-        self._entities.append(self._session.declare_subscriber(Keys.heard_on(key), on_sample, allowed_origin=origin))
+        self._entities.append(self._session.declare_subscriber(heard, on_sample, allowed_origin=origin))
 
     def watch_alive(self, key: str, tag: str) -> None:
         """Deliver liveliness PUT/DELETE of tokens matching ``key``; existing tokens replay as PUT."""
@@ -247,8 +274,10 @@ class Transport:
         pub = self._publishers.get(key)
         if pub is None:
             cc = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
-            pub = Publisher(self._session.declare_publisher(Keys.written_by(key, self.net.writer), encoding=JSON,
-                                                            congestion_control=cc, express=express))
+            out = Keys.written_by(key, self.net.writer)
+            seal = self._signer.seal if self._signer is not None and Keys.heard_on(key) != key else None
+            pub = Publisher(self._session.declare_publisher(out, encoding=JSON, congestion_control=cc,
+                                                            express=express), seal)
             self._publishers[key] = pub
         return pub
 

@@ -96,7 +96,7 @@ class RobotAgent:
 
     # --- set-up -----------------------------------------------------------------------
     def open(self, net: NetConfig) -> None:
-        t = self.transport = Transport(net)
+        t = self.transport = Transport(net, counters=self.counters)  # a secured robot counts refusals there
         k = self.keys
         # keys of what this robot publishes, built once (check_ident on every put showed in a profile)
         self._out_keys = {"bcast": k.bcast, "status": k.status}

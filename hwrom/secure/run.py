@@ -8,10 +8,12 @@ deleted as soon as the members are issued, so nothing in the run directory can i
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from hwrom_net.secure import Identity, router_pairs, tls_pairs, write_config
+from hwrom_net.signing import SigningFiles
 from hwrom_net.transport import NetConfig
 
 from .keystore import Keystore, KeystoreError
@@ -57,13 +59,18 @@ class SecureRun:
         """Keyword arguments of :class:`hwrom_net.transport.EmbeddedRouter` for the run's router."""
         return {"protocol": "tls", "extra": router_pairs(self.ident("router"), self.store.roster())}
 
+    def client_pairs(self, member: str) -> tuple[tuple[str, str], ...]:
+        """Mutual TLS, and the signing files in the config's metadata: every protocol message signed."""
+        files = SigningFiles(self.store.society, member, str(self.ident(member).sign_key.resolve()),
+                             str(self.store.roster_path.resolve()), str(self.store.society_pub.resolve()))
+        return tls_pairs(self.ident(member), listen=False) + (("metadata", json.dumps(files.as_metadata())),)
+
     def client_net(self, endpoint: str, lease_ms: int, member: str = "cli") -> NetConfig:
-        return NetConfig(connect=(endpoint,), lease_ms=lease_ms, extra=tls_pairs(self.ident(member), listen=False),
-                         writer=member)
+        return NetConfig(connect=(endpoint,), lease_ms=lease_ms, extra=self.client_pairs(member), writer=member)
 
     def config_for(self, member: str) -> str:
         """A Zenoh config file for ``member``'s process (``--zenoh-config``), written once."""
         path = self.config_dir / f"zenoh-{member}.json5"
         if not path.exists():
-            write_config(path, tls_pairs(self.ident(member), listen=False))
+            write_config(path, self.client_pairs(member))
         return str(path)

@@ -28,3 +28,5 @@ def test_shared_keys_are_written_one_level_down_under_the_writer() -> None:
     assert Keys.written_by(k.bcast, None) == k.bcast
     assert Keys.heard_on(k.inbox("r02")) == "hwrom/demo/inbox/r02/**"
     assert Keys.heard_on(k.sense("r01")) == k.sense("r01")
+    assert Keys.heard_on("hwrom/demo/inbox/*") == "hwrom/demo/inbox/*/**"
+    assert Keys.heard_on("hwrom/demo/inbox/**") == "hwrom/demo/inbox/**"  # already every writer
