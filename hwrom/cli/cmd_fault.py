@@ -11,7 +11,7 @@ from hwrom.harness.faults import FaultError, Injector, find_robot_processes
 from hwrom_net.eventlog import EventLog
 from hwrom_net.transport import Transport
 
-from .common import Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for
+from .common import Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for, net_for, refused
 
 app = typer.Typer(help="Inject a fault into a running society: a signal to a robot process, or a world fault.",
                   no_args_is_help=True)
@@ -23,7 +23,8 @@ RunDir = Annotated[Path | None, typer.Option("--run-dir", help="Record the fault
 
 
 def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms: int, zenoh_config: str | None,
-            run_dir: Path | None, active: bool = True, value: float | None = None) -> None:
+            run_dir: Path | None, active: bool = True, value: float | None = None, keys_dir: Path | None = None,
+            member: str = "cli") -> None:
     keys = keys_for(society)
     found = find_robot_processes(robot, keys.society)
     if not connect and found and found[0].option("--connect"):
@@ -36,11 +37,11 @@ def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms:
     if not connect and not found:
         fail(f"unknown robot {robot} in society {keys.society}: no process `python -m robot_agent --id {robot} "
              f"--society {keys.society}` on this machine (give --connect to reach a society's router)")
-    net = net_for(connect, lease_ms, zenoh_config)
+    net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys.society)
     try:
         transport = Transport(net)
     except Exception as exc:  # noqa: BLE001 - the transport's own error type stays inside hwrom_net
-        fail(f"cannot reach a router at {', '.join(net.connect)}: {str(exc).splitlines()[0]}")
+        refused(net, exc, keys_dir, member)
     log = EventLog(run_dir, "harness") if run_dir is not None else None
     try:
         info = Injector(transport, keys, log).inject(action, robot, active=active, value=value)
@@ -62,8 +63,9 @@ def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms:
 
 def _signal_command(action: str, doc: str):
     def command(robot: Robot, society: Society = "default", connect: Connect = [], lease_ms: LeaseMs = 1000,
-                zenoh_config: ZenohConfig = None, run_dir: RunDir = None) -> None:
-        _inject(action, robot, society, connect, lease_ms, zenoh_config, run_dir)
+                zenoh_config: ZenohConfig = None, run_dir: RunDir = None, keys_dir: KeysDir = None,
+                member: Member = "cli") -> None:
+        _inject(action, robot, society, connect, lease_ms, zenoh_config, run_dir, keys_dir=keys_dir, member=member)
     command.__doc__ = doc
     command.__name__ = action
     return command
@@ -75,8 +77,10 @@ def _world_command(fault: str, doc: str):
                 value: Annotated[float | None, typer.Option("--value", help="battery: level to drain to (0..1); "
                                                             "sensor: noise std-dev, m; partition: the radio "
                                                             "group (default 1)")] = None,
-                off: Annotated[bool, typer.Option("--off", help="Turn the fault off (repair)")] = False) -> None:
-        _inject(fault, robot, society, connect, lease_ms, zenoh_config, run_dir, active=not off, value=value)
+                off: Annotated[bool, typer.Option("--off", help="Turn the fault off (repair)")] = False,
+                keys_dir: KeysDir = None, member: Member = "cli") -> None:
+        _inject(fault, robot, society, connect, lease_ms, zenoh_config, run_dir, active=not off, value=value,
+                keys_dir=keys_dir, member=member)
     command.__doc__ = doc
     command.__name__ = fault
     return command

@@ -7,8 +7,8 @@ from typing import Annotated
 
 import typer
 
-from .common import (DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for,
-                     open_client_or_fail)
+from .common import (DEFAULT_CONNECT, Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for,
+                     net_for, open_client_or_fail)
 from .org import as_rich, assemble, levels
 
 
@@ -19,9 +19,12 @@ def org(
     connect: Connect = DEFAULT_CONNECT,
     lease_ms: LeaseMs = 1000,
     zenoh_config: ZenohConfig = None,
+    keys_dir: KeysDir = None,
+    member: Member = "viewer",
 ) -> None:
     """Ask every robot for its own organisation node and print the assembled tree."""
-    transport, client = open_client_or_fail(net_for(connect, lease_ms, zenoh_config), keys_for(society), "cli-org")
+    net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys_for(society).society)
+    transport, client = open_client_or_fail(net, keys_for(society), "cli-org", keys_dir, member)
     try:
         nodes = client.org_nodes(timeout_s)
     finally:

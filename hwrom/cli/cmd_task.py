@@ -14,8 +14,8 @@ from robot_agent.kinds import kind_of
 from schemas import Task
 
 from .client import TaskRefused
-from .common import (DEFAULT_CONNECT, Connect, LeaseMs, Society, ZenohConfig, err, fail, keys_for, net_for,
-                     open_client_or_fail)
+from .common import (DEFAULT_CONNECT, Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for,
+                     net_for, open_client_or_fail)
 
 app = typer.Typer(help="Tasks of a running society.", no_args_is_help=True)
 
@@ -43,6 +43,8 @@ def submit(
     connect: Connect = DEFAULT_CONNECT,
     lease_ms: LeaseMs = 1000,
     zenoh_config: ZenohConfig = None,
+    keys_dir: KeysDir = None,
+    member: Member = "cli",
 ) -> None:
     """Submit a task; exits 0 once a society leader accepted it (or it finished, with --wait)."""
     try:
@@ -55,7 +57,8 @@ def submit(
         fail(str(exc.args[0] if isinstance(exc, KeyError) else exc))
     # the client's own id names its inbox key: short and unique per run, whatever the task id is
     client_id = f"cli-{os.getpid()}-{secrets.token_hex(4)}"
-    transport, client = open_client_or_fail(net_for(connect, lease_ms, zenoh_config), keys_for(society), client_id)
+    net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys_for(society).society)
+    transport, client = open_client_or_fail(net, keys_for(society), client_id, keys_dir, member)
     try:
         try:
             track = client.submit(task)  # checked against the running world's walls and obstacles first

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from pathlib import Path
 from typing import Annotated, NoReturn
 
 import typer
@@ -30,6 +31,10 @@ SuspectS = Annotated[float | None, typer.Option(
     "--suspect-s", min=0.01, max=600.0, help="A leader not heard this long is suspected and replaced, s "
     "(overrides failure_detection.suspect_s; default 3; must exceed the heartbeat)")]
 DEFAULT_CONNECT = ["tcp/127.0.0.1:7447"]
+#: a secured society's keystore and the tool certificate to speak as (docs/security.md)
+KeysDir = Annotated[Path | None, typer.Option("--keys", envvar="HWROM_KEYS",
+                                              help="Keystore of a secured society (mutual TLS, signed messages)")]
+Member = Annotated[str, typer.Option("--as", help="The keystore's certificate to use (cli, harness, viewer)")]
 
 
 def given(**flags: object) -> str:
@@ -50,13 +55,17 @@ def unreachable(exc: RouterUnreachable) -> NoReturn:
     fail(f"{exc}: {exc.hint}", 1)
 
 
-def open_client_or_fail(net: NetConfig, keys: Keys, client_id: str):
-    """:func:`hwrom.cli.client.open_client`, or the one-line error when no router answers."""
+def open_client_or_fail(net: NetConfig, keys: Keys, client_id: str, keys_dir: Path | None = None,
+                        member: str = "cli"):
+    """:func:`hwrom.cli.client.open_client`, or the one-line error when no router answers (for a secured
+    society, ``keys_dir``: the reason its router refused us)."""
     from .client import open_client
 
     try:
         return open_client(net, keys, client_id)
     except RouterUnreachable as exc:
+        if keys_dir is not None:
+            refused(net, exc, keys_dir, member)
         unreachable(exc)
 
 
@@ -67,8 +76,27 @@ def keys_for(society: str) -> Keys:
         raise typer.BadParameter(str(exc), param_hint="--society") from None
 
 
-def net_for(connect: list[str], lease_ms: int, zenoh_config: str | None) -> NetConfig:
-    return NetConfig(connect=tuple(connect or DEFAULT_CONNECT), lease_ms=lease_ms, config_file=zenoh_config)
+def net_for(connect: list[str], lease_ms: int, zenoh_config: str | None, keys_dir: Path | None = None,
+            member: str = "cli", society: str = "default") -> NetConfig:
+    """How a tool joins; with ``keys_dir``, over mutual TLS as ``member`` (a bad keystore: one line, exit 2)."""
+    if keys_dir is None:
+        return NetConfig(connect=tuple(connect or DEFAULT_CONNECT), lease_ms=lease_ms, config_file=zenoh_config)
+    from hwrom.secure.keystore import KeystoreError
+    from hwrom.secure.tool import tool_net
+
+    try:
+        return tool_net(keys_dir, member, tuple(connect or DEFAULT_CONNECT), lease_ms, society)
+    except KeystoreError as exc:
+        fail(f"--keys: {exc}")
+
+
+def refused(net: NetConfig, exc: Exception, keys_dir: Path | None = None, member: str = "cli") -> NoReturn:
+    """Fail with one line saying why no router took the session (for a secured one, the reason it refused)."""
+    if keys_dir is not None:
+        from hwrom.secure.tool import why_refused
+
+        fail(f"cannot reach a router: {why_refused(net, keys_dir, member)}")
+    fail(f"cannot reach a router at {', '.join(net.connect)}: {str(exc).splitlines()[0]}")
 
 
 def setup_logging(verbose: bool) -> None:
