@@ -20,7 +20,7 @@ from hwrom.secure.keystore import Keystore
 from hwrom.secure.preflight import explain_refusal, probe
 from hwrom_net.roster import Roster
 from hwrom_net.secure import Identity, router_pairs, tls_pairs
-from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
+from hwrom_net.transport import EmbeddedRouter, NetConfig, RouterUnreachable, Transport
 
 pytestmark = pytest.mark.processes
 
@@ -109,10 +109,10 @@ def _sees_subscriber(t: Transport, key: str, timeout_s: float) -> bool:
 
 def test_outsiders_cannot_connect(society, tmp_path: Path) -> None:
     store, router, _ = society
-    with pytest.raises(zenoh.ZError):
+    with pytest.raises((zenoh.ZError, RouterUnreachable)):  # zenoh says only "Unable to connect"
         client(store.root, None, router.endpoint).close()
     other = Keystore.init(tmp_path / "other", SOC, ["r01"])
-    with pytest.raises(zenoh.ZError):
+    with pytest.raises((zenoh.ZError, RouterUnreachable)):  # zenoh says only "Unable to connect"
         client(other.root, "r01", router.endpoint).close()
     # the reason Zenoh does not give, named by our own handshake
     assert "does not verify against our CA" in explain_refusal(router.endpoint, Identity(other.root, "r01"))
