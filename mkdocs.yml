@@ -52,4 +52,5 @@ nav:
       - The world: world.md
       - Clusters and the supervisor: cluster.md
       - The fault harness: harness.md
+      - Security: security.md
       - Performance: performance.md

@@ -171,8 +171,8 @@ def keys_markdown() -> str:
            "Everything a society says is under `hwrom/<society>/`, so societies can share one Zenoh network. "
            "Generated from `hwrom_net.keys.Keys` at build time.\n",
            "| key expression | what |\n|---|---|"]
-    for name, member in sorted(inspect.getmembers(type(k))):
-        if name.startswith("_") or name in ("society", "last_segment"):
+    for name, member in sorted(vars(type(k)).items()):
+        if name.startswith("_") or name in ("society",) or isinstance(member, (staticmethod, classmethod)):
             continue
         if isinstance(member, property):
             value, doc = getattr(k, name), member.__doc__

@@ -1,6 +1,8 @@
 """A local run: embedded router, world server, N robot processes, tasks, and a report.
 
-Used by ``hwrom up`` and ``hwrom demo``; also by the real-process tests.
+:class:`LocalSociety` is a society on this machine for as long as a ``with`` block (the Python API,
+``hwrom.LocalSociety``); :func:`run_scenario` runs a scenario to its end on one (``hwrom up``,
+``hwrom demo``, ``hwrom chaos``, the benchmarks and the real-process tests).
 """
 
 from __future__ import annotations
@@ -13,13 +15,13 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
-from hwrom_net.eventlog import write_merged
+from hwrom_net.eventlog import read_run, write_merged
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
-from schemas import Profile
+from schemas import Profile, Task
 from schemas.scenario import Scenario
 
-from .client import SocietyClient
+from .client import SocietyClient, TaskTrack
 from .org import assemble, levels
 from .procs import ProcessGroup
 
@@ -117,103 +119,242 @@ def _record_org(client: SocietyClient, history: list[dict]) -> None:
 SNAPSHOT_WAIT_PERIODS = 1.5
 
 
+class LocalSociety:
+    """A society on this machine: an embedded router, the world server and the scenario's robots, each
+    robot its own process, for as long as the ``with`` block (or until :meth:`close`).
+
+    ::
+
+        from hwrom import LocalSociety, load_scenario, Task
+
+        with LocalSociety(load_scenario("visit", robots=3)) as society:
+            society.submit(Task(id="t1", kind="visit", params={"x": 4, "y": 4}))
+            society.wait(["t1"], timeout_s=60)
+            print(society.org())
+        print(society.report["tasks_done"])
+
+    The scenario's own tasks are not submitted: :func:`run_scenario` does that. Leaving the block stops
+    every process the society started (by pid, robots first), merges their events into the run
+    directory's ``events.jsonl`` and writes ``report.json`` (:attr:`report`). ``society.json`` in the run
+    directory names the society and its router's endpoint while it runs, for ``hwrom org``, ``task`` and
+    ``fault`` started elsewhere.
+
+    Raises (on entering): RunFailed when a process exits during start-up or the robots are not all up
+    within ``opts.start_timeout_s`` (everything started is stopped again first); KeystoreError for a
+    secured run whose keys cannot be made or read.
+    """
+
+    def __init__(self, sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None) -> None:
+        self.scenario, self.opts = sc, opts
+        self.keys = Keys(sc.society)
+        self.run_dir = new_run_dir(opts.runs_dir)
+        self.report: dict | None = None  #: the run's report, once closed
+        self.client: SocietyClient | None = None
+        self.group: ProcessGroup | None = None
+        self.endpoint: str | None = None
+        self.org_history: list[dict] = []
+        self._say = progress or (lambda c, msg: None)
+        self._router: EmbeddedRouter | None = None
+        self._transport: Transport | None = None
+        self._injector = None
+        self._started_at = datetime.now(timezone.utc)
+        self._t0 = time.monotonic()
+
+    # --- life ----------------------------------------------------------------------------------
+    def start(self) -> "LocalSociety":
+        """Start the router, the world and the robots; return once every robot and the world are up.
+
+        Raises: RunFailed, as the class says; the society is closed by then.
+        """
+        try:
+            self._start()
+        except BaseException as exc:
+            self.close("failed", str(exc) if isinstance(exc, RunFailed) else f"{type(exc).__name__}: {exc}",
+                       stats={})
+            raise
+        return self
+
+    def _start(self) -> None:
+        sc, opts = self.scenario, self.opts
+        ids = robot_ids(sc.robots)
+        (self.run_dir / "scenario.json").write_text(sc.model_dump_json(indent=2))
+        secure = None
+        if opts.secure:  # raises KeystoreError, naming the member, before any process starts
+            from hwrom.secure.run import SecureRun
+
+            secure = SecureRun.prepare(self.run_dir, sc.society, ids, opts.keys_dir)
+        self._router = EmbeddedRouter(lease_ms=opts.lease_ms, config_file=None,
+                                      **(secure.router_kwargs() if secure else {})).__enter__()
+        self.endpoint = self._router.endpoint
+        net = secure.client_net(self.endpoint, opts.lease_ms) if secure else \
+            NetConfig(connect=(self.endpoint,), lease_ms=opts.lease_ms, config_file=opts.zenoh_config)
+        self._transport = Transport(net)
+        self.client = client = SocietyClient(self._transport, self.keys, "hwrom-up")
+        (self.run_dir / "society.json").write_text(json.dumps(
+            {"society": sc.society, "endpoint": self.endpoint, "secure": opts.secure}))
+        self.group = group = ProcessGroup(self.run_dir, spawn=opts.spawn)
+        if opts.with_world:
+            group.spawn("world", world_args(sc, self.endpoint, self.run_dir, opts, secure))
+        for i, rid in enumerate(ids):
+            pose = None if opts.with_world else (float(i), 0.0)
+            group.spawn(rid, robot_args(rid, sc, self.endpoint, self.run_dir, opts, pose, secure=secure))
+        self._say(client, f"starting {len(ids)} robots")
+        up = client.wait_for(lambda: len(client.alive_robots()) >= len(ids) and
+                             (not opts.with_world or client.world_up()) or bool(group.exited()),
+                             opts.start_timeout_s, poll_s=0.2)
+        if group.exited():
+            dead = ", ".join(f"{p.name} (exit {p.popen.returncode}, see {p.log_path})" for p in group.exited())
+            raise RunFailed(f"process exited during start-up: {dead}")
+        if not up:
+            raise RunFailed(f"only {len(client.alive_robots())} of {len(ids)} robots came up "
+                            f"within {opts.start_timeout_s:.0f} s")
+
+    def close(self, result: str = "stopped", reason: str = "", org=None, stats: dict | None = None) -> dict:
+        """Stop every process, merge the events, write and return the report (once; later calls return it).
+
+        ``result`` and ``reason`` are the report's; ``org`` and ``stats`` what was read at the end (read
+        here when not given and the society is up).
+        """
+        if self.report is not None:
+            return self.report
+        exit_codes: dict[str, int] = {}
+        try:
+            if self.client is not None and self.group is not None and org is None and stats is None \
+                    and not self.group.exited():
+                org, stats = assemble(self.client.org_nodes()), self.client.stats()
+        finally:
+            if self.group is not None:
+                exit_codes = self.group.stop_all()
+            if self._transport is not None:
+                self._transport.close()
+            if self._router is not None:
+                self._router.__exit__(None, None, None)
+            (self.run_dir / "society.json").unlink(missing_ok=True)
+        events = write_merged(self.run_dir)  # every process's events, ordered by time, into events.jsonl
+        report = build_report(self.scenario, self.run_dir, self._started_at, time.monotonic() - self._t0, result,
+                              reason, self.client, org, stats or {}, events, exit_codes)
+        report["organisation_history"] = self.org_history
+        (self.run_dir / "report.json").write_text(json.dumps(report, indent=2))
+        self.report = report
+        return report
+
+    def __enter__(self) -> "LocalSociety":
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- what a user does with it ----------------------------------------------------------------
+    def _up(self) -> SocietyClient:
+        if self.client is None or self.report is not None:
+            raise RuntimeError("the society is not running (use it inside its with block)")
+        return self.client
+
+    def submit(self, task: Task) -> TaskTrack:
+        """Submit ``task`` (at least once, idempotent by id); its track follows its state.
+
+        Raises: TaskRefused when it goes out of the world or into an obstacle (nothing is sent).
+        """
+        return self._up().submit(task)
+
+    def wait(self, task_ids: list[str] | None = None, timeout_s: float = 60.0) -> bool:
+        """Wait until the tasks named (default: every task submitted) are done or failed; True if they are."""
+        client = self._up()
+
+        def final() -> bool:
+            tracks = [client.tracks[t] for t in task_ids if t in client.tracks] if task_ids else \
+                list(client.tracks.values())
+            return bool(tracks) and len(tracks) == len(task_ids or tracks) and all(t.final for t in tracks)
+
+        return client.wait_for(final, timeout_s)
+
+    def org(self, timeout_s: float = 2.0):
+        """The organisation as it stands (an :class:`schemas.OrgNode` tree), or None before any leader."""
+        return assemble(self._up().org_nodes(timeout_s=timeout_s))
+
+    def events(self) -> list[dict]:
+        """Every event every process of the society wrote so far, ordered by time."""
+        return read_run(self.run_dir)
+
+    def fault(self, action: str, robot: str, *, active: bool = True, value: float | None = None) -> dict:
+        """Inject a fault (``kill``, ``pause``, ``resume``, ``restart``, ``actuator``, ``sensor``,
+        ``battery``, ``radio``, ``partition``) as ``hwrom fault`` does, recorded in the run's history.
+
+        Raises: FaultError for a robot this society does not have.
+        """
+        client = self._up()
+        if self._injector is None:
+            from hwrom.harness.faults import Injector
+            from hwrom_net.eventlog import EventLog
+
+            self._injector = Injector(client.t, client.keys, EventLog(self.run_dir, "harness"),
+                                      pid_of=self._pid_of, restart=self._restart)
+        return self._injector.inject(action, robot, active=active, value=value)
+
+    def _pid_of(self, robot: str) -> int | None:
+        procs = [p for p in (self.group.procs if self.group else []) if p.name == robot]
+        return procs[-1].popen.pid if procs and procs[-1].popen.poll() is None else None
+
+    def _restart(self, robot: str) -> int:
+        assert self.group is not None
+        return self.group.start_again(robot).popen.pid
+
+
 def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None,
                  tick: Tick | None = None) -> dict:
-    """Run ``sc`` to the end; returns the report (also written to ``<run dir>/report.json``).
+    """Run ``sc`` to the end: start its society, submit its tasks, wait for them (and every evader's
+    capture) or its ``timeout_s``; returns the report (also written to ``<run dir>/report.json``).
 
     The report's ``result`` is ``"ok"`` only when every task is done.
     """
-    run_dir = new_run_dir(opts.runs_dir)
-    keys = Keys(sc.society)
-    started = datetime.now(timezone.utc)
-    t0 = time.monotonic()
-    ids = robot_ids(sc.robots)
-    result, reason = "failed", ""
-    org = None
-    stats: dict[str, dict] = {}
-    exit_codes: dict[str, int] = {}
-    client: SocietyClient | None = None
-    org_history: list[dict] = []
-    (run_dir / "scenario.json").write_text(sc.model_dump_json(indent=2))
-    secure = None
-    if opts.secure:  # raises KeystoreError, naming the member, before any process starts
-        from hwrom.secure.run import SecureRun
+    soc = LocalSociety(sc, opts, progress)
+    try:
+        soc.start()
+    except RunFailed:
+        return soc.report
+    client, group, run_dir, say = soc.client, soc.group, soc.run_dir, soc._say
+    result, reason, org, stats = "failed", "", None, {}
+    try:
+        say(client, "submitting tasks")
+        for task in sc.tasks:
+            client.submit(task)
+        evaders = {e.id for e in sc.world.evaders}
+        deadline = time.monotonic() + sc.timeout_s
 
-        secure = SecureRun.prepare(run_dir, sc.society, ids, opts.keys_dir)
-    with EmbeddedRouter(lease_ms=opts.lease_ms, config_file=None, **(secure.router_kwargs() if secure else {})) \
-            as router:
-        net = secure.client_net(router.endpoint, opts.lease_ms) if secure else \
-            NetConfig(connect=(router.endpoint,), lease_ms=opts.lease_ms, config_file=opts.zenoh_config)
-        transport = Transport(net)
-        try:
-            client = SocietyClient(transport, keys, "hwrom-up")
-            group = ProcessGroup(run_dir, spawn=opts.spawn)
-            try:
-                if opts.with_world:
-                    group.spawn("world", world_args(sc, router.endpoint, run_dir, opts, secure))
-                for i, rid in enumerate(ids):
-                    pose = None if opts.with_world else (float(i), 0.0)
-                    group.spawn(rid, robot_args(rid, sc, router.endpoint, run_dir, opts, pose, secure=secure))
-                say = progress or (lambda c, msg: None)
-                say(client, f"starting {len(ids)} robots")
-                up = client.wait_for(lambda: len(client.alive_robots()) >= len(ids) and
-                                     (not opts.with_world or client.world_up()) or bool(group.exited()),
-                                     opts.start_timeout_s, poll_s=0.2)
-                if group.exited():
-                    dead = ", ".join(f"{p.name} (exit {p.popen.returncode}, see {p.log_path})" for p in group.exited())
-                    raise RunFailed(f"process exited during start-up: {dead}")
-                if not up:
-                    raise RunFailed(f"only {len(client.alive_robots())} of {len(ids)} robots came up "
-                                    f"within {opts.start_timeout_s:.0f} s")
-                say(client, "submitting tasks")
-                for task in sc.tasks:
-                    client.submit(task)
-                evaders = {e.id for e in sc.world.evaders}
-                deadline = time.monotonic() + sc.timeout_s
+        def finished() -> bool:
+            return client.all_final and evaders <= client.captured()
 
-                def finished() -> bool:
-                    return client.all_final and evaders <= client.captured()
-
-                last_org = 0.0
-                while not finished() and time.monotonic() < deadline:
-                    client.pump(0.1)
-                    if tick is not None:
-                        tick(client, group, run_dir)
-                    say(client, "running")
-                    if time.monotonic() - last_org >= ORG_EVERY_S:
-                        last_org = time.monotonic()
-                        _record_org(client, org_history)
-                if tick is not None:
-                    tick(client, group, run_dir, ending=True)
-                say(client, "finished")
-                if opts.with_world:  # the report shows the world as it ended, not as it was up to a snapshot ago
-                    last = client.snapshot.step if client.snapshot is not None else -1
-                    client.wait_for(lambda: client.snapshot is not None and client.snapshot.step > last,
-                                    min(10.0, SNAPSHOT_WAIT_PERIODS / sc.world.snapshot_hz))
-                tracks = list(client.tracks.values()) + list(client.discovered.values())
-                if not finished():
-                    missing = sorted(evaders - client.captured())
-                    reason = f"timeout after {sc.timeout_s:.0f} s: " + ", ".join(
-                        [f"{t.task.id} {t.state}" for t in tracks if not t.final] + [f"{e} not captured" for e in missing])
-                elif all(t.state == "done" for t in tracks):
-                    result = "ok"
-                else:
-                    reason = "; ".join(f"{t.task.id}: {t.rejected or t.reason}" for t in tracks if t.state != "done")
-                _record_org(client, org_history)
-                org = assemble(client.org_nodes())
-                stats = client.stats()
-                client.pump(0.0)
-            except RunFailed as exc:
-                reason = str(exc)
-            finally:
-                exit_codes = group.stop_all()
-        finally:
-            transport.close()
-    events = write_merged(run_dir)  # every process's events, ordered by time, into events.jsonl
-    report = build_report(sc, run_dir, started, time.monotonic() - t0, result, reason, client, org, stats,
-                          events, exit_codes)
-    report["organisation_history"] = org_history
-    (run_dir / "report.json").write_text(json.dumps(report, indent=2))
+        last_org = 0.0
+        while not finished() and time.monotonic() < deadline:
+            client.pump(0.1)
+            if tick is not None:
+                tick(client, group, run_dir)
+            say(client, "running")
+            if time.monotonic() - last_org >= ORG_EVERY_S:
+                last_org = time.monotonic()
+                _record_org(client, soc.org_history)
+        if tick is not None:
+            tick(client, group, run_dir, ending=True)
+        say(client, "finished")
+        if opts.with_world:  # the report shows the world as it ended, not as it was up to a snapshot ago
+            last = client.snapshot.step if client.snapshot is not None else -1
+            client.wait_for(lambda: client.snapshot is not None and client.snapshot.step > last,
+                            min(10.0, SNAPSHOT_WAIT_PERIODS / sc.world.snapshot_hz))
+        tracks = list(client.tracks.values()) + list(client.discovered.values())
+        if not finished():
+            missing = sorted(evaders - client.captured())
+            reason = f"timeout after {sc.timeout_s:.0f} s: " + ", ".join(
+                [f"{t.task.id} {t.state}" for t in tracks if not t.final] + [f"{e} not captured" for e in missing])
+        elif all(t.state == "done" for t in tracks):
+            result = "ok"
+        else:
+            reason = "; ".join(f"{t.task.id}: {t.rejected or t.reason}" for t in tracks if t.state != "done")
+        _record_org(client, soc.org_history)
+        org = assemble(client.org_nodes())
+        stats = client.stats()
+        client.pump(0.0)
+    finally:
+        report = soc.close(result, reason, org, stats)
     return report
 
 
