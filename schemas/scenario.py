@@ -71,7 +71,7 @@ class WorldSpec(Frozen):
     snapshot_hz: PosFloat = Field(default=2.0, le=60.0)
     #: the world writes every body's place to its events file this often (0: never): the run history's
     #: picture of the world, for replay and for a checker to see where the bodies were
-    trace_hz: float = Field(default=1.0, ge=0.0, le=60.0, allow_inf_nan=False)
+    trace_hz: float = Field(default=5.0, ge=0.0, le=60.0, allow_inf_nan=False)
     rays: int = Field(default=8, ge=0, le=64)
     obstacles: tuple[Rect | Circle, ...] = ()
     evaders: tuple[EvaderSpec, ...] = ()

@@ -40,6 +40,9 @@ MAX_INBOX_PER_STEP = 5000
 #: Seconds between two warnings of the same kind (the rest are counted and summarised).
 WARN_INTERVAL_S = 1.0
 SOURCE = "world"  #: the ``robot`` field of the world's run events
+#: up to this many bodies every due trace is written; beyond, only every k-th (k = ceil(bodies / this)),
+#: so the file grows by at most this many rows per trace period (a ``trace_thinned`` event says so)
+TRACE_FULL_BODIES = 1000
 
 
 class RateLimitedLog:
@@ -76,6 +79,8 @@ class WorldDriver:
         self.late_steps_dropped = 0
         self._sense_pubs: dict[str, Publisher] = {}
         self._handlers = {"cmd": self._on_cmd, "body": self._on_body, "fault": self._on_fault}
+        self._trace_due = 0  #: due traces so far (thinning keeps every ``_trace_every``-th)
+        self._trace_every = 1
 
     def declare(self) -> None:
         t, k = self.transport, self.keys
@@ -200,14 +205,27 @@ class WorldDriver:
         if _due(w.steps, w.spec.snapshot_hz, w.spec.physics_hz):
             snap = w.snapshot()
             self._snapshot_pub.put(encode(snap))
-        if w.spec.trace_hz > 0 and _due(w.steps, w.spec.trace_hz, w.spec.physics_hz):
+        if w.spec.trace_hz > 0 and _due(w.steps, w.spec.trace_hz, w.spec.physics_hz) and self._trace_kept():
             self.write_trace(snap if snap is not None else w.snapshot())
 
+    def _trace_kept(self) -> bool:
+        """Whether this due trace is written: all of them up to ``TRACE_FULL_BODIES`` bodies, every k-th beyond."""
+        w = self.world
+        n = len(w.robot_ids) + len(w.spec.evaders) + len(w.spec.boxes)
+        every = max(1, -(-n // TRACE_FULL_BODIES))
+        if every != self._trace_every:
+            self._trace_every = every
+            self.events.write("trace_thinned", bodies=n, every=every, hz=round(w.spec.trace_hz / every, 3))
+        self._trace_due += 1
+        return (self._trace_due - 1) % every == 0
+
     def write_trace(self, snap: WorldSnapshot) -> None:
-        """Every body's place (cm) into the world's events file: ``trace`` ``{step, t, bodies: [[id, kind, x,
-        y], ...]}``. It reaches the file as it is taken, so the history has the world up to a crash."""
+        """Every body's place and velocity into the world's events file: ``trace`` ``{step, t, bodies: [[id, kind,
+        x, y, vx, vy], ...]}`` (m to the cm, m/s to the cm/s; heading is the velocity's direction). It reaches
+        the file as it is taken, so the history has the world up to a crash."""
         self.events.write("trace", step=snap.step, t=round(snap.t, 3),
-                          bodies=[[b.id, b.kind, round(b.x, 2), round(b.y, 2)] for b in snap.bodies])
+                          bodies=[[b.id, b.kind, round(b.x, 2), round(b.y, 2), round(b.vx, 2), round(b.vy, 2)]
+                                  for b in snap.bodies])
 
     def publish_sensing(self) -> None:
         ids = self.world.present_robot_ids()

@@ -259,7 +259,7 @@ def test_every_bodys_place_is_traced_into_the_events_file_at_its_rate(tmp_path: 
         if trace:  # read before the file is closed: each trace is on disk as it is taken
             assert trace[0]["step"] == 60 and trace[1]["t"] == pytest.approx(2.0)
             assert {b[0]: b[1] for b in trace[0]["bodies"]} == {"r1": "robot", "e1": "evader"}
-            assert [b[2:] for b in trace[0]["bodies"] if b[0] == "r1"] == [[2.0, 3.0]]  # it did not move
+            assert [b[2:] for b in trace[0]["bodies"] if b[0] == "r1"] == [[2.0, 3.0, 0.0, 0.0]]  # it did not move
         events.close()
 
 
