@@ -15,7 +15,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-pythons install clean bench docs
+.PHONY: demo test test-pythons install clean bench docs browser
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -36,10 +36,17 @@ install: $(STAMP)
 demo: install
 	$(BIN)/hwrom demo
 
+# The browser tests (tests/view) drive Debian's chromium through Playwright (Playwright's own browser
+# download is not reachable everywhere): installed with apt as root when missing, silent when present.
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } || \
+		echo "chromium missing (apt-get install chromium as root): the browser tests will be skipped"
+
 # Two pytest runs side by side, one per core: the tests that start real processes, one after another
 # (they share the machine's cores, and some find their robots by id on the whole machine), and the
 # in-process tests, whose output follows when both are done. Either failing fails the target.
-test: install
+test: install browser
 	@$(BIN)/python -m pytest -q -m "not processes" -p no:cacheprovider > .pytest-inprocess.log 2>&1 & pid=$$!; \
 	$(BIN)/python -m pytest -q -m processes; a=$$?; \
 	wait $$pid; b=$$?; echo "--- in-process tests:"; cat .pytest-inprocess.log; exit $$(( a || b ))
