@@ -11,6 +11,7 @@ from hwrom_net.lifecycle import die_with_parent
 
 from . import (cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_keys, cmd_kinds, cmd_org,
                cmd_task, cmd_up)
+from . import cmd_view
 
 app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
@@ -25,6 +26,7 @@ app.command()(cmd_org.org)
 app.command()(cmd_check.check)
 app.command()(cmd_kinds.kinds)
 app.command()(cmd_chaos.chaos)
+for _command in (cmd_view.view, cmd_view.replay): app.command()(_command)
 app.add_typer(cmd_task.app, name="task")
 app.add_typer(cmd_fault.app, name="fault")
 app.add_typer(cmd_bench.app, name="bench")

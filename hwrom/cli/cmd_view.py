@@ -1,0 +1,71 @@
+"""``hwrom view`` (the browser dashboard) and ``hwrom replay`` (pictures of a run)."""
+
+from __future__ import annotations
+
+import webbrowser
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .common import err, fail
+
+RunDirArg = Annotated[Path, typer.Argument(help="A run directory (runs/<time>), finished or still running")]
+
+
+def view(
+    run_dir: RunDirArg,
+    host: Annotated[str, typer.Option("--host", help="Address to listen on (localhost only by default)")] = "127.0.0.1",
+    port: Annotated[int, typer.Option("--port", min=0, max=65535, help="Port (0: any free one)")] = 8765,
+    allow_faults: Annotated[bool, typer.Option("--allow-faults", help="Let the page inject faults (kill, pause, "
+                                               "partition ...) through `hwrom fault`, with a session token")] = False,
+    push_hz: Annotated[float, typer.Option("--push-hz", min=0.5, max=30.0, help="Live states pushed this often, Hz")]
+    = 5.0,
+    open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default browser")] = False,
+) -> None:
+    """Serve a live or finished run to a browser: the arena, the organisation tree, the timeline, playback."""
+    try:
+        from hwrom.view.history import HistoryError
+        from hwrom.view.server import ViewOptions, make_app, serve
+        from hwrom.view.source import RunDirSource
+    except ImportError as exc:
+        fail(f"hwrom view needs the view extra (pip install 'hwrom[view]'): {exc}")
+    try:
+        source = RunDirSource(run_dir)
+    except HistoryError as exc:
+        fail(str(exc))
+    app = make_app(source, ViewOptions(push_hz=push_hz, allow_faults=allow_faults))
+
+    def ready(url: str) -> None:
+        err.print(f"hwrom view: {url} ({'live' if not source.finished() else 'finished'} run {run_dir}"
+                  f"{'; faults allowed' if allow_faults else ''})", highlight=False)
+        if open_browser:
+            webbrowser.open(url)
+    try:
+        serve(app, host, port, ready)
+    except OSError as exc:
+        fail(f"--port {port}: cannot listen on {host}:{port}: {exc.strerror or exc}")
+
+
+def replay(
+    run_dir: RunDirArg,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output file: .png (trajectories and the tree), "
+                                      ".gif or .mp4 (an animation; .mp4 needs ffmpeg)")],
+    at: Annotated[list[float], typer.Option("--at", help="PNG: show the organisation at this time, s since the "
+                                            "run's start (repeatable; default: around the first fault, and the end)")]
+    = [],
+    fps: Annotated[float, typer.Option("--fps", min=1.0, max=60.0, help="Animation frames per second")] = 10.0,
+    speed: Annotated[float, typer.Option("--speed", min=0.1, max=100.0, help="Animation: run seconds per "
+                                         "second of film")] = 4.0,
+) -> None:
+    """Draw a finished (or killed) run: a PNG, a GIF or an MP4."""
+    try:
+        from hwrom.view.history import HistoryError, load
+        from hwrom.view.replay import ReplayError, render
+    except ImportError as exc:
+        fail(f"hwrom replay needs the view extra (pip install 'hwrom[view]'): {exc}")
+    try:
+        frames = render(load(run_dir), out, at or None, fps=fps, speed=speed)
+    except (HistoryError, ReplayError) as exc:
+        fail(str(exc))
+    err.print(f"wrote {out} ({frames} frame{'s' if frames != 1 else ''})", highlight=False)
