@@ -153,16 +153,24 @@ def make_app(source: RunDirSource, opts: ViewOptions, inject: Injector | None = 
     return app
 
 
-def serve(app: Starlette, host: str, port: int, ready: Callable[[str], None] | None = None) -> None:
-    """Run ``app`` with uvicorn until interrupted; ``ready(url)`` once it listens (port 0: any free port)."""
+def _listen(host: str, port: int):
     import socket
-
-    import uvicorn
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind((host, port))
-    url = f"http://{host}:{sock.getsockname()[1]}/"
+    return sock, f"http://{host}:{sock.getsockname()[1]}/"
+
+
+def serve(app: Starlette, host: str, port: int, ready: Callable[[str], None] | None = None) -> None:
+    """Run ``app`` with uvicorn until interrupted; ``ready(url)`` once it listens (port 0: any free port).
+
+    Raises:
+        OSError: the address cannot be bound.
+    """
+    import uvicorn
+
+    sock, url = _listen(host, port)
     server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
     if ready is not None:
         ready(url)
@@ -170,3 +178,22 @@ def serve(app: Starlette, host: str, port: int, ready: Callable[[str], None] | N
         server.run(sockets=[sock])
     finally:
         sock.close()
+
+
+class Background:
+    """``app`` served by uvicorn on a thread of this process (tests, embedding); :meth:`stop` ends it."""
+
+    def __init__(self, app: Starlette, host: str = "127.0.0.1", port: int = 0) -> None:
+        import threading
+
+        import uvicorn
+
+        self._sock, self.url = _listen(host, port)
+        self._server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
+        self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [self._sock]}, daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        self._server.should_exit = True
+        self._thread.join(timeout_s)
+        self._sock.close()

@@ -65,8 +65,11 @@ class RunDirSource:
         return len(new)
 
     def finished(self) -> bool:
-        """Whether the run has ended (its report is written)."""
-        return (self.run_dir / "report.json").is_file()
+        """Whether the run has ended: its report is written, or its world recorded its stop."""
+        if (self.run_dir / "report.json").is_file():
+            return True
+        with self.lock:
+            return any(e.get("robot") == "world" and e.get("name") == "stopped" for e in self.history.events[-50:])
 
     def society(self) -> str | None:
         try:

@@ -32,6 +32,7 @@ function main(meta) {
     $("clock").textContent = `+${state.t.toFixed(1)} s / ${view.duration.toFixed(1)} s`;
     $("society").textContent = `society leader ${state.society.leader || "-"} term ${state.society.term}`;
     document.body.dataset.t = state.t;
+    if (meta.allow_faults && !$("fault-robot").options.length) fillRobots(state);
   }
 
   async function fetchAt(t) {
@@ -90,17 +91,15 @@ function main(meta) {
   }
 }
 
+function fillRobots(state) {
+  const ids = state.bodies.filter((b) => b.kind === "robot").map((b) => b.id);
+  $("fault-robot").replaceChildren(...ids.map((r) => new Option(r, r)));
+}
+
 function setupFaults(meta) {
   const form = $("faults");
   form.hidden = false;
   for (const a of meta.faults) $("fault-action").add(new Option(a, a));
-  const robots = () => (view.shown ? view.shown.bodies.filter((b) => b.kind === "robot").map((b) => b.id) : []);
-  $("fault-robot").addEventListener("focus", () => {
-    const sel = $("fault-robot");
-    const keep = sel.value;
-    sel.replaceChildren(...robots().map((r) => new Option(r, r)));
-    sel.value = keep;
-  });
   form.addEventListener("submit", async (ev) => {
     ev.preventDefault();
     const body = { action: $("fault-action").value, robot: $("fault-robot").value };

@@ -35,13 +35,14 @@ export class Arena {
     let g = this.shapes.get(b.id);
     if (g) return g;
     g = el("g", { class: b.kind, "data-id": b.id }, this.bodies);
+    const turn = el("g", { class: "turn" }, g);  // rotated by the heading; the label is not
     if (b.kind === "robot") {
-      el("circle", { r: 0.4, class: "disc" }, g);
-      el("line", { x1: 0, y1: 0, x2: 0.75, y2: 0, stroke: "#000", "stroke-width": 0.1 }, g);
+      el("circle", { r: 0.4, class: "disc" }, turn);
+      el("line", { x1: 0, y1: 0, x2: 0.75, y2: 0, stroke: "#000", "stroke-width": 0.1 }, turn);
     } else if (b.kind === "evader") {
-      el("circle", { r: 0.35, fill: "#111", class: "disc" }, g);
+      el("circle", { r: 0.35, fill: "#111", class: "disc" }, turn);
     } else {
-      el("rect", { x: -0.5, y: -0.5, width: 1, height: 1, fill: "#a0522d", class: "disc" }, g);
+      el("rect", { x: -0.5, y: -0.5, width: 1, height: 1, fill: "#a0522d", class: "disc" }, turn);
     }
     const label = el("text", { "font-size": 0.6, transform: "scale(1 -1)", x: 0.45, y: -0.45 }, g);
     label.textContent = b.id;
@@ -56,7 +57,8 @@ export class Arena {
       seen.add(b.id);
       const g = this.body(b);
       const deg = (b.heading * 180) / Math.PI;
-      g.setAttribute("transform", `translate(${b.x} ${b.y}) rotate(${deg})`);
+      g.setAttribute("transform", `translate(${b.x} ${b.y})`);
+      g.querySelector(".turn").setAttribute("transform", `rotate(${deg})`);
       for (const [k, v] of [["x", b.x], ["y", b.y], ["team", b.team || ""], ["leader", b.leader || ""],
                             ["dead", b.dead], ["captured", b.captured]]) g.dataset[k] = v;
       const disc = g.querySelector(".disc");
@@ -66,6 +68,7 @@ export class Arena {
         disc.setAttribute("stroke", b.leader ? "#000" : colour);
         disc.setAttribute("stroke-width", b.leader === "society" ? 0.22 : b.leader ? 0.12 : 0.02);
         disc.setAttribute("r", b.leader ? 0.5 : 0.4);
+        if (b.dead) { disc.setAttribute("stroke", this.meta.fault_colour); disc.setAttribute("stroke-width", 0.12); }
       } else if (b.kind === "evader") {
         disc.setAttribute("fill", b.captured ? "#fff" : "#111");
         disc.setAttribute("stroke", "#111");
