@@ -17,6 +17,7 @@ from .org import as_rich
 from .run import RunOptions, run_scenario
 from .scenario import ScenarioError, load
 from schemas import OrgNode
+from hwrom.view.live import ViewProcess
 
 
 def _progress_table(client: SocietyClient, phase: str) -> Table:
@@ -54,14 +55,14 @@ def say_changes(client: SocietyClient, phase: str, seen: dict[str, tuple]) -> No
         print(f"{client.elapsed():7.1f} s  {line}", file=sys.stderr, flush=True)
 
 
-def _run(sc, opts: RunOptions, progress) -> dict:
+def _run(sc, opts: RunOptions, progress, tick=None) -> dict:
     """``run_scenario``, a keystore that cannot serve the run ending it with one line (``--secure``)."""
     if not opts.secure:
-        return run_scenario(sc, opts, progress)
+        return run_scenario(sc, opts, progress, tick)
     from hwrom.secure.keystore import KeystoreError
 
     try:
-        return run_scenario(sc, opts, progress)
+        return run_scenario(sc, opts, progress, tick)
     except KeystoreError as exc:
         fail(f"--keys: {exc}" if opts.keys_dir else str(exc))
 
@@ -69,7 +70,7 @@ def _run(sc, opts: RunOptions, progress) -> dict:
 def run_and_report(scenario: str, robots: int | None, seed: int | None, society: str | None, as_json: bool,
                    runs_dir: Path, lease_ms: int, zenoh_config: str | None, verbose: bool,
                    heartbeat_s: float | None = None, suspect_s: float | None = None, secure: bool = False,
-                   keys_dir: Path | None = None) -> None:
+                   keys_dir: Path | None = None, view: bool = False) -> None:
     setup_logging(verbose)
     try:
         sc = load(scenario, robots=robots, seed=seed, society=society,
@@ -87,6 +88,7 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
     if wrap:
         err.width = max(err.width, 200)  # a file has no width: lay the tree out whole
     last_table: list[Table] = []
+    tick = ViewProcess(lambda m: err.print(m, highlight=False, soft_wrap=True)) if view else None
     if err.is_terminal:
         with Live(console=err, refresh_per_second=4, transient=False) as live:
             last = [0.0]
@@ -96,7 +98,7 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
                     last[0] = client.elapsed()
                     live.update(_progress_table(client, phase))
 
-            report = _run(sc, opts, progress)
+            report = _run(sc, opts, progress, tick)
     else:
         seen: dict[str, tuple] = {}
 
@@ -105,9 +107,11 @@ def run_and_report(scenario: str, robots: int | None, seed: int | None, society:
             if phase == "finished":
                 last_table[:] = [_progress_table(client, phase)]
 
-        report = _run(sc, opts, progress)
+        report = _run(sc, opts, progress, tick)
         for table in last_table:
             err.print(table, soft_wrap=True)
+    if tick is not None:
+        tick.finish(interactive=err.is_terminal)
     err.print()
     if report.get("organisation"):
         err.print(as_rich(OrgNode.model_validate(report["organisation"])), soft_wrap=wrap)
@@ -139,10 +143,12 @@ def up(
                                          "link; without --keys, throwaway keys in the run directory")] = False,
     keys_dir: Annotated[Path | None, typer.Option("--keys", help="A keystore (hwrom keys init) for a secured "
                                                   "run; implies --secure")] = None,
+    view: Annotated[bool, typer.Option("--view", help="Serve the run to a browser (hwrom view) and print the URL")]
+    = False,
 ) -> None:
     """Start a router, the world and N robots; run the scenario's tasks; write runs/<time>/report.json."""
     run_and_report(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, verbose,
-                   heartbeat_s, suspect_s, secure, keys_dir)
+                   heartbeat_s, suspect_s, secure, keys_dir, view)
 
 
 def demo(
