@@ -342,7 +342,7 @@ class History:
         """Notable events after ``since`` (s): ``{t, name, robot, text}``, the ones :data:`TIMELINE` names."""
         out = []
         start = bisect.bisect_right(self._ts, (self.t0 or 0.0) + since)
-        last_elected: tuple[Any, ...] | None = None
+        shown: set[tuple[Any, ...]] = set()
         for e in self.events[start:]:
             name = e.get("name")
             if name not in TIMELINE:
@@ -352,10 +352,10 @@ class History:
             if name == "fault" and r == WORLD:
                 continue  # the harness records each fault it injects; the world's is the same one applied
             if name == "elected":
-                key = (d.get("leader"), e.get("term"), d.get("team"))
-                if key == last_elected or d.get("leader") != r:
+                key = (d.get("leader"), e.get("term"))
+                if key in shown or d.get("leader") != r:
                     continue  # each robot records the election it learned; the leader's own says it once
-                last_elected = key
+                shown.add(key)
             out.append({"t": round(float(e["ts"]) - (self.t0 or 0.0), 3), "name": name, "robot": r,
                         "term": int(e.get("term") or 0), "text": describe(name, r, d)})
         return out

@@ -22,23 +22,13 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 from .history import History  # noqa: E402
+from .palette import FAULT, IDLE, PALETTE, team_colour  # noqa: E402,F401
 
-#: team colours, in the order teams form (the browser view uses the same list)
-PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22",
-           "#7f7fff", "#ff4f9f")
-IDLE = "#9a9a9a"
-FAULT = "#d62728"
 FORMATS = (".png", ".gif", ".mp4")
 
 
 class ReplayError(ValueError):
     """A replay that cannot be made (bad output name, no ffmpeg for .mp4); one line."""
-
-
-def team_colour(team: str | None, order: list[str]) -> str:
-    if team is None or team not in order:
-        return IDLE
-    return PALETTE[order.index(team) % len(PALETTE)]
 
 
 def draw_arena(ax: Axes, arena: dict) -> None:

@@ -24,11 +24,13 @@ from starlette.responses import FileResponse, JSONResponse, Response, StreamingR
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from .replay import FAULT, IDLE, PALETTE
+from .palette import FAULT, IDLE, PALETTE
 from .source import RunDirSource
 
 STATIC = Path(__file__).parent / "static"
 #: faults the page may inject (the ``hwrom fault`` actions); partition takes the radio group as value
+#: how far back (s) each push looks for timeline entries another process recorded late
+LATE_S = 2.0
 PAGE_FAULTS = ("kill", "pause", "resume", "restart", "partition", "actuator", "radio")
 
 
@@ -106,15 +108,16 @@ def make_app(source: RunDirSource, opts: ViewOptions, inject: Injector | None = 
 
     async def stream(request: Request) -> Response:
         async def events() -> AsyncIterator[bytes]:
-            last_t = -1.0
+            last_t, sent = -1.0, set()
             while True:
                 if await request.is_disconnected():
                     return
                 await asyncio.to_thread(source.poll)
-                with source.lock:
-                    new = source.history.timeline(since=last_t)
+                with source.lock:  # a file read later may hold older events: look back, send each entry once
+                    new = [x for x in source.history.timeline(since=last_t - LATE_S) if _key(x) not in sent]
+                sent.update(_key(x) for x in new)
                 if new:
-                    last_t = new[-1]["t"]
+                    last_t = max(last_t, new[-1]["t"])
                 s = await asyncio.to_thread(state, None)
                 payload = {"state": s, "timeline": new, "live": not source.finished()}
                 yield f"data: {json.dumps(payload, separators=(',', ':'))}\n\n".encode()
@@ -151,6 +154,10 @@ def make_app(source: RunDirSource, opts: ViewOptions, inject: Injector | None = 
     app = Starlette(routes=routes)
     app.state.token = token
     return app
+
+
+def _key(entry: dict) -> tuple:
+    return entry["t"], entry["name"], entry["robot"], entry["text"]
 
 
 def _listen(host: str, port: int):

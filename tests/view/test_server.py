@@ -7,6 +7,8 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
+import pytest
+
 from hwrom.view.history import load
 from hwrom.view.server import ViewOptions
 
@@ -68,3 +70,30 @@ def test_a_fault_through_hwrom_faults_code_reports_its_one_line_error(serve, tmp
     code, body = post(s.url + "api/fault", {"action": "kill", "robot": "r99"},
                       {"Origin": s.url.rstrip("/"), "X-HWROM-Token": meta["token"]})
     assert code == 409 and body["ok"] is False and "unknown robot r99" in body["message"]
+
+
+def test_the_stream_pushes_a_growing_run_and_sends_each_timeline_entry_once(serve, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "scenario.json").write_text((RUN / "scenario.json").read_text())
+    files = {p.name: p.read_text().splitlines(keepends=True) for p in RUN.glob("*.events.jsonl")}
+    ts = sorted(json.loads(x)["ts"] for lines in files.values() for x in lines)
+    cut = ts[0] + 20.0  # the run as it stood 20 s in
+
+    def write(until: float) -> None:
+        for name, lines in files.items():
+            (run / name).write_text("".join(x for x in lines if json.loads(x)["ts"] <= until))
+    write(cut)
+    s = serve(run, ViewOptions(push_hz=20.0))
+    pushes = []
+    with urllib.request.urlopen(s.url + "api/stream", timeout=10) as r:
+        for line in r:
+            if line.startswith(b"data: "):
+                pushes.append(json.loads(line[6:]))
+                if len(pushes) == 3:
+                    write(ts[-1])  # the rest of the run arrives, up to the world's stop
+            if pushes and not pushes[-1]["live"]:
+                break
+    assert pushes[0]["state"]["t"] == pytest.approx(20.0, abs=0.5) and pushes[-1]["state"]["t"] > 50
+    entries = [(e["t"], e["text"]) for p in pushes for e in p["timeline"]]
+    assert len(entries) == len(set(entries)) == len(load(RUN).timeline())
