@@ -8,13 +8,17 @@ from typing import Annotated
 
 import typer
 
-from .common import err, fail
+from .common import Society, err, fail, keys_for, net_for
 
 RunDirArg = Annotated[Path, typer.Argument(help="A run directory (runs/<time>), finished or still running")]
 
 
 def view(
-    run_dir: RunDirArg,
+    run_dir: Annotated[Path | None, typer.Argument(help="A run directory (runs/<time>), finished or still running; "
+                                                   "or give --connect")] = None,
+    connect: Annotated[list[str], typer.Option("--connect", help="Zenoh endpoint of a live society's router "
+                                               "(instead of a run directory; repeatable)")] = [],
+    society: Society = "default",
     host: Annotated[str, typer.Option("--host", help="Address to listen on (localhost only by default)")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", min=0, max=65535, help="Port (0: any free one)")] = 8765,
     allow_faults: Annotated[bool, typer.Option("--allow-faults", help="Let the page inject faults (kill, pause, "
@@ -24,27 +28,46 @@ def view(
     open_browser: Annotated[bool, typer.Option("--open", help="Open the page in the default browser")] = False,
 ) -> None:
     """Serve a live or finished run to a browser: the arena, the organisation tree, the timeline, playback."""
+    if (run_dir is None) == (not connect):
+        raise typer.BadParameter("give a run directory or --connect ENDPOINT, not both", param_hint="RUN_DIR")
     try:
         from hwrom.view.history import HistoryError
         from hwrom.view.server import ViewOptions, make_app, serve
         from hwrom.view.source import RunDirSource
     except ImportError as exc:
         fail(f"hwrom view needs the view extra (pip install 'hwrom[view]'): {exc}")
-    try:
-        source = RunDirSource(run_dir)
-    except HistoryError as exc:
-        fail(str(exc))
+    transport = None
+    if run_dir is not None:
+        try:
+            source = RunDirSource(run_dir)
+        except HistoryError as exc:
+            fail(str(exc))
+        what = f"{'live' if not source.finished() else 'finished'} run {run_dir}"
+    else:
+        from hwrom.view.connect import ZenohSource, assemble_replies
+        from hwrom_net.transport import Transport
+
+        net = net_for(connect, 1000, None)
+        try:
+            transport = Transport(net)
+        except Exception as exc:  # noqa: BLE001 - the transport's own error type stays inside hwrom_net
+            fail(f"cannot reach a router at {', '.join(net.connect)}: {str(exc).splitlines()[0]}")
+        source = ZenohSource(transport, keys_for(society), assemble_replies)
+        source.connect = list(connect)
+        what = f"society {society} at {', '.join(connect)}"
     app = make_app(source, ViewOptions(push_hz=push_hz, allow_faults=allow_faults))
 
     def ready(url: str) -> None:
-        err.print(f"hwrom view: {url} ({'live' if not source.finished() else 'finished'} run {run_dir}"
-                  f"{'; faults allowed' if allow_faults else ''})", highlight=False)
+        err.print(f"hwrom view: {url} ({what}{'; faults allowed' if allow_faults else ''})", highlight=False)
         if open_browser:
             webbrowser.open(url)
     try:
         serve(app, host, port, ready)
     except OSError as exc:
         fail(f"--port {port}: cannot listen on {host}:{port}: {exc.strerror or exc}")
+    finally:
+        if transport is not None:
+            transport.close()
 
 
 def replay(

@@ -45,8 +45,8 @@ class ViewOptions:
 Injector = Callable[[str, str, bool, float | None], tuple[bool, str]]
 
 
-def fault_injector(source: RunDirSource) -> Injector:
-    """Faults through ``hwrom fault``'s own function, recorded in the run directory."""
+def fault_injector(source: Any) -> Injector:
+    """Faults through ``hwrom fault``'s own function, recorded in the run directory (when there is one)."""
     import typer
 
     from hwrom.cli import cmd_fault
@@ -56,8 +56,9 @@ def fault_injector(source: RunDirSource) -> Injector:
         ok = False
         with err.capture() as cap:  # what `hwrom fault` prints becomes the page's answer
             try:
-                cmd_fault._inject(action, robot, source.society() or "default", [], 1000, None, source.run_dir,
-                                  active=active, value=value)
+                run_dir = source.run_dir if source.run_dir.is_dir() else None
+                cmd_fault._inject(action, robot, source.society() or "default", list(getattr(source, "connect", [])),
+                                  1000, None, run_dir, active=active, value=value)
                 ok = True
             except typer.Exit:
                 pass  # its one-line error is printed
@@ -67,7 +68,7 @@ def fault_injector(source: RunDirSource) -> Injector:
     return inject
 
 
-def make_app(source: RunDirSource, opts: ViewOptions, inject: Injector | None = None) -> Starlette:
+def make_app(source: Any, opts: ViewOptions, inject: Injector | None = None) -> Starlette:
     token = opts.token or secrets.token_urlsafe(24)
     inject = inject or fault_injector(source)
 
