@@ -92,3 +92,25 @@ def replay(
     except (HistoryError, ReplayError) as exc:
         fail(str(exc))
     err.print(f"wrote {out} ({frames} frame{'s' if frames != 1 else ''})", highlight=False)
+
+
+def export(
+    run_dir: RunDirArg,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output file, .mcap (Foxglove's SceneUpdate for the map, "
+                                      "a JSON channel for the organisation)")],
+) -> None:
+    """Write a run as MCAP for Foxglove or any MCAP reader."""
+    try:
+        from hwrom.view.export import export_mcap
+        from hwrom.view.history import HistoryError, load
+    except ImportError as exc:
+        fail(f"hwrom export needs the export extra (pip install 'hwrom[export]'): {exc}")
+    if out.suffix != ".mcap":
+        raise typer.BadParameter(f"{out}: the name must end in .mcap", param_hint="--out")
+    try:
+        counts = export_mcap(load(run_dir), out)
+    except HistoryError as exc:
+        fail(str(exc))
+    except OSError as exc:
+        fail(f"--out {out}: {exc.strerror or exc}")
+    err.print(f"wrote {out} ({', '.join(f'{n} on {topic}' for topic, n in counts.items())})", highlight=False)

@@ -356,7 +356,8 @@ class History:
                 if key in shown or d.get("leader") != r:
                     continue  # each robot records the election it learned; the leader's own says it once
                 shown.add(key)
-            out.append({"t": round(float(e["ts"]) - (self.t0 or 0.0), 3), "name": name, "robot": r,
+            # rounded up to the ms: the state at an entry's t has the entry's event in it
+            out.append({"t": math.ceil((float(e["ts"]) - (self.t0 or 0.0)) * 1000) / 1000, "name": name, "robot": r,
                         "term": int(e.get("term") or 0), "text": describe(name, r, d)})
         return out
 

@@ -79,6 +79,9 @@ def test_the_timeline_has_the_election_the_fault_the_successor_and_the_captures(
     assert [n for n, _ in names].count("capture") == 3
     k = kill_t(hist)
     assert all(e["t"] > k for e in hist.timeline(since=k))
+    elected = next(e for e in hist.timeline() if e["name"] == "team_elected")
+    team = hist.state_at(elected["t"])["tree"]["children"][0]  # a click on the entry shows its outcome
+    assert (team["leader"], team["term"]) == ("r02", 2)
 
 
 def test_a_killed_run_replays_up_to_its_end_and_live_events_extend_it(tmp_path: Path) -> None:
