@@ -19,6 +19,7 @@ matplotlib.use("Agg")  # no display: files only
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib import animation  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.patches import Circle, Rectangle  # noqa: E402
 
 from .history import History  # noqa: E402
@@ -97,11 +98,16 @@ def render_png(hist: History, out: Path, at: list[float] | None = None) -> None:
     ax = fig.add_subplot(grid[0, 0])
     draw_arena(ax, hist.arena)
     order = hist.team_order()
+    segs: dict[str, list] = {"team": [], "idle": [], "evader": []}
+    colours: dict[str, list] = {"team": [], "idle": [], "evader": []}
     for bid, path in trajectories(hist).items():
         for (x0, y0, team), (x1, y1, _) in zip(path, path[1:]):
-            colour = "#555555" if team == "evader" else team_colour(team, order)
-            ax.plot([x0, x1], [y0, y1], color=colour, lw=1.6 if team not in (None, "evader") else 0.8,
-                    ls=":" if team == "evader" else "-")
+            kind = "evader" if team == "evader" else "idle" if team is None else "team"
+            segs[kind].append([(x0, y0), (x1, y1)])
+            colours[kind].append("#555555" if kind == "evader" else team_colour(team, order))
+    for kind, width, style, z in (("idle", 0.8, "-", 1), ("evader", 0.8, ":", 2), ("team", 1.6, "-", 3)):
+        ax.add_collection(LineCollection(segs[kind], colors=colours[kind] or None, linewidths=width,
+                                         linestyles=style, zorder=z))
     final = hist.state_at(end)
     for b in final["bodies"]:
         if b["captured"]:

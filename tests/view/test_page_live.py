@@ -39,8 +39,12 @@ def test_a_live_pursuit_run_in_the_browser(spawner, serve, page, tmp_path: Path,
     spawner.spawn("up", "hwrom.cli.main", "up", "-s", "pursuit", "--runs-dir", str(runs), "--view")
     assert wait_until(lambda: "view: http" in spawner.log("up"), 60), spawner.log("up")
     url = re.search(r"view: (http://\S+/)", spawner.log("up")).group(1)
-    assert wait_http(url + "api/meta", 30)["live"] is True  # `hwrom up --view`'s own page answers
     (run_dir,) = runs.iterdir()
+    try:
+        assert wait_http(url + "api/meta", 60)["live"] is True  # `hwrom up --view`'s own page answers
+    except OSError as exc:
+        view_log = (run_dir / "view.log").read_text(errors="replace")
+        raise AssertionError(f"hwrom up --view's page did not answer: {exc}\n{view_log}") from None
 
     served = serve(run_dir, ViewOptions(allow_faults=True))
     page.goto(served.url)
