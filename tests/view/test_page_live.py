@@ -24,9 +24,11 @@ from .test_page_playback import assert_matches, seek, shown
 pytestmark = [pytest.mark.processes, pytest.mark.timeout(240)]
 
 
-def team_elected(run_dir: Path, team: str) -> dict | None:
+def team_elected(run_dir: Path, team: str, after: float, not_by: str) -> dict | None:
+    """The first election of a new leader of ``team`` after ``after`` (wall-clock s) other than ``not_by``."""
     for e in load(run_dir).events:
-        if e.get("name") == "team_elected" and (e.get("data") or {}).get("team") == team:
+        d = e.get("data") or {}
+        if e.get("name") == "team_elected" and d.get("team") == team and e["ts"] > after and d.get("leader") != not_by:
             return e
     return None
 
@@ -65,11 +67,13 @@ def test_a_live_pursuit_run_in_the_browser(spawner, serve, page, tmp_path: Path,
         '#tree .node[data-level="1"]'); return [n.dataset.id, n.dataset.leader]; }""", society)
     page.select_option("#fault-action", "kill")
     page.select_option("#fault-robot", leader)
+    killed_at = time.time()
     page.click("#faults button[type=submit]")
     page.wait_for_function("() => document.getElementById('fault-result').textContent.includes('SIGKILL')",
                            timeout=10000)
-    assert wait_until(lambda: team_elected(run_dir, team) is not None, 30), f"no successor elected for {team}"
-    ev = team_elected(run_dir, team)
+    assert wait_until(lambda: team_elected(run_dir, team, killed_at, leader) is not None, 30), \
+        f"no successor elected for {team}"
+    ev = team_elected(run_dir, team, killed_at, leader)
     successor, term = ev["data"]["leader"], int(ev["term"])
     assert successor != leader and term >= 2
     sel = f'#tree .node[data-id="{team}"][data-leader="{successor}"][data-term="{term}"]'
