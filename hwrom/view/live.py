@@ -6,6 +6,8 @@ the run directory; it is stopped by its pid when ``hwrom up`` ends.
 
 from __future__ import annotations
 
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -32,9 +34,15 @@ class ViewProcess:
             return
         port = self.port or free_port(self.host)
         self.url = f"http://{self.host}:{port}/"
-        self.proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.main", "view", str(run_dir), "--host",
-                                      self.host, "--port", str(port)],
-                                     stdout=subprocess.DEVNULL, stderr=open(run_dir / "view.log", "wb"))
+        from hwrom.cli.forkserver import die_with_parent, fork_supported
+
+        parent = os.getpid()
+        # the page goes with the run even when `hwrom up` itself is killed (the kernel's parent-death signal)
+        orphan_guard = (lambda: die_with_parent(parent, signal.SIGTERM)) if fork_supported() else None
+        with open(run_dir / "view.log", "wb") as log:
+            self.proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.main", "view", str(run_dir), "--host",
+                                          self.host, "--port", str(port)],
+                                         stdout=subprocess.DEVNULL, stderr=log, preexec_fn=orphan_guard)
         self.say(f"view: {self.url} (the run live; hwrom view {run_dir} replays it later)")
 
     def stop(self, timeout_s: float = 5.0) -> None:
