@@ -34,11 +34,11 @@ class ViewProcess:
             return
         port = self.port or free_port(self.host)
         self.url = f"http://{self.host}:{port}/"
-        from hwrom.cli.forkserver import die_with_parent, fork_supported
+        from hwrom_net.lifecycle import die_with
 
         parent = os.getpid()
         # the page goes with the run even when `hwrom up` itself is killed (the kernel's parent-death signal)
-        orphan_guard = (lambda: die_with_parent(parent, signal.SIGTERM)) if fork_supported() else None
+        orphan_guard = (lambda: die_with(parent, signal.SIGTERM)) if sys.platform.startswith("linux") else None
         with open(run_dir / "view.log", "wb") as log:
             self.proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.main", "view", str(run_dir), "--host",
                                           self.host, "--port", str(port)],
