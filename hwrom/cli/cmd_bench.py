@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
+import subprocess
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Annotated
@@ -43,11 +45,24 @@ def _emit(name: str, result: dict, as_json: bool, out: Path | None, columns: lis
     _write(name, result, as_json, out)
 
 
+def _commit() -> str | None:
+    """The checkout's commit (with ``+dirty`` when it has changes), or None outside a git checkout."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    if head.returncode != 0:
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def _write(name: str, result: dict, as_json: bool, out: Path | None) -> None:
     """The result, stamped with the benchmark, time, host and Python, to ``out`` (default
     ``bench-results/<name>.json``), and to stdout with ``--json``."""
     result = {"benchmark": name, "at": datetime.now(timezone.utc).isoformat(), "host": platform.node(),
-              "python": platform.python_version(), **result}
+              "python": platform.python_version(), "commit": _commit(), "cpus": os.cpu_count(), **result}
     path = out or Path("bench-results") / f"{name}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2))
