@@ -78,6 +78,9 @@ class WorldDriver:
         self.warn = RateLimitedLog(log)
         self.late_steps_dropped = 0
         self._sense_pubs: dict[str, Publisher] = {}
+        #: every capture so far, in order: a robot that starts later hears them again with its body (at most
+        #: one per evader of the spec, so this stays as small as the scenario)
+        self.captures: list[WorldEvent] = []
         self._handlers = {"cmd": self._on_cmd, "body": self._on_body, "fault": self._on_fault}
         self._trace_due = 0  #: due traces so far (thinning keeps every ``_trace_every``-th)
         self._trace_every = 1
@@ -173,6 +176,10 @@ class WorldDriver:
         for rid, group in self.world.radio_groups.items():  # a robot (re)started in a partition learns it
             self._publish_event(WorldEvent(t=self.world.t, name="fault", subject=rid,
                                            detail={"fault": "partition", "active": 1.0, "group": float(group)}))
+        # a robot (re)started after a capture learns the evader is gone: it heard none of the events as they
+        # happened, and given that evader's slot it would chase nothing until the run timed out
+        for ev in self.captures:
+            self._publish_event(ev.model_copy(update={"detail": {**ev.detail, "again": 1.0}}))
 
     def _on_fault(self, key: str, msg: Any) -> None:
         f: FaultInjection = self._expect(key, msg, FaultInjection)
@@ -251,6 +258,7 @@ class WorldDriver:
     def publish_step_events(self, events: list[WorldEvent]) -> None:
         for ev in events:
             if ev.name == "capture":
+                self.captures.append(ev)
                 log.info("evader %s captured by %s", ev.subject, ", ".join(ev.robots))
                 self.events.write("capture", subject=ev.subject, robots=list(ev.robots), **ev.detail)
             self._publish_event(ev)

@@ -270,3 +270,17 @@ def test_an_applied_fault_is_logged_in_words(rig, caplog) -> None:
         feed(driver, "fault", K.fault("movers-1"), encode(FaultInjection(robot="movers-1", fault="partition",
                                                                          value=1.0)))
     assert "fault partition turned on for movers-1" in caplog.messages
+
+
+def test_a_robot_that_starts_after_a_capture_hears_it_with_its_body(rig) -> None:
+    # a robot started after a capture heard no event of it: given that evader's slot, it chased nothing
+    driver, tr, _ = rig
+    feed(driver, "body", K.body("r1"), encode(BodyRequest(robot="r1")))
+    driver.publish_step_events([WorldEvent(t=3.0, name="capture", subject="e1", robots=("r1", "r2", "r3"),
+                                           detail={"x": 4.0, "y": 5.0})])
+    assert [decode(d).subject for k, d in tr.sent if k == K.world_events] == ["e1"]  # as it happens
+    tr.sent.clear()
+    feed(driver, "body", K.body("r9"), encode(BodyRequest(robot="r9")))
+    [again] = [decode(d) for k, d in tr.sent if k == K.world_events]
+    assert (again.name, again.subject, again.t, again.robots) == ("capture", "e1", 3.0, ("r1", "r2", "r3"))
+    assert again.detail == {"x": 4.0, "y": 5.0, "again": 1.0}  # a listener can tell it from the first
