@@ -92,6 +92,8 @@ class Encircle(TaskKind):
     #: angle between slots away from the slot's own bearing
     SECTOR: ClassVar[float] = 0.6
     WALL_MARGIN_M: ClassVar[float] = 0.6  #: slots are kept this far inside known bounds
+    #: m; closed slots clamped to walls nearer each other than this are spread round the ring (a robot's width)
+    SLOT_GAP_M: ClassVar[float] = 0.6
     ORBIT_STEP: ClassVar[float] = math.pi / 4  #: rad; a robot far round the ring from its slot goes this far at a time
 
     def target(self, task: Task) -> str:
@@ -133,7 +135,7 @@ class Encircle(TaskKind):
             # before, a target by a wall or in a corner had its ring "closed" by one or two robots, which rushed
             # in alone and chased it along the wall for a minute
             closed = len(near) >= p.of and all(held(p.angle + 2 * math.pi * k / p.of) for k in range(p.of))
-        goal = self.slot(task, ahead, closed)
+        goal = self.closed_slot(task, ahead) if closed else self.slot(task, ahead, closed=False)
         mine = math.atan2(sensing.y - here[1], sensing.x - here[0])
         turn = _wrap(p.angle - mine)
         if not closed and abs(turn) > self.ORBIT_STEP and math.dist(robots[0], here) <= reach + self.JOIN_M:
@@ -158,6 +160,35 @@ class Encircle(TaskKind):
         r = p.ring_m if closed else p.far_m
         return (target_xy[0] + r * math.cos(p.angle), target_xy[1] + r * math.sin(p.angle))
 
+    def closed_slot(self, task: Task, target_xy: tuple[float, float]) -> tuple[float, float]:
+        """The slot's point (m) on the closed ring, kept ``WALL_MARGIN_M`` inside the known bounds.
+
+        Where the slots, each clamped to the walls, are all ``SLOT_GAP_M`` apart or more, that is
+        :meth:`slot` (``steer`` clamps it). Where two come nearer (a ring deep in a corner), the ``of``
+        slots are spread evenly, in their order round the ring, over the longest arc of it that is
+        inside (its ends included): clamped one by one, two slots fell within a robot's width of each
+        other, on the target, and one robot was pushed off its goal. If no part of the ring is inside,
+        the point is :meth:`slot`'s.
+        """
+        p = self.params(task)
+        if p.bounds is None:
+            return self.slot(task, target_xy)
+        m, r, (cx, cy) = self.WALL_MARGIN_M, p.ring_m, target_xy
+        box = (p.bounds.x0 + m, p.bounds.y0 + m, p.bounds.x1 - m, p.bounds.y1 - m)
+        slots = [p.angle + 2 * math.pi * k / p.of for k in range(p.of)]
+        clamped = [(min(max(cx + r * math.cos(a), box[0]), box[2]), min(max(cy + r * math.sin(a), box[1]), box[3]))
+                   for a in slots]
+        if all(math.dist(a, b) >= self.SLOT_GAP_M for i, a in enumerate(clamped) for b in clamped[i + 1:]):
+            return self.slot(task, target_xy)
+        arc = _inside_arc(target_xy, r, box)
+        if arc is None:
+            return self.slot(task, target_xy)
+        start, width = arc
+        mid_gap = start + width / 2 + math.pi  # the middle of the cut-off part: the ring's order starts there
+        rank = sorted(range(p.of), key=lambda k: (slots[k] - mid_gap) % (2 * math.pi)).index(0)
+        a = start + (width * rank / (p.of - 1) if p.of > 1 else width / 2)
+        return (target_xy[0] + p.ring_m * math.cos(a), target_xy[1] + p.ring_m * math.sin(a))
+
     def waypoints(self, task: Task) -> list[tuple[float, float]]:
         p = self.params(task)
         return [self.slot(task, (p.x, p.y))]
@@ -167,6 +198,35 @@ class Encircle(TaskKind):
 def _wrap(a: float) -> float:
     """An angle in (-pi, pi]."""
     return math.atan2(math.sin(a), math.cos(a))
+
+
+#: bearings (rad) at which a ring is tested against the walls: one degree apart
+_RING_STEPS = 360
+
+
+def _inside_arc(c: tuple[float, float], r: float, box: tuple[float, float, float, float]) -> tuple[float, float] | None:
+    """The longest arc of the circle of radius ``r`` (m) about ``c`` inside ``box`` (x0, y0, x1, y1) m,
+    as (start bearing, width) in rad counter-clockwise; None if the circle is wholly inside or wholly
+    outside (the arc is found to within one degree, its ends inside)."""
+    x0, y0, x1, y1 = box
+    step = 2 * math.pi / _RING_STEPS
+    inside = [x0 <= c[0] + r * math.cos(i * step) <= x1 and y0 <= c[1] + r * math.sin(i * step) <= y1
+              for i in range(_RING_STEPS)]
+    if all(inside) or not any(inside):
+        return None
+    first = inside.index(False)  # walk round from a bearing outside, so no arc is split at bearing 0
+    best, run, run_start = (0, 0), 0, 0
+    for j in range(1, _RING_STEPS + 1):
+        i = (first + j) % _RING_STEPS
+        if inside[i]:
+            if run == 0:
+                run_start = i
+            run += 1
+            if run > best[1]:
+                best = (run_start, run)
+        else:
+            run = 0
+    return best[0] * step, (best[1] - 1) * step
 
 
 def _to_bounds(p: tuple[float, float], a: float, bounds: tuple[float, float, float, float]) -> float:

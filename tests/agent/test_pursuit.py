@@ -84,3 +84,25 @@ def test_a_target_that_runs_along_the_walls_is_caught_within_a_chase_of_the_usua
     # simulated time, deterministic: the median chase of these starts is 27 to 33 s
     t = chase(evader, seed, 120.0)
     assert t is not None and t < 45.0, t
+
+
+@pytest.mark.parametrize("corner", [(29.5, 0.5), (29.5, 19.5), (0.5, 19.5), (0.5, 0.5)])
+def test_a_closed_ring_in_a_corner_puts_no_two_slots_within_a_robots_width(corner: tuple[float, float]) -> None:
+    # clamped one by one to the walls, two slots of a ring in the south-east corner were 0.4 m apart, by the
+    # target: one robot was pushed off its goal and wandered from the ring (e1's slowest chases)
+    x, y = corner
+    inward = (-1.0 if x > 15 else 1.0, -1.0 if y > 10 else 1.0)
+    near = [(x + inward[0] * dx, y + inward[1] * dy) for dx, dy in ((2.5, 2.5), (3.5, 0.5), (0.5, 3.5))]
+    goals = []
+    for s in slots("e", x, y):
+        goal = kind_of(s).steer(s, sensing(*near[0], *near[1:]), Seen(x, y), None).goal
+        assert math.dist(goal, (x, y)) < 1.5  # about the closed ring (1 m), not the waiting one: it did close
+        assert 0.6 - 1e-9 <= goal[0] <= 29.4 + 1e-9 and 0.6 - 1e-9 <= goal[1] <= 19.4 + 1e-9  # inside the walls
+        goals.append(goal)
+    gaps = [math.dist(a, b) for i, a in enumerate(goals) for b in goals[i + 1:]]
+    assert min(gaps) >= 2 * SC.profile.capability.motion.radius, (goals, gaps)
+
+
+def test_a_closed_ring_in_the_open_is_where_it_always_was() -> None:
+    for s in slots("e", 15.0, 5.0):
+        assert kind_of(s).closed_slot(s, (15.0, 5.0)) == kind_of(s).slot(s, (15.0, 5.0))  # no wall cuts it
