@@ -64,7 +64,7 @@ def newcomer(driver: WorldDriver, wtr: FakeTransport, monkeypatch) -> tuple[Robo
     """A robot that starts now: it asks the world for its body and hears what the world says on its events key."""
     agent = RobotAgent(make_profile("r9", skills=frozenset({"capture"})), K, Norms(), AgentOptions())
     tr = FakeTransport()
-    monkeypatch.setattr("robot_agent.agent.Transport", lambda net: tr)
+    monkeypatch.setattr("robot_agent.agent.Transport", lambda net, **kw: tr)
     agent.open(None)  # type: ignore[arg-type]
     agent.core.start(0.0)
     agent.core.update_body((2.0, 2.0), 1.0, True, 0.0)
