@@ -53,4 +53,5 @@ nav:
       - Clusters and the supervisor: cluster.md
       - The fault harness: harness.md
       - Security: security.md
+      - The view: view.md
       - Performance: performance.md
