@@ -38,6 +38,7 @@ from schemas import Norms, Task
 from schemas.scenario import Scenario
 
 from .floor import FloorRig
+from .viewer_arm import GOAL as VIEWER_GOAL, AttachedViewer, viewer_effect
 
 #: generous deadlines: a round that still closes at one is counted, never dropped
 BENCH_NORMS = Norms(cfp_timeout_s=5.0, award_timeout_s=5.0)
@@ -112,13 +113,14 @@ def stats(samples: list[float]) -> dict[str, float | None]:
 # --- one run: product and floor, interleaved ----------------------------------------------------
 
 def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_dir: Path, seed: int,
-             tag: str) -> dict:
+             tag: str, viewer: bool = False) -> dict:
     """``n`` contractors plus a leader with fixed poses and ``n`` floor responders, rounds interleaved.
 
     ``endpoints``: (the leader's router, the bidders' router); the harness and
     the floor's pinger sit beside the leader, the floor's responders beside the
     bidders. The leader is the first robot: its profile has the highest
-    leadership score, so the election always picks it.
+    leadership score, so the election always picks it. With ``viewer`` a live ``hwrom view`` is
+    attached (:class:`~hwrom.bench.viewer_arm.AttachedViewer`) before the first warm-up round.
     """
     lead_ep, bid_ep = endpoints
     society = f"bench{n}{tag}"
@@ -142,15 +144,16 @@ def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_d
                       start_timeout_s=start_s) as floor:
             if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), start_s, poll_s=0.5):
                 raise RuntimeError(f"only {len(client.alive_robots())} of {len(ids)} robots came up")
-            for i in range(warmup + rounds):
-                client.pump(SETTLE_S)
-                floor_ms.append(floor.round(strict=False))
-                client.pump(SETTLE_S)
-                task = Task(id=f"b{i}", kind="visit", params={"x": rng.uniform(0, 50), "y": rng.uniform(0, 50)})
-                track = client.submit(task)
-                task_ids.append(task.id)
-                if not client.wait_for(lambda: track.final, 30):
-                    raise RuntimeError(f"task {task.id} still {track.state} after 30 s")
+            with AttachedViewer(group, lead_ep, society) if viewer else contextlib.nullcontext() as view:
+                for i in range(warmup + rounds):
+                    client.pump(SETTLE_S)
+                    floor_ms.append(floor.round(strict=False))
+                    client.pump(SETTLE_S)
+                    task = Task(id=f"b{i}", kind="visit", params={"x": rng.uniform(0, 50), "y": rng.uniform(0, 50)})
+                    track = client.submit(task)
+                    task_ids.append(task.id)
+                    if not client.wait_for(lambda: track.final, 30):
+                        raise RuntimeError(f"task {task.id} still {track.state} after 30 s")
             leader = client.leader
         group.stop_all()
     lines: list[str] = []
@@ -174,6 +177,7 @@ def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_d
         "floor_missed": sum(f is None for f in floor_ms[warmup:]),
         "ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
         "samples_ms": [round(x, 3) for x in product], "floor_samples_ms": [round(x, 3) for x in floor],
+        "viewer": view.report() if view is not None else None,
     }
 
 
@@ -210,8 +214,20 @@ def _row(all_runs: list[dict]) -> dict:
     }
 
 
+def _viewer_pair(endpoint: str, n: int, rounds: int, warmup: int, tmp: Path, seed: int, k: int) -> tuple[dict, dict]:
+    """Repeat ``k`` run without and with a viewer (same seed), the order alternating with ``k``."""
+    def arm(with_view: bool) -> dict:
+        tag = f"v{k}" if with_view else f"x{k}"
+        return _attempt((endpoint, endpoint), n, rounds, warmup, tmp / f"n{n}-{tag}", seed + k, tag, with_view)
+    if k % 2:
+        with_view = arm(True)
+        return arm(False), with_view
+    without = arm(False)
+    return without, arm(True)
+
+
 def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 20, seed: int = 0,
-                      repeats: int = 3, routers: int = 1) -> dict:
+                      repeats: int = 3, routers: int = 1, viewer: bool = False) -> dict:
     """For each N, ``repeats`` fresh runs: per run the product's and the floor's round times and their ratio.
 
     A row gives the median of the per-run ratios (``ratio``) and their spread
@@ -225,11 +241,18 @@ def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 
     A run whose processes did not come up, or whose task did not finish within
     30 s, is kept as ``{"error": ...}`` and counted in the row's ``failed_runs``.
 
+    With ``viewer`` (one router only) each repeat also runs with a live ``hwrom view`` attached,
+    the two arms interleaved (their order alternating by repeat): each N gets a second row,
+    ``"<N> with viewer"``, with ``vs_without``, and ``out["viewer"]`` holds
+    :func:`~hwrom.bench.viewer_arm.viewer_effect` per N and over all N against its goal.
+
     Raises:
         ValueError: ``routers`` is not 1 or 2.
     """
     if routers not in (1, 2):
         raise ValueError(f"routers must be 1 or 2, got {routers}")
+    if viewer and routers != 1:
+        raise ValueError("viewer runs go through one router: routers must be 1 with viewer")
     out: dict = {"rounds": rounds, "warmup": warmup, "repeats": repeats, "routers": routers,
                  "target_ratio": TARGET_RATIO,
                  "timed": "call put -> award put returned, leader's perf_counter; floor interleaved",
@@ -238,7 +261,20 @@ def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 
         tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="hwrom-bench-")))
         a = stack.enter_context(EmbeddedRouter(lease_ms=2000))
         b = stack.enter_context(EmbeddedRouter(lease_ms=2000, connect=(a.endpoint,))) if routers == 2 else None
+        pairs_all: list[tuple[dict, dict]] = []
         for n in robot_counts:
+            if viewer:
+                pairs = [_viewer_pair(a.endpoint, n, rounds, warmup, tmp, seed, k) for k in range(repeats)]
+                one = [p[0] for p in pairs]
+                out["robots"][str(n)] = _row(one)
+                row = _row([p[1] for p in pairs])
+                effect = viewer_effect(pairs)
+                row["vs_without"] = effect["ratio"]
+                out["robots"][f"{n} with viewer"] = row
+                out.setdefault("viewer", {"goal": VIEWER_GOAL, "per_n": {}})["per_n"][str(n)] = effect
+                pairs_all += pairs
+                out["viewer"]["overall"] = viewer_effect(pairs_all)
+                continue
             one = [_attempt((a.endpoint, a.endpoint), n, rounds, warmup, tmp / f"n{n}-{k}", seed + k, f"x{k}")
                    for k in range(repeats)]
             out["robots"][str(n)] = _row(one)

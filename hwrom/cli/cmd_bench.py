@@ -79,6 +79,9 @@ def auction(
     repeats: Annotated[int, typer.Option("--repeats", min=1, max=100, help="Fresh runs per count")] = 3,
     routers: Annotated[int, typer.Option("--routers", min=1, max=2,
                                          help="2: also run each count with the bidders behind a second router")] = 1,
+    viewer: Annotated[bool, typer.Option("--viewer", help="Run each repeat twice, interleaved: without and with a "
+                                         "live `hwrom view` attached (and one SSE reader); report with / without")]
+    = False,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/auction.json)")] = None,
 ) -> None:
@@ -86,10 +89,20 @@ def auction(
     the raw Zenoh floor in the same run (ratio = median / floor median, target <= 2)."""
     from hwrom.bench.auction import run_auction_bench
 
-    result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats, routers=routers)
+    if viewer and routers != 1:
+        raise typer.BadParameter("--viewer runs through one router: drop --routers 2", param_hint="--viewer")
+    result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats, routers=routers,
+                               viewer=viewer)
     columns = ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms", "floor_missed", "ratio",
                "ratio_min", "ratio_max", "target", "failed_runs"]
-    _emit("auction", result, as_json, out, columns + (["vs_one_router"] if routers == 2 else []))
+    _emit("auction", result, as_json, out, columns + (["vs_one_router"] if routers == 2 else [])
+          + (["vs_without"] if viewer else []))
+    if viewer:
+        for n, e in {**result["viewer"]["per_n"], "all": result["viewer"]["overall"]}.items():
+            err.print(f"viewer, N={n}: median with / without = {e['ratio']} (repeats {e['ratio_min']}..{e['ratio_max']}, "
+                      f"{e['pairs']} pairs, {e['pairs_failed']} failed; floor {e['floor_ratio']}); goal <= "
+                      f"{e['goal']}: {'met' if e['within_goal'] else 'NOT met' if e['within_goal'] is False else 'n/a'}",
+                      highlight=False)
 
 
 @app.command()
