@@ -103,7 +103,9 @@ def viewer_effect(pairs: list[tuple[dict, dict]], goal: float = GOAL) -> dict:
     an error on either side is skipped and counted in ``pairs_failed``. Returns ``ratio`` (pooled
     median of every with-viewer sample over the pooled median without), ``pair_ratios`` (per repeat)
     with their ``ratio_min``/``ratio_max``, ``floor_ratio`` (the same for the raw Zenoh floor run
-    beside the rounds), ``goal`` and ``within_goal`` (``ratio`` <= ``goal``; None without a pair).
+    beside the rounds), ``vs_floor`` (``ratio`` / ``floor_ratio``: what is left once the machine's
+    own slowing, which the floor feels too, is taken out), ``goal`` and ``within_goal`` (``ratio``
+    <= ``goal``; None without a pair).
     """
     ok = [(a, b) for a, b in pairs if "error" not in a and "error" not in b]
     pair_ratios = [_ratio(_median(b["samples_ms"]), _median(a["samples_ms"])) for a, b in ok]
@@ -118,5 +120,6 @@ def viewer_effect(pairs: list[tuple[dict, dict]], goal: float = GOAL) -> dict:
             "ratio_max": max(pair_ratios) if pair_ratios else None,
             "median_without_ms": _median(without), "median_with_ms": _median(with_),
             "rounds_without": len(without), "rounds_with": len(with_), "floor_ratio": floor,
+            "vs_floor": _ratio(ratio, floor),
             "pairs": len(ok), "pairs_failed": len(pairs) - len(ok), "goal": goal,
             "within_goal": None if ratio is None else ratio <= goal}

@@ -100,9 +100,9 @@ def auction(
     if viewer:
         for n, e in {**result["viewer"]["per_n"], "all": result["viewer"]["overall"]}.items():
             err.print(f"viewer, N={n}: median with / without = {e['ratio']} (repeats {e['ratio_min']}..{e['ratio_max']}, "
-                      f"{e['pairs']} pairs, {e['pairs_failed']} failed; floor {e['floor_ratio']}); goal <= "
+                      f"{e['pairs']} pairs, {e['pairs_failed']} failed; floor {e['floor_ratio']}, vs floor {e['vs_floor']}); goal <= "
                       f"{e['goal']}: {'met' if e['within_goal'] else 'NOT met' if e['within_goal'] is False else 'n/a'}",
-                      highlight=False)
+                      highlight=False, soft_wrap=True)
 
 
 @app.command()

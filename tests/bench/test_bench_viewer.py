@@ -21,6 +21,7 @@ def test_the_ratio_is_the_pooled_median_with_over_without_and_the_spread_is_per_
     assert e["ratio"] == pytest.approx(15.5 / 15, abs=1e-4)
     assert (e["median_without_ms"], e["median_with_ms"]) == (15.0, 15.5)
     assert e["floor_ratio"] == 1.5 and e["rounds_with"] == 6 and e["pairs"] == 2
+    assert e["vs_floor"] == pytest.approx(e["ratio"] / 1.5, abs=1e-4)
     assert e["within_goal"] is True
 
 
