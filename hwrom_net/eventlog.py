@@ -83,12 +83,18 @@ def read_events(path: Path) -> list[dict]:
     of a process killed mid-write on an older build, or garbage) is skipped, never
     raised. A missing file reads as no events.
     """
-    out = []
     try:
         text = path.read_text(errors="replace")
     except FileNotFoundError:
-        return out
-    for line in text.splitlines():
+        return []
+    return parse_events(text.splitlines())
+
+
+def parse_events(lines: list[str] | list[bytes]) -> list[dict]:
+    """The events among ``lines`` (text or bytes, one JSON object each), skipping any line that is not a
+    JSON object with a numeric ``ts``."""
+    out = []
+    for line in lines:
         try:
             e = json.loads(line)
         except ValueError:

@@ -11,7 +11,7 @@ import json
 import threading
 from pathlib import Path
 
-from hwrom_net.eventlog import MERGED, SUFFIX
+from hwrom_net.eventlog import MERGED, SUFFIX, parse_events
 
 from .history import History, HistoryError, load_arena
 
@@ -33,7 +33,7 @@ class RunDirSource:
         self.history = History([], load_arena(run_dir))
         self.poll()
         if not self.history.events and (run_dir / MERGED).is_file():  # an old run kept only the merged file
-            self.history.extend(_parse((run_dir / MERGED).read_bytes().splitlines()))
+            self.history.extend(parse_events((run_dir / MERGED).read_bytes().splitlines()))
 
     def poll(self) -> int:
         """Read what was appended since the last poll into the history; returns how many events."""
@@ -54,7 +54,7 @@ class RunDirSource:
             lines = data.split(b"\n")
             if lines[-1]:
                 self._rest[path] = lines[-1]  # not ended yet: the rest of it comes with a later poll
-            new += _parse(lines[:-1])
+            new += parse_events(lines[:-1])
         if new:
             with self.lock:
                 self.history.extend(new)
@@ -76,15 +76,3 @@ class RunDirSource:
             return json.loads((self.run_dir / "scenario.json").read_text()).get("society")
         except (OSError, ValueError, AttributeError):
             return None
-
-
-def _parse(lines: list[bytes]) -> list[dict]:
-    out = []
-    for line in lines:
-        try:
-            e = json.loads(line)
-        except ValueError:
-            continue
-        if isinstance(e, dict) and isinstance(e.get("ts"), (int, float)):
-            out.append(e)
-    return out
