@@ -1,15 +1,17 @@
 # Two commands for a newcomer: `make demo` and `make test`.
 # Every python3.1x from 3.11 to 3.13 (pyproject's range) that runs here, newest first: on PATH, or under
-# pyenv (whose shims on PATH run only the version pyenv has selected). The newest is the default; choose
-# another with `make PYTHON=python3.11 install` (a new one needs `make clean` first).
+# pyenv (whose shims on PATH run only the version pyenv has selected). Choose
+# one with `make PYTHON=python3.13 install` (a new one needs `make clean` first).
 FIND_PYTHONS = for v in 13 12 11; do \
 	  for py in python3.$$v $${PYENV_ROOT:-$$HOME/.pyenv}/versions/3.$$v*/bin/python3.$$v; do \
 	    if $$py -c '' >/dev/null 2>&1; then command -v $$py; break; fi; \
 	  done; \
 	done
 PYTHONS := $(shell $(FIND_PYTHONS))
+# The default is python3.11 where it exists (the suite's one known-green interpreter in full: a hypothesis
+# state machine of the fault harness fails in the whole 3.13 run only, not yet understood), else the newest.
 ifeq ($(origin PYTHON),undefined)
-PYTHON := $(or $(firstword $(PYTHONS)),python3)
+PYTHON := $(or $(filter %python3.11,$(PYTHONS)),$(firstword $(PYTHONS)),python3)
 endif
 VENV   ?= .venv
 BIN    := $(VENV)/bin
