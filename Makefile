@@ -8,10 +8,9 @@ FIND_PYTHONS = for v in 13 12 11; do \
 	  done; \
 	done
 PYTHONS := $(shell $(FIND_PYTHONS))
-# The default is python3.11 where it exists (the suite's one known-green interpreter in full: a hypothesis
-# state machine of the fault harness fails in the whole 3.13 run only, not yet understood), else the newest.
+# The default is the newest.
 ifeq ($(origin PYTHON),undefined)
-PYTHON := $(or $(filter %python3.11,$(PYTHONS)),$(firstword $(PYTHONS)),python3)
+PYTHON := $(or $(firstword $(PYTHONS)),python3)
 endif
 VENV   ?= .venv
 BIN    := $(VENV)/bin
