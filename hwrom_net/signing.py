@@ -13,8 +13,9 @@ incarnation), the per-signer counter, and the payload, whose ``sender`` and ``te
 the message's own. Receivers check it against the signed roster and refuse, counting
 ``refused.<reason>``: ``unsigned``, ``bad_envelope``, ``other_society``, ``unknown_sender``,
 ``revoked``, ``bad_signature``, ``impersonation`` (a robot's payload naming another sender, or a
-tool's naming a member) and ``replay`` (a counter seen, below the window, or an incarnation older
-than the newest seen). Memory is bounded: one window per roster member.
+tool's naming a member) and ``replay`` (a counter seen, or below the window; for a robot, an
+incarnation older than the newest seen; for a tool key, one older than the sessions it keeps).
+Memory is bounded: one window per robot, at most TOOL_SESSIONS per tool key.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ WINDOW = 64  #: counters this far below the highest seen are still accepted once
 ROSTER_CHECK_S = 1.0  #: how often a verifier looks whether the roster file changed (a revoke takes effect)
 #: classes whose payload's ``sender`` must be the signer itself; a tool signs for clients of any other id
 SELF_SENDERS = ("robot", "world", "router")
+TOOL_SESSIONS = 16  #: sessions of one tool key (operators' CLIs, a run's client) that may sign at once
 
 
 @dataclass(frozen=True)
@@ -109,6 +111,33 @@ class _Window:
         return True
 
 
+class _Sessions:
+    """The windows of one tool key: every process of the key (``hwrom up``'s client, an operator's
+    ``hwrom task submit`` beside it) is an incarnation of its own that signs concurrently, unlike a
+    robot, whose newer incarnation ends the older. At most TOOL_SESSIONS are kept; the oldest is
+    forgotten first, and an incarnation no newer than the newest one forgotten is refused."""
+
+    __slots__ = ("windows", "floor")
+
+    def __init__(self) -> None:
+        self.windows: dict[int, _Window] = {}
+        self.floor = -1
+
+    def accept(self, incarnation: int, counter: int) -> bool:
+        window = self.windows.get(incarnation)
+        if window is None:
+            if incarnation <= self.floor:
+                return False
+            if len(self.windows) >= TOOL_SESSIONS:
+                oldest = min(self.windows)
+                if incarnation < oldest:
+                    return False
+                del self.windows[oldest]
+                self.floor = oldest
+            window = self.windows[incarnation] = _Window(incarnation)
+        return window.accept(incarnation, counter)
+
+
 class Verifier:
     """Opens sealed payloads against the signed roster; refusals go to ``counters`` as ``refused.<reason>``.
 
@@ -122,7 +151,7 @@ class Verifier:
         self.counters: Counter[str] = counters if counters is not None else Counter()
         self._clock = clock
         self._lock = threading.Lock()
-        self._windows: dict[str, _Window] = {}
+        self._windows: dict[str, _Window | _Sessions] = {}
         self._roster = Roster.load(*self._paths)
         self._stamp = self._paths[0].stat().st_mtime_ns
         self._checked = clock()
@@ -186,7 +215,7 @@ class Verifier:
         with self._lock:
             window = self._windows.get(signer)
             if window is None:
-                window = self._windows[signer] = _Window(inc)
+                window = self._windows[signer] = _Window(inc) if cls in SELF_SENDERS else _Sessions()
             if not window.accept(inc, ctr):
                 self._refuse("replay", signer)
                 return None

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, strategies as st
 
 from hwrom.secure.keystore import Keystore
-from hwrom_net.signing import MAGIC, WINDOW, Signer, Verifier
+from hwrom_net.signing import MAGIC, TOOL_SESSIONS, WINDOW, Signer, Verifier
 
 
 class Clock:
@@ -93,6 +93,33 @@ def test_the_window_takes_reordering_but_not_old_counters_or_incarnations(store:
     assert v.open(older.seal(award("r01"))) is None  # a message of a previous life
     newer = signer(store, "r01", incarnation=11)
     assert v.open(newer.seal(award("r01")))  # restarted: its counter begins again
+    assert v.counters == {"refused.replay": 2}
+
+
+def submit() -> bytes:
+    return json.dumps({"kind": "submit", "sender": "client-7"}).encode()
+
+
+def test_sessions_of_one_tool_key_sign_side_by_side_and_each_replay_is_refused(store: Keystore) -> None:
+    """A run's client and an operator's ``hwrom task submit`` both sign as ``cli``: the newer session
+    must not lock the older one out (a robot's newer incarnation does end its older one)."""
+    v = verifier(store)
+    run, operator = signer(store, "cli", incarnation=10), signer(store, "cli", incarnation=20)
+    first = run.seal(submit())
+    assert v.open(first) and v.open(operator.seal(submit()))
+    assert v.open(run.seal(submit())) and v.open(operator.seal(submit()))
+    assert v.open(first) is None  # a replay in either session is still refused
+    assert v.counters == {"refused.replay": 1}
+
+
+def test_a_tool_keys_forgotten_sessions_stay_refused(store: Keystore) -> None:
+    v = verifier(store)
+    sessions = [signer(store, "cli", incarnation=i) for i in range(1, TOOL_SESSIONS + 3)]
+    for s in sessions[1:]:  # 2 .. TOOL_SESSIONS+2: the last one makes 2 the oldest forgotten
+        assert v.open(s.seal(submit()))
+    # fresh counters, so that only the sessions' age can refuse them: 2 was forgotten, 1 is older still
+    assert v.open(sessions[1].seal(submit())) is None and v.open(sessions[0].seal(submit())) is None
+    assert v.open(sessions[2].seal(submit()))  # 3 is kept
     assert v.counters == {"refused.replay": 2}
 
 
