@@ -154,7 +154,9 @@ def lost_tasks(events: list[dict]) -> set[str]:
 def test_cutting_a_host_off_and_healing_it(society):
     """The society across three hosts does the scenario while one host is cut off and healed (one society
     start for both: the fault-free run is the same until the cut)."""
-    society.start(client_timeout_s=35)
+    # the client's clock runs from the start, through the cut and the heal (up to 70 s of waits here):
+    # it ends as soon as every task is done, so a generous limit costs a passing run nothing
+    society.start(client_timeout_s=150)
     assert society.wait(lambda: "submitted" in society.client_lines(), 90), society.logs()
 
     def settled() -> bool:  # one leader, known to every robot on every host
@@ -184,7 +186,7 @@ def test_cutting_a_host_off_and_healing_it(society):
     assert not society.wait(minor_side_elected, 8), (old, society.leaders("c"))  # (past every suspicion)
     society.hosts.heal("c")
     assert society.wait(settled, 30), society.leaders("a")
-    assert society.wait(society.client_done, 120), society.logs()
+    assert society.wait(society.client_done, 160), society.logs()
     end = society.client_lines().get("end")
     assert end is not None, society.logs()
     events = society.events()
