@@ -182,6 +182,9 @@ class SocietyClient:
         if msg.kind == "snapshot":
             self.snapshot = msg
         elif msg.kind == "world_event":
+            if msg.detail.get("again") and any(  # the world repeats its captures to robots that start late
+                    (e.name, e.subject, e.t) == (msg.name, msg.subject, msg.t) for e in self.world_events):
+                return
             self.world_events.append(msg)
         elif msg.kind in ("accepted", "rejected"):
             track = self.tracks.get(msg.task_id)
