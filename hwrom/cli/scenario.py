@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import logging
-from importlib.metadata import entry_points
 from pathlib import Path
-from types import ModuleType
 
 from robot_agent.kinds import kind_of
 from schemas.scenario import Scenario
@@ -15,7 +12,6 @@ from .geometry import check_task, check_world
 
 BUILTIN = Path(__file__).parent / "scenarios"
 SCENARIO_GROUP = "hwrom.scenarios"
-log = logging.getLogger(__name__)
 
 
 class ScenarioError(ValueError):
@@ -28,20 +24,8 @@ def builtin_names() -> list[str]:
 
 def installed() -> dict[str, tuple[Path, str]]:
     """Scenario files that installed packages announce (entry-point group ``hwrom.scenarios``): name ->
-    (file, where from). An entry point names a path (a file, or a directory of ``*.toml``) or a module
-    (its directory); each file is a scenario by its stem. A broken one is logged and left out."""
-    out: dict[str, tuple[Path, str]] = {}
-    for ep in sorted(entry_points(group=SCENARIO_GROUP), key=lambda e: e.name):
-        dist = f"{ep.dist.metadata['Name']} {ep.dist.version}" if ep.dist is not None else "?"
-        try:
-            obj = ep.load()
-            base = Path(obj.__file__).parent if isinstance(obj, ModuleType) else Path(obj)
-        except Exception as exc:  # the plug-in's fault: it is left out, never fatal
-            log.warning("scenario plug-in %s = %s (from %s) not loaded: %s", ep.name, ep.value, dist, exc)
-            continue
-        for f in [base] if base.is_file() else sorted(base.glob("*.toml")):
-            out.setdefault(f.stem, (f, f"plug-in {ep.name} = {ep.value} (from {dist})"))
-    return out
+    (file, where from); see :func:`tomlfile.announced`."""
+    return tomlfile.announced(SCENARIO_GROUP)
 
 
 def resolve(ref: str | Path) -> Path:
@@ -50,15 +34,7 @@ def resolve(ref: str | Path) -> Path:
     Raises:
         ScenarioError: none of these, naming the built-in and installed ones.
     """
-    p = Path(ref)
-    if not p.is_file() and p.suffix == "" and not (BUILTIN / f"{p.name}.toml").is_file():
-        found = installed()
-        if p.name in found:
-            return found[p.name][0]
-        if found:
-            names = ", ".join(builtin_names() + sorted(found))
-            raise ScenarioError(f"scenario {ref}: no such file (built-in and installed: {names})")
-    return tomlfile.resolve(ref, BUILTIN, "scenario", ScenarioError)
+    return tomlfile.resolve_named(ref, BUILTIN, SCENARIO_GROUP, "scenario", ScenarioError)
 
 
 def load(ref: str | Path, **overrides: object) -> Scenario:

@@ -36,7 +36,7 @@ def hunt(sc: Scenario, nemesis: Nemesis | None, seeds: range, limits: Limits = L
     """
     space, gen = drawer(sc) if nemesis is None else (None, None)
     nem_of = gen if gen is not None else (lambda seed: nemesis)
-    summary = run_seeds(sc, nem_of, seeds, limits, wall_s=wall_s, keep_runs=True)
+    summary = run_seeds(sc, gen if gen is not None else nemesis, seeds, limits, wall_s=wall_s, keep_runs=True)
     runs = summary.pop("runs_detail")
     if gen is not None:
         summary["space"] = {"span_s": space.span_s, "levels": list(space.levels)}

@@ -43,6 +43,7 @@ END_OF = {"pause": "resume", "kill": "restart", "actuator": "actuator", "sensor"
 
 #: the nemesis files that ship beside the built-in scenarios
 BUILTIN = Path(str(resources.files("hwrom.cli") / "scenarios" / "nemesis"))
+NEMESIS_GROUP = "hwrom.nemeses"  #: entry-point group of the nemesis files installed packages bring
 
 
 class NemesisError(ValueError):
@@ -101,8 +102,18 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in BUILTIN.glob("*.toml"))
 
 
+def installed() -> dict[str, tuple[Path, str]]:
+    """Nemesis files installed packages announce (``hwrom.nemeses``): name -> (file, where from)."""
+    return tomlfile.announced(NEMESIS_GROUP)
+
+
 def resolve(ref: str | Path) -> Path:
-    return tomlfile.resolve(ref, BUILTIN, "nemesis", NemesisError)
+    """A path to a nemesis file, or the name of a built-in or installed one.
+
+    Raises:
+        NemesisError: none of these, naming the built-in and installed ones.
+    """
+    return tomlfile.resolve_named(ref, BUILTIN, NEMESIS_GROUP, "nemesis", NemesisError)
 
 
 def load(ref: str | Path) -> Nemesis:

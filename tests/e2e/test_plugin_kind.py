@@ -1,6 +1,6 @@
 """A task kind from the user's own package, through entry points: installed into a fresh virtual
-environment (on top of this project's, by a .pth file, to spare a download), listed by `hwrom kinds`, and
-a scenario of that package run on real processes."""
+environment (on top of this project's, by a .pth file, to spare a download), listed by `hwrom kinds`, its
+nemesis run by name in the simulated network, and a scenario of that package run on real processes."""
 
 from __future__ import annotations
 
@@ -43,6 +43,14 @@ def test_a_kind_from_an_installed_package_runs_a_scenario_on_real_processes(venv
     patrol = next(k for k in data["kinds"] if k["kind"] == "patrol")
     assert patrol["source"] == "plug-in patrol = hwrom_patrol:Patrol (from hwrom-patrol 0.1.0)"
     assert [s["scenario"] for s in data["scenarios"]] == ["patrol"] and data["broken"] == []
+    assert [(n["nemesis"], n["source"]) for n in data["nemeses"]] == [
+        ("patrol-breakdown", "plug-in patrol = hwrom_patrol:NEMESES (from hwrom-patrol 0.1.0)")]
+    # the package's nemesis by its name, on its scenario, in the simulated network
+    sim = subprocess.run([py, "-m", "hwrom.cli.main", "chaos", "-s", "patrol", "--nemesis", "patrol-breakdown",
+                          "--sim", "--seeds", "2", "--json"], capture_output=True, text=True, timeout=240)
+    assert sim.returncode == 0, sim.stderr[-3000:]
+    runs = json.loads(sim.stdout)
+    assert runs["nemesis"] == "patrol-breakdown" and runs["finished"] == 2 and runs["ok"], sim.stdout[-2000:]
 
     out = tmp_path / "report.json"
     proc = subprocess.Popen([py, "-m", "hwrom.cli.main", "up", "-s", "patrol", "--json", "--runs-dir",

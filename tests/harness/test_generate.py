@@ -144,3 +144,8 @@ def test_chaos_random_in_the_sim_prints_the_distribution_and_writes_files_that_r
     assert [f.name for f in files] == ["seed-4.toml", "seed-5.toml"]
     again = CliRunner().invoke(app, ["chaos", "-s", "transport", "--nemesis", str(files[0]), "--sim"])
     assert "seeds 4..4" in again.output and "1 runs: 1 finished" in again.output and again.exit_code in (0, 1)
+
+
+def test_a_given_nemesis_is_named_in_the_summary(tmp_path: Path):
+    summary = hunt(load("visit"), load_nemesis("transport"), range(1, 2), out_dir=tmp_path, shrink_seeds=0)
+    assert summary["nemesis"] == "transport" and "distribution" not in summary

@@ -17,6 +17,8 @@ from schemas import Task
 
 #: the scenarios this package brings: ``hwrom up -s patrol``
 SCENARIOS = Path(__file__).parent / "scenarios"
+#: the nemeses it brings: ``hwrom chaos -s patrol --nemesis patrol-breakdown``
+NEMESES = Path(__file__).parent / "nemeses"
 
 
 class PatrolParams(KindParams):
