@@ -51,6 +51,9 @@ STALL_S = 0.5
 #: 8 ms); only a token still gone after this is a member down. Before, a resumed leader saw its whole society
 #: go, re-awarded every goal to itself, and held it beside the real holders until it heard the new leader
 RESUME_SETTLE_S = 0.5
+#: s at most that the settling after a stop lasts: as long as the stop, at least RESUME_SETTLE_S (a session
+#: that expired during a long stop reconnects later, and on a starved CPU later still)
+RESUME_SETTLE_MAX_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -177,7 +180,7 @@ class RobotAgent:
 
     def _stalled(self, stopped_s: float, now: float) -> None:
         self.core.resumed(stopped_s, now)
-        self._settle_until = now + RESUME_SETTLE_S
+        self._settle_until = now + min(max(RESUME_SETTLE_S, stopped_s), RESUME_SETTLE_MAX_S)
 
     def _settled(self, now: float) -> None:
         """Past the settling after a stop: a token still gone is a member down."""
@@ -237,6 +240,8 @@ class RobotAgent:
                 self.core.member_up(robot, now)
             elif now < self._settle_until:
                 self._held_downs[robot] = now
+                # the tokens of an expired session go in one burst: each gets its own settling to come back
+                self._settle_until = max(self._settle_until, now + RESUME_SETTLE_S)
             else:
                 self.core.member_down(robot, now)
         elif item.tag == "proto":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming
-from robot_agent.agent import RESUME_SETTLE_S, AgentOptions, RobotAgent
+from robot_agent.agent import RESUME_SETTLE_MAX_S, RESUME_SETTLE_S, AgentOptions, RobotAgent
 from robot_agent.simnet import make_profile
 from schemas import Norms
 
@@ -38,8 +38,31 @@ def test_tokens_back_within_the_settling_never_went_and_one_still_gone_after_it_
     assert a.core.alive == {"r01", "r02", "r03"} and a.counters["member_down_settled"] == 1
     a._settled(10.2)
     assert set(a._held_downs) == {"r03"} and "r03" in a.core.alive  # not yet: the window is open
-    a._settled(10.0 + RESUME_SETTLE_S)
+    a._settled(10.001 + RESUME_SETTLE_S)  # (the burst's last going opened its own settling)
     assert not a._held_downs and a.core.alive == {"r01", "r02"}  # still gone once it closed: really gone
+    a.events.close()
+
+
+def test_the_settling_lasts_as_long_as_the_stop_and_stretches_over_a_late_burst(tmp_path):
+    """A session that expired during a 2 s stop reconnects late on a starved CPU: its tokens' going may come
+    after the first half second, and their return later still (a fresh clone's CI saw members down)."""
+    a = agent(tmp_path)
+    keys = a.keys
+    a.core.resumed = lambda stopped_s, now: None  # type: ignore[method-assign]  # only the loop's side here
+    a._stalled(2.0, 10.0)
+    assert a._settle_until == 10.0 + min(2.0, RESUME_SETTLE_MAX_S)
+    a._handle_item(Incoming("alive", keys.alive("r02"), alive=False), 11.8)
+    a._handle_item(Incoming("alive", keys.alive("r03"), alive=False), 11.9)
+    a._settled(12.1)  # past the stop's own settling, but the burst's is open
+    assert set(a._held_downs) == {"r02", "r03"} and a.core.alive == {"r01", "r02", "r03"}
+    for r in ("r02", "r03"):
+        a._handle_item(Incoming("alive", keys.alive(r), alive=True), 12.3)
+    a._settled(13.0)
+    assert a.core.alive == {"r01", "r02", "r03"} and a.counters["member_down_settled"] == 2
+    a._stalled(0.6, 20.0)  # as long as the stop
+    assert a._settle_until == 20.6
+    a._stalled(30.0, 40.0)  # a long one, not longer than the bound
+    assert a._settle_until == 40.0 + RESUME_SETTLE_MAX_S
     a.events.close()
 
 
