@@ -100,6 +100,9 @@ def test_what_fired_is_read_from_the_history_with_the_role_the_target_held():
     assert all(f["end_s"] is None or f["end_s"] >= f["t_s"] for f in got)
 
 
+# whole simulated runs, about 80 s each on a quiet machine: the suite's 120 s limit (a guard against a
+# hang, not a judgement of speed) tripped beside the real-process tests on a loaded one
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("scenario, seeds", [("transport", 120), ("visit", 60), ("sweep", 12)])
 def test_the_fired_faults_meet_every_minimum(scenario: str, seeds: int, tmp_path: Path):
     summary = hunt(load(scenario), None, range(1, seeds + 1), out_dir=tmp_path, shrink_seeds=0)
