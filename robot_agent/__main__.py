@@ -20,7 +20,7 @@ from pydantic import ValidationError
 
 from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig, RouterUnreachable
-from schemas import CooperativeRobot, Interface, Norms, Profile
+from schemas import CooperativeRobot, Interface, Norms, Profile, WebPolicy
 from schemas._base import IDENT_PATTERN
 from schemas.scenario import FailureDetection
 
@@ -81,6 +81,7 @@ def parser() -> argparse.ArgumentParser:
                    help="started before its router: wait this long for it (s; 0 fails at once)")
     p.add_argument("--profile", "--profile-json", dest="profile", default=None,
                    help="profile: a TOML/JSON file or inline JSON")
+    p.add_argument("--web", default=None, help="the horizontal web's policy: inline JSON (default: off)")
     p.add_argument("--norms", "--norms-json", dest="norms", default=None, help="norms: a TOML/JSON file or inline JSON")
     p.add_argument("--log-dir", type=Path, default=None, help="write <id>.events.jsonl here")
     p.add_argument("--fixed-pose", default=None, help="x,y: run without a world (tasks finish at once)")
@@ -116,6 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         keys = Keys(a.society)
         profile = build_profile(a.id, keys, read_json_or_file(a.profile))
         norms = Norms.model_validate_json(read_json_or_file(a.norms) or "{}")
+        web = WebPolicy.model_validate_json(a.web or "{}")
         pose = tuple(float(v) for v in a.fixed_pose.split(",")) if a.fixed_pose else None
         if pose is not None and len(pose) != 2:
             raise ValueError("--fixed-pose takes x,y")
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                           suspect_s=detection.suspect_s)
     opts = AgentOptions(log_dir=a.log_dir, fixed_pose=pose, times=times, quorum=quorum,
                         discovery=Discovery(pursuers=a.capture_pursuers, ring_m=a.capture_ring_m, bounds=arena),
-                        wander=wander)
+                        wander=wander, web=web)
     try:
         return run_robot(profile, net, keys, norms, opts, install_signals=True)
     except RouterUnreachable as exc:

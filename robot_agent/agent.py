@@ -31,6 +31,7 @@ from schemas import (
     Sensing,
     Task,
     VelocityCommand,
+    WebPolicy,
     decode,
     encode,
 )
@@ -69,6 +70,7 @@ class AgentOptions:
     discovery: Discovery = Discovery()
     #: idle robots roam to seeded random points in this box (x0, y0, x1, y1), to find things
     wander: tuple[float, float, float, float] | None = None
+    web: WebPolicy = WebPolicy()  #: the horizontal web's switch and norms (robot_agent/core/web.py)
 
 
 def new_incarnation() -> str:
@@ -84,7 +86,7 @@ class RobotAgent:
         self.keys = keys
         self.opts = opts
         self.core = RobotCore(profile, norms, opts.times, opts.discovery, incarnation=new_incarnation(),
-                              quorum=opts.quorum)
+                              quorum=opts.quorum, web=opts.web)
         self.body = BodyExecutor(profile, wander=opts.wander)
         self.events = EventLog(opts.log_dir, self.me)
         self.counters: Counter[str] = Counter()

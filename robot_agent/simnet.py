@@ -15,7 +15,7 @@ import random
 from dataclasses import dataclass, field
 from typing import Callable
 
-from schemas import CooperativeRobot, Interface, Norms, Task, TaskSubmit, decode, encode
+from schemas import CooperativeRobot, Interface, Norms, Task, TaskSubmit, WebPolicy, decode, encode
 
 from .core import Abort, Effect, ElectionTimes, Execute, Quorum, Record, RobotCore, Send
 from .core.plugins import KindRefused
@@ -73,8 +73,8 @@ class SimNet:
 
     def __init__(self, seed: int = 0, faults: Faults | None = None, codec: bool = True,
                  norms: Norms = Norms(), times: ElectionTimes = ElectionTimes(),
-                 voters: int | tuple[str, ...] = 5) -> None:
-        """``voters``: the society's first roster is the first ``voters`` robots added before the network
+                 voters: int | tuple[str, ...] = 5, web: WebPolicy = WebPolicy()) -> None:
+        """``web``: every robot's horizontal-web policy. ``voters``: the society's first roster is the first ``voters`` robots added before the network
         first runs (as a launcher passes the scenario's first ids), or these ids; 0: no roster, the first
         leader makes one."""
         self.rng = random.Random(seed)
@@ -84,6 +84,7 @@ class SimNet:
         self.codec = codec
         self.norms = norms
         self.times = times
+        self.web = web
         self.now = 0.0
         self.robots: dict[str, SimRobot] = {}
         self._lives: dict[str, int] = {}  #: how many times each robot id was added (its lives)
@@ -148,7 +149,7 @@ class SimNet:
         self._lives[robot_id] = life = self._lives.get(robot_id, 0) + 1
         quorum = Quorum(voters=self.roster, max_voters=self.voters) if self.roster else Quorum()
         core = RobotCore(profile, norms or self.norms, self.times, kinds=kinds,
-                         incarnation="" if life == 1 else f"life{life}", quorum=quorum)
+                         incarnation="" if life == 1 else f"life{life}", quorum=quorum, web=self.web)
         r = SimRobot(core, pose)
         self.robots[robot_id] = r
         r.core.update_body(pose, 1.0, True, self.now)

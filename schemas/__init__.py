@@ -42,6 +42,7 @@ from .messages import (
 )
 from .robot import Capability, CooperativeRobot, Interface, Motion, Profile, Resource
 from .task import Norms, OrgNode, Relation, Task
+from .web import WebBorrow, WebLend, WebLoad, WebPolicy
 from .world import (
     BodyRequest,
     BodyState,
@@ -55,7 +56,7 @@ from .world import (
 )
 
 __all__ = [
-    "IDENT_PATTERN", "GoalRecord", "Free", "Handover", "SocietyBook", "TeamState",
+    "IDENT_PATTERN", "GoalRecord", "WebBorrow", "WebLend", "WebLoad", "WebPolicy", "Free", "Handover", "SocietyBook", "TeamState",
     "PROTOCOL_VERSION", "Frozen", "Message", "ProtocolMessage", "WorldMessage", "RemoteInputError",
     "decode", "encode", "Capability", "CooperativeRobot", "Interface", "Motion", "Profile", "Resource",
     "Norms", "OrgNode", "Relation", "Task", "BodyRequest", "BodyState", "FaultInjection", "Neighbour",

@@ -37,6 +37,7 @@ from .messages import (
     SocietyBook,
     TeamState,
 )
+from .web import WebBorrow, WebLend, WebLoad
 from .world import BodyRequest, FaultInjection, Sensing, VelocityCommand, WorldEvent, WorldSnapshot
 
 ProtocolMessage = Union[
@@ -62,6 +63,9 @@ ProtocolMessage = Union[
     SocietyBook,
     Handover,
     Free,
+    WebLoad,
+    WebBorrow,
+    WebLend,
     TaskSubmit,
     TaskAccepted,
     TaskRejected,

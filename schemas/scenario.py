@@ -9,6 +9,7 @@ from pydantic import Field, model_validator
 from ._base import IDENT_PATTERN, FiniteFloat, Frozen, PosFloat
 from .robot import GRAVITY, Profile
 from .task import Norms, Task
+from .web import WebPolicy
 
 
 class Rect(Frozen):
@@ -136,6 +137,8 @@ class Scenario(Frozen):
     #: ``[failure_detection]``: the heartbeat and suspicion timeout of team and society leaders
     failure_detection: FailureDetection = FailureDetection()
     tasks: tuple[Task, ...] = ()
+    #: ``[web]``: the horizontal web between sibling team leaders (off unless ``enabled``)
+    web: WebPolicy = WebPolicy()
     #: what a robot with nothing to do does: stand still, or roam the arena (to find evaders)
     idle: Literal["hold", "wander"] = "hold"
 

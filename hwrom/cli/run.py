@@ -72,6 +72,8 @@ def robot_args(robot_id: str, sc: Scenario, endpoint: str, run_dir: Path, opts: 
             "--norms", sc.norms.model_dump_json(),
             "--heartbeat-s", repr(sc.failure_detection.heartbeat_s),
             "--suspect-s", repr(sc.failure_detection.suspect_s)]
+    if sc.web.enabled:
+        args += ["--web", sc.web.model_dump_json()]
     if voters:
         args += ["--voters", ",".join(voters[:sc.voters]), "--max-voters", str(sc.voters)]
     if opts.zenoh_config:

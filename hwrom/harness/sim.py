@@ -188,7 +188,7 @@ def build(sc: Scenario, seed: int) -> tuple[HarnessSimNet, dict[str, Cooperative
     """The scenario's society on a simulated network seeded by ``seed`` (robots at seeded spawn poses)."""
     rng = random.Random(seed)
     fd = sc.failure_detection
-    net = HarnessSimNet(seed=seed, norms=sc.norms, voters=sc.voters,
+    net = HarnessSimNet(seed=seed, norms=sc.norms, voters=sc.voters, web=sc.web,
                         times=ElectionTimes(heartbeat_s=fd.heartbeat_s, suspect_s=fd.suspect_s))
     x0, y0, x1, y1 = sc.world.spawn_area or (0.0, 0.0, sc.world.width, sc.world.height)
     profiles, poses = {}, {}

@@ -28,6 +28,7 @@ from schemas import (
     TaskAccepted,
     TaskRejected,
     TaskSubmit,
+    WebPolicy,
 )
 
 from ..kinds import DEFAULT_KINDS
@@ -43,6 +44,7 @@ from .plugins import KindGuard, KindRefused
 from .roster import Quorum
 from .society import MAX_TERM_AHEAD, ElectionTimes, Role, Society
 from .teams import TeamReplicas
+from .web import WEB_KINDS, Web
 
 _CONTRACTOR_KINDS = {"cfp", "award", "cancel", "reject"}
 _MANAGER_KINDS = {"propose", "refuse", "confirm", "decline", "done", "failure", "withdraw", "handover"}
@@ -76,11 +78,12 @@ class RobotCore:
         times: election timing.
         discovery: what found targets become.
         kinds: the task kinds this robot knows (plug-ins); the process default if not given.
+        web: the horizontal web's switch and norms (``core/web.py``).
     """
 
     def __init__(self, profile: CooperativeRobot, norms: Norms = Norms(), times: ElectionTimes = ElectionTimes(),
                  discovery: Discovery | None = None, kinds: KindRegistry = DEFAULT_KINDS,
-                 incarnation: str = "", quorum: Quorum = Quorum()) -> None:
+                 incarnation: str = "", quorum: Quorum = Quorum(), web: WebPolicy = WebPolicy()) -> None:
         self.profile = profile
         self.me = profile.id
         self.norms = norms
@@ -143,6 +146,8 @@ class RobotCore:
         #: driver time (s) this process was stopped, as the driver saw it (:meth:`resumed`): the core's clock,
         #: which every role's deadline is in, is the driver's less this
         self._stopped_s = 0.0
+        #: the horizontal web with sibling team leaders (off unless ``web.enabled``)
+        self.web = Web(self.outbox, web, self.formation, self.managers, self.contractor, self.directory, self.kinds, profile)
 
     @property
     def stats(self):
@@ -300,7 +305,8 @@ class RobotCore:
         if any(m.unarmed for m in self.managers.values()):
             return float("-inf")
         times = [self.society.next_timer(), self.contractor.next_timer(), self.claims.next_timer(),
-                 self.teams.next_timer(), self.formation.next_timer(), self._book_full_at, self._book_delta_at]
+                 self.teams.next_timer(), self.formation.next_timer(), self._book_full_at, self._book_delta_at,
+                 self.web.next_timer()]
         times += [m.next_timer() for m in self.managers.values()]
         due = min((t for t in times if t is not None), default=None)
         if due is None or not self._stopped_s:
@@ -332,6 +338,7 @@ class RobotCore:
             if not self.formation.close_teams(now):
                 break
         self.formation.publish(now)
+        self.web.publish(now)
         self._publish_book(now)
         self._publish_whole_book(now)
         while self.outbox.local:  # our own share of what was published (a team state to ourselves as parent)
@@ -469,6 +476,8 @@ class RobotCore:
                 self.teams.on_team_state(msg, now)
         elif kind == "book":
             self._on_book(msg, now)
+        elif kind in WEB_KINDS:
+            self.web.on_message(msg, now)
         elif kind == "free":
             self.directory.heard(msg.sender, msg.at, msg.drift, now, free=True)
         elif kind == "submit":
