@@ -367,3 +367,46 @@ def capture(
         table.add_row(name, *(str(row.get(c)) for c in cols))
     _wide().print(table)
     _write("capture", result, as_json, out)
+
+
+@app.command()
+def web(
+    scenarios: Annotated[str, typer.Option("--scenarios", help="Comma-separated scenario names")] = "web-big,web-cluster",
+    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds (default: the committed ones)")] = "",
+    real: Annotated[bool, typer.Option("--processes", help="Real robot processes and a world (default: the sim)")] = False,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where each real run's directory goes")] = Path("runs"),
+    as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/web.json)")] = None,
+) -> None:
+    """The unbalanced sweeps with the horizontal web off and on, same seeds, in one run: makespan and
+    messages per allocated subtask, and the ratios on/off (docs/web.md)."""
+    from hwrom.bench.web import run_web_bench
+    from hwrom.bench.web_scenarios import SEEDS
+    from hwrom.cli.scenario import ScenarioError, load
+
+    names = tuple(s.strip() for s in scenarios.split(",") if s.strip())
+    for n in names:
+        try:
+            load(n)
+        except ScenarioError as exc:
+            raise typer.BadParameter(str(exc), param_hint="--scenarios") from None
+    try:
+        chosen = tuple(int(x) for x in seeds.split(",") if x.strip()) or SEEDS
+    except ValueError:
+        raise typer.BadParameter(f"{seeds!r}: expected comma-separated integers", param_hint="--seeds") from None
+    result = run_web_bench(names, chosen, real=real, runs_dir=runs_dir)
+    table = Table(title=f"hwrom bench web ({result['driver']})")
+    for c in ("scenario", "seed", "makespan off s", "makespan on s", "ratio", "msgs/subtask off",
+              "msgs/subtask on", "web msgs", "robots lent"):
+        table.add_column(c)
+    for name, row in result["scenarios"].items():
+        for p in row["runs"]:
+            table.add_row(name, str(p["seed"]), str(p["off"]["makespan_s"]), str(p["on"]["makespan_s"]),
+                          str(p["makespan_ratio"]), str(p["off"]["messages_per_subtask"]),
+                          str(p["on"]["messages_per_subtask"]), str(p["on"]["web_messages"]),
+                          str(p["on"]["robots_lent"]))
+        table.add_row(name, "median", str(row["makespan_off_s"]), str(row["makespan_on_s"]), str(row["makespan_ratio"]),
+                      str(row["messages_per_subtask_off"]), str(row["messages_per_subtask_on"]), "",
+                      str(row["robots_lent"]))
+    _wide().print(table)
+    _write("web", result, as_json, out)
