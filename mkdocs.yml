@@ -49,6 +49,7 @@ nav:
       - The paper and where it lives: explanation/paper.md
       - Architecture: architecture.md
       - Protocol: protocol.md
+      - The horizontal web: web.md
       - The world: world.md
       - Clusters and the supervisor: cluster.md
       - The fault harness: harness.md
