@@ -51,6 +51,8 @@ MAX_OFFERS = 256
 MAX_NEED = 64
 #: robots remembered as lent or borrowed at most
 MAX_MOVES = 1024
+#: tasks whose need and work are kept (a long-lived society's tasks never grow them beyond)
+MAX_CACHED = 4096
 
 
 class Web:
@@ -102,12 +104,16 @@ class Web:
     def need(self, task: Task) -> int:
         """Robots ``task`` can use at once: the leaves of its plan (1 if done alone), at most ``MAX_NEED``."""
         if task.id not in self._need:
+            if len(self._need) >= MAX_CACHED:
+                self._need.clear()
             self._need[task.id] = min(MAX_NEED, sum(1 for _ in self._leaves(task, MAX_NEED)))
         return self._need[task.id]
 
     def work_s(self, task: Task) -> float:
         """s of work in ``task``: the routes of its leaves at this robot's speed (0 if a kind cannot say)."""
         if task.id not in self._work:
+            if len(self._work) >= MAX_CACHED:
+                self._work.clear()
             total = 0.0
             for leaf in self._leaves(task, MAX_NEED):
                 try:
@@ -182,8 +188,9 @@ class Web:
                                            group=load[0], waiting=load[1], remaining_s=load[2], idle=load[3]))
             if waiting:
                 self._maybe_borrow(team_id, team, m, waiting, now)
-        for team_id in [t for t in self._sent if t not in self.formation.teams]:
-            del self._sent[team_id]
+        for table in (self._sent, self.asking, self.last_borrow):  # teams we no longer lead are forgotten
+            for team_id in [t for t in table if t not in self.formation.teams]:
+                del table[team_id]
 
     def _maybe_borrow(self, team_id: str, team: "Team", m: Manager, waiting: list, now: float) -> None:
         p = self.policy
