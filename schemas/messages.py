@@ -187,6 +187,9 @@ class Hello(_Protocol):
     kind: Literal["hello"] = "hello"
     profile: CooperativeRobot
     to: RobotId | None = None
+    #: the newest society term whose leader the sender heard announced (0: none): a robot started again
+    #: never follows a leader older than that, though it knows no leader yet
+    leader_term: int = Field(default=0, ge=0)
     at: Position | None = None  #: its pose, if it has one yet (as in ``propose``)
     drift: Drift | None = None
 

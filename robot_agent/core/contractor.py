@@ -48,6 +48,7 @@ from schemas import (
 
 from ..kinds import DEFAULT_KINDS
 from ..kinds.base import LOW_BATTERY, BidContext
+from . import fence
 from .directory import Directory
 from .effects import Abort, Execute
 from .manager import COMMITTED_ELSEWHERE, MAX_TERM_AHEAD, SUPERSEDED, UNAVAILABLE, parts_below, terms_below
@@ -310,7 +311,7 @@ class Contractor:
             h = self.held[i]
             if h.task.id not in offered or h.team != msg.team:
                 continue
-            if h.orphaned_at is not None or (msg.sender != h.manager and msg.term > h.term):
+            if h.orphaned_at is not None or fence.supersedes(h, msg.team, msg.term):
                 self._release(i, f"offered again by {msg.sender}: the team formed without us", now)
                 # the call acted on what we held: its term is the team's now, and an award of the older instance
                 # is stale. Before, at a partition's heal the old leader's supervision sent the part's award again
@@ -347,13 +348,15 @@ class Contractor:
                     self.port.record("followed", msg.term, task=h.task.id, manager=msg.sender, previous=h.manager)
                     h.manager, h.team, h.term, h.auction_id = msg.sender, msg.team, msg.term, msg.auction_id
                 h.orphaned_at = None
+                # the parent's award is our authority again: work our team held back may go out (fence.py)
+                back = h.parent_silent or h.awaiting_parent
                 h.awaiting_parent = False
                 self.port.send(Confirm(**head, auction_id=msg.auction_id, task_id=msg.task.id), "inbox", msg.sender)
                 if h.parent_silent:
                     h.parent_silent = False
                     self.port.record("parent_back", msg.term, task=h.task.id, manager=msg.sender)
-                    if self.on_parent_back is not None:
-                        self.on_parent_back(h, now)
+                if back and self.on_parent_back is not None:
+                    self.on_parent_back(h, now)
                 return
         successor = self.passed_on.get((msg.task.id, msg.auction_id))
         if successor is not None:  # our old award: the team we led for it is our successor's now
@@ -404,11 +407,8 @@ class Contractor:
         """A new award: confirm and begin it, or decline it (busy elsewhere, or the task is not for us)."""
         head = self._reply_header(msg)
         if self.busy_for(msg.team) and not msg.norms.bid_while_busy:
-            self.port.send(
-                Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=COMMITTED_ELSEWHERE),
-                "inbox",
-                msg.sender,
-            )
+            self.port.send(Decline(**head, auction_id=msg.auction_id, task_id=msg.task.id, reason=COMMITTED_ELSEWHERE),
+                           "inbox", msg.sender)
             self.port.record("declined", msg.term, task=msg.task.id, reason=COMMITTED_ELSEWHERE)
             return
         try:

@@ -18,6 +18,7 @@ from typing import Callable
 from schemas import CallForProposals, Cancel, CooperativeRobot, Handover, Norms, Relation, TeamState
 
 from ..kinds.base import Plan
+from . import fence
 from .contractor import Contractor, Held
 from .manager import FINAL, MAX_TERM_AHEAD, GoalState, Manager, fresh_team_term, parts_below
 from .outbox import Outbox
@@ -364,7 +365,7 @@ class Formation:
         team_id = state.team
         held = Held(state.task, state.parent, state.parent_team, state.parent_term, state.auction_id, state.price,
                     state.norms, leading=True)
-        m = self._manager(team_id, term, state.norms, state.relations, held)
+        m = self._manager(team_id, term, state.norms, state.relations, held, elected_at=now)
         handover = Handover(msg_id=self.port.new_id(), sender=self.port.me, term=state.parent_term,
                             team=state.parent_team, to=state.parent, task_id=state.task.id,
                             previous=state.sender, team_term=term)
@@ -380,12 +381,14 @@ class Formation:
         self._send_handover(self.teams[team_id])
         m.handle_timer(now)
 
-    def _manager(self, team_id: str, term: int, norms: Norms, relations: tuple[Relation, ...], held: Held) -> Manager:
-        """The manager of a team we lead for ``held``: it gives no work anew while we suspect the parent."""
+    def _manager(self, team_id: str, term: int, norms: Norms, relations: tuple[Relation, ...], held: Held,
+                 elected_at: float | None = None) -> Manager:
+        """The manager of a team we lead for ``held``: it gives work anew only under the parent's authority
+        (``fence.may_give``); ``elected_at``: when we took the team over as a successor (s, core clock)."""
         assert self.contractor is not None
         m = Manager(self.port, team_id, term, norms, relations, directory=self.contractor.directory)
         m.members = set(self.alive)
-        m.may_give = lambda now: not held.parent_silent
+        m.may_give = lambda now: fence.may_give(held, elected_at, now)
         self.managers[team_id] = m
         return m
 

@@ -128,6 +128,10 @@ class Society(QuorumRole):
         #: (leader, term) of every leadership we heard announced, even one we did not follow (a side of a
         #: partition): such a leader's book may be merged into ours when it steps down
         self.heard_leaders: OrderedDict[tuple[str, int], None] = OrderedDict()
+        #: the newest term of a leadership heard announced, or named by a member's hello: a leader of an older
+        #: term is deposed, and we never follow it (a robot started again, knowing no leader, followed a
+        #: resumed leader of term 1 after the society had elected one of term 3: its terms went back)
+        self.top_leader_term = 0
         self.on_change = None  #: set by the node: called with (old_leader, new_leader, now)
         #: as leader: our recent heartbeats' ids, with when each was sent (the entry point's ``now``: it leaves
         #: after that, so a lease counted from it ends early, never late)
@@ -163,6 +167,7 @@ class Society(QuorumRole):
 
     def _heard_leader(self, leader: str, term: int) -> None:
         self.heard_leaders[(leader, term)] = None
+        self.top_leader_term = max(self.top_leader_term, term)
         while len(self.heard_leaders) > MAX_HEARD_LEADERS:
             self.heard_leaders.popitem(last=False)
 
@@ -220,7 +225,8 @@ class Society(QuorumRole):
     def start(self, now: float) -> None:
         if self.roster is not None:
             self.votes_from = now + self.times.window_s + self.times.patience_s
-        self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
+        self.port.send(Hello(**self._header(self.term), profile=self.profile, leader_term=self.top_leader_term,
+                                **self.whereabouts()))
         self.timer = now + self.times.grace_s
 
     def hello_again(self, now: float) -> None:
@@ -233,7 +239,8 @@ class Society(QuorumRole):
         self._check_lease(now)
         if self.role is Role.LEADER:
             self._beat(now)
-        self.port.send(Hello(**self._header(self.term), profile=self.profile, **self.whereabouts()))
+        self.port.send(Hello(**self._header(self.term), profile=self.profile, leader_term=self.top_leader_term,
+                                **self.whereabouts()))
         if self.role is Role.FOLLOWER and self.leader is None and self.vote_at is None:
             self.timer = max(self.timer or now, now + self.times.grace_s)
 
@@ -340,9 +347,12 @@ class Society(QuorumRole):
                 del self.profiles[robot]
         if msg.term > self.term and self.role is Role.FOLLOWER:
             self.term = msg.term  # learn how far terms have gone, so a new election goes beyond
+        # (a hello's own term bounds the leadership it names: none is newer than an election it saw)
+        self.top_leader_term = max(self.top_leader_term, min(msg.leader_term, msg.term))
         if msg.to is None:
             # a robot announcing itself: its inbox is surely declared by now, so answer it there
-            self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile, **self.whereabouts()),
+            self.port.send(Hello(**self._header(self.term, msg.sender), profile=self.profile,
+                                     leader_term=self.top_leader_term, **self.whereabouts()),
                            "inbox", msg.sender)
             if self.role is Role.LEADER:
                 self._announce(now, msg.sender)
@@ -410,6 +420,9 @@ class Society(QuorumRole):
             self.port.refuse("not_member", msg)
             return
         if self._too_far_ahead(msg):
+            return
+        if msg.term < self.top_leader_term and self.role is not Role.LEADER:
+            self.port.drop("stale", msg)  # a newer leadership was announced: this one is deposed
             return
         self._heard_leader(msg.sender, msg.term)
         if msg.term < self.leader_term and self.role is not Role.LEADER:

@@ -66,9 +66,9 @@ def test_the_regression_nemeses_load_and_name_a_scenario_and_a_seed():
 
 
 def test_a_real_simulated_failure_with_noise_added_shrinks_back_and_still_fails():
-    path = NEMESES / "transport-random-15.toml"
+    path = NEMESES / "visit-random-29.toml"  # (transport-random-15's failure is fixed)
     nem = load_nemesis(path)
-    sc = load("transport")
+    sc = load("visit")
     run = run_sim(sc, nem, nem.seed)
     if run["ok"]:
         pytest.skip(f"{path.name}: the core no longer fails this nemesis (nothing to shrink)")
