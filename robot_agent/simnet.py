@@ -88,6 +88,8 @@ class SimNet:
         self.now = 0.0
         self.robots: dict[str, SimRobot] = {}
         self._lives: dict[str, int] = {}  #: how many times each robot id was added (its lives)
+        #: robot -> when its peers see the token of its last crashed life go (s, simulated clock)
+        self._gone_at: dict[str, float] = {}
         self.clients: dict[str, list] = {}
         self.status: list = []  #: every TaskStatus published, in delivery order
         self._followed: dict[str, tuple[str, int]] = {}  #: task -> its state and term as a client follows it
@@ -153,9 +155,12 @@ class SimNet:
         r = SimRobot(core, pose)
         self.robots[robot_id] = r
         r.core.update_body(pose, 1.0, True, self.now)
+        # a new life's token is seen after the old life's went, never before: a process restarted within the
+        # detection time (its old token not yet seen gone) was otherwise seen up, then gone for ever
+        after = max(0.0, self._gone_at.get(robot_id, self.now) - self.now)
         for other_id, other in self.robots.items():
             if other_id != robot_id and other.alive:
-                self._membership(other_id, robot_id, True)
+                self._membership(other_id, robot_id, True, after)
                 self._membership(robot_id, other_id, True)
         r.core.start(self.now)
         self._after(robot_id)
@@ -174,6 +179,7 @@ class SimNet:
         r.alive = False
         r.executing.clear()
         self.log.append(LogEntry(self.now, robot_id, "crashed", r.core.society.term, {}))
+        self._gone_at[robot_id] = self.now + self.faults.detect_s
         for other_id, other in self.robots.items():
             if other.alive:
                 self._membership(other_id, robot_id, False, self.faults.detect_s)

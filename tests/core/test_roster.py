@@ -211,3 +211,14 @@ def test_the_launcher_passes_the_scenarios_first_ids_and_a_bad_roster_is_a_one_l
     assert robot_main.main(["--id", "r01", "--voters", "r01,r02,r03", "--max-voters", "2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: robot r01: --voters: 3 ids, more than max_voters (2)"]
+
+
+def test_a_candidate_with_older_state_votes_for_an_up_to_date_one_not_for_itself():
+    """a ranks first but holds an older book than c: no voter up to date votes for a, so a voting for
+    itself left c without a majority in every term (four voters standing at once, no leader for ever)."""
+    soc, port = soc_of("a", voters="abcde")
+    soc.book_key = lambda: (2, 1)
+    soc.handle_timer(0.4)  # it stands in term 1
+    soc.on_candidacy(candidacy("c", 1, state=(0, 0, 2, 5)), 0.45)
+    soc.handle_timer(TIMES.window_s + TIMES.patience_s)
+    assert [v.to for v in sent(port, "vote")] == ["c"]

@@ -201,3 +201,16 @@ def test_every_robot_process_draws_a_new_life_for_its_message_ids():
 
     ids = [RobotAgent(make_profile("r01"), Keys("t"), Norms(), AgentOptions()).core.outbox.new_id() for _ in range(2)]
     assert ids[0] != ids[1] and all(i.startswith("r01:") and i.endswith(".1") for i in ids)
+
+
+def test_a_robot_restarted_within_the_detection_time_is_seen_up_after_its_old_life_went():
+    """Peers see the old life's token go (after ``detect_s``) before the new life's comes, as a killed
+    process's socket closes before its successor starts: before, the new life was seen up at once, then
+    gone for ever when the old life's departure arrived, and nobody heard its leadership or its votes."""
+    net, _ = society(4, seed=1, faults=Faults(detect_s=0.3))
+    net.run_for(2.0)
+    net.crash("r02")
+    net.run_for(0.1)
+    net.add_robot("r02", (1.0, 1.0))
+    net.run_for(1.0)
+    assert all("r02" in r.core.alive for rid, r in net.robots.items() if rid != "r02")
