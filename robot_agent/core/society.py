@@ -114,10 +114,10 @@ class Society(QuorumRole):
         self.leader_score = 0.0
         self.leader_heard = 0.0  #: when the leader's last heartbeat arrived (driver's clock)
         self.candidates: dict[str, float] = {}  #: heard for ``self.term``
-        #: candidates of ``self.term`` whose replicated state is newer than ours: we never vote for ourselves
-        #: beside one (it is the one a majority can elect; before, four voters with older state each voted for
-        #: themselves, ranked first, and the up-to-date candidates never got a majority: no leader for ever)
-        self.newer_candidates: set[str] = set()
+        #: the replicated state each candidate of ``self.term`` said it holds: the vote goes to the newest, then
+        #: by rank (only the up-to-date can gather a majority: before, voters with older state voted for the
+        #: best ranked of them, themselves included, the up-to-date never had a majority: no leader for ever)
+        self.candidate_states: dict[str, tuple[int, ...]] = {}
         self.votes: set[str] = set()  #: received for ``self.term`` while a candidate
         self.voted: dict[int, str] = {}  #: term -> the candidate we voted for
         self.vote_at: float | None = None
@@ -255,7 +255,7 @@ class Society(QuorumRole):
         self.role = Role.CANDIDATE
         self.term = term
         self.candidates = {self.me: self.score}
-        self.newer_candidates = set()
+        self.candidate_states = {self.me: self.state_key()}
         self.votes = set()
         self.port.send(Candidacy(**self._header(term), score=self.score, state=self.state_key()))
         self.port.record("candidacy", term, score=self.score)
@@ -269,7 +269,7 @@ class Society(QuorumRole):
         self.term = term
         self.role = Role.FOLLOWER
         self.candidates = {}
-        self.newer_candidates = set()
+        self.candidate_states = {}
         self.votes = set()
         self.vote_at = now + self.times.window_s
         self.timer = now + self.times.window_s + self.times.patience_s
@@ -281,8 +281,8 @@ class Society(QuorumRole):
         if now < self.votes_from:
             self.vote_at = self.votes_from
             return
-        pool = {c: s for c, s in self.candidates.items() if c != self.me or not self.newer_candidates}
-        best = max(pool.items(), key=lambda kv: _rank(kv[1], kv[0]))[0]
+        best = max(self.candidates.items(),
+                   key=lambda kv: (self.candidate_states.get(kv[0], ()), _rank(kv[1], kv[0])))[0]
         self.voted[self.term] = best
         for old in [t for t in self.voted if t < self.term - 8]:
             del self.voted[old]
@@ -397,8 +397,7 @@ class Society(QuorumRole):
         elif self.vote_at is None and self.term not in self.voted:
             self.vote_at = now + self.times.window_s
         self.candidates[msg.sender] = msg.score
-        if tuple(msg.state) > self.state_key():
-            self.newer_candidates.add(msg.sender)
+        self.candidate_states[msg.sender] = tuple(msg.state)
         if self.vote_at is not None and msg.sender != self.me and self.leader_term > 0 \
                 and self._best_known() == msg.sender:
             # the best live robot we know stands to succeed a leader: nobody better can, so vote now (not in
@@ -498,7 +497,7 @@ class Society(QuorumRole):
         # society goes at once for the robot whose session missed it) brings no new hello, and a robot whose
         # frame is unknown is called on every call (it cannot be bounded); a changed frame comes with a hello
         self.candidates.pop(robot, None)
-        self.newer_candidates.discard(robot)
+        self.candidate_states.pop(robot, None)
         if robot == self.leader:
             self._lose_leader("gone", now)
         elif self.role is Role.CANDIDATE and self.votes and self.roster is None:

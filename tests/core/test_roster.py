@@ -222,3 +222,13 @@ def test_a_candidate_with_older_state_votes_for_an_up_to_date_one_not_for_itself
     soc.on_candidacy(candidacy("c", 1, state=(0, 0, 2, 5)), 0.45)
     soc.handle_timer(TIMES.window_s + TIMES.patience_s)
     assert [v.to for v in sent(port, "vote")] == ["c"]
+
+
+def test_a_voter_votes_for_the_candidate_with_the_newest_state_before_the_best_ranked():
+    """e (a restarted voter, no book) hears b and d stand: d holds the newer book. Voting by rank alone gave
+    b its vote, b voted for d, and d had two of the three live voters' votes in every term."""
+    soc, port = soc_of("e", voters="abcde")
+    soc.on_candidacy(candidacy("b", 1, state=(0, 0, 3, 18)), 0.7)
+    soc.on_candidacy(candidacy("d", 1, state=(0, 0, 3, 19)), 0.7)
+    soc.handle_timer(0.7 + TIMES.window_s)
+    assert [v.to for v in sent(port, "vote")] == ["d"]
