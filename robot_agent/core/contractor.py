@@ -311,7 +311,7 @@ class Contractor:
             h = self.held[i]
             if h.task.id not in offered or h.team != msg.team:
                 continue
-            if h.orphaned_at is not None or fence.supersedes(h, msg.team, msg.term):
+            if fence.supersedes(h, msg.team, msg.term, parent=h.manager == msg.sender or self.elected(msg)):
                 self._release(i, f"offered again by {msg.sender}: the team formed without us", now)
                 # the call acted on what we held: its term is the team's now, and an award of the older instance
                 # is stale. Before, at a partition's heal the old leader's supervision sent the part's award again

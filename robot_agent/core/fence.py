@@ -11,7 +11,8 @@ hold goes on either way. A leader that suspects its parent gives nothing anew un
 
 A call of a team, in a newer term of it than the award of something we hold there, offers that task again:
 the team was formed anew under a newer authority (our leader was replaced, or the parent gave the team's
-task to another) and our copy is superseded, whoever the caller is (``supersedes``).
+task to another) and our copy is superseded, whoever the caller is (``supersedes``), unless it is the parent
+our hand-over goes to.
 """
 
 from __future__ import annotations
@@ -32,6 +33,14 @@ def may_give(held: Held, elected_at: float | None, now: float) -> bool:
     return not (held.awaiting_parent and elected_at is not None and now >= elected_at + HANDOVER_S)
 
 
-def supersedes(held: Held, team: str, term: int) -> bool:
-    """Does a call of ``team`` in ``term`` that offers ``held``'s task again supersede our copy of it?"""
-    return held.team == team and term > held.term
+def supersedes(held: Held, team: str, term: int, parent: bool = False) -> bool:
+    """Does a call of ``team`` in ``term`` that offers ``held``'s task again supersede our copy of it? Yes
+    while we wait for a lost manager's successor (this is it, calling anew), or from a newer term of the
+    team; never from the parent our hand-over goes to (``parent``: the caller is the manager we hand over to,
+    or the society's elected leader for a task of the society's team): it takes the task out of its call once
+    our hand-over arrives (before, we let the task go, then took the hand-over's receipt as a new award, and
+    the call's winner led the same team in the same term)."""
+    if held.team != team or (held.awaiting_parent and parent):
+        return False
+    return held.orphaned_at is not None or term > held.term
+

@@ -1187,7 +1187,7 @@ class Manager:
             price = goal.lost_price if goal.lost_price is not None else 0.0
             if goal.state is GoalState.ANNOUNCED:
                 self._move(goal, GoalState.PENDING, now, f"handed over during its call from {msg.previous}")
-        elif goal.state in (GoalState.CONFIRMED, GoalState.AWARDED) and goal.holder == msg.previous:
+        elif goal.state is GoalState.CONFIRMED and goal.holder == msg.previous:  # (awarded only: it just won)
             price = goal.price or 0.0  # the hand-over came before we saw the loss
             self._move(goal, GoalState.PENDING, now, f"holder {msg.previous} lost")
         else:  # the task went elsewhere meanwhile: the successor's team must not go on beside the new one

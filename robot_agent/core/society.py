@@ -98,6 +98,11 @@ class Society(QuorumRole):
         #: a restarted robot forgets how it voted: it votes again only after any election it could have
         #: voted in is over (set at start)
         self.votes_from = -math.inf
+        #: a robot that just started follows no leader before this (its grace: the hellos' answers say which
+        #: leaderships there were); the newest ``elected`` heard meanwhile is followed then. A restarted robot
+        #: followed the first it heard, a resumed leader of term 1, and its terms went back when term 2's came
+        self.follow_from = -math.inf
+        self._early_elected: Elected | None = None
         #: the society book's (term, version) as we hold it (set by the node), for the up-to-date rule
         self.book_key = lambda: (0, 0)
         self.me = port.me
@@ -227,6 +232,7 @@ class Society(QuorumRole):
 
     # --- life --------------------------------------------------------------------
     def start(self, now: float) -> None:
+        self.follow_from = now + self.times.grace_s
         if self.roster is not None:
             self.votes_from = now + self.times.window_s + self.times.patience_s
         self.port.send(Hello(**self._header(self.term), profile=self.profile, leader_term=self.top_leader_term,
@@ -310,6 +316,10 @@ class Society(QuorumRole):
 
     def handle_timer(self, now: float) -> None:
         self._check_lease(now)
+        if self._early_elected is not None and now >= self.follow_from:
+            early, self._early_elected = self._early_elected, None
+            if self.leader is None:
+                self.on_elected(early, now)  # the newest leadership heard in our grace
         if self.vote_at is not None and now >= self.vote_at:
             self._cast_vote(now)
         suspect = self._suspect_at()
@@ -336,6 +346,8 @@ class Society(QuorumRole):
 
     def next_timer(self) -> float | None:
         times = [t for t in (self.timer, self.vote_at, self._suspect_at()) if t is not None]
+        if self._early_elected is not None:
+            times.append(self.follow_from)
         until = self.lease_until() if self.lease_held else math.inf
         if math.isfinite(until):
             times.append(until)  # (to record its end as it ends)
@@ -431,6 +443,12 @@ class Society(QuorumRole):
             return
         if msg.term < self.top_leader_term and self.role is not Role.LEADER:
             self.port.drop("stale", msg)  # a newer leadership was announced: this one is deposed
+            return
+        if now < self.follow_from and self.leader is None and self.role is Role.FOLLOWER:
+            if self._early_elected is None or msg.term >= self._early_elected.term:
+                self._early_elected = msg
+            self.voted.setdefault(msg.term, msg.sender)  # (as following it would: no vote for another of it)
+            self.port.drop("early", msg)
             return
         self._heard_leader(msg.sender, msg.term)
         if msg.term < self.leader_term and self.role is not Role.LEADER:

@@ -562,7 +562,9 @@ def test_a_robot_started_again_has_the_societys_book_before_anything_changes() -
     net.crash(idle)
     net.run_for(0.5)
     net.add_robot(idle, (1.0, 1.0))
-    net.run_for(0.3)  # no change of the book meanwhile: it holds nothing, the task is under way
+    # past its grace (a started robot follows the newest leadership it heard by then); no change of the book
+    # meanwhile: it holds nothing, the task is under way
+    net.run_for(0.5)
     book = net.robots[idle].core.book
     assert book is not None and "area" in {g.task.id for g in book.goals}
     assert book.sender == net.robots[idle].core.society.leader
@@ -662,9 +664,30 @@ def test_a_robot_that_followed_a_leader_of_a_term_never_votes_for_another_in_it(
     for r in ("a", "b"):  # both better than us (ties go to the lower id): we do not stand
         soc.on_hello(Hello(msg_id=f"{r}:h", sender=r, term=0, to="n", profile=make_profile(r)), 0.05)
     soc.on_elected(Elected(msg_id="a:1", sender="a", term=3, score=0.5), 0.1)
+    soc.handle_timer(soc.times.grace_s)  # (a started robot follows the newest leadership heard in its grace)
     assert soc.leader == "a" and soc.leader_term == 3
-    soc.member_down("a", 0.2)
+    soc.member_down("a", 0.5)
     clear(port)
+    soc.on_candidacy(Candidacy(msg_id="b:1", sender="b", term=3, score=0.5), 0.51)
+    soc.handle_timer(5.0)
+    assert not [m for m in sent(port, "vote") if m.term == 3]
+
+
+def test_a_leader_heard_in_a_started_robots_grace_spends_its_vote_of_that_term() -> None:
+    """Not followed yet (the grace), the leader of term 3 heard all the same: a candidate of term 3 heard
+    after it is lost gets no vote (two leaders of term 3 otherwise)."""
+    from robot_agent.core.outbox import Outbox
+    from robot_agent.core.society import Society
+    from schemas import Candidacy, Elected
+
+    port = Outbox("n")
+    soc = Society(port, make_profile("n"))
+    for r in ("a", "b", "n"):
+        soc.member_up(r, 0.0)
+        soc.profiles[r] = make_profile(r)
+    soc.start(0.0)
+    soc.on_elected(Elected(msg_id="a:1", sender="a", term=3, score=0.5), 0.1)
+    soc.member_down("a", 0.2)
     soc.on_candidacy(Candidacy(msg_id="b:1", sender="b", term=3, score=0.5), 0.21)
     soc.handle_timer(5.0)
     assert not [m for m in sent(port, "vote") if m.term == 3]

@@ -37,8 +37,15 @@ def test_a_leader_formed_on_an_award_gives_work_unless_it_suspects_its_parent():
 
 def test_a_call_of_a_newer_term_of_our_team_supersedes_what_we_hold_whoever_calls():
     h = held()
-    assert fence.supersedes(h, "area.1", 7)
+    assert fence.supersedes(h, "area.1", 7) and fence.supersedes(h, "area.1", 7, parent=True)
     assert not fence.supersedes(h, "area.1", 2) and not fence.supersedes(h, "area.2", 7)
+    h.orphaned_at = 5.0  # its manager was lost: a call of the team in any term is its successor's
+    assert fence.supersedes(h, "area.1", 2)
+
+
+def test_the_call_of_the_parent_our_hand_over_goes_to_supersedes_nothing():
+    h = held(leading=True, awaiting_parent=True, orphaned_at=5.0)
+    assert not fence.supersedes(h, "area.1", 3, parent=True) and fence.supersedes(h, "area.1", 4)
 
 
 def soc_of(me: str) -> tuple[Society, Outbox]:
@@ -60,6 +67,7 @@ def test_a_robot_started_again_never_follows_a_leader_older_than_one_a_member_na
     soc.on_elected(Elected(msg_id="a:e", sender="a", term=1, score=0.5), 0.2)
     assert soc.leader is None and port.stats["dropped.stale"] >= 1
     soc.on_elected(Elected(msg_id="c:e", sender="c", term=3, score=0.5), 0.3)
+    soc.handle_timer(ElectionTimes().grace_s)
     assert soc.leader == "c" and soc.leader_term == 3 and soc.role is Role.FOLLOWER
 
 
@@ -67,3 +75,19 @@ def test_a_hello_names_no_leadership_newer_than_its_own_term():
     soc, _ = soc_of("d")
     soc.on_hello(Hello(msg_id="b:h", sender="b", term=2, to="d", profile=make_profile("b"), leader_term=9), 0.1)
     assert soc.top_leader_term == 2
+
+
+def test_a_robot_just_started_follows_the_newest_leadership_it_heard_in_its_grace():
+    """The first ``elected`` a started robot hears may be a resumed leader's of an old term: it follows none
+    before its grace ends, then the newest heard (before, it followed the first, and its terms went back)."""
+    soc, port = soc_of("d")
+    soc.on_elected(Elected(msg_id="a:e", sender="a", term=1, score=0.5), 0.1)
+    assert soc.leader is None and port.stats["dropped.early"] == 1
+    soc.on_elected(Elected(msg_id="c:e", sender="c", term=2, score=0.5), 0.2)
+    assert soc.next_timer() <= ElectionTimes().grace_s
+    soc.handle_timer(ElectionTimes().grace_s)
+    assert soc.leader == "c" and soc.leader_term == 2
+    soc2, _ = soc_of("d")
+    soc2.on_elected(Elected(msg_id="a:e", sender="a", term=1, score=0.5), 0.1)
+    soc2.handle_timer(ElectionTimes().grace_s)
+    assert soc2.leader == "a" and soc2.leader_term == 1  # the only one heard: followed at the grace's end

@@ -579,3 +579,23 @@ def test_a_hand_over_from_a_successor_of_another_leader_than_the_holder_is_cance
     (cancel,) = sent(port, "cancel")
     assert cancel.to == "s" and cancel.task_id == "t1" and "held by x" in cancel.reason
     assert m.goals["t1"].holder == "x" and m.goals["t1"].state is GoalState.CONFIRMED
+
+
+def test_a_hand_over_naming_the_robot_just_awarded_the_goal_does_not_take_it_back():
+    """``x`` (restarted, its old life's team replaced by ``s``) just won the goal's call: awarded, not yet
+    confirmed. ``s``'s hand-over names ``x`` as the leader it replaced, but that was another life's team:
+    the goal stays with the award. Before, it was handed over to ``s`` and ``x`` cancelled a moment after
+    both formed the team in the same term (sweep, generated nemesis seed 4)."""
+    m, port = manager(members=("m", "x", "s"))
+    m.add_goal(visit(1), 0.0)
+    m.handle_timer(0.0)
+    aid = sent(port, "cfp")[0].auction_id
+    m.goals["t1"].team = frozenset({"x", "s"})  # (as the old life's team state said)
+    m.on_message(propose("x", aid, {"t1": 3.0}), 0.1)
+    for r in ("m", "s"):
+        m.on_message(refuse(r, aid), 0.1)
+    assert m.goals["t1"].state is GoalState.AWARDED and m.goals["t1"].holder == "x"
+    clear(port)
+    m.on_message(Handover(**head("s"), task_id="t1", previous="x", team_term=3), 0.11)
+    assert [c.to for c in sent(port, "cancel")] == ["s"] and not [a for a in sent(port, "award") if a.to == "s"]
+    assert m.goals["t1"].holder == "x" and m.goals["t1"].state is GoalState.AWARDED
