@@ -24,6 +24,8 @@ FIXED = {
     "pursuit-random-14": "terms_monotonic, single_holder",
     # a successor whose parent never answered its hand-over went on giving work beside the parent's new team
     "sweep-hostile-11": "single_holder",
+    # voters with older replicated state voted by rank alone (themselves first): no society leader for ever
+    "transport-random-72": "no_task_lost, unfinished",
     # a hand-over naming as its predecessor the robot the call had just awarded (a new life) took the goal back
     "sweep-random-4": "one_leader_per_term",
     # clean since earlier fixes (the roster), kept as regressions

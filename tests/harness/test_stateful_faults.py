@@ -176,10 +176,6 @@ class FreezesAndDrops(FaultySociety):
     SILENCE = False
     JOINS = False
     PARTITIONS = False
-    # Liveness is not judged here for now: in whole-suite runs (never alone) this machine finds tasks
-    # accepted and never done, and orphans never taken up, after kills and freezes under the roster's
-    # elections (issue 21, open). Safety is still judged after every step and at the end.
-    EXEMPT = frozenset({"no_task_lost", "orphans_reawarded"})
 
 
 FreezesAndDrops.TestCase.settings = settings(max_examples=30, stateful_step_count=25, deadline=None,
