@@ -188,3 +188,32 @@ test_kills_freezes_drops_duplicates_and_delays = FreezesAndDrops.TestCase
 class TestFreezesSilencePartitionsAndDrops(FaultySociety.TestCase):
     settings = settings(max_examples=40, stateful_step_count=25, deadline=None,
                         suppress_health_check=[HealthCheck.too_slow])
+
+
+def _replay(steps: list[tuple[str, dict]]) -> None:
+    state = FreezesAndDrops()
+    for name, kw in steps:
+        getattr(state, name)(**kw)
+        state.safety()
+    state.teardown()
+
+
+def test_kills_and_freezes_that_split_every_election_found_by_the_machine():
+    """Two examples the machine found on the core before a vote went to the newest replicated state (each
+    replayed as hypothesis printed it): voters with older state voted by rank alone, themselves first, no
+    candidate had a majority in any term, and a task was never done (a) or an orphan never taken up (b)."""
+    adv = lambda s: ("advance", dict(seconds=s))  # noqa: E731
+    _replay([("start", dict(seed=291, drop=0.0, dup=0.0)), adv(2.2140240353844898), adv(0.01), adv(0.3),
+             ("submit", dict(x=6.712929024030293, y=1.0376136357933439)), ("pause", dict(which=13)), adv(0.01),
+             adv(2.9308266325819488), adv(0.01), adv(0.01), adv(0.01), adv(0.01), ("resume", dict(which=0)),
+             ("kill", dict(which=0)), adv(0.01), adv(2.3605694435052422), ("kill", dict(which=97)),
+             ("submit", dict(x=4.818321733064087, y=0.0)), ("kill", dict(which=95)), adv(0.5599137555724032),
+             ("kill", dict(which=75)), adv(1.71340054352436), ("kill", dict(which=63)), ("pause", dict(which=41))])
+    _replay([("start", dict(seed=2405, dup=0.1, drop=0.0)), adv(0.01), ("pause", dict(which=77)),
+             ("kill", dict(which=0)), adv(0.01), ("submit", dict(x=2.0, y=0.0)), adv(0.01),
+             ("submit", dict(x=0.0, y=0.0)), ("resume", dict(which=99)), adv(2.645613326650237),
+             ("submit", dict(x=3.04864147460799, y=0.001)), adv(0.01), adv(0.01),
+             ("submit", dict(x=3.7366473968465637, y=0.0)), adv(0.01), ("kill", dict(which=0)),
+             ("submit", dict(x=15.978286001104228, y=3.7407927242287418)), ("kill", dict(which=50)),
+             ("submit", dict(x=29.77037161054858, y=29.999999999999996)), adv(0.14974774945812389),
+             adv(0.9339106129196131), adv(0.010000000000000002), ("pause", dict(which=50))])
