@@ -25,7 +25,7 @@ import json
 import random
 import tempfile
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
@@ -38,7 +38,12 @@ from schemas import Norms, Task
 from schemas.scenario import Scenario
 
 from .floor import FloorRig
+
+if TYPE_CHECKING:
+    from hwrom.secure.run import SecureRun
 from .viewer_arm import GOAL as VIEWER_GOAL, AttachedViewer, viewer_effect
+
+SECURE_GOAL = 1.2  #: a secured round's median at most this times the plain one's (issue 24)
 
 #: generous deadlines: a round that still closes at one is counted, never dropped
 BENCH_NORMS = Norms(cfp_timeout_s=5.0, award_timeout_s=5.0)
@@ -113,7 +118,7 @@ def stats(samples: list[float]) -> dict[str, float | None]:
 # --- one run: product and floor, interleaved ----------------------------------------------------
 
 def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_dir: Path, seed: int,
-             tag: str, viewer: bool = False) -> dict:
+             tag: str, viewer: bool = False, own_router: bool | None = None) -> dict:
     """``n`` contractors plus a leader with fixed poses and ``n`` floor responders, rounds interleaved.
 
     ``endpoints``: (the leader's router, the bidders' router); the harness and
@@ -121,9 +126,30 @@ def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_d
     bidders. The leader is the first robot: its profile has the highest
     leadership score, so the election always picks it. With ``viewer`` a live ``hwrom view`` is
     attached (:class:`~hwrom.bench.viewer_arm.AttachedViewer`) before the first warm-up round.
+
+    ``own_router`` (the ``--secure`` arms): the robots and the client get a router of their own for
+    the run, secured (True: throwaway keys in ``log_dir``, mutual TLS, the society's access control,
+    every protocol message signed) or plain (False); the floor stays on ``endpoints``' router, which
+    the society's access control would refuse.
     """
-    lead_ep, bid_ep = endpoints
     society = f"bench{n}{tag}"
+    with contextlib.ExitStack() as stack:
+        secure = None
+        if own_router is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            if own_router:
+                from hwrom.secure.run import SecureRun
+
+                secure = SecureRun.prepare(log_dir, society, robot_ids(n + 1), None)
+            router = stack.enter_context(EmbeddedRouter(lease_ms=2000, **(secure.router_kwargs() if secure else {})))
+            return _run_on(endpoints, (router.endpoint, router.endpoint), n, rounds, warmup, log_dir, seed,
+                           society, viewer, secure)
+    return _run_on(endpoints, endpoints, n, rounds, warmup, log_dir, seed, society, viewer, None)
+
+
+def _run_on(floor_eps: tuple[str, str], endpoints: tuple[str, str], n: int, rounds: int, warmup: int,
+            log_dir: Path, seed: int, society: str, viewer: bool, secure: "SecureRun | None") -> dict:
+    lead_ep, bid_ep = endpoints
     sc = Scenario(society=society, robots=n + 1, norms=BENCH_NORMS)
     keys = Keys(society)
     rng = random.Random(seed)
@@ -133,14 +159,15 @@ def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_d
         update={"organisation": 1.0, "communication": 1.0, "technical": 1.0})})
     floor_ms: list[float | None] = []
     task_ids: list[str] = []
-    with ProcessGroup(log_dir) as group, Transport(NetConfig(connect=(lead_ep,))) as t:
+    net = secure.client_net(lead_ep, 2000) if secure is not None else NetConfig(connect=(lead_ep,))
+    with ProcessGroup(log_dir) as group, Transport(net) as t:
         client = SocietyClient(t, keys, "bench")
         for i, rid in enumerate(ids):
             pose = (rng.uniform(0, 50), rng.uniform(0, 50))
             group.spawn(rid, robot_args(rid, sc, lead_ep if i == 0 else bid_ep, log_dir, opts, pose,
-                                        leader_profile if i == 0 else None))
+                                        leader_profile if i == 0 else None, secure=secure))
         start_s = 60.0 + 1.0 * len(ids)  # spawning is CPU-bound: robots and responders start together
-        with FloorRig(lead_ep, f"floor{n}{tag}", n, lease_ms=2000, responder_endpoint=bid_ep,
+        with FloorRig(floor_eps[0], f"floor{society}", n, lease_ms=2000, responder_endpoint=floor_eps[1],
                       start_timeout_s=start_s) as floor:
             if not client.wait_for(lambda: len(client.alive_robots()) == len(ids), start_s, poll_s=0.5):
                 raise RuntimeError(f"only {len(client.alive_robots())} of {len(ids)} robots came up")
@@ -178,7 +205,22 @@ def _one_run(endpoints: tuple[str, str], n: int, rounds: int, warmup: int, log_d
         "ratio": round(p["median_ms"] / fl["median_ms"], 3) if p["median_ms"] and fl["median_ms"] else None,
         "samples_ms": [round(x, 3) for x in product], "floor_samples_ms": [round(x, 3) for x in floor],
         "viewer": view.report() if view is not None else None,
+        "refused": _refusals(lines) if secure is not None else None, "endpoint": lead_ep,
     }
+
+
+def _refusals(event_lines: list[str]) -> dict[str, int]:
+    """``refused.<reason>`` summed over every robot's final counters (its ``stopped`` event): what the
+    verifiers and the core refused; a fault-free secured run should refuse nothing."""
+    out: dict[str, int] = {}
+    for line in event_lines:
+        ev = json.loads(line)
+        if ev["name"] != "stopped":
+            continue
+        for k, v in (ev["data"].get("counters") or {}).items():
+            if isinstance(k, str) and k.startswith("refused.") and isinstance(v, int):
+                out[k] = out.get(k, 0) + v
+    return out
 
 
 def _attempt(*args) -> dict:
@@ -226,8 +268,20 @@ def _viewer_pair(endpoint: str, n: int, rounds: int, warmup: int, tmp: Path, see
     return without, arm(True)
 
 
+def _secure_pair(endpoint: str, n: int, rounds: int, warmup: int, tmp: Path, seed: int, k: int) -> tuple[dict, dict]:
+    """Repeat ``k`` run plain and secured (same seed, each on a router of its own), the order alternating."""
+    def arm(secured: bool) -> dict:
+        tag = f"s{k}" if secured else f"p{k}"
+        return _attempt((endpoint, endpoint), n, rounds, warmup, tmp / f"n{n}-{tag}", seed + k, tag, False, secured)
+    if k % 2:
+        secured = arm(True)
+        return arm(False), secured
+    plain = arm(False)
+    return plain, arm(True)
+
+
 def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 20, seed: int = 0,
-                      repeats: int = 3, routers: int = 1, viewer: bool = False) -> dict:
+                      repeats: int = 3, routers: int = 1, viewer: bool = False, secure: bool = False) -> dict:
     """For each N, ``repeats`` fresh runs: per run the product's and the floor's round times and their ratio.
 
     A row gives the median of the per-run ratios (``ratio``) and their spread
@@ -246,13 +300,20 @@ def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 
     ``"<N> with viewer"``, with ``vs_without``, and ``out["viewer"]`` holds
     :func:`~hwrom.bench.viewer_arm.viewer_effect` per N and over all N against its goal.
 
+    With ``secure`` (one router, no viewer) each repeat runs plain and secured, interleaved the same
+    way, each on a router of its own (the floor on a shared plain one): each N gets a row
+    ``"<N> secured"`` with ``vs_plain``, and ``out["secure"]`` holds the effect per N and over all N
+    against :data:`SECURE_GOAL` (the same figures as the viewer's: ``viewer_effect``).
+
     Raises:
-        ValueError: ``routers`` is not 1 or 2.
+        ValueError: ``routers`` is not 1 or 2, or ``viewer`` or ``secure`` with two routers, or both.
     """
     if routers not in (1, 2):
         raise ValueError(f"routers must be 1 or 2, got {routers}")
-    if viewer and routers != 1:
-        raise ValueError("viewer runs go through one router: routers must be 1 with viewer")
+    if (viewer or secure) and routers != 1:
+        raise ValueError("viewer and secure runs go through one router: routers must be 1 with them")
+    if viewer and secure:
+        raise ValueError("compare one thing at a time: viewer or secure, not both")
     out: dict = {"rounds": rounds, "warmup": warmup, "repeats": repeats, "routers": routers,
                  "target_ratio": TARGET_RATIO,
                  "timed": "call put -> award put returned, leader's perf_counter; floor interleaved",
@@ -263,6 +324,19 @@ def run_auction_bench(robot_counts: list[int], rounds: int = 200, warmup: int = 
         b = stack.enter_context(EmbeddedRouter(lease_ms=2000, connect=(a.endpoint,))) if routers == 2 else None
         pairs_all: list[tuple[dict, dict]] = []
         for n in robot_counts:
+            if secure:
+                pairs = [_secure_pair(a.endpoint, n, rounds, warmup, tmp, seed, k) for k in range(repeats)]
+                out["robots"][str(n)] = _row([p[0] for p in pairs])
+                row = _row([p[1] for p in pairs])
+                effect = viewer_effect(pairs, SECURE_GOAL)
+                row["vs_plain"] = effect["ratio"]
+                row["refused"] = {k: sum((r.get("refused") or {}).get(k, 0) for r in row.get("runs", []))
+                                  for k in {k for r in row.get("runs", []) for k in (r.get("refused") or {})}}
+                out["robots"][f"{n} secured"] = row
+                out.setdefault("secure", {"goal": SECURE_GOAL, "per_n": {}})["per_n"][str(n)] = effect
+                pairs_all += pairs
+                out["secure"]["overall"] = viewer_effect(pairs_all, SECURE_GOAL)
+                continue
             if viewer:
                 pairs = [_viewer_pair(a.endpoint, n, rounds, warmup, tmp, seed, k) for k in range(repeats)]
                 one = [p[0] for p in pairs]

@@ -125,15 +125,18 @@ def _ms(s: float | None) -> float | None:
     return None if s is None else round(s * 1e3, 2)
 
 
-def run_trial(m: Measure, seed: int, runs_dir: Path) -> dict:
+def run_trial(m: Measure, seed: int, runs_dir: Path, secure: bool = False) -> dict:
     """One chaos run of the trial scenario under ``m``'s single fault; the fault's figures (ms) and the
-    run's check. ``skipped`` when the role was vacant at the fault's time (nothing was injected)."""
+    run's check. ``skipped`` when the role was vacant at the fault's time (nothing was injected).
+    ``secure``: the run is secured (throwaway keys, mutual TLS, access control, signed messages), and
+    ``refused`` counts what its robots refused, by reason."""
     sc = trial_scenario(seed, m.detection)
     nem = Nemesis(name=m.name, seed=seed, fault=(m.fault(),))
-    report = run_chaos(sc, nem, seed, RunOptions(runs_dir=runs_dir, lease_ms=LEASE_MS))
+    report = run_chaos(sc, nem, seed, RunOptions(runs_dir=runs_dir, lease_ms=LEASE_MS, secure=secure))
     check = report["check"]
     fired = [f for f in report["nemesis"]["fired"] if "end_of" not in f]
     out = {"seed": seed, "run_dir": report["run_dir"], "result": report["result"], "reason": report["reason"],
+           "secure": secure, "refused": report["messages"]["refused"],
            "tasks_done": report["tasks_done"], "tasks_total": report["tasks_total"],
            "violations": check["violations"], "violations_total": check["violations_total"],
            "violation_details": check["violation_details"][:3], "ok": report["ok"]}
@@ -253,28 +256,60 @@ def measure_row(m: Measure, trials: list[dict]) -> dict:
     }
 
 
+def secure_effect(plain: dict, secured: dict) -> dict:
+    """A measure's row secured against plain (:func:`measure_row`s of the same seeds): the recovery's and
+    detection's median deltas (ms) and ratios, and what the secured runs refused, by reason."""
+    def delta(k: str) -> float | None:
+        a, b = plain[k], secured[k]
+        return None if a is None or b is None else round(b - a, 2)
+
+    def ratio(k: str) -> float | None:
+        a, b = plain[k], secured[k]
+        return round(b / a, 3) if a and b else None
+
+    refused: dict[str, int] = {}
+    for t in secured["runs"]:
+        for k, v in (t.get("refused") or {}).items():
+            refused[k] = refused.get(k, 0) + v
+    return {"recover_median_ms_plain": plain["median_ms"], "recover_median_ms_secured": secured["median_ms"],
+            "recover_delta_ms": delta("median_ms"), "recover_ratio": ratio("median_ms"),
+            "detect_delta_ms": delta("detect_median_ms"), "detect_ratio": ratio("detect_median_ms"),
+            "violations_secured": sum(secured["violations"].values()),
+            "runs_not_ok_secured": secured["runs_not_ok"], "refused_secured": dict(sorted(refused.items()))}
+
+
 def run_recovery_bench(trials: int = 10, measures: tuple[str, ...] = MEASURE_NAMES, floor_per_trial: int = 3,
                        seed: int = 1, runs_dir: Path = Path("runs") / "bench-recovery",
-                       say: Callable[[str], None] = lambda line: None) -> dict:
+                       say: Callable[[str], None] = lambda line: None, secure: bool = False) -> dict:
     """``trials`` trials of each measure, interleaved (each round runs every measure once, each
-    seed once per measure), with ``floor_per_trial`` liveliness-floor samples before every trial."""
+    seed once per measure), with ``floor_per_trial`` liveliness-floor samples before every trial.
+    With ``secure`` every trial also runs secured, same seed, the order of the two alternating by
+    trial: ``measures_secured`` holds those rows and ``secure`` each measure's :func:`secure_effect`."""
     chosen = [m for m in MEASURES if m.name in measures]
     unknown = set(measures) - set(MEASURE_NAMES)
     if unknown or not chosen:
         raise ValueError(f"unknown measures {sorted(unknown)}; known: {', '.join(MEASURE_NAMES)}")
     runs_dir.mkdir(parents=True, exist_ok=True)
     results: dict[str, list[dict]] = {m.name: [] for m in chosen}
+    secured: dict[str, list[dict]] = {m.name: [] for m in chosen}
     floor: list[float | None] = []
     t_start = time.monotonic()
     with liveliness_floor() as lf:
         for i in range(trials):
             for m in chosen:
                 floor += lf.sample(floor_per_trial) if floor_per_trial else []
-                t = run_trial(m, seed + i, runs_dir)
-                results[m.name].append(t)
-                say(f"{m.name} seed {seed + i}: " + (f"skipped ({t['skipped']})" if "skipped" in t else
-                    f"{t['target']} detect {t['detect_ms']} ms, recover {t['recover_ms']} ms, "
-                    f"{t['violations_total']} violations, {t['result']}"))
+                for arm in ((False, True) if i % 2 == 0 else (True, False)) if secure else (False,):
+                    t = run_trial(m, seed + i, runs_dir, secure=arm)
+                    (secured if arm else results)[m.name].append(t)
+                    say(f"{m.name} seed {seed + i}{' secured' if arm else ''}: " +
+                        (f"skipped ({t['skipped']})" if "skipped" in t else
+                         f"{t['target']} detect {t['detect_ms']} ms, recover {t['recover_ms']} ms, "
+                         f"{t['violations_total']} violations, {t['result']}"))
+    rows = {m.name: measure_row(m, results[m.name]) for m in chosen}
+    extra: dict = {}
+    if secure:
+        extra["measures_secured"] = {m.name: measure_row(m, secured[m.name]) for m in chosen}
+        extra["secure"] = {name: secure_effect(rows[name], extra["measures_secured"][name]) for name in rows}
     return {
         "trials": trials, "seed": seed, "lease_ms": LEASE_MS, "fault_at_s": FAULT_AT_S, "pause_s": PAUSE_S,
         "scenario": TRIAL_SCENARIO,
@@ -285,7 +320,7 @@ def run_recovery_bench(trials: int = 10, measures: tuple[str, ...] = MEASURE_NAM
         "floor": {"what": "SIGKILL of a bare Zenoh client process -> its liveliness token's deletion seen by a "
                           "subscriber in another process, same router and lease (hwrom.bench.bare_client)",
                   **stats_ms(floor), "missed": sum(s is None for s in floor), "samples_ms": floor},
-        "measures": {m.name: measure_row(m, results[m.name]) for m in chosen},
+        "measures": rows, **extra,
         "wall_s": round(time.monotonic() - t_start, 1),
         "cpus": os.cpu_count(), "load_avg_after": [round(x, 2) for x in os.getloadavg()],
     }

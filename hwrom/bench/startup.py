@@ -26,6 +26,7 @@ assignment over the cheapest of them) among :data:`CALLEE_ROBOTS` robots.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import math
 import queue
@@ -213,6 +214,15 @@ def report_lines(result: dict) -> list[str]:
     if big is not None:
         met = "met" if big["python_ms"] <= sol["target_ms"] else "not met"
         lines.append(f"assignment 200x200 target {sol['target_ms']:g} ms: {met}")
+    for n, sec in (result.get("secure") or {}).items():
+        if n == "goal_join_delta_ms":
+            continue
+        for kind in ("robot", "fork"):
+            e = sec[kind]
+            lines.append(f"secured {kind} N={n}: joined median {e['joined_ms_secured']} ms vs plain "
+                         f"{e['joined_ms_plain']} ms: {e['join_delta_ms']:+} ms (x{e['join_ratio']}), PSS "
+                         f"{e['pss_delta_mb']:+} MB; goal <= +{e['goal_ms']:g} ms: "
+                         f"{'met' if e['within_goal'] else 'NOT met'}")
     cal = result.get("callees")
     if cal is not None:
         lines += [f"one call of {k} goal(s) among {cal['robots']} robots: {row['ms']} ms to name its {row['named']} "
@@ -224,33 +234,51 @@ def report_lines(result: dict) -> list[str]:
 SETS = {"bare": "exec", "robot": "exec", "fork": "fork"}
 
 
-def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dict:
+def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str, secured: bool = False) -> dict:
     """Start ``n`` processes of ``kind`` (:data:`SETS`) at once; times to join and memory, then stop them all.
 
     A ``fork`` set's first spawn includes starting the fork server (its imports), as a run's does.
+    ``secured`` (robots only): the set joins a router of its own with throwaway keys, mutual TLS and the
+    society's access control (``endpoint`` unused); the keys are made before the clock starts.
     """
-    society = f"startup{tag}{kind}"
+    society = f"startup{tag}{kind}{'s' if secured else ''}"
+    set_dir = log_dir / (kind + ("-secured" if secured else ""))
     keys = Keys(society)
     ids = robot_ids(n)
     sc = Scenario(society=society, robots=max(n, 1), norms=Norms())
+    with contextlib.ExitStack() as stack:
+        secure = None
+        net = NetConfig(connect=(endpoint,))
+        if secured:
+            from hwrom.secure.run import SecureRun
+
+            set_dir.mkdir(parents=True, exist_ok=True)
+            secure = SecureRun.prepare(set_dir, society, ids, None)
+            endpoint = stack.enter_context(EmbeddedRouter(**secure.router_kwargs())).endpoint
+            net = secure.client_net(endpoint, RunOptions().lease_ms)
+        return _timed_set(kind, n, endpoint, set_dir, sc, keys, ids, net, secure)
+
+
+def _timed_set(kind: str, n: int, endpoint: str, set_dir: Path, sc: Scenario, keys: Keys, ids: list[str],
+               net: NetConfig, secure) -> dict:
     inbox: "queue.SimpleQueue[Incoming]" = queue.SimpleQueue()
     joined: dict[str, float] = {}
-    with Transport(NetConfig(connect=(endpoint,)), inbox=inbox) as t, ProcessGroup(log_dir / kind, spawn=SETS[kind]) as group:  # type: ignore[arg-type]
+    with Transport(net, inbox=inbox) as t, ProcessGroup(set_dir, spawn=SETS[kind]) as group:  # type: ignore[arg-type]
         t.watch_alive(keys.alive_all, "alive")
         spawned: dict[str, float] = {}
         pids: dict[str, int] = {}
         for i, rid in enumerate(ids):
             if kind in ("robot", "fork"):
-                args = robot_args(rid, sc, endpoint, log_dir / kind, RunOptions(), (float(i), 0.0))
+                args = robot_args(rid, sc, endpoint, set_dir, RunOptions(), (float(i), 0.0), secure=secure)
             else:
-                args = ["hwrom.bench.bare_client", "--connect", endpoint, "--society", society, "--id", rid]
+                args = ["hwrom.bench.bare_client", "--connect", endpoint, "--society", sc.society, "--id", rid]
             spawned[rid] = time.perf_counter()
             pids[rid] = group.spawn(rid, args).popen.pid
         deadline = time.monotonic() + 30.0 + 1.0 * n
         while len(joined) < n:
             if group.exited():
                 names = ", ".join(p.name for p in group.exited())
-                raise RuntimeError(f"{kind} process exited before joining: {names} (logs in {log_dir / kind})")
+                raise RuntimeError(f"{kind} process exited before joining: {names} (logs in {set_dir})")
             left = deadline - time.monotonic()
             if left <= 0:
                 raise RuntimeError(f"only {len(joined)} of {n} {kind} processes joined in time")
@@ -278,8 +306,38 @@ def _start_set(kind: str, n: int, endpoint: str, log_dir: Path, tag: str) -> dic
     }
 
 
-def run_startup_bench(robot_counts: list[int]) -> dict:
+TARGET_SECURE_JOIN_DELTA_MS = 20.0  #: a secured robot joins at most this much later than a plain one (issue 24)
+
+
+def secure_effect(plain: dict, secured: dict) -> dict:
+    """A secured set of processes against a plain one of the same kind and N: the join's median delta (ms)
+    and ratio, the memory's, and whether the delta is within :data:`TARGET_SECURE_JOIN_DELTA_MS`."""
+    delta = round(secured["joined_ms_median"] - plain["joined_ms_median"], 1)
+    return {"joined_ms_plain": plain["joined_ms_median"], "joined_ms_secured": secured["joined_ms_median"],
+            "join_delta_ms": delta,
+            "join_ratio": round(secured["joined_ms_median"] / plain["joined_ms_median"], 3)
+            if plain["joined_ms_median"] else None,
+            "per_process_delta_ms": round(secured["per_process_ms"] - plain["per_process_ms"], 1),
+            "pss_delta_mb": round(secured["pss_mb_median"] - plain["pss_mb_median"], 2),
+            "uss_delta_mb": round(secured["uss_mb_median"] - plain["uss_mb_median"], 2),
+            "goal_ms": TARGET_SECURE_JOIN_DELTA_MS, "within_goal": delta <= TARGET_SECURE_JOIN_DELTA_MS}
+
+
+def _secure_sets(n: int, endpoint: str, tmp: Path) -> dict:
+    """Plain and secured sets of robots by exec and by fork, in the order plain, secured, secured, plain
+    (so a drift of the machine's load falls on both arms alike); each kind's effect and both sets."""
+    d = tmp / f"n{n}-secure"
+    robot = _start_set("robot", n, endpoint, d, f"n{n}p")
+    robot_s = _start_set("robot", n, endpoint, d, f"n{n}p", secured=True)
+    fork_s = _start_set("fork", n, endpoint, d, f"n{n}p", secured=True)
+    fork = _start_set("fork", n, endpoint, d, f"n{n}p")
+    return {"robot": secure_effect(robot, robot_s), "fork": secure_effect(fork, fork_s),
+            "sets": {"robot": robot, "robot_secured": robot_s, "fork": fork, "fork_secured": fork_s}}
+
+
+def run_startup_bench(robot_counts: list[int], secure: bool = False) -> dict:
     """For each N: the bare clients' and the robots' start and memory, and the robots' import time.
+    With ``secure`` also, per N, :func:`_secure_sets` under ``out["secure"][N]``.
 
     Raises:
         RuntimeError: a process exited or did not join within 30 s + 1 s per process.
@@ -310,4 +368,7 @@ def run_startup_bench(robot_counts: list[int]) -> dict:
                 "joined_met": robot["joined_ms_median"] <= TARGET_JOINED_MS,
                 "robot": robot, "bare": bare,
             }
+            if secure:
+                out.setdefault("secure", {"goal_join_delta_ms": TARGET_SECURE_JOIN_DELTA_MS})[str(n)] = \
+                    _secure_sets(n, router.endpoint, Path(tmp))
     return out

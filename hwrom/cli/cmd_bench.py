@@ -71,6 +71,15 @@ def _write(name: str, result: dict, as_json: bool, out: Path | None) -> None:
         print(json.dumps(result, indent=2))
 
 
+def _effect_lines(what: str, ratio: str, effect: dict) -> None:
+    """One line per N and overall of a with/without comparison (:func:`hwrom.bench.viewer_arm.viewer_effect`)."""
+    for n, e in {**effect["per_n"], "all": effect["overall"]}.items():
+        verdict = "met" if e["within_goal"] else "NOT met" if e["within_goal"] is False else "n/a"
+        err.print(f"{what}, N={n}: median {ratio} = {e['ratio']} (repeats {e['ratio_min']}..{e['ratio_max']}, "
+                  f"{e['pairs']} pairs, {e['pairs_failed']} failed; floor {e['floor_ratio']}, vs floor "
+                  f"{e['vs_floor']}); goal <= {e['goal']}: {verdict}", highlight=False, soft_wrap=True)
+
+
 @app.command()
 def auction(
     robots: Annotated[str, typer.Option("--robots", help="Comma-separated robot counts")] = "10,30,60",
@@ -82,6 +91,9 @@ def auction(
     viewer: Annotated[bool, typer.Option("--viewer", help="Run each repeat twice, interleaved: without and with a "
                                          "live `hwrom view` attached (and one SSE reader); report with / without")]
     = False,
+    secure: Annotated[bool, typer.Option("--secure", help="Run each repeat twice, interleaved: plain and secured "
+                                         "(mutual TLS, access control, signed messages); report secured / plain")]
+    = False,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/auction.json)")] = None,
 ) -> None:
@@ -91,12 +103,17 @@ def auction(
 
     if viewer and routers != 1:
         raise typer.BadParameter("--viewer runs through one router: drop --routers 2", param_hint="--viewer")
+    if secure and (routers != 1 or viewer):
+        raise typer.BadParameter("--secure compares one thing through one router: drop --routers 2 and --viewer",
+                                 param_hint="--secure")
     result = run_auction_bench(_counts(robots), rounds=rounds, warmup=warmup, repeats=repeats, routers=routers,
-                               viewer=viewer)
+                               viewer=viewer, secure=secure)
     columns = ["median_ms", "p99_ms", "rounds", "at_deadline", "floor_median_ms", "floor_missed", "ratio",
                "ratio_min", "ratio_max", "target", "failed_runs"]
     _emit("auction", result, as_json, out, columns + (["vs_one_router"] if routers == 2 else [])
-          + (["vs_without"] if viewer else []))
+          + (["vs_without"] if viewer else []) + (["vs_plain"] if secure else []))
+    if secure:
+        _effect_lines("secured", "secured / plain", result["secure"])
     if viewer:
         for n, e in {**result["viewer"]["per_n"], "all": result["viewer"]["overall"]}.items():
             err.print(f"viewer, N={n}: median with / without = {e['ratio']} (repeats {e['ratio_min']}..{e['ratio_max']}, "
@@ -108,6 +125,8 @@ def auction(
 @app.command()
 def startup(
     robots: Annotated[str, typer.Option("--robots", help="Comma-separated process counts (<= 200)")] = "1,20,100",
+    secure: Annotated[bool, typer.Option("--secure", help="Also start each N's robots secured (mutual TLS, access "
+                                         "control, signing), interleaved with plain ones: join delta in ms")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
     out: Annotated[Path | None, typer.Option("--out", help="JSON file (default bench-results/startup.json)")] = None,
 ) -> None:
@@ -119,7 +138,7 @@ def startup(
     counts = _counts(robots)
     if any(n > 200 for n in counts):
         raise typer.BadParameter(f"{robots!r}: at most 200 processes", param_hint="--robots")
-    result = run_startup_bench(counts)
+    result = run_startup_bench(counts, secure=secure)
     _emit("startup", result, as_json, out, ["rss_mb", "bare_rss_mb", "pss_mb", "uss_mb", "fork_pss_mb",
                                              "fork_uss_mb", "joined_ms", "bare_joined_ms", "fork_joined_ms",
                                              "per_process_ms", "bare_per_process_ms", "fork_per_process_ms",
@@ -281,6 +300,8 @@ def recovery(
     scenario_robots: Annotated[int | None, typer.Option("--scenario-robots", min=1, max=1000,
                                                         help="--scenarios: robots (default: the scenario's)")] = None,
     every_s: Annotated[float, typer.Option("--every-s", min=1.0, help="--scenarios: one fault every, s")] = 10.0,
+    secure: Annotated[bool, typer.Option("--secure", help="Run every trial also secured (same seed, interleaved): "
+                                         "recovery and detection deltas in ms")] = False,
     runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where the runs' directories go")]
     = Path("runs") / "bench-recovery",
     as_json: Annotated[bool, typer.Option("--json", help="Also print the JSON on stdout")] = False,
@@ -295,6 +316,8 @@ def recovery(
     def say(line: str) -> None:
         err.print(line, highlight=False, soft_wrap=True)
 
+    if scenarios and secure:
+        raise typer.BadParameter("--secure compares the trials, not --scenarios", param_hint="--secure")
     if scenarios:
         names = tuple(n.strip() for n in scenario_names.split(",") if n.strip())
         result = rb.run_scenarios(names, runs=scenario_runs, seed=seed, robots=scenario_robots, every_s=every_s,
@@ -312,7 +335,7 @@ def recovery(
     else:
         chosen = tuple(m.strip() for m in measures.split(",") if m.strip()) or rb.MEASURE_NAMES
         try:
-            result = rb.run_recovery_bench(trials, chosen, floor_per_trial, seed, runs_dir, say)
+            result = rb.run_recovery_bench(trials, chosen, floor_per_trial, seed, runs_dir, say, secure=secure)
         except ValueError as exc:
             raise typer.BadParameter(str(exc), param_hint="--measures") from None
         table = Table(title=f"hwrom bench recovery ({trials} trials each; ms from the fault to recovered)")
@@ -325,6 +348,12 @@ def recovery(
                           str(row["detect_median_ms"]), str(fl["median_ms"]), f"{row['faults']}/{row['trials']}",
                           str(row["missed_deadline"]), str(row["not_recovered"]), str(row["runs_not_ok"]),
                           str(sum(row["violations"].values())))
+        for mname, e in result.get("secure", {}).items():
+            sec = result["measures_secured"][mname]
+            table.add_row(f"{mname} secured", f"< {sec['target_ms']:g}", str(sec["median_ms"]), str(sec["p99_ms"]),
+                          str(sec["detect_median_ms"]), str(fl["median_ms"]), f"{sec['faults']}/{sec['trials']}",
+                          str(sec["missed_deadline"]), str(sec["not_recovered"]), str(sec["runs_not_ok"]),
+                          str(e["violations_secured"]))
         name = "recovery"
     _wide().print(table)
     if not scenarios:
@@ -332,6 +361,11 @@ def recovery(
         err.print(f"liveliness floor (SIGKILL of a bare Zenoh client -> its token gone at a subscriber): median "
                   f"{fl['median_ms']} ms, p99 {fl['p99_ms']} ms over {fl['n']} samples ({fl['missed']} not seen)",
                   highlight=False, soft_wrap=True)
+        for mname, e in result.get("secure", {}).items():
+            err.print(f"secured {mname}: recover median {e['recover_median_ms_secured']} ms vs plain "
+                      f"{e['recover_median_ms_plain']} ms ({e['recover_delta_ms']} ms, x{e['recover_ratio']}), detect "
+                      f"{e['detect_delta_ms']} ms; refused {e['refused_secured'] or 'nothing'}",
+                      highlight=False, soft_wrap=True)
     _write(name, result, as_json, out)
 
 
