@@ -31,6 +31,7 @@ from .supervisor import Spec, Supervisor, same_process
 STATE, CONTROL, SUPERVISOR_LOG = "cluster.json", "control.jsonl", "supervisor.log"
 TICK_S = 0.2
 STATE_EVERY_S = 1.0
+HEALTH_MEMBER = "viewer"  #: a secured cluster's health session reads only: the certificate that may write nothing
 
 
 def run_dir_for(runs_dir: Path, cf: ClusterFile, host: str) -> Path:
@@ -91,6 +92,29 @@ def role_of(rid: str, leader: str | None, nodes: list) -> str:
     return "member" if leader else "-"
 
 
+def host_keys(cf: ClusterFile, host: str, run_dir: Path):
+    """(the keys of ``host``'s processes, its router's member) for a secured cluster (``docs/security.md``):
+    the file's keystore, or throwaway keys made in ``run_dir`` (one host only). Only this host's members
+    are checked: another host's private keys need not be here. Its router presents ``router-<host>``
+    where the keystore has that router certificate, else ``router``.
+
+    Raises:
+        KeystoreError: another society's keystore, or a member of this host missing, revoked or expired.
+    """
+    from hwrom.secure.keystore import Keystore
+    from hwrom.secure.run import SecureRun
+
+    here = [robot_id(g, i) for g, grp in cf.robots.items() for i in range(1, grp.replicas + 1)
+            if cf.robot_host(g, i) == host]
+    keys = Path(cf.keys) if cf.keys is not None else None
+    router = "router"
+    if keys is not None and Keystore.open(keys).roster().class_of(f"router-{host}") == "router":
+        router = f"router-{host}"
+    world_here = cf.world.enabled and cf.host_of(cf.world) == host
+    members = (router, HEALTH_MEMBER, *(("world",) if world_here else ()))
+    return SecureRun.prepare(run_dir, cf.society, here, keys, members=members), router
+
+
 class Cluster:
     """Builds the replicas of one host of a cluster file and keeps them as asked."""
 
@@ -107,6 +131,7 @@ class Cluster:
         self.endpoint = cf.endpoint(host, self.port)
         self.sc = load(cf.scenario, society=cf.society, **({"seed": cf.world.seed} if cf.world.seed is not None else {}))
         self.opts = RunOptions(runs_dir=run_dir.parent, lease_ms=cf.lease_ms)
+        self.secure, self.router_member = host_keys(cf, host, run_dir) if cf.secured else (None, "router")
         self.sup = Supervisor(run_dir, new_session=True)
         self.scale: dict[str, int] = {g: grp.replicas for g, grp in cf.robots.items()}
         self.stop_event = threading.Event()
@@ -136,6 +161,8 @@ class Cluster:
     def add_router(self) -> None:
         args = ["hwrom.cli.main", "router", "--host", self.address, "--port", str(self.port),
                 "--lease-ms", str(self.cf.lease_ms)]
+        if self.secure is not None:
+            args += ["--keys", str(self.secure.store.root), "--as", self.router_member]
         cfg = self._router_config()
         if cfg:
             args += ["--zenoh-config", cfg]
@@ -147,7 +174,7 @@ class Cluster:
         w = self.cf.world
         if not w.enabled or self.cf.host_of(w) != self.host:
             return
-        args = world_args(self.sc, self.endpoint, self.run_dir, self.opts)
+        args = world_args(self.sc, self.endpoint, self.run_dir, self.opts, self.secure)
         if w.zenoh_config:
             args += ["--zenoh-config", w.zenoh_config]
         self.sup.add(Spec("world", args, **self._common(w)))
@@ -162,7 +189,12 @@ class Cluster:
         pose = None if self.cf.world.enabled else (float(index), float(list(self.cf.robots).index(group)))
         # every host derives the same first roster from the file: its groups' first replicas, in order
         voters = [robot_id(g, i) for g, gr in self.cf.robots.items() for i in range(1, gr.replicas + 1)]
-        args = robot_args(rid, self.sc, self.endpoint, self.run_dir, self.opts, pose, grp.profile, voters)
+        if self.secure is not None and not self.secure.ident(rid).cert.is_file():
+            self.say(f"{rid}: not in the keystore {self.secure.store.root}: not started (hwrom keys add {rid}, "
+                     f"then restart the router: its access control is fixed at start)")
+            return
+        args = robot_args(rid, self.sc, self.endpoint, self.run_dir, self.opts, pose, grp.profile, voters,
+                          secure=self.secure)
         if grp.zenoh_config:
             args += ["--zenoh-config", grp.zenoh_config]
         spec = Spec(f"{group}.{index}", args, service=group, **self._common(grp))
@@ -272,9 +304,16 @@ class Cluster:
                                                   "role": role_of(rid, leader, nodes) if rid in alive else "-"})
 
     def router_listens(self) -> bool:
-        """The router's health: its port accepts a TCP connection (within 0.2 s)."""
+        """The router's health: its port accepts a TCP connection (within 0.2 s). A secured router's is read
+        from the kernel's table of listening sockets instead: a connection without a TLS handshake stalls
+        its accepts about 100 ms (ZENOH_NOTES), and a probe every 0.2 s would slow every join."""
         import socket
 
+        if self.secure is not None:
+            import psutil
+
+            return any(c.status == psutil.CONN_LISTEN and c.laddr and c.laddr.port == self.port
+                       for c in psutil.net_connections(kind="tcp"))
         try:
             with socket.create_connection((self.address, self.port), timeout=0.2):
                 return True
@@ -329,7 +368,9 @@ class Cluster:
                     self.sup.report_health("router", self.router_listens())
                 if client is None and router is not None and router.alive() and router.health in ("healthy", "-"):
                     try:  # our own window on the society, once its router listens
-                        transport = Transport(NetConfig(connect=(self.endpoint,), lease_ms=self.cf.lease_ms))
+                        net = self.secure.client_net(self.endpoint, self.cf.lease_ms, HEALTH_MEMBER) \
+                            if self.secure is not None else NetConfig(connect=(self.endpoint,), lease_ms=self.cf.lease_ms)
+                        transport = Transport(net)
                         client = SocietyClient(transport, Keys(self.cf.society), f"cluster-{self.cf.name}-{self.host}")
                     except Exception as exc:  # the router is not listening yet: try again later
                         self.say(f"health session not open yet: {exc}")

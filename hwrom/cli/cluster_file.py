@@ -25,6 +25,11 @@ depends_on = { router = "healthy", world = "healthy" }
 address = "10.0.0.1"
 ```
 
+Secured (``docs/security.md``): ``keys = "DIR"`` (a keystore, relative to the file) or ``secure = true``
+(on loopback only: throwaway keys in the run directory) runs every link over mutual TLS with the
+society's access control and signed messages. A file whose hosts are not all loopback must say one
+of them, or ``insecure = true``: it is refused otherwise.
+
 A robot is healthy when its liveliness token is up and it knows a society leader
 (its ``stats`` queryable names one); the world when its snapshots keep coming; the router
 when its port accepts TCP connections.
@@ -32,6 +37,7 @@ when its port accepts TCP connections.
 
 from __future__ import annotations
 
+import ipaddress
 from pathlib import Path
 from typing import Literal
 
@@ -129,6 +135,13 @@ class ClusterFile(_Strict):
     world: WorldSpec = WorldSpec()
     robots: dict[str, RobotGroup] = Field(min_length=1)
     hosts: dict[str, HostSpec] = {}
+    secure: bool = False  #: mutual TLS, access control and signed messages on every link; implied by ``keys``
+    keys: str | None = None  #: a keystore directory (``hwrom keys init``), relative to the file
+    insecure: bool = False  #: hosts beyond loopback with no keys: only on a network you trust
+
+    @property
+    def secured(self) -> bool:
+        return self.secure or self.keys is not None
 
     @field_validator("name", "society")
     @classmethod
@@ -165,6 +178,21 @@ class ClusterFile(_Strict):
             for dep in grp.depends_on:
                 if dep in self.robots and g in self.robots[dep].depends_on:
                     raise ValueError(f"robots.{g}.depends_on: {g} and {dep} depend on each other")
+        return self._security()
+
+    def _security(self) -> "ClusterFile":
+        if self.insecure and self.secured:
+            raise ValueError(f"insecure: contradicts {'keys' if self.keys is not None else 'secure'} (a secured "
+                             f"file cannot be insecure too): drop one")
+        remote = [(h, s.address) for h, s in self.hosts.items() if not is_loopback(s.address)]
+        if remote and not self.secured and not self.insecure:
+            h, addr = remote[0]
+            raise ValueError(f"hosts.{h}.address: {addr} is not loopback, and anyone who reaches a router could "
+                             f"join: give keys = \"DIR\" (hwrom keys init), or insecure = true on a network you trust")
+        if remote and self.secure and self.keys is None:
+            h, addr = remote[0]
+            raise ValueError(f"keys: secure = true across hosts ({h} at {addr}) needs keys = \"DIR\": throwaway "
+                             f"keys serve one host only")
         return self
 
     # --- placement -----------------------------------------------------------------
@@ -184,7 +212,17 @@ class ClusterFile(_Strict):
     def endpoint(self, host: str, port: int | None = None) -> str:
         """The Zenoh endpoint of ``host``'s router."""
         h = self.hosts.get(host, HostSpec())
-        return f"tcp/{h.address}:{h.port or port or self.router.port}"
+        return f"{'tls' if self.secured else 'tcp'}/{h.address}:{h.port or port or self.router.port}"
+
+
+def is_loopback(address: str) -> bool:
+    """``127.0.0.0/8``, ``::1`` or ``localhost``; a name other than localhost is not (it may resolve anywhere)."""
+    if address == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(address.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 def robot_id(group: str, index: int) -> str:
@@ -199,4 +237,7 @@ def load_cluster(path: Path) -> ClusterFile:
         ClusterFileError: missing file, bad TOML, or the first field that does not validate.
     """
     path = Path(path)
-    return tomlfile.validate(path, tomlfile.read(path, ClusterFileError), ClusterFile, ClusterFileError)
+    cf = tomlfile.validate(path, tomlfile.read(path, ClusterFileError), ClusterFile, ClusterFileError)
+    if cf.keys is not None and not Path(cf.keys).is_absolute():
+        cf = cf.model_copy(update={"keys": str((path.parent / cf.keys).resolve())})
+    return cf

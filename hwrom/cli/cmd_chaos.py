@@ -12,7 +12,7 @@ from hwrom.harness.check import Limits
 from hwrom.harness.nemesis import NemesisError, load as load_nemesis
 
 from .cmd_check import print_report
-from .common import HeartbeatS, LeaseMs, SuspectS, ZenohConfig, err, fail, given, setup_logging
+from .common import HeartbeatS, KeysDir, LeaseMs, SuspectS, ZenohConfig, err, fail, given, setup_logging
 from .run import RunOptions
 from .scenario import ScenarioError, load
 
@@ -44,10 +44,15 @@ def chaos(
     heartbeat_s: HeartbeatS = None,
     suspect_s: SuspectS = None,
     zenoh_config: ZenohConfig = None,
+    secure: Annotated[bool, typer.Option("--secure", help="Mutual TLS, the society's access control and signed "
+                                         "messages on every link (throwaway keys unless --keys)")] = False,
+    keys_dir: KeysDir = None,
     verbose: Annotated[bool, typer.Option("--verbose", "-v")] = False,
 ) -> None:
     """Run a scenario while a nemesis injects faults; check the merged history; exit 1 on any violation."""
     setup_logging(verbose)
+    if sim and (secure or keys_dir is not None):
+        fail("--secure and --keys secure real processes: the simulated network has no links to secure (drop --sim)")
     try:
         sc = load(scenario, robots=robots, timeout_s=timeout_s,
                   failure_detection={"heartbeat_s": heartbeat_s, "suspect_s": suspect_s})
@@ -100,8 +105,17 @@ def chaos(
 
     err.print(f"[bold]hwrom chaos[/] scenario [cyan]{sc.name}[/] nemesis [cyan]{nem.name}[/]: {sc.robots} robots, "
               f"{len(nem.fault)} fault lines, seed {seed}")
-    report = run_chaos(sc, nem, seed, RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config),
-                       limits)
+    opts = RunOptions(runs_dir=runs_dir, lease_ms=lease_ms, zenoh_config=zenoh_config,
+                      secure=secure or keys_dir is not None, keys_dir=keys_dir)
+    if opts.secure:
+        from hwrom.secure.keystore import KeystoreError
+
+        try:
+            report = run_chaos(sc, nem, seed, opts, limits)
+        except KeystoreError as exc:
+            fail(f"--keys: {exc}")
+    else:
+        report = run_chaos(sc, nem, seed, opts, limits)
     err.print("faults fired (s after the tasks were submitted):")
     for f in report["nemesis"]["fired"]:
         what = f.get("skipped") or ", ".join(f["targets"]) + (f" (errors: {'; '.join(f['errors'])})"

@@ -115,6 +115,15 @@ def up(
         fail(f"{file}: field {port_field}: {addr}:{port} is in use (another router?); set port = 0 for a free one")
     if problem is not None:
         fail(f"{file}: field hosts.{h}.address: {addr} is not an address of this machine (is --host {h} this one?)")
+    if cf.keys is not None:  # the supervisor would fail detached: say why here, before anything starts
+        from hwrom.secure.keystore import KeystoreError
+
+        from .cluster import host_keys
+
+        try:
+            host_keys(cf, h, runs_dir)
+        except KeystoreError as exc:
+            fail(f"{file}: field keys: {exc}")
     link, run_dir = run_dir, new_run_dir(runs_dir, cf, h)
     with open(run_dir / SUPERVISOR_LOG, "ab") as log:
         proc = subprocess.Popen([sys.executable, "-m", "hwrom.cli.cluster", "serve", str(file), "--host", h,

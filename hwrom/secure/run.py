@@ -32,8 +32,10 @@ class SecureRun:
     throwaway: bool
 
     @classmethod
-    def prepare(cls, run_dir: Path, society: str, robots: list[str], keys_dir: Path | None) -> "SecureRun":
-        """Open ``keys_dir`` (or make throwaway keys in ``run_dir/keys``) and check every member the run needs.
+    def prepare(cls, run_dir: Path, society: str, robots: list[str], keys_dir: Path | None,
+                members: tuple[str, ...] = RUN_MEMBERS) -> "SecureRun":
+        """Open ``keys_dir`` (or make throwaway keys in ``run_dir/keys``) and check every member the run needs:
+        ``members`` (default the router, the world and the CLI) and ``robots``.
 
         Raises:
             KeystoreError: the keystore is another society's, or a member is missing, revoked, expired or
@@ -48,7 +50,7 @@ class SecureRun:
             if store.society != society:
                 raise KeystoreError(f"keystore {keys_dir} is society {store.society}'s, not {society}'s "
                                     f"(give --society {store.society}, or another --keys)")
-        for mid in (*RUN_MEMBERS, *robots):
+        for mid in (*members, *robots):
             check_identity(Identity(store.root, mid), store)
         return cls(store, run_dir, keys_dir is None)
 
