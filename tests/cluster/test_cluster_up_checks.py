@@ -46,7 +46,9 @@ def test_a_listening_port_is_in_use_and_a_foreign_address_is_named():
 
 def _file(tmp_path: Path, hosts: str = "", port: int = 7447) -> Path:
     f = tmp_path / "c.toml"
-    f.write_text(f'name = "u"\nsociety = "u"\n[router]\nport = {port}\n[robots.scouts]\nreplicas = 1\n{hosts}')
+    # a host beyond loopback needs keys or insecure = true (docs/security.md); these tests are about the address
+    top = "insecure = true\n" if hosts else ""
+    f.write_text(f'name = "u"\nsociety = "u"\n{top}[router]\nport = {port}\n[robots.scouts]\nreplicas = 1\n{hosts}')
     return f
 
 
