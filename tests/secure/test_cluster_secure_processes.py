@@ -1,6 +1,7 @@
 """A secured cluster on loopback, on real processes: `keys = "DIR"` in the cluster file, every verb its own
 process. Its router listens on tls/ with the society's access control; a task submitted with the CLI's
-certificate is done; a submitter without a certificate is refused; `down` leaves no process."""
+certificate is done; a submitter without a certificate is refused; a robot started on its own with
+`hwrom robot --keys` joins it; `down` leaves no process."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ import pytest
 from hwrom.cli.cluster import read_state
 from hwrom.cli.supervisor import kill_leftovers, same_process
 from hwrom.secure.keystore import Keystore
+
+from ..conftest import wait_until
 
 pytestmark = pytest.mark.processes
 
@@ -40,12 +43,13 @@ def hwrom(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
 
 @pytest.mark.timeout(240)
 def test_a_secured_cluster_runs_over_tls_and_admits_only_its_members(tmp_path: Path):
-    Keystore.init(tmp_path / "keys", "cs", ["scouts-1", "scouts-2"])
+    Keystore.init(tmp_path / "keys", "cs", ["scouts-1", "scouts-2", "extra"])
     file = tmp_path / "cluster.toml"
     file.write_text(CLUSTER)
     runs = tmp_path / "runs"
     run_dir = runs / "cluster-cs"
     seen: list[dict] = []
+    extra: subprocess.Popen | None = None
 
     def verb(name: str, *args: str, timeout: float = 60) -> subprocess.CompletedProcess:
         return hwrom("cluster", name, *args, "-f", str(file), "--runs-dir", str(runs), timeout=timeout)
@@ -69,11 +73,30 @@ def test_a_secured_cluster_runs_over_tls_and_admits_only_its_members(tmp_path: P
         configs = sorted(run_dir.resolve().glob("zenoh-*.json5"))
         assert [c.name for c in configs] == ["zenoh-scouts-1.json5", "zenoh-scouts-2.json5"], configs
         assert not [c for c in configs if "PRIVATE KEY" in c.read_text()], "configs name key files, never hold one"
+        extra = subprocess.Popen([sys.executable, "-m", "hwrom.cli.main", "robot", "--keys", str(tmp_path / "keys"),
+                                  "--id", "extra", "--society", "cs", "--connect", endpoint, "--fixed-pose", "3,0",
+                                  "--log-dir", str(tmp_path)], stdin=subprocess.DEVNULL,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+
+        def robots_in_org() -> int:
+            r = hwrom("org", "--json", "--society", "cs", "--connect", endpoint, "--keys", str(tmp_path / "keys"))
+            return json.loads(r.stdout)["robots"] if r.returncode == 0 else 0
+
+        assert wait_until(lambda: robots_in_org() == 3 or extra.poll() is not None, 60, poll_s=1.0), \
+            "hwrom robot --keys did not join"
+        assert extra.poll() is None, extra.stderr.read().decode()
         pids = [r for r in seen if r.get("pid")]
         down = verb("down")
         assert down.returncode == 0, down.stderr
         assert not [r["pid"] for r in pids if same_process(r["pid"], r.get("create_time"))]
     finally:
+        if extra is not None and extra.poll() is None:
+            extra.terminate()
+            try:
+                extra.wait(10)
+            except subprocess.TimeoutExpired:
+                extra.kill()
+                extra.wait()
         state = read_state(run_dir)
         if state:
             seen += state["replicas"] + [state["supervisor"]]
