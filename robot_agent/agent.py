@@ -39,6 +39,7 @@ from schemas.codec import PROTOCOL_KINDS
 
 from .body import BodyExecutor, Finished
 from .core import Abort, ElectionTimes, Execute, Quorum, Record, RobotCore, Send
+from .core import clientops
 from .kinds.base import Discovery
 
 log = logging.getLogger("hwrom.robot")
@@ -287,9 +288,15 @@ class RobotAgent:
             data = encode_json({"robot": self.me, "pid": os.getpid(), "leader": self.core.society.leader,
                                 "term": self.core.society.term,
                                 "counters": dict(self.core.stats) | dict(self.body.stats) | dict(self.counters),
-                                **self.core.income()})
+                                **self.core.income(), **self._tasks()})
         self.transport.reply(item.query, key, data)
         self.transport.finish(item.query)
+
+    def _tasks(self) -> dict:
+        """The society's tasks, in the society leader's stats only (``hwrom task list``)."""
+        if not self.core.is_leader:
+            return {}
+        return {"tasks": clientops.task_rows(self.core.managers.get("society"))}
 
     def _on_sensing(self, s: Sensing, now: float) -> None:
         first = self.sensing is None

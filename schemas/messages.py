@@ -272,6 +272,15 @@ class TaskSubmit(_Protocol):
     task: Task
 
 
+class TaskCancel(_Protocol):
+    """A client withdraws a task: the society leader fails it (``reason``) and cancels its holder; an unknown
+    or finished task is answered with a :class:`TaskRejected`."""
+
+    kind: Literal["cancel_task"] = "cancel_task"
+    task_id: TaskId
+    reason: str = Field(default="", max_length=200)
+
+
 class TaskAccepted(_Protocol):
     kind: Literal["accepted"] = "accepted"
     to: str

@@ -33,7 +33,7 @@ from schemas import (
 
 from ..kinds import DEFAULT_KINDS
 from ..kinds.base import Discovery, KindRegistry
-from . import orgview
+from . import clientops, orgview
 from .claims import Claims
 from .contractor import STATE_SETTLE_S, Contractor
 from .effects import Effect
@@ -482,6 +482,9 @@ class RobotCore:
             self.directory.heard(msg.sender, msg.at, msg.drift, now, free=True)
         elif kind == "submit":
             self._on_submit(msg, now)
+        elif kind == "cancel_task":
+            clientops.on_cancel_task(self.managers.get(Society.TEAM) if self.is_leader else None, msg,
+                                     self.society.leader_term, now)
         elif kind == "claim":
             self.claims.on_claim(msg, now)
         elif kind == "sighting":
@@ -647,6 +650,8 @@ class RobotCore:
         why = None
         if not known and len(m.active) >= MAX_OPEN_TASKS:
             why = f"the society has {len(m.active)} open tasks (at most {MAX_OPEN_TASKS})"
+        elif known and (differs := clientops.resubmit_differs(m.goals[msg.task.id].task, msg.task)):
+            why = differs
         elif not known and msg.task.level != 0:
             why = f"a submitted task starts at level 0, not {msg.task.level}"
         elif not known:

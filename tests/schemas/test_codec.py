@@ -44,6 +44,7 @@ SAMPLES = [
     s.WebBorrow(**HEAD | {"team": "t1"}, to="r2", lender="t0", robots=("r2",)),
     s.WebLend(**HEAD | {"team": "t1"}, to="r4", lender="t0", robots=("r2",)),
     s.TaskSubmit(**HEAD, task=TASK),
+    s.TaskCancel(**HEAD, task_id="t1", reason="not needed"),
     s.TaskAccepted(**HEAD, to="cli", task_id="t1"),
     s.TaskRejected(**HEAD, to="cli", task_id="t1", reason="unknown kind"),
     s.TaskStatus(**HEAD, task_id="t1", state="done", robot="r2", price=2.5),
