@@ -35,6 +35,7 @@ nav:
   - Home: index.md
   - Tutorial: tutorial.md
   - How-to guides:
+      - Attach to a running society: howto/attach.md
       - Run a cluster: howto/clusters.md
       - Break a society on purpose: howto/faults.md
       - Write your own task kind: howto/own-kind.md

@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Incoming, NetConfig, Transport
 from robot_agent.kinds import kind_of
-from schemas import OrgNode, RemoteInputError, Task, TaskStatus, TaskSubmit, WorldEvent, WorldSnapshot, decode, encode
+from schemas import (OrgNode, RemoteInputError, Task, TaskCancel, TaskStatus, TaskSubmit, WorldEvent, WorldSnapshot,
+                     decode, encode)
 from schemas.scenario import WorldSpec
 
 log = logging.getLogger("hwrom.client")
@@ -72,6 +73,7 @@ class SocietyClient:
         self.leader: str | None = None
         self.term = 0
         self.malformed = 0
+        self.refusals: dict[str, str] = {}  #: task id -> why the leader refused a request of ours (a cancel)
         self._ids = itertools.count(1)
         self._world_spec: WorldSpec | None = None
         self._world_asked = -math.inf
@@ -154,6 +156,22 @@ class SocietyClient:
         self.t.put(self.keys.inbox(self.leader) if first else self.keys.submit, encode(msg))
         track.last_submit = self.elapsed()
 
+    def cancel(self, task_id: str, reason: str = "") -> None:
+        """Ask the society leader to cancel ``task_id`` (send again until its status says failed, or
+        :attr:`refusals` says why not)."""
+        msg = TaskCancel(msg_id=f"{self.id}:{next(self._ids)}", sender=self.id, task_id=task_id, reason=reason)
+        self.t.put(self.keys.submit, encode(msg))
+
+    def leader_tasks(self, timeout_s: float = 2.0) -> tuple[str | None, list[dict] | None]:
+        """The society's tasks as its leader lists them in its stats (the leader of the highest term that
+        answered), or (None, None) when no leader answered."""
+        best: tuple[int, str, list] | None = None
+        for rid, st in self.stats(timeout_s).items():
+            tasks = st.get("tasks")
+            if isinstance(tasks, list) and (best is None or st.get("term", 0) > best[0]):
+                best = (int(st.get("term", 0)), rid, tasks)
+        return (best[1], [t for t in best[2] if isinstance(t, dict)]) if best else (None, None)
+
     def pump(self, timeout_s: float) -> None:
         """Handle what arrives for up to ``timeout_s`` seconds (0: everything already queued, without
         waiting); resubmit what needs it."""
@@ -189,6 +207,8 @@ class SocietyClient:
         elif msg.kind in ("accepted", "rejected"):
             track = self.tracks.get(msg.task_id)
             if track is None:
+                if msg.kind == "rejected":
+                    self.refusals[msg.task_id] = msg.reason
                 return
             if msg.kind == "accepted":
                 track.accepted = True

@@ -2,55 +2,87 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from hwrom.harness.faults import FaultError, Injector, find_robot_processes
+from hwrom.harness.faults import PROCESS_ACTIONS, FaultError, Injector
 from hwrom_net.eventlog import EventLog
 from hwrom_net.transport import Transport
 
-from .common import Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for, net_for, refused
+from .attach import Run, resolve
+from .cluster import read_state, send
+from .common import (DEFAULT_CONNECT, Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for,
+                     net_for, refused)
+from .runstate import SOCIETY_FILE, ask, pid_in_state
+
+SUPERVISOR_ANSWER_S = 20.0  #: how long a fault waits for the run's supervisor to act on it
 
 app = typer.Typer(help="Inject a fault into a running society: a signal to a robot process, or a world fault.",
                   no_args_is_help=True)
 
 Robot = Annotated[str, typer.Argument(help="Robot id, e.g. r03")]
-#: without --connect (and HWROM_CONNECT), a robot running on this machine is reached through its own router
 RunDir = Annotated[Path | None, typer.Option("--run-dir", help="Record the fault in this run directory "
                                              "(default: the robot's --log-dir, when it has one)")]
 
 
 def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms: int, zenoh_config: str | None,
             run_dir: Path | None, active: bool = True, value: float | None = None, keys_dir: Path | None = None,
-            member: str = "cli") -> None:
-    keys = keys_for(society)
-    found = find_robot_processes(robot, keys.society)
-    if not connect and found and found[0].option("--connect"):
-        connect = [found[0].option("--connect")]  # the router the robot itself uses (an `hwrom up` run's)
-    if run_dir is None:
-        log_dir = found[0].option("--log-dir") if found else None
-        run_dir = Path(found[0].cwd or ".", log_dir) if log_dir else None
+            member: str = "cli", run: Path | None = None) -> None:
+    if run is None and not connect and run_dir is not None and (run_dir / SOCIETY_FILE).is_file():
+        run = run_dir  # the run directory of a live society (`hwrom view --allow-faults` on one): reach it there
+    society, connect, found = resolve(run, society, connect)
     if run_dir is not None and not run_dir.is_dir():
         raise typer.BadParameter(f"{run_dir} is not a directory", param_hint="--run-dir")
-    if not connect and not found:
-        fail(f"unknown robot {robot} in society {keys.society}: no process `python -m robot_agent --id {robot} "
-             f"--society {keys.society}` on this machine (give --connect to reach a society's router)")
+    state = found.state if found is not None else None
+    if found is not None:
+        run_dir = run_dir or found.run_dir
+    if state is not None and state.get("kind") == "up":
+        # the run's own supervisor injects it: a robot it restarts stays one of its processes
+        info = ask(found.run_dir, "fault", SUPERVISOR_ANSWER_S, action=action, target=robot, active=active,
+                   value=value)
+        if info is None:
+            fail(f"the supervisor of {found.run_dir} did not answer within {SUPERVISOR_ANSWER_S:.0f} s", 1)
+        if not info.get("ok"):
+            fail(str(info.get("error")))
+        _say(action, robot, info, active, value, found.run_dir)
+        return
+    if state is not None and action == "restart":
+        _cluster_restart(found.run_dir, state, robot)
+        return
+    keys = keys_for(society)
+    connect = list(connect or DEFAULT_CONNECT)
     net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys.society)
     try:
         transport = Transport(net)
     except Exception as exc:  # noqa: BLE001 - the transport's own error type stays inside hwrom_net
         refused(net, exc, keys_dir, member)
-    log = EventLog(run_dir, "harness") if run_dir is not None else None
+    log = None
     try:
-        info = Injector(transport, keys, log).inject(action, robot, active=active, value=value)
+        pid_of = (lambda r: pid_in_state(state, r)) if state is not None else None
+        injector = Injector(transport, keys, None, pid_of=pid_of, run_dir=run_dir)
+        if run_dir is None:  # recorded in the robot's own run directory
+            try:
+                _, proc = injector.process(robot)
+                run_dir = proc.log_dir() if proc is not None else injector.run_dir
+            except FaultError:
+                if action in PROCESS_ACTIONS:
+                    raise
+                run_dir = injector.run_dir  # a world fault needs no process here (the world says if it is unknown)
+        log = injector.log = EventLog(run_dir, "harness") if run_dir is not None else None
+        info = injector.inject(action, robot, active=active, value=value)
     except FaultError as exc:
         fail(str(exc))
     finally:
         transport.close()
         if log is not None:
             log.close()
+    _say(action, robot, info, active, value, run_dir)
+
+
+def _say(action: str, robot: str, info: dict, active: bool, value: float | None, run_dir: Path | None) -> None:
     what = {"kill": "SIGKILL sent", "pause": "SIGSTOP sent", "resume": "SIGCONT sent"}.get(action)
     if action == "restart":
         what = f"killed and started again as pid {info['new_pid']}"
@@ -61,11 +93,32 @@ def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms:
     err.print(f"{robot}{pid}: {what}{where}", highlight=False)
 
 
+def _cluster_restart(run_dir: Path, state: dict, robot: str) -> None:
+    """A cluster's robot restarts through the cluster's supervisor, so it keeps one process of its id."""
+    rows = [r for r in state.get("replicas", []) if r.get("id") == robot or r.get("name") == robot]
+    if not rows:
+        fail(f"unknown robot {robot} in cluster {state.get('name')} (have: "
+             f"{', '.join(sorted(r.get('id') or r['name'] for r in state.get('replicas', [])))})")
+    old = rows[0].get("pid")
+    t0 = time.time()
+    send(run_dir, "restart", target=rows[0]["name"])
+    deadline = time.monotonic() + SUPERVISOR_ANSWER_S
+    while time.monotonic() < deadline:
+        now = next((r for r in (read_state(run_dir) or {}).get("replicas", []) if r["name"] == rows[0]["name"]), {})
+        if now.get("state") == "running" and now.get("pid") not in (None, old) and now.get("started_at", 0) >= t0:
+            err.print(f"{robot} (pid {old}): restarted by the cluster's supervisor as pid {now['pid']}",
+                      highlight=False)
+            return
+        time.sleep(0.2)
+    fail(f"restart {robot}: the cluster's supervisor did not restart it within {SUPERVISOR_ANSWER_S:.0f} s", 1)
+
+
 def _signal_command(action: str, doc: str):
     def command(robot: Robot, society: Society = "default", connect: Connect = [], lease_ms: LeaseMs = 1000,
                 zenoh_config: ZenohConfig = None, run_dir: RunDir = None, keys_dir: KeysDir = None,
-                member: Member = "cli") -> None:
-        _inject(action, robot, society, connect, lease_ms, zenoh_config, run_dir, keys_dir=keys_dir, member=member)
+                member: Member = "cli", run: Run = None) -> None:
+        _inject(action, robot, society, connect, lease_ms, zenoh_config, run_dir, keys_dir=keys_dir, member=member,
+                run=run)
     command.__doc__ = doc
     command.__name__ = action
     return command
@@ -78,9 +131,9 @@ def _world_command(fault: str, doc: str):
                                                             "sensor: noise std-dev, m; partition: the radio "
                                                             "group (default 1)")] = None,
                 off: Annotated[bool, typer.Option("--off", help="Turn the fault off (repair)")] = False,
-                keys_dir: KeysDir = None, member: Member = "cli") -> None:
+                keys_dir: KeysDir = None, member: Member = "cli", run: Run = None) -> None:
         _inject(fault, robot, society, connect, lease_ms, zenoh_config, run_dir, active=not off, value=value,
-                keys_dir=keys_dir, member=member)
+                keys_dir=keys_dir, member=member, run=run)
     command.__doc__ = doc
     command.__name__ = fault
     return command

@@ -9,6 +9,7 @@ import typer
 
 from .common import (DEFAULT_CONNECT, Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for,
                      net_for, open_client_or_fail)
+from .attach import Run, resolve
 from .org import as_rich, assemble, levels
 
 
@@ -21,8 +22,10 @@ def org(
     zenoh_config: ZenohConfig = None,
     keys_dir: KeysDir = None,
     member: Member = "viewer",
+    run: Run = None,
 ) -> None:
     """Ask every robot for its own organisation node and print the assembled tree."""
+    society, connect, _ = resolve(run, society, connect)
     net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys_for(society).society)
     transport, client = open_client_or_fail(net, keys_for(society), "cli-org", keys_dir, member)
     try:

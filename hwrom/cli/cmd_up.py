@@ -145,10 +145,51 @@ def up(
                                                   "run; implies --secure")] = None,
     view: Annotated[bool, typer.Option("--view", help="Serve the run to a browser (hwrom view) and print the URL")]
     = False,
+    detach: Annotated[bool, typer.Option("--detach", "-d", help="Leave the society running, served by a detached "
+                                         "supervisor, until `hwrom down RUN_DIR`; print its run dir and endpoint")]
+    = False,
 ) -> None:
     """Start a router, the world and N robots; run the scenario's tasks; write runs/<time>/report.json."""
+    if detach:
+        if secure or keys_dir is not None or view:
+            fail("--detach does not take --secure, --keys or --view (run those in the foreground)")
+        up_detached(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, heartbeat_s,
+                    suspect_s)
+        return
     run_and_report(scenario, robots, seed, society, as_json, runs_dir, lease_ms, zenoh_config, verbose,
                    heartbeat_s, suspect_s, secure, keys_dir, view)
+
+
+def up_detached(scenario: str, robots: int | None, seed: int | None, society: str | None, as_json: bool,
+                runs_dir: Path, lease_ms: int, zenoh_config: str | None, heartbeat_s: float | None,
+                suspect_s: float | None, start_timeout_s: float = 60.0) -> None:
+    """``hwrom up -d``: the society's supervisor runs detached (:mod:`hwrom.cli.detach`); return once it is up."""
+    from . import detach
+    from .cluster import SUPERVISOR_LOG
+    from .run import new_run_dir
+
+    try:
+        sc = load(scenario, robots=robots, seed=seed, society=society,
+                  failure_detection={"heartbeat_s": heartbeat_s, "suspect_s": suspect_s})
+    except ScenarioError as exc:
+        fail(str(exc) + given(heartbeat_s=heartbeat_s, suspect_s=suspect_s))
+    run_dir = new_run_dir(runs_dir)
+    (run_dir / "scenario.json").write_text(sc.model_dump_json(indent=2))
+    proc = detach.start(run_dir, lease_ms, zenoh_config, start_timeout_s)
+    state = detach.wait_up(run_dir, proc, start_timeout_s + 30.0)
+    if state is None:
+        if proc.poll() is None:  # not up in time: nothing of it is left running
+            from .cluster import read_state
+            from .runstate import stop_run
+
+            stop_run(run_dir, read_state(run_dir) or {"supervisor": {"pid": proc.pid}}, 10.0)
+        fail(f"the society did not come up; see {run_dir / SUPERVISOR_LOG}", 1)
+    info = {"run_dir": str(run_dir), "society": sc.society, "endpoint": state["endpoint"],
+            "pid": state["supervisor"]["pid"], "robots": sc.robots}
+    err.print(f"society {sc.society} up: {sc.robots} robots, router {state['endpoint']}, run dir {run_dir}, "
+              f"supervisor pid {proc.pid}; `hwrom down {run_dir}` stops it", highlight=False, soft_wrap=True)
+    if as_json:
+        print(json.dumps(info))
 
 
 def demo(

@@ -10,13 +10,15 @@ import typer
 from hwrom_net.lifecycle import die_with_parent
 
 from . import (cmd_bench, cmd_chaos, cmd_check, cmd_cluster, cmd_components, cmd_fault, cmd_keys, cmd_kinds, cmd_org,
-               cmd_task, cmd_up)
+               cmd_ps, cmd_task, cmd_up)
 from . import cmd_view
 
 app = typer.Typer(help="HWROM: self-organising robot societies on Zenoh.", no_args_is_help=True,
                   pretty_exceptions_enable=False, add_completion=False)
 app.command()(cmd_up.up)
 app.command()(cmd_up.demo)
+app.command()(cmd_ps.ps)
+app.command()(cmd_ps.down)
 app.command()(cmd_components.router)
 app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True,
                                "help_option_names": []})(cmd_components.world)

@@ -8,12 +8,14 @@ tests. The supervisor itself is at ``.supervisor`` for callers that want restart
 from __future__ import annotations
 
 import signal
+import subprocess
 from pathlib import Path
 
 from .supervisor import Replica, Spec, Supervisor
 
 #: a started process: ``.name``, ``.popen`` (subprocess.Popen), ``.log_path``
 Proc = Replica
+EXIT_SEEN_S = 5.0  #: how long :meth:`ProcessGroup.start_again` waits for a killed child's exit to be seen
 
 
 class ProcessGroup:
@@ -40,11 +42,14 @@ class ProcessGroup:
     def start_again(self, name: str) -> Proc:
         """Start the child ``name`` again, same command line and log, after it ended (killed): a new pid.
 
-        Raises: KeyError for a name never spawned; ValueError if it is still running.
+        Raises: KeyError for a name never spawned; ValueError if it is still running after ``EXIT_SEEN_S``.
         """
         rep = self.supervisor.replicas[name]
         if rep.alive():
-            raise ValueError(f"{name} is still running (pid {rep.pid})")
+            try:  # a child just killed ends a moment later here (a forked one's exit comes from the fork server)
+                rep.popen.wait(EXIT_SEEN_S)
+            except subprocess.TimeoutExpired:
+                raise ValueError(f"{name} is still running (pid {rep.pid})") from None
         rep.restarts += 1
         self.supervisor.start(name)
         return rep

@@ -24,6 +24,7 @@ from schemas.scenario import Scenario
 from .client import SocietyClient, TaskTrack
 from .org import assemble, levels
 from .procs import ProcessGroup
+from .runstate import ACKS_KEPT, ControlReader, local_state, write_state
 
 if TYPE_CHECKING:
     from hwrom.secure.run import SecureRun
@@ -39,6 +40,8 @@ class RunOptions:
     spawn: str | None = None  #: ``fork`` or ``exec`` for the robots; None: the supervisor's default
     secure: bool = False  #: mutual TLS and the society's access control on every link (docs/security.md)
     keys_dir: Path | None = None  #: the keystore of a secured run; None: throwaway keys in the run directory
+    run_dir: Path | None = None  #: an empty run directory made already (``hwrom up -d``); None: a new one
+    detached: bool = False  #: served by a detached supervisor (``hwrom up -d``), as its state says
 
 
 class RunFailed(RuntimeError):
@@ -149,7 +152,10 @@ class LocalSociety:
     def __init__(self, sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None) -> None:
         self.scenario, self.opts = sc, opts
         self.keys = Keys(sc.society)
-        self.run_dir = new_run_dir(opts.runs_dir)
+        self.run_dir = opts.run_dir if opts.run_dir is not None else new_run_dir(opts.runs_dir)
+        self.stop_requested = False  #: ``hwrom down`` asked (through ``control.jsonl``)
+        self._control = ControlReader(self.run_dir)
+        self._acks: dict[str, dict] = {}
         self.report: dict | None = None  #: the run's report, once closed
         self.client: SocietyClient | None = None
         self.group: ProcessGroup | None = None
@@ -200,6 +206,7 @@ class LocalSociety:
         for i, rid in enumerate(ids):
             pose = None if opts.with_world else (float(i), 0.0)
             group.spawn(rid, robot_args(rid, sc, self.endpoint, self.run_dir, opts, pose, secure=secure))
+        self.write_state("starting")
         self._say(client, f"starting {len(ids)} robots")
         up = client.wait_for(lambda: len(client.alive_robots()) >= len(ids) and
                              (not opts.with_world or client.world_up()) or bool(group.exited()),
@@ -210,6 +217,7 @@ class LocalSociety:
         if not up:
             raise RunFailed(f"only {len(client.alive_robots())} of {len(ids)} robots came up "
                             f"within {opts.start_timeout_s:.0f} s")
+        self.write_state("running")
 
     def close(self, result: str = "stopped", reason: str = "", org=None, stats: dict | None = None) -> dict:
         """Stop every process, merge the events, write and return the report (once; later calls return it).
@@ -226,12 +234,14 @@ class LocalSociety:
                 org, stats = assemble(self.client.org_nodes()), self.client.stats()
         finally:
             if self.group is not None:
+                self.write_state("stopping")
                 exit_codes = self.group.stop_all()
             if self._transport is not None:
                 self._transport.close()
             if self._router is not None:
                 self._router.__exit__(None, None, None)
             (self.run_dir / "society.json").unlink(missing_ok=True)
+            self.write_state("down")
         events = write_merged(self.run_dir)  # every process's events, ordered by time, into events.jsonl
         report = build_report(self.scenario, self.run_dir, self._started_at, time.monotonic() - self._t0, result,
                               reason, self.client, org, stats or {}, events, exit_codes)
@@ -299,7 +309,41 @@ class LocalSociety:
 
     def _restart(self, robot: str) -> int:
         assert self.group is not None
-        return self.group.start_again(robot).popen.pid
+        pid = self.group.start_again(robot).popen.pid
+        self.write_state("running")  # the new pid, for `hwrom fault` and `hwrom down` from elsewhere
+        return pid
+
+    # --- other terminals: the run directory's state and commands ---------------------------------
+    def write_state(self, status: str) -> None:
+        """Write the supervisor's state (``cluster.json``: pids, endpoint) for ``hwrom ps``, ``down``, ``fault``."""
+        write_state(self.run_dir, local_state(self.run_dir, self.scenario.society, self.endpoint,
+                                              self.scenario.name, status, self.group.supervisor if self.group
+                                              else None, self._acks, self.opts.detached))
+
+    def poll_control(self) -> None:
+        """Act on the commands other terminals appended to ``control.jsonl`` since the last call: ``down``
+        (sets :attr:`stop_requested`) and ``fault`` (injected here, through this society's own processes, so
+        a restarted robot stays one of them); each answered in the state's ``acks``."""
+        from hwrom.harness.faults import FaultError
+
+        for cmd in self._control.commands():
+            op, cid = cmd.get("op"), str(cmd.get("id", ""))
+            if op == "down":
+                self.stop_requested = True
+                continue
+            if op != "fault" or not cid:
+                continue
+            try:
+                value = cmd.get("value")
+                info = self.fault(str(cmd.get("action")), str(cmd.get("target")), active=bool(cmd.get("active", True)),
+                                  value=float(value) if value is not None else None)
+                ack = {"ok": True, **info}
+            except (FaultError, ValueError, TypeError) as exc:
+                ack = {"ok": False, "error": str(exc)}
+            self._acks[cid] = ack
+            while len(self._acks) > ACKS_KEPT:
+                self._acks.pop(next(iter(self._acks)))
+            self.write_state("running")
 
 
 def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progress | None = None,
@@ -327,8 +371,9 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
             return client.all_final and evaders <= client.captured()
 
         last_org = 0.0
-        while not finished() and time.monotonic() < deadline:
+        while not finished() and time.monotonic() < deadline and not soc.stop_requested:
             client.pump(0.1)
+            soc.poll_control()
             if tick is not None:
                 tick(client, group, run_dir)
             say(client, "running")
@@ -343,7 +388,9 @@ def run_scenario(sc: Scenario, opts: RunOptions = RunOptions(), progress: Progre
             client.wait_for(lambda: client.snapshot is not None and client.snapshot.step > last,
                             min(10.0, SNAPSHOT_WAIT_PERIODS / sc.world.snapshot_hz))
         tracks = list(client.tracks.values()) + list(client.discovered.values())
-        if not finished():
+        if soc.stop_requested:
+            reason = "stopped by `hwrom down`"
+        elif not finished():
             missing = sorted(evaders - client.captured())
             reason = f"timeout after {sc.timeout_s:.0f} s: " + ", ".join(
                 [f"{t.task.id} {t.state}" for t in tracks if not t.final] + [f"{e} not captured" for e in missing])

@@ -5,9 +5,13 @@
 * ``actuator`` / ``sensor`` / ``battery`` / ``radio`` / ``partition``: a :class:`schemas.FaultInjection` on the
   world's ``world/fault/<id>`` (``--off`` turns it off; ``value`` as the world documents it).
 
-A robot's pid comes from, in order: the caller (a run that started the process knows it),
-the ``pid`` field of the robot's ``stats/<id>`` answer, or a scan of ``/proc`` for the
-command line ``python -m robot_agent --id ID --society S``. Every fault injected is recorded
+A robot's pid comes from the society itself, never from a scan of the machine's command lines
+(two runs of one scenario have robots of the same ids): in order, the caller (a run that
+started the process knows it), the ``pid`` of the robot's ``stats/<id>`` answer (a member
+with a liveliness token, reached through the society's router), or its run directory (the
+supervisor's state, or the fault last recorded there: a paused robot answers nothing); the
+run directory is the caller's, or a live member's ``--log-dir``. The process found must be
+that robot (``--id ID --society S`` on its command line). Every fault injected is recorded
 as a ``fault`` event of source ``harness`` (``data.action``, ``data.target``) when a log is given.
 """
 
@@ -23,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from hwrom_net.eventlog import EventLog
+from hwrom_net.eventlog import EventLog, read_events
 from hwrom_net.keys import Keys
 from hwrom_net.transport import Transport
 from schemas import FaultInjection, encode
@@ -40,7 +44,7 @@ class FaultError(ValueError):
     """A fault cannot be injected; the message is one line (an unknown robot, a process gone)."""
 
 
-# --- finding robot processes -------------------------------------------------------------------------
+# --- the processes of a society's members -------------------------------------------------------
 
 @dataclass(frozen=True)
 class RobotProcess:
@@ -58,12 +62,13 @@ class RobotProcess:
                 value = b
         return value
 
+    def is_robot(self, robot: str, society: str) -> bool:
+        """Whether this is robot ``robot`` of ``society`` (``python -m robot_agent`` or ``hwrom robot``)."""
+        return self.option("--id") == robot and (self.option("--society") or "default") == society
 
-def _is_robot(argv: list[str], robot: str, society: str) -> bool:
-    if "-m" not in argv or argv.index("-m") + 1 >= len(argv) or argv[argv.index("-m") + 1] != "robot_agent":
-        return False
-    p = RobotProcess(0, argv)
-    return p.option("--id") == robot and (p.option("--society") or "default") == society
+    def log_dir(self) -> Path | None:
+        d = self.option("--log-dir")
+        return Path(self.cwd or ".", d) if d else None
 
 
 def _state(proc_root: Path, pid: int) -> str | None:
@@ -75,37 +80,56 @@ def _state(proc_root: Path, pid: int) -> str | None:
     return stat.rsplit(")", 1)[-1].split()[0]
 
 
-def find_robot_processes(robot: str, society: str, proc_root: Path = Path("/proc")) -> list[RobotProcess]:
-    """Live (not zombie) ``python -m robot_agent --id robot --society society`` processes on this machine."""
-    out = []
-    for d in proc_root.iterdir():
-        if not d.name.isdigit():
-            continue
+def read_process(pid: int, proc_root: Path = Path("/proc")) -> RobotProcess | None:
+    """The live (not zombie) process ``pid``: its command line, environment, working directory and state;
+    None if it is gone. One pid named by the society or its run directory, never a scan of the machine."""
+    d = proc_root / str(pid)
+    state = _state(proc_root, pid)
+    if state in (None, "Z", "X"):
+        return None
+    try:
+        argv = [a.decode(errors="replace") for a in (d / "cmdline").read_bytes().split(b"\0") if a]
+    except OSError:
+        return None
+    forked = len(argv) == 1  # a fork server's child shows its command line as one title
+    if forked:
         try:
-            argv = [a.decode(errors="replace") for a in (d / "cmdline").read_bytes().split(b"\0") if a]
-        except OSError:
-            continue
-        forked = len(argv) == 1  # a fork server's child shows its command line as one title
-        if forked:
-            try:
-                argv = shlex.split(argv[0])
-            except ValueError:
-                continue
-        state = _state(proc_root, int(d.name)) if _is_robot(argv, robot, society) else None
-        if state in (None, "Z", "X"):
-            continue
-        env: dict[str, str] = {}
-        try:
-            # a title overwrites the environment block /proc shows: a forked robot's is not its own
-            for item in [] if forked else (d / "environ").read_bytes().split(b"\0"):
-                k, sep, v = item.decode(errors="replace").partition("=")
-                if sep:
-                    env[k] = v
-            cwd = os.readlink(d / "cwd")
-        except OSError:
-            cwd = None
-        out.append(RobotProcess(int(d.name), argv, env, cwd, state))
-    return out
+            argv = shlex.split(argv[0])
+        except ValueError:
+            return None
+    env: dict[str, str] = {}
+    try:
+        # a title overwrites the environment block /proc shows: a forked robot's is not its own
+        for item in [] if forked else (d / "environ").read_bytes().split(b"\0"):
+            k, sep, v = item.decode(errors="replace").partition("=")
+            if sep:
+                env[k] = v
+        cwd: str | None = os.readlink(d / "cwd")
+    except OSError:
+        cwd = None
+    return RobotProcess(pid, argv, env, cwd, state)
+
+
+def recorded_pid(run_dir: Path, robot: str, society: str, proc_root: Path = Path("/proc")) -> int | None:
+    """The pid of ``robot`` as ``run_dir`` records it: its supervisor's state (``cluster.json``), else the
+    last fault injected into it there (a paused robot answers no query); only if that process still is
+    that robot."""
+    from hwrom.cli.cluster import read_state
+    from hwrom.cli.runstate import pid_in_state
+
+    pids = [pid_in_state(read_state(run_dir), robot)]
+    try:
+        faults = read_events(run_dir / f"{SOURCE}.events.jsonl")
+    except OSError:
+        faults = []
+    pids += [e["data"].get("new_pid") or e["data"].get("pid") for e in reversed(faults)
+             if e.get("name") == "fault" and e.get("data", {}).get("target") == robot]
+    for pid in pids:
+        if isinstance(pid, int):
+            p = read_process(pid, proc_root)
+            if p is not None and p.is_robot(robot, society):
+                return pid
+    return None
 
 
 def pid_from_stats(transport: Transport, keys: Keys, robot: str, timeout_s: float = 1.0) -> int | None:
@@ -151,18 +175,21 @@ class Injector:
 
     ``pid_of(robot)`` and ``restart(robot) -> new pid`` let a run that started the robots
     use what it knows (and keep a restarted robot among the processes it stops); without
-    them, pids come from ``stats/<id>`` or ``/proc`` and a restart is a detached process.
+    them, pids come from the society's members (``stats/<id>``) or its ``run_dir`` and a
+    restart is a detached process.
     """
 
     def __init__(self, transport: Transport, keys: Keys, log: EventLog | None = None,
                  pid_of: Callable[[str], int | None] | None = None,
-                 restart: Callable[[str], int] | None = None, proc_root: Path = Path("/proc")) -> None:
+                 restart: Callable[[str], int] | None = None, proc_root: Path = Path("/proc"),
+                 run_dir: Path | None = None) -> None:
         self.t = transport
         self.keys = keys
         self.log = log
         self._pid_of = pid_of
         self._restart = restart
         self.proc_root = proc_root
+        self.run_dir = run_dir  #: where the society's pids are recorded (found from a member when None)
 
     def alive(self) -> list[str]:
         return sorted(Keys.last_segment(k) for k in self.t.alive_now(self.keys.alive_all, timeout_s=1.0))
@@ -172,21 +199,39 @@ class Injector:
         shown = ", ".join(alive[:12]) + (" ..." if len(alive) > 12 else "") if alive else "none"
         return FaultError(f"unknown robot {robot} in society {self.keys.society}: {why} (alive: {shown})")
 
+    def members_run_dir(self) -> Path | None:
+        """The run directory of the society's members on this machine: a live member's ``--log-dir``."""
+        for _, raw in self.t.get(self.keys.stats_all, timeout_s=1.0):
+            try:
+                pid = json.loads(raw).get("pid")
+            except (ValueError, AttributeError):
+                continue
+            p = read_process(pid, self.proc_root) if isinstance(pid, int) else None
+            if p is not None and p.log_dir() is not None:
+                return p.log_dir()
+        return None
+
     def process(self, robot: str) -> tuple[int, RobotProcess | None]:
-        """The robot's pid, and its command line when found on this machine.
+        """The robot's pid, and its process (None when it runs on another machine).
 
         Raises:
-            FaultError: no such robot process.
+            FaultError: no member of that id, or a pid that is not that robot.
         """
-        found = find_robot_processes(robot, self.keys.society, self.proc_root)
         pid = self._pid_of(robot) if self._pid_of is not None else None
-        if pid is None and not any(p.state == "T" for p in found):  # a frozen robot answers no query
-            pid = pid_from_stats(self.t, self.keys, robot) if robot in self.alive() else None
-        if pid is None and found:
-            pid = found[0].pid
+        if pid is None and robot in self.alive():
+            pid = pid_from_stats(self.t, self.keys, robot)
+        if pid is None:  # a frozen robot answers no query: its pid as its run directory recorded it
+            self.run_dir = self.run_dir or self.members_run_dir()
+            pid = recorded_pid(self.run_dir, robot, self.keys.society, self.proc_root) if self.run_dir else None
         if pid is None:
-            raise self._unknown(robot, f"no process `python -m robot_agent --id {robot}` found")
-        return pid, next((p for p in found if p.pid == pid), None)
+            raise self._unknown(robot, "no member of that id answered, nor does its run directory name its pid")
+        proc = read_process(pid, self.proc_root)
+        if proc is not None and not proc.is_robot(robot, self.keys.society):
+            raise FaultError(f"robot {robot}: pid {pid} is not robot {robot} of society {self.keys.society} "
+                             f"on this machine (it runs elsewhere?)")
+        if proc is None and self._pid_of is None:
+            raise FaultError(f"robot {robot}: process {pid} is not on this machine (or is gone)")
+        return pid, proc
 
     def inject(self, action: str, robot: str, *, active: bool = True, value: float | None = None,
                **extra: object) -> dict:
@@ -215,7 +260,7 @@ class Injector:
             if self._restart is not None:
                 info["new_pid"] = self._restart(robot)
             elif proc is not None:
-                info["new_pid"] = respawn(proc)
+                info["new_pid"] = respawn(proc)  # started by hand (`hwrom robot`): started again the same way
             else:
                 raise FaultError(f"robot {robot}: killed, but its command line is unknown, so not restarted")
         self._record(ts, info)

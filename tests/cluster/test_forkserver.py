@@ -15,7 +15,7 @@ import pytest
 
 from hwrom.cli.forkserver import ForkServer, fork_supported
 from hwrom.cli.supervisor import Spec, Supervisor
-from hwrom.harness.faults import find_robot_processes
+from hwrom.harness.faults import read_process
 from hwrom_net.keys import Keys
 from hwrom_net.transport import EmbeddedRouter, NetConfig, Transport
 
@@ -153,6 +153,6 @@ def test_a_forked_robot_joins_a_society_and_the_fault_harness_finds_it_by_id(tmp
         deadline = time.monotonic() + 30
         while "f1" not in {Keys.last_segment(k) for k in t.alive_now(keys.alive_all, timeout_s=0.5)}:
             assert time.monotonic() < deadline, (tmp_path / "f1.log").read_text()
-        found = find_robot_processes("f1", society)
-        assert [p.pid for p in found] == [rep.popen.pid]
-        assert found[0].option("--connect") == router.endpoint and found[0].env == {}
+        found = read_process(rep.popen.pid)
+        assert found is not None and found.is_robot("f1", society)  # its title is a robot's command line
+        assert found.option("--connect") == router.endpoint and found.env == {}

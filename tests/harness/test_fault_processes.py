@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from hwrom.harness.chaos import run_chaos
 from hwrom.harness.check import Limits
-from hwrom.harness.faults import _state, find_robot_processes
+from hwrom.harness.faults import _state, read_process
 from hwrom.harness.history import lives, team_leaderships
 from hwrom.harness.nemesis import FaultSpec, Nemesis
 from hwrom.cli.main import app
@@ -68,8 +68,11 @@ def test_pause_and_resume_stop_and_continue_the_process(spawner, router, tmp_pat
     pids = start_robots(spawner, router, tmp_path, ["r01"])
     assert fault(router, "pause", "r01").exit_code == 0
     assert wait_until(lambda: _state(Path("/proc"), pids["r01"]) == "T", 10)
-    # no --connect: the robot's own router, from its command line
-    r = runner.invoke(app, ["fault", "resume", "r01", "--society", SOCIETY], env={"HWROM_CONNECT": ""})
+    # the only member is frozen: nobody answers for it, and without its run directory its pid is unknown
+    r = fault(router, "resume", "r01")
+    assert r.exit_code == 2 and "unknown robot r01" in r.output and "nor does its run directory" in r.output
+    # its run directory recorded the pause, and that pid is still robot r01 of the society
+    r = fault(router, "resume", "r01", "--run-dir", str(tmp_path))
     assert r.exit_code == 0, r.output
     assert wait_until(lambda: _state(Path("/proc"), pids["r01"]) not in ("T", None), 10)
     assert [e["data"]["action"] for e in read_events(tmp_path / "harness.events.jsonl")] == ["pause", "resume"]
@@ -84,7 +87,7 @@ def test_restart_starts_the_same_robot_again(spawner, router, tmp_path: Path):
     try:
         assert new != pids["r01"]
         # the child's command line is the robot's once it has exec'd
-        assert wait_until(lambda: [p.pid for p in find_robot_processes("r01", SOCIETY)] == [new], 20)
+        assert wait_until(lambda: (p := read_process(new)) is not None and p.is_robot("r01", SOCIETY), 20)
         assert wait_until(lambda: [e["name"] for e in read_events(tmp_path / "r01.events.jsonl")].count("started")
                           == 2, 60)
     finally:
@@ -97,8 +100,7 @@ def test_an_unknown_robot_is_a_one_line_error(spawner, router, tmp_path: Path):
         r = fault(router, action, "r99")
         assert r.exit_code == 2, r.output
         assert "unknown robot r99" in r.output and "alive: r01" in r.output and "Traceback" not in r.output
-    r = runner.invoke(app, ["fault", "kill", "r99", "--society", SOCIETY], env={"HWROM_CONNECT": ""})
-    assert r.exit_code == 2 and "unknown robot r99" in r.output and "on this machine" in r.output
+    assert "no member of that id answered" in fault(router, "kill", "r99").output
     r = runner.invoke(app, ["fault", "actuator", "r01", "--society", SOCIETY, "--connect", "tcp/127.0.0.1:1"])
     assert r.exit_code == 2 and "cannot reach a router" in r.output
 
