@@ -242,7 +242,7 @@ class Cluster:
             for i in range(old, n, -1):
                 self.sup.remove(f"{g}.{i}")
             self.say(f"scale {g}: {old} -> {n}")
-        elif op in ("stop", "start", "restart"):
+        elif op in ("stop", "start", "restart", "pause", "resume"):
             names = self.targets(str(cmd.get("target")))
             for name in names:
                 getattr(self.sup, op)(name)

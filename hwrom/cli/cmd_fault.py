@@ -49,8 +49,8 @@ def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms:
             fail(str(info.get("error")))
         _say(action, robot, info, active, value, found.run_dir)
         return
-    if state is not None and action == "restart":
-        _cluster_restart(found.run_dir, state, robot)
+    if state is not None and action in ("restart", "pause", "resume"):
+        _cluster_control(found.run_dir, state, action, robot)
         return
     keys = keys_for(society)
     connect = list(connect or DEFAULT_CONNECT)
@@ -93,24 +93,43 @@ def _say(action: str, robot: str, info: dict, active: bool, value: float | None,
     err.print(f"{robot}{pid}: {what}{where}", highlight=False)
 
 
-def _cluster_restart(run_dir: Path, state: dict, robot: str) -> None:
-    """A cluster's robot restarts through the cluster's supervisor, so it keeps one process of its id."""
+def _cluster_control(run_dir: Path, state: dict, action: str, robot: str) -> None:
+    """A cluster's robot restarts, pauses and resumes through the cluster's supervisor: a restarted robot keeps
+    one process of its id, and a paused one is not killed by its health check (nor a resume sent elsewhere)."""
     rows = [r for r in state.get("replicas", []) if r.get("id") == robot or r.get("name") == robot]
     if not rows:
         fail(f"unknown robot {robot} in cluster {state.get('name')} (have: "
              f"{', '.join(sorted(r.get('id') or r['name'] for r in state.get('replicas', [])))})")
-    old = rows[0].get("pid")
+    name, old = rows[0]["name"], rows[0].get("pid")
     t0 = time.time()
-    send(run_dir, "restart", target=rows[0]["name"])
+    send(run_dir, action, target=name)
+
+    def done(r: dict) -> bool:
+        if r.get("state") != "running":
+            return False
+        if action == "restart":
+            return r.get("pid") not in (None, old) and r.get("started_at", 0) >= t0
+        return r.get("pid") == old and bool(r.get("paused")) == (action == "pause")
+
     deadline = time.monotonic() + SUPERVISOR_ANSWER_S
     while time.monotonic() < deadline:
-        now = next((r for r in (read_state(run_dir) or {}).get("replicas", []) if r["name"] == rows[0]["name"]), {})
-        if now.get("state") == "running" and now.get("pid") not in (None, old) and now.get("started_at", 0) >= t0:
-            err.print(f"{robot} (pid {old}): restarted by the cluster's supervisor as pid {now['pid']}",
-                      highlight=False)
+        now = read_state(run_dir) or {}
+        row = next((r for r in now.get("replicas", []) if r["name"] == name), {})
+        if now.get("updated_at", 0) >= t0 and done(row):
+            what = {"restart": f"restarted by the cluster's supervisor as pid {row['pid']}",
+                    "pause": "SIGSTOP sent by the cluster's supervisor",
+                    "resume": "SIGCONT sent by the cluster's supervisor"}[action]
+            log = EventLog(run_dir, "harness")  # for `hwrom check` of the cluster's run
+            try:
+                log.write_at(t0, "fault", action=action, target=robot, pid=old,
+                             **({"new_pid": row["pid"]} if action == "restart" else {}))
+            finally:
+                log.close()
+            err.print(f"{robot} (pid {old}): {what}; recorded in {run_dir}/harness.events.jsonl", highlight=False)
             return
         time.sleep(0.2)
-    fail(f"restart {robot}: the cluster's supervisor did not restart it within {SUPERVISOR_ANSWER_S:.0f} s", 1)
+    fail(f"{action} {robot}: the cluster's supervisor did not within {SUPERVISOR_ANSWER_S:.0f} s "
+         f"(see `hwrom cluster logs supervisor`)", 1)
 
 
 def _signal_command(action: str, doc: str):

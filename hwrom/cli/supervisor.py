@@ -147,6 +147,7 @@ class Replica:
     exit_code: int | None = None
     next_start: float = 0.0  #: monotonic
     info: dict = field(default_factory=dict)  #: what the health reader learned (role, leader, term)
+    paused: bool = False  #: stopped on purpose (SIGSTOP, ``hwrom fault pause``): probes do not count
 
     @property
     def name(self) -> str:
@@ -163,7 +164,7 @@ class Replica:
                 "create_time": self.create_time, "state": self.state,
                 "health": self.health if up or self.health == "unhealthy" else "-",
                 "restarts": self.restarts, "started_at": self.started_at, "exit_code": self.exit_code,
-                "want_running": self.want_running, "log": str(self.log_path), **info}
+                "want_running": self.want_running, "paused": self.paused and up, "log": str(self.log_path), **info}
 
 
 class Supervisor:
@@ -230,7 +231,7 @@ class Supervisor:
             rep.create_time = psutil.Process(rep.pid).create_time()
         except psutil.Error:
             rep.create_time = None  # it exited already: the next tick reaps it
-        rep.state, rep.exit_code = RUNNING, None
+        rep.state, rep.exit_code, rep.paused = RUNNING, None, False
         rep.health = "starting" if rep.spec.health else "-"
         rep.bad_probes = 0
         rep.started_mono, rep.started_at = time.monotonic(), time.time()
@@ -269,12 +270,32 @@ class Supervisor:
         rep.want_running = False
         if rep.alive():
             rep.popen.send_signal(signal.SIGTERM)
+            self._unfreeze(rep)
             if wait:
                 self._wait_or_kill([rep])
         self._reap(rep, by_user=True)
         if rep.state in (CREATED, WAITING, EXITED):
             rep.state = STOPPED
         return rep.exit_code
+
+    def pause(self, name: str) -> None:
+        """Freeze a running replica (SIGSTOP) on purpose: its failed probes do not count until :meth:`resume`,
+        so its health check does not kill it."""
+        rep = self.replicas[name]
+        if rep.alive():
+            rep.popen.send_signal(signal.SIGSTOP)
+            rep.paused, rep.bad_probes = True, 0
+
+    def resume(self, name: str) -> None:
+        """SIGCONT a paused replica (the same process); its probes count again after its start period."""
+        rep = self.replicas[name]
+        was = rep.paused
+        rep.paused = False
+        if rep.alive():
+            rep.popen.send_signal(signal.SIGCONT)
+            if was:  # it has to rejoin (its sessions timed out) before a probe can see it again
+                rep.bad_probes, rep.started_mono = 0, time.monotonic()
+                rep.health = "starting" if rep.spec.health else "-"
 
     def restart(self, name: str) -> None:
         """Stop and start again now, keeping the replica's identity (its name, so its robot id)."""
@@ -285,7 +306,7 @@ class Supervisor:
     def report_health(self, name: str, ok: bool, info: dict | None = None) -> None:
         """A probe's result for a running replica (call once per ``health.interval_s``)."""
         rep = self.replicas.get(name)
-        if rep is None or not rep.alive() or rep.spec.health is None:
+        if rep is None or not rep.alive() or rep.spec.health is None or rep.paused:
             return
         if info is not None:
             rep.info = info
@@ -356,6 +377,13 @@ class Supervisor:
         """Replicas that were started and whose process has ended (whatever comes next)."""
         return [r for r in self.replicas.values() if r.popen is not None and r.popen.poll() is not None]
 
+    @staticmethod
+    def _unfreeze(rep: Replica) -> None:
+        """A paused process holds a SIGTERM pending: let it run to act on it."""
+        if rep.paused:
+            rep.paused = False
+            rep.popen.send_signal(signal.SIGCONT)
+
     def _wait_or_kill(self, reps: list[Replica]) -> None:
         deadline = time.monotonic() + self.grace_s
         for r in reps:
@@ -376,6 +404,7 @@ class Supervisor:
                 r.want_running = False
                 if r.alive():
                     r.popen.send_signal(signal.SIGTERM)
+                    self._unfreeze(r)
             self._wait_or_kill([r for r in reps if r.popen is not None])
             for r in reps:
                 self._reap(r, by_user=True)

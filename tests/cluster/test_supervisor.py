@@ -5,6 +5,7 @@ from __future__ import annotations
 import signal
 import time
 
+import psutil
 import pytest
 
 from hwrom.cli.procs import ProcessGroup
@@ -171,3 +172,27 @@ def test_process_group_starts_a_killed_child_again(tmp_path):
         codes = group.stop_all()
     assert codes == {"r01": 0}
     assert (tmp_path / "r01.log").read_text().count("start r01") == 2
+
+
+def test_a_paused_replica_is_not_killed_by_its_health_check_and_resumes_as_the_same_process(tmp_path):
+    with Supervisor(tmp_path) as sup:
+        count = tmp_path / "count"
+        rep = sup.add(Spec("frozen", ["tests.cluster.fake_proc", "sleep"], restart=RestartPolicy.parse("on-failure"),
+                           env={"FAKE_COUNT_FILE": str(count)}, backoff=FAST,
+                           health=HealthCheck(interval_s=0.2, retries=2, start_period_s=0)), start=True)
+        assert wait_until(lambda: count.exists() and count.read_text().strip() == str(rep.pid), 20)  # it is up
+        sup.report_health("frozen", True)
+        pid = rep.pid
+        sup.pause("frozen")
+        assert wait_until(lambda: psutil.Process(pid).status() == psutil.STATUS_STOPPED, 5)
+        assert rep.row()["paused"] is True
+        for _ in range(5):  # a frozen robot answers no probe
+            sup.report_health("frozen", False)
+            sup.tick()
+        assert rep.alive() and rep.pid == pid and rep.health == "healthy" and rep.restarts == 0
+        sup.resume("frozen")
+        assert wait_until(lambda: psutil.Process(pid).status() != psutil.STATUS_STOPPED, 5)
+        assert rep.pid == pid and not rep.paused and rep.health == "starting"
+        sup.pause("frozen")
+        exit_codes = sup.stop_all()  # a paused replica still stops on SIGTERM, not only after the grace's SIGKILL
+        assert exit_codes["frozen"] == 0
