@@ -23,6 +23,12 @@ settings.register_profile("explore", derandomize=False, print_blob=True)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "suite"))
 
 
+def run_hwrom(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+    """``hwrom ARGS`` as a user types it, in a process of its own (stdin closed, output captured)."""
+    return subprocess.run([sys.executable, "-m", "hwrom.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout_s, stdin=subprocess.DEVNULL)
+
+
 def wait_until(predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
     """Poll ``predicate`` until it holds or ``timeout_s`` passes (never a bare sleep as a wait)."""
     deadline = time.monotonic() + timeout_s

@@ -9,7 +9,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -17,7 +16,7 @@ import pytest
 from hwrom.cli.cluster import read_state
 from hwrom.cli.supervisor import kill_leftovers, same_process
 
-from ..conftest import wait_until
+from ..conftest import run_hwrom, wait_until
 
 pytestmark = pytest.mark.processes
 
@@ -42,8 +41,7 @@ healthcheck = { interval_s = 0.5, retries = 3, start_period_s = 15 }
 
 
 def hwrom(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hwrom.cli.main", *args], capture_output=True, text=True,
-                          timeout=timeout, stdin=subprocess.DEVNULL)
+    return run_hwrom(*args, timeout_s=timeout)
 
 
 class Cluster:

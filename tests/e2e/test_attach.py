@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import psutil
@@ -15,15 +14,14 @@ from hwrom.cli.cluster import read_state
 from hwrom.cli.supervisor import kill_leftovers, same_process
 from hwrom.harness.faults import _state
 
-from ..conftest import wait_until
+from ..conftest import run_hwrom, wait_until
 
 pytestmark = pytest.mark.processes
 PROC = Path("/proc")
 
 
-def hwrom(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hwrom.cli.main", *args], capture_output=True, text=True,
-                          timeout=timeout_s, stdin=subprocess.DEVNULL)
+def hwrom(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return run_hwrom(*args, timeout_s=timeout)
 
 
 class Seen:

@@ -16,7 +16,7 @@ from hwrom.cli.cluster import read_state
 from hwrom.cli.supervisor import kill_leftovers, same_process
 from hwrom.secure.keystore import Keystore
 
-from ..conftest import wait_until
+from ..conftest import run_hwrom, wait_until
 
 pytestmark = pytest.mark.processes
 
@@ -37,8 +37,7 @@ healthcheck = { interval_s = 0.5, retries = 3, start_period_s = 20 }
 
 
 def hwrom(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "hwrom.cli.main", *args], capture_output=True, text=True,
-                          timeout=timeout, stdin=subprocess.DEVNULL)
+    return run_hwrom(*args, timeout_s=timeout)
 
 
 @pytest.mark.timeout(240)
