@@ -19,6 +19,13 @@ from .common import (DEFAULT_CONNECT, Connect, KeysDir, LeaseMs, Member, Society
 from .runstate import SOCIETY_FILE, ask, pid_in_state
 
 SUPERVISOR_ANSWER_S = 20.0  #: how long a fault waits for the run's supervisor to act on it
+#: events files of a run directory that are not a robot's
+NOT_ROBOTS = frozenset({"world", "harness", "client", "supervisor"})
+
+
+def robots_in(run_dir: Path) -> set[str]:
+    """The robots that wrote events into ``run_dir`` (``<id>.events.jsonl``): its own evidence of who ran."""
+    return {p.name.removesuffix(".events.jsonl") for p in run_dir.glob("*.events.jsonl")} - NOT_ROBOTS
 
 app = typer.Typer(help="Inject a fault into a running society: a signal to a robot process, or a world fault.",
                   no_args_is_help=True)
@@ -52,6 +59,9 @@ def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms:
     if state is not None and action in ("restart", "pause", "resume"):
         _cluster_control(found.run_dir, state, action, robot)
         return
+    known = robots_in(run_dir) if found is None and run_dir is not None else set()
+    if known and robot not in known:  # a finished run's directory (a replayed view): no router to ask
+        fail(f"unknown robot {robot} in {run_dir} (its robots: {', '.join(sorted(known))})")
     keys = keys_for(society)
     connect = list(connect or DEFAULT_CONNECT)
     net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys.society)

@@ -58,6 +58,16 @@ def test_a_visit_does_not_pass_a_place_it_must_be_at() -> None:
     assert body.stats["waypoint_near"] == 0 and body.stats["stuck"] == 2
 
 
+def test_a_visit_counts_within_its_radius_when_a_body_beside_the_point_keeps_it_off() -> None:
+    """A body 0.56 m from the point (an idle robot parked there) keeps the holder 0.2 m off: within the visit's
+    0.5 m radius, that counts as visited. Before, each holder gave up in turn and parked there for the next
+    (a three-host test's waypoint was never visited)."""
+    visit = Task(id="v", kind="visit", reward=1.0, params={"x": 7.0, "y": 1.0})
+    finished, body = drive(visit, dead_at=(7.5, 0.75))
+    assert finished is not None and finished.ok, finished
+    assert body.stats["waypoint_near"] == 1 and body.stats["stuck"] == 0
+
+
 class Reach(type(kind_of(SWEEP))):
     def __init__(self, value: object) -> None:
         self.value = value
