@@ -41,10 +41,10 @@ sleep 5
 say "$HWROM" cluster scale scouts=3 -f "$F"
 mover=$("$HWROM" cluster ps -f "$F" --json | python3 -c '
 import json, sys
-print(next(r["pid"] for r in json.load(sys.stdin)["replicas"] if r["name"] == "movers.2"))')
-say kill -9 "$mover"   # movers.2 has restart = "always"
+print(next(r["pid"] for r in json.load(sys.stdin)["replicas"] if r["name"] == "movers-2"))')
+say kill -9 "$mover"   # movers-2 has restart = "always"
 sleep 3
-say "$HWROM" cluster restart movers.1 -f "$F"
+say "$HWROM" cluster restart movers-1 -f "$F"
 say "$HWROM" cluster ps -f "$F"
 wait "$submit"; rc=$?
 printf '$ # the sweep submitted at the start (exit %d):\n' "$rc"

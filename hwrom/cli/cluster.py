@@ -9,6 +9,9 @@ from the terminal. Everything another terminal needs is in the run directory:
   (one JSON object a line; ``O_APPEND`` writes of a line are atomic), read in order;
 - ``supervisor.log`` and ``<replica>.log``: what happened, and each process's output.
 
+A replica has one name: ``router``, ``world``, or a robot's id (``scouts-3``, replica 3 of group
+``scouts``), in the state, the commands, the logs and the society alike.
+
 Health is read over Zenoh from this loop's own client session: a robot's liveliness token
 ``hwrom/<society>/alive/<id>`` and its ``stats/<id>`` queryable (healthy once it knows a
 society leader), the world's snapshots (healthy while their step advances).
@@ -68,6 +71,14 @@ def supervisor_alive(state: dict | None):
         return None
     d = state.get("supervisor", {})
     return same_process(d.get("pid"), d.get("create_time"))
+
+
+def no_replica(what: str) -> str:
+    """Why ``what`` names no replica: one line, naming the robot id form for ``scouts.3``."""
+    group, dot, index = what.rpartition(".")
+    if dot and group and index.isdigit():
+        return f"no replica {what}: replicas are named by robot id, e.g. {robot_id(group, int(index))}"
+    return f"no replica {what!r}"
 
 
 def send(run_dir: Path, op: str, **args: object) -> None:
@@ -197,7 +208,7 @@ class Cluster:
                           secure=self.secure)
         if grp.zenoh_config:
             args += ["--zenoh-config", grp.zenoh_config]
-        spec = Spec(f"{group}.{index}", args, service=group, **self._common(grp))
+        spec = Spec(rid, args, service=group, **self._common(grp))
         # a dependency on a service that runs on another host is that host's business
         spec.depends_on = {s: c for s, c in spec.depends_on.items() if self._here(s)}
         self.sup.add(spec)
@@ -220,7 +231,7 @@ class Cluster:
 
     # --- control --------------------------------------------------------------------
     def targets(self, what: str) -> list[str]:
-        """Replica names of ``SERVICE`` or ``SERVICE.N``."""
+        """Replica names of a service (``scouts``) or of one replica (``scouts-3``)."""
         if what in self.sup.replicas:
             return [what]
         return [n for n, r in self.sup.replicas.items() if r.spec.service == what]
@@ -240,7 +251,7 @@ class Cluster:
             for i in range(old + 1, n + 1):
                 self.add_robot(g, i)
             for i in range(old, n, -1):
-                self.sup.remove(f"{g}.{i}")
+                self.sup.remove(robot_id(g, i))
             self.say(f"scale {g}: {old} -> {n}")
         elif op in ("stop", "start", "restart", "pause", "resume"):
             names = self.targets(str(cmd.get("target")))
@@ -248,7 +259,7 @@ class Cluster:
                 getattr(self.sup, op)(name)
                 self.say(f"{op} {name}")
             if not names:
-                self.say(f"{op}: no replica {cmd.get('target')!r}")
+                self.say(f"{op}: {no_replica(str(cmd.get('target')))}")
         else:
             self.say(f"unknown command {cmd!r}")
 
@@ -296,7 +307,7 @@ class Cluster:
                 step = snap.step if snap is not None else -1
                 self.sup.report_health(name, ok, {"role": f"world step {step}" if step >= 0 else "-"})
             elif rep.spec.service in self.cf.robots:
-                rid = robot_id(rep.spec.service, int(name.rsplit(".", 1)[1]))
+                rid = name
                 st = stats.get(rid, {})
                 leader = st.get("leader")
                 ok = rid in alive and leader is not None
@@ -324,7 +335,7 @@ class Cluster:
     def _order(self, rep) -> tuple[int, int]:
         """router, world, then the groups in the file's order, replicas by number."""
         services = ["router", "world", *self.cf.robots]
-        idx = rep.name.rsplit(".", 1)[1] if "." in rep.name else "0"
+        idx = rep.name.rsplit("-", 1)[1] if rep.spec.service in self.cf.robots else "0"
         return services.index(rep.spec.service), int(idx)
 
     def write_state(self, status: str) -> None:
@@ -334,7 +345,8 @@ class Cluster:
         state = {"name": self.cf.name, "host": self.host, "society": self.cf.society, "endpoint": self.endpoint,
                  "status": status, "updated_at": time.time(), "scale": self.scale,
                  "supervisor": {"pid": me.pid, "create_time": me.create_time()},
-                 "replicas": [r.row() for r in sorted(self.sup.replicas.values(), key=self._order)]}
+                 "replicas": [{**r.row(), **({"id": r.name} if r.spec.service in self.cf.robots else {})}
+                              for r in sorted(self.sup.replicas.values(), key=self._order)]}
         tmp = self.run_dir / (STATE + ".tmp")
         tmp.write_text(json.dumps(state, indent=1))
         os.replace(tmp, self.run_dir / STATE)

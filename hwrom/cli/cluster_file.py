@@ -13,7 +13,7 @@ restart = "always"
 restart = "on-failure:3"
 depends_on = { router = "healthy" }
 
-[robots.scouts]            # a robot group: replicas scouts.1 ... (robot ids scouts-1 ...)
+[robots.scouts]            # a robot group: replicas scouts-1 ... (each named by its robot id)
 replicas = 4
 profile = { capability = { max_speed = 1.2 } }
 restart = "on-failure"
@@ -38,6 +38,7 @@ when its port accepts TCP connections.
 from __future__ import annotations
 
 import ipaddress
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -155,6 +156,8 @@ class ClusterFile(_Strict):
             check_ident(g, "robot group")
             if g in RESERVED or "." in g:
                 raise ValueError(f"robot group {g!r}: must not be router or world, nor contain '.'")
+            if re.search(r"-\d+$", g):  # its name would be another group's replica's (scouts-1 of scouts)
+                raise ValueError(f"robot group {g!r}: must not end in -N (replicas are named GROUP-N)")
         return v
 
     @model_validator(mode="after")

@@ -21,7 +21,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from .cluster import SUPERVISOR_LOG, new_run_dir, read_state, run_dir_for, send, supervisor_alive
+from .cluster import SUPERVISOR_LOG, new_run_dir, no_replica, read_state, run_dir_for, send, supervisor_alive
 from .cluster_file import ClusterFile, ClusterFileError, load_cluster
 from .common import err, fail
 from .supervisor import kill_leftovers
@@ -64,13 +64,12 @@ def ps_table(state: dict) -> Table:
     t = Table(title=f"cluster {state['name']} (host {state['host']}): router {state['endpoint']}, "
                     f"society {state['society']}, supervisor pid {state['supervisor']['pid']}",
               title_justify="left")
-    for col in ("service", "replica", "id", "pid", "state", "health", "role", "uptime", "restarts"):
+    for col in ("service", "replica", "pid", "state", "health", "role", "uptime", "restarts"):
         t.add_column(col)
     for r in state["replicas"]:
-        svc, _, idx = r["name"].partition(".")
         colour = {"healthy": "green", "unhealthy": "red", "starting": "yellow"}.get(r["health"], "")
         running = r["state"] == "running"
-        t.add_row(svc, idx or "-", r.get("id", "-"), str(r["pid"] or "-"),
+        t.add_row(r["service"], r["name"], str(r["pid"] or "-"),
                   r["state"] + ("" if running or r["exit_code"] is None else f" ({r['exit_code']})"),
                   f"[{colour}]{r['health']}[/]" if colour else r["health"], r.get("role", "-"),
                   _uptime(r["started_at"]) if running else "-", str(r["restarts"]))
@@ -223,7 +222,8 @@ def ps(
 
 @app.command()
 def logs(
-    service: Annotated[str | None, typer.Argument(help="SERVICE or SERVICE.N (default: all)")] = None,
+    service: Annotated[str | None, typer.Argument(help="A service (scouts), or a replica by its robot id "
+                                                  "(scouts-3); default: all")] = None,
     follow: Annotated[bool, typer.Option("--follow", help="Keep printing new lines")] = False,
     file: File = DEFAULT_FILE,
     host: Host = None, runs_dir: RunsDir = Path("runs"),
@@ -235,6 +235,8 @@ def logs(
         fail(f"cluster {cf.name} has no run directory at {run_dir}", 1)
     files = _log_files(run_dir, state, service)
     if service is not None and not files:
+        if "." in service:
+            fail(no_replica(service))
         raise typer.BadParameter(f"no service or replica {service!r}", param_hint="SERVICE")
     if follow:
         _follow(run_dir, service, None, stop_on_interrupt=False)
@@ -246,14 +248,16 @@ def logs(
 
 
 def _target(state: dict, what: str) -> str:
-    """The service or replica ``what`` names: ``scouts``, ``scouts.3``, or the robot id ``scouts-3`` that
-    ``ps``, the logs and the society show (the same replica)."""
-    by_id = {r["id"]: r["name"] for r in state["replicas"] if r.get("id")}
-    what = by_id.get(what, what)
+    """The service (``scouts``) or the replica (its robot id, ``scouts-3``, as ``ps``, the logs and the society
+    name it) that ``what`` names. Exits with a one-line error naming the robot id form for ``scouts.3``.
+
+    Raises: typer.BadParameter for a name the cluster does not have."""
     names = {r["name"] for r in state["replicas"]} | {r["service"] for r in state["replicas"]}
     if what not in names:
+        if "." in what:
+            fail(no_replica(what))
         raise typer.BadParameter(f"no service or replica {what!r} (have: {', '.join(sorted(names))})",
-                                 param_hint="SERVICE[.N]")
+                                 param_hint="SERVICE|REPLICA")
     return what
 
 
@@ -284,21 +288,21 @@ Timeout = Annotated[float, typer.Option("--timeout-s", min=1)]
 
 
 @app.command()
-def stop(what: Annotated[str, typer.Argument(metavar="SERVICE[.N]")], file: File = DEFAULT_FILE, host: Host = None,
+def stop(what: Annotated[str, typer.Argument(metavar="SERVICE|REPLICA")], file: File = DEFAULT_FILE, host: Host = None,
          runs_dir: RunsDir = Path("runs"), timeout_s: Timeout = 15.0) -> None:
     """Stop a service or one replica (SIGTERM); its restart policy does not bring it back."""
     _control("stop", what, file, host, runs_dir, timeout_s)
 
 
 @app.command()
-def start(what: Annotated[str, typer.Argument(metavar="SERVICE[.N]")], file: File = DEFAULT_FILE, host: Host = None,
+def start(what: Annotated[str, typer.Argument(metavar="SERVICE|REPLICA")], file: File = DEFAULT_FILE, host: Host = None,
           runs_dir: RunsDir = Path("runs"), timeout_s: Timeout = 15.0) -> None:
     """Start a stopped service or replica again (a robot keeps its id)."""
     _control("start", what, file, host, runs_dir, timeout_s)
 
 
 @app.command()
-def restart(what: Annotated[str, typer.Argument(metavar="SERVICE[.N]")], file: File = DEFAULT_FILE,
+def restart(what: Annotated[str, typer.Argument(metavar="SERVICE|REPLICA")], file: File = DEFAULT_FILE,
             host: Host = None, runs_dir: RunsDir = Path("runs"), timeout_s: Timeout = 20.0) -> None:
     """Stop and start a service or replica (a robot keeps its id)."""
     _control("restart", what, file, host, runs_dir, timeout_s)

@@ -13,7 +13,7 @@ from hwrom_net.eventlog import EventLog
 from hwrom_net.transport import Transport
 
 from .attach import Run, resolve
-from .cluster import read_state, send
+from .cluster import no_replica, read_state, send
 from .common import (DEFAULT_CONNECT, Connect, KeysDir, LeaseMs, Member, Society, ZenohConfig, err, fail, keys_for,
                      net_for, refused)
 from .runstate import SOCIETY_FILE, ask, pid_in_state
@@ -107,6 +107,8 @@ def _cluster_control(run_dir: Path, state: dict, action: str, robot: str) -> Non
     """A cluster's robot restarts, pauses and resumes through the cluster's supervisor: a restarted robot keeps
     one process of its id, and a paused one is not killed by its health check (nor a resume sent elsewhere)."""
     rows = [r for r in state.get("replicas", []) if r.get("id") == robot or r.get("name") == robot]
+    if not rows and "." in robot:
+        fail(no_replica(robot))
     if not rows:
         fail(f"unknown robot {robot} in cluster {state.get('name')} (have: "
              f"{', '.join(sorted(r.get('id') or r['name'] for r in state.get('replicas', [])))})")

@@ -24,7 +24,8 @@ def org(
     member: Member = "viewer",
     run: Run = None,
 ) -> None:
-    """Ask every robot for its own organisation node and print the assembled tree."""
+    """Ask every robot for its own organisation node and print the assembled tree (``--json``: its ``levels``,
+    ``robots`` answered, their ``ids``, and the ``tree``)."""
     society, connect, _ = resolve(run, society, connect)
     net = net_for(connect, lease_ms, zenoh_config, keys_dir, member, keys_for(society).society)
     transport, client = open_client_or_fail(net, keys_for(society), "cli-org", keys_dir, member)
@@ -36,6 +37,8 @@ def org(
     if tree is None:
         fail(f"no society leader answered ({len(nodes)} robots answered)", 1)
     if as_json:
-        print(json.dumps({"levels": levels(tree), "robots": len(nodes), "tree": tree.model_dump(mode="json")}, indent=2))
+        ids = sorted({n.leader for n in nodes if n.leader})  # each robot's own nodes name it as their leader
+        print(json.dumps({"levels": levels(tree), "robots": len(nodes), "ids": ids,
+                          "tree": tree.model_dump(mode="json")}, indent=2))
     else:
         err.print(as_rich(tree))

@@ -108,14 +108,14 @@ class HealthCheck:
 class Spec:
     """What one replica runs: ``[wrap...] python -m <argv...>`` with ``env`` added to ours."""
 
-    name: str  #: unique: "router", "world", "scouts.1"
+    name: str  #: unique: "router", "world", a robot's id "scouts-1"
     argv: list[str]
     env: dict[str, str] = field(default_factory=dict)
     restart: RestartPolicy = RestartPolicy()
     backoff: Backoff = Backoff()
     health: HealthCheck | None = None  #: None: a running replica is healthy
     depends_on: dict[str, str] = field(default_factory=dict)  #: service name -> "started" | "healthy"
-    service: str = ""  #: the service or group it belongs to (default: its name)
+    service: str = ""  #: the service or group it belongs to (default: its name up to a dot)
     executable: str = sys.executable
     #: run through this first, e.g. ``["ip", "netns", "exec", "ns1"]`` (it must exec the command, so the
     #: pid stays the process's own)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 
 import pytest
 
@@ -30,32 +31,30 @@ def test_pause_resume_and_restart_go_through_the_clusters_supervisor(cluster):
     up = c("up", "-d", "--timeout-s", "60", timeout=90)
     assert up.returncode == 0, up.stderr
     run = str(c.run_dir)
-    frozen = c.rows()["scouts.1"]
+    frozen = c.rows()["scouts-1"]
     r = hwrom("fault", "pause", "scouts-1", "--run", run)
     assert r.returncode == 0, r.stderr
     assert wait_until(lambda: _state_of(frozen["pid"]) == "T", 5)
     # well past its health check's retries (3 probes, 0.5 s apart) as the supervisor's state shows
     paused_at = time.time()
     assert wait_until(lambda: c.state()["updated_at"] > paused_at + 4.0, 20)
-    row = c.rows()["scouts.1"]
+    row = c.rows()["scouts-1"]
     assert (row["pid"], row["restarts"], row["paused"]) == (frozen["pid"], frozen["restarts"], True)
     assert _state_of(frozen["pid"]) == "T"
     r = hwrom("fault", "resume", "scouts-1", "--run", run)
     assert r.returncode == 0, r.stderr
     assert _state_of(frozen["pid"]) not in ("T", None)
-    assert wait_until(healthy(c, 4), 30) and c.rows()["scouts.1"]["pid"] == frozen["pid"]
+    assert wait_until(healthy(c, 4), 30) and c.rows()["scouts-1"]["pid"] == frozen["pid"]
 
-    old = c.rows()["scouts.2"]
+    old = c.rows()["scouts-2"]
     r = hwrom("fault", "restart", "scouts-2", "--run", run)
     assert r.returncode == 0, r.stderr
-    new = c.rows()["scouts.2"]
+    new = c.rows()["scouts-2"]
     assert new["pid"] != old["pid"] and wait_until(lambda: _state_of(old["pid"]) in (None, "Z"), 10)
-    assert [n for n in c.rows() if n.startswith("scouts.")] == ["scouts.1", "scouts.2"]
+    assert [n for n in c.rows() if n.startswith("scouts")] == ["scouts-1", "scouts-2"]
     actions = [json.loads(line)["data"]["action"] for line in (c.run_dir / "harness.events.jsonl").open()]
     assert actions == ["pause", "resume", "restart"]
 
 
 def _state_of(pid: int) -> str | None:
-    from pathlib import Path
-
     return _state(Path("/proc"), pid)

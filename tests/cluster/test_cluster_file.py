@@ -51,6 +51,7 @@ def test_a_good_file_and_its_defaults(tmp_path):
     ('[robots.scouts]\ndepends_on = { nowhere = "started" }', "robots.scouts.depends_on"),
     ('[robots.scouts]\ndepends_on = { router = "ready" }', "robots.scouts.depends_on.router"),
     ('[robots.world]\nreplicas = 1', "robots"),
+    ('[robots.scouts-1]\nreplicas = 1', "robots"),  # its name would be group scouts's first replica's
     ('[robots.scouts]\nreplicas = -1', "robots.scouts.replicas"),
     ('[robots.scouts]\nreplicas = 1\nlegs = 4', "robots.scouts.legs"),
     ('[robots.scouts]\nprofile = { capability = { organisation = 2 } }', "robots.scouts.profile.capability.organisation"),

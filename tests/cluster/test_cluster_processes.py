@@ -91,6 +91,13 @@ def cluster(tmp_path):
         c.teardown()
 
 
+def org_ids(c: Cluster) -> set[str]:
+    """The ids of the robots that answered ``hwrom org --json`` (each names itself the leader of its own nodes)."""
+    r = hwrom("org", "--json", "--society", "ct", "--connect", c.state()["endpoint"], timeout=30)
+    assert r.returncode == 0, r.stderr
+    return set(json.loads(r.stdout)["ids"])
+
+
 def healthy(c: Cluster, n: int):
     return lambda: sum(r["state"] == "running" and r["health"] in ("healthy", "-") for r in c.rows().values()) == n
 
@@ -108,6 +115,9 @@ def test_cluster_lifecycle_from_separate_terminals(cluster):
     state = json.loads(ps.stdout)
     assert {r["id"] for r in state["replicas"] if "id" in r} == {"scouts-1", "scouts-2", "movers-1"}
     assert [r.get("role") for r in state["replicas"]].count("society leader") == 1
+    robots = [r for r in state["replicas"] if r["service"] not in ("router", "world")]
+    assert [r["name"] for r in robots] == [r["id"] for r in robots]  # one name: the robot id
+    assert {r["name"] for r in robots} == org_ids(c)
     assert c.submit("t1")["state"] == "done"
 
     # stop the society leader: another robot takes over and the society goes on
@@ -123,18 +133,18 @@ def test_cluster_lifecycle_from_separate_terminals(cluster):
     assert c.rows()[name]["id"] == leader  # it rejoined under its own id
 
     # a crash is restarted by its policy, with the same id
-    victim = c.rows()["scouts.2"]
+    victim = c.rows()["scouts-2"]
     os.kill(victim["pid"], signal.SIGKILL)
-    assert wait_until(lambda: c.rows()["scouts.2"]["restarts"] == victim["restarts"] + 1 and c.rows()["scouts.2"]["health"] == "healthy", 30)
-    assert c.rows()["scouts.2"]["id"] == "scouts-2" and c.rows()["scouts.2"]["pid"] != victim["pid"]
+    assert wait_until(lambda: c.rows()["scouts-2"]["restarts"] == victim["restarts"] + 1 and c.rows()["scouts-2"]["health"] == "healthy", 30)
+    assert c.rows()["scouts-2"]["id"] == "scouts-2" and c.rows()["scouts-2"]["pid"] != victim["pid"]
 
     # scale up and down
     r = c("scale", "scouts=3")
     assert r.returncode == 0, r.stderr
-    assert c.rows()["scouts.3"]["health"] == "healthy"
+    assert c.rows()["scouts-3"]["health"] == "healthy"
     r = c("scale", "scouts=1")
     assert r.returncode == 0, r.stderr
-    assert {n for n in c.rows() if n.startswith("scouts")} == {"scouts.1"}
+    assert {n for n in c.rows() if n.startswith("scouts")} == {"scouts-1"}
     assert c.submit("t3")["state"] == "done"
 
     logs = c("logs", "supervisor")

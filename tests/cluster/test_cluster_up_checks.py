@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from hwrom.cli.cluster import new_run_dir, run_dir_for
@@ -89,10 +90,26 @@ def test_each_up_gets_a_fresh_run_directory_and_the_link_names_the_latest(tmp_pa
     assert len(kept) == 1 and (kept[0] / "robot.events.jsonl").is_file()
 
 
-def test_a_replica_is_named_by_its_robot_id_too():
+def test_a_replica_has_one_name_its_robot_id(capsys):
+    import typer
+
     from hwrom.cli.cmd_cluster import _target
 
-    state = {"replicas": [{"name": "scouts.3", "service": "scouts", "id": "scouts-3"},
+    state = {"replicas": [{"name": "scouts-3", "service": "scouts", "id": "scouts-3"},
                           {"name": "world", "service": "world"}]}
-    assert _target(state, "scouts-3") == "scouts.3" == _target(state, "scouts.3")
+    assert _target(state, "scouts-3") == "scouts-3"
     assert _target(state, "scouts") == "scouts"
+    with pytest.raises(typer.Exit):
+        _target(state, "scouts.3")  # the supervisor's old name: an error naming the one form
+    said = capsys.readouterr().err.strip()
+    assert said == "error: no replica scouts.3: replicas are named by robot id, e.g. scouts-3"
+    with pytest.raises(typer.BadParameter, match="no service or replica 'scouts-9'"):
+        _target(state, "scouts-9")
+
+
+def test_the_robot_id_form_is_named_for_any_dotted_replica():
+    from hwrom.cli.cluster import no_replica
+
+    assert no_replica("movers.12") == "no replica movers.12: replicas are named by robot id, e.g. movers-12"
+    assert no_replica("scouts.x") == "no replica 'scouts.x'"
+    assert no_replica("nothing") == "no replica 'nothing'"
