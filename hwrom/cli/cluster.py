@@ -5,8 +5,9 @@ from the terminal. Everything another terminal needs is in the run directory:
 
 - ``cluster.json``: the state, rewritten atomically each second (supervisor pid, endpoint,
   one row per replica: pid, state, health, role, restarts...);
-- ``control.jsonl``: commands appended by ``hwrom cluster scale/stop/start/restart/down``
-  (one JSON object a line; ``O_APPEND`` writes of a line are atomic), read in order;
+- ``control.jsonl``: commands appended by ``hwrom cluster scale/stop/start/restart/down`` and
+  ``hwrom fault kill/restart/pause/resume`` (one JSON object a line; ``O_APPEND`` writes of a
+  line are atomic), read in order;
 - ``supervisor.log`` and ``<replica>.log``: what happened, and each process's output.
 
 A replica has one name: ``router``, ``world``, or a robot's id (``scouts-3``, replica 3 of group
@@ -253,7 +254,7 @@ class Cluster:
             for i in range(old, n, -1):
                 self.sup.remove(robot_id(g, i))
             self.say(f"scale {g}: {old} -> {n}")
-        elif op in ("stop", "start", "restart", "pause", "resume"):
+        elif op in ("stop", "start", "restart", "pause", "resume", "kill"):
             names = self.targets(str(cmd.get("target")))
             for name in names:
                 getattr(self.sup, op)(name)

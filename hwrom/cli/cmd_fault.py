@@ -56,7 +56,7 @@ def _inject(action: str, robot: str, society: str, connect: list[str], lease_ms:
             fail(str(info.get("error")))
         _say(action, robot, info, active, value, found.run_dir)
         return
-    if state is not None and action in ("restart", "pause", "resume"):
+    if state is not None and action in ("kill", "restart", "pause", "resume"):
         _cluster_control(found.run_dir, state, action, robot)
         return
     known = robots_in(run_dir) if found is None and run_dir is not None else set()
@@ -104,8 +104,9 @@ def _say(action: str, robot: str, info: dict, active: bool, value: float | None,
 
 
 def _cluster_control(run_dir: Path, state: dict, action: str, robot: str) -> None:
-    """A cluster's robot restarts, pauses and resumes through the cluster's supervisor: a restarted robot keeps
-    one process of its id, and a paused one is not killed by its health check (nor a resume sent elsewhere)."""
+    """A cluster's robot is killed, restarted, paused and resumed by the cluster's supervisor: a killed robot is a
+    crash its restart policy answers, a restarted one keeps one process of its id (stopped before it starts again),
+    and a paused one is not killed by its health check (nor a resume sent elsewhere)."""
     rows = [r for r in state.get("replicas", []) if r.get("id") == robot or r.get("name") == robot]
     if not rows and "." in robot:
         fail(no_replica(robot))
@@ -113,10 +114,14 @@ def _cluster_control(run_dir: Path, state: dict, action: str, robot: str) -> Non
         fail(f"unknown robot {robot} in cluster {state.get('name')} (have: "
              f"{', '.join(sorted(r.get('id') or r['name'] for r in state.get('replicas', [])))})")
     name, old = rows[0]["name"], rows[0].get("pid")
+    if action == "kill" and (rows[0].get("state") != "running" or old is None):
+        fail(f"kill {robot}: not running (state {rows[0].get('state')}); `hwrom cluster start {name}` starts it")
     t0 = time.time()
     send(run_dir, action, target=name)
 
     def done(r: dict) -> bool:
+        if action == "kill":  # gone, or already answered by its restart policy
+            return r.get("state") != "running" or r.get("pid") != old
         if r.get("state") != "running":
             return False
         if action == "restart":
@@ -128,7 +133,8 @@ def _cluster_control(run_dir: Path, state: dict, action: str, robot: str) -> Non
         now = read_state(run_dir) or {}
         row = next((r for r in now.get("replicas", []) if r["name"] == name), {})
         if now.get("updated_at", 0) >= t0 and done(row):
-            what = {"restart": f"restarted by the cluster's supervisor as pid {row['pid']}",
+            what = {"kill": "SIGKILL sent by the cluster's supervisor (its restart policy applies)",
+                    "restart": f"restarted by the cluster's supervisor as pid {row['pid']}",
                     "pause": "SIGSTOP sent by the cluster's supervisor",
                     "resume": "SIGCONT sent by the cluster's supervisor"}[action]
             log = EventLog(run_dir, "harness")  # for `hwrom check` of the cluster's run

@@ -278,6 +278,10 @@ class Supervisor:
             rep.state = STOPPED
         return rep.exit_code
 
+    def kill(self, name: str) -> None:
+        """SIGKILL a running replica (``hwrom fault kill``): a crash, so its restart policy applies as for any."""
+        self.signal(name, signal.SIGKILL)
+
     def pause(self, name: str) -> None:
         """Freeze a running replica (SIGSTOP) on purpose: its failed probes do not count until :meth:`resume`,
         so its health check does not kill it."""

@@ -196,3 +196,19 @@ def test_a_paused_replica_is_not_killed_by_its_health_check_and_resumes_as_the_s
         sup.pause("frozen")
         exit_codes = sup.stop_all()  # a paused replica still stops on SIGTERM, not only after the grace's SIGKILL
         assert exit_codes["frozen"] == 0
+
+
+def test_kill_is_a_crash_its_restart_policy_answers(tmp_path):
+    with Supervisor(tmp_path) as sup:
+        count = tmp_path / "count"
+        rep = sup.add(Spec("victim", ["tests.cluster.fake_proc", "sleep"], restart=RestartPolicy.parse("on-failure"),
+                           env={"FAKE_COUNT_FILE": str(count)}, backoff=FAST), start=True)
+        kept = sup.add(Spec("kept", ["tests.cluster.fake_proc", "sleep"], backoff=FAST), start=True)  # policy no
+        assert wait_until(lambda: count.exists() and count.read_text().split() == [str(rep.pid)], 20)
+        old = rep.pid
+        sup.kill("victim")
+        assert ticking(sup, lambda: rep.restarts == 1 and rep.alive())
+        assert rep.pid != old and not psutil.pid_exists(old) and rep.want_running
+        sup.kill("kept")
+        assert ticking(sup, lambda: kept.state == "exited")
+        assert kept.exit_code == -signal.SIGKILL and kept.restarts == 0
