@@ -50,8 +50,8 @@ wait "$submit"; rc=$?
 printf '$ # the sweep submitted at the start (exit %d):\n' "$rc"
 cat /tmp/cluster-demo-sweep.out
 say "$HWROM" cluster logs supervisor --file "$F"
-printf '$ timeout 3 %s cluster logs -f world --file %s | tail -4\n' "$HWROM" "$F"
-timeout 3 "$HWROM" cluster logs -f world --file "$F" | tail -4
+printf '$ timeout 3 %s cluster logs --follow world --file %s | tail -4\n' "$HWROM" "$F"
+timeout 3 "$HWROM" cluster logs --follow world --file "$F" | tail -4
 pids=$("$HWROM" cluster ps -f "$F" --json | python3 -c '
 import json, sys
 s = json.load(sys.stdin)
