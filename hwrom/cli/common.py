@@ -14,7 +14,7 @@ from hwrom_net.keys import Keys
 from hwrom_net.transport import NetConfig, RouterUnreachable
 
 #: Everything human-readable goes to stderr, so ``--json`` output on stdout stays clean.
-err = Console(stderr=True)
+err = Console(stderr=True, soft_wrap=True)  # a line to a pipe stays one line (no wrap at 80 columns)
 
 Society = Annotated[str, typer.Option("--society", envvar="HWROM_SOCIETY", help="Society name (key prefix)")]
 Connect = Annotated[list[str], typer.Option("--connect", envvar="HWROM_CONNECT",

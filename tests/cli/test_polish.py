@@ -62,3 +62,13 @@ def test_progress_in_a_pipe_is_one_plain_line_per_change(capsys):
     lines = [ln.strip() for ln in capsys.readouterr().err.splitlines()]
     assert lines == ["1.2 s  running", "1.2 s  task wp1 (visit) submitted", "1.2 s  leader r02 term 1",
                      "1.2 s  task wp1 (visit) awarded by r03 at 4.20"]
+
+
+def test_a_long_line_to_a_pipe_is_one_line(tmp_path: Path):
+    """Output to a pipe is not wrapped at 80 columns: a report's line stays one line, whole (errors already were;
+    `hwrom fault`'s answer and the others were cut in two)."""
+    where = tmp_path / "a-directory-whose-name-alone-runs-past-the-eighty-columns-a-pipe-was-wrapped-at"
+    r = runner.invoke(app, ["keys", "init", "demo", "--dir", str(where)])
+    assert r.exit_code == 0, r.output
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(where) in lines[0] and lines[0].startswith("keystore of society demo"), r.output
