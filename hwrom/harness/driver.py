@@ -13,7 +13,7 @@ import random
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .nemesis import END_OF, Nemesis, OrgView, Planned, ms, pick, plan
+from .nemesis import END_OF, Nemesis, OrgView, Planned, do_action, ms, pick, plan
 
 #: ``do(action, robot, active, value)``: inject; raises to say it could not (the driver logs why)
 Do = Callable[[str, str, bool, "float | None"], None]
@@ -69,7 +69,7 @@ class Driver:
             done = []
             for robot in targets:
                 try:
-                    do(p.spec.action, robot, True, p.spec.value)
+                    do(do_action(p.spec), robot, True, p.spec.rate_hz if p.spec.action == "forge" else p.spec.value)
                     done.append(robot)
                 except Exception as exc:  # noqa: BLE001 - a fault that cannot be injected is logged, never fatal
                     entry.setdefault("errors", []).append(f"{robot}: {exc}")
@@ -96,6 +96,7 @@ class Driver:
 
     def _end(self, p: Planned, do: Do) -> list[dict]:
         action = "start" if p.spec.action == "kill" else END_OF[p.spec.action]  # a killed robot comes back
+        action = do_action(p.spec) if action == "forge" else action
         entry = {"t_s": p.t, "fault": p.index, "action": action, "end_of": p.spec.action,
                  "targets": list(p.targets)}
         for robot in p.targets:

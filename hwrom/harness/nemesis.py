@@ -9,7 +9,7 @@ Example (times in seconds from the tasks' submission)::
 
     name = "sweep-leaders"
     [[fault]]
-    action = "kill"          # kill | pause | restart | actuator | sensor | battery | radio | partition
+    action = "kill"          # kill | pause | restart | actuator | sensor | battery | radio | partition | forge
     target = "team_leader"   # random | member | holder | team_leader | society_leader | minority | majority | robot
     level = 2                # team_leader: the level of the team whose leader is hit
     at_s = 4.0               # once, at this time ...
@@ -34,12 +34,12 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from hwrom.cli import tomlfile
 from schemas.world import radio_group
 
-Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio", "partition"]
+Action = Literal["kill", "pause", "restart", "actuator", "sensor", "battery", "radio", "partition", "forge"]
 #: ``member``: a robot that leads no team; ``holder``: a member that holds a task (it has work to lose)
 Role = Literal["random", "member", "holder", "team_leader", "society_leader", "minority", "majority", "robot"]
 #: what ending a fault of each action means (none: it ends by itself, or never)
 END_OF = {"pause": "resume", "kill": "restart", "actuator": "actuator", "sensor": "sensor", "battery": "battery",
-          "radio": "radio", "partition": "partition"}
+          "radio": "radio", "partition": "partition", "forge": "forge"}
 
 #: the nemesis files that ship beside the built-in scenarios
 BUILTIN = Path(str(resources.files("hwrom.cli") / "scenarios" / "nemesis"))
@@ -67,6 +67,9 @@ class FaultSpec(_Strict):
     until_s: float | None = Field(default=None, gt=0.0, allow_inf_nan=False)
     duration_s: float | None = Field(default=None, gt=0.0, allow_inf_nan=False)
     value: float | None = Field(default=None, allow_inf_nan=False)  #: battery level / sensor noise (m) / partition: radio group
+    #: forge: who sends the hostile traffic (``insider``: with the target robot's real key; ``outsider``: none)
+    mode: Literal["insider", "outsider"] | None = None
+    rate_hz: float | None = Field(default=None, gt=0.0, le=1000.0, allow_inf_nan=False)  #: forge: messages a second
 
     @model_validator(mode="after")
     def _consistent(self) -> "FaultSpec":
@@ -86,6 +89,10 @@ class FaultSpec(_Strict):
             raise ValueError("a battery value is a level 0..1")
         if self.action == "partition" and radio_group(self.value) is None:
             raise ValueError("a partition's value is the radio group its targets go to, a whole number 1..1000")
+        if (self.action == "forge") != (self.mode is not None) or (self.action != "forge" and self.rate_hz is not None):
+            raise ValueError("mode (insider or outsider) and rate_hz go with action forge, and only with it")
+        if self.action == "forge" and (self.duration_s is None or self.rate_hz is None):
+            raise ValueError("a forge needs rate_hz (messages a second) and duration_s (how long it sends)")
         if self.until_s is not None and self.until_s <= self.from_s:
             raise ValueError("until_s must be after from_s")
         return self
@@ -124,6 +131,11 @@ def load(ref: str | Path) -> Nemesis:
     """
     path = resolve(ref)
     return tomlfile.validate(path, tomlfile.read(path, NemesisError), Nemesis, NemesisError)
+
+
+def do_action(spec: FaultSpec) -> str:
+    """The action a driver hands to ``do``: a forge carries its mode (``forge:insider``), its rate as the value."""
+    return f"forge:{spec.mode}" if spec.action == "forge" else spec.action
 
 
 # --- timing -------------------------------------------------------------------------------------------

@@ -12,7 +12,11 @@ network offers:
 * ``radio`` -> nothing reaches the robot and nothing it sends gets out, clients included; its
   liveliness stays (as the world's radio model does: only heartbeats can tell);
 * ``actuator`` / ``battery`` -> the core's ``update_body`` with the actuator broken or the
-  battery at ``value``; ``sensor`` is not simulated (there is no sensing) and is logged so.
+  battery at ``value``; ``sensor`` is not simulated (there is no sensing) and is logged so;
+* ``forge`` -> the society is secured (:mod:`hwrom.harness.simsign`: every delivery sealed and
+  opened by the product's own Signer and Verifier) and hostile traffic
+  (:mod:`hwrom.harness.hostile`) is sent at ``rate_hz`` while the fault lasts; the result's
+  ``security`` counts each refusal by reason.
 
 Evaders are sighted once by a seeded robot at the start (the simulation has no sensing).
 The simulated log and the faults become one history with wall-clock-like ``ts`` (``SIM_EPOCH``
@@ -23,6 +27,7 @@ from __future__ import annotations
 
 import random
 import statistics
+from collections import Counter
 import time
 from typing import Callable, Iterable
 
@@ -39,6 +44,7 @@ from .driver import Driver
 from .faults import SOURCE
 from .nemesis import Nemesis, OrgView, ms, org_view
 from .report import history_report
+from .simsign import SimSigning
 
 SIM_EPOCH = 1_700_000_000.0  #: ts of simulated time 0
 WARM_UP_S = 2.0  #: simulated seconds for the society to elect its leader before the tasks
@@ -62,6 +68,34 @@ class HarnessSimNet(SimNet):
         #: tokens stay (the world's radio model, as on real processes: the Zenoh routers still see everyone)
         self.groups: dict[str, int] = {}
         self.frozen: dict[str, float] = {}  #: robot -> when it was frozen
+        self.signing: SimSigning | None = None  #: set before the first robot: deliveries sealed and verified
+
+    def _deliver(self, sender: str, to: str, msg) -> None:
+        if self.signing is None or to in self.clients:
+            super()._deliver(sender, to, msg)
+            return
+        f = self.faults
+        if not self._reachable(sender, to) or self.rng.random() < f.drop:
+            return
+        data = self.signing.seal(sender, msg)
+        for _ in range(2 if self.rng.random() < f.duplicate else 1):
+            self.deliver_bytes(sender, to, data, self.rng.uniform(*f.delay))
+
+    def deliver_bytes(self, sender: str, to: str, data: bytes, delay: float = 0.0, hostile: str | None = None) -> None:
+        """Bytes put on ``to``'s keys by ``sender`` (a robot, or an attacker's name): verified on arrival."""
+        def arrive() -> None:
+            r = self.robots.get(to)
+            if self.signing is None or r is None or not r.alive or not self._reachable(sender, to):
+                return
+            if self._later_if_busy(to, arrive):
+                return
+            m = self.signing.open(to, data, self.now, hostile)
+            if m is None:
+                return
+            self.delivered += 1
+            r.core.receive(m, self.now)
+            self._after(to)
+        self.at(self.now + delay, arrive)
 
     def _reachable(self, a: str, b: str) -> bool:
         if a != b and (a in self.silent or b in self.silent):
@@ -72,6 +106,8 @@ class HarnessSimNet(SimNet):
         return super()._reachable(a, b)
 
     def add_robot(self, robot_id: str, *args, **kw):
+        if self.signing is not None:  # its new life signs before its first message
+            self.signing.new_life(robot_id, self._lives.get(robot_id, 0) + 1)
         r = super().add_robot(robot_id, *args, **kw)
         for other_id, since in self.frozen.items():
             if other_id != robot_id and self.now - since < self.lease_s:
@@ -135,7 +171,31 @@ class SimNemesis:
         self.profiles = profiles
         self.poses = poses
         self.driver = Driver(nemesis, seed, horizon_s)
+        self.seed = seed
         self.faults: list[dict] = []
+        self.forging: dict[str, object] = {}  #: "mode/robot" -> the running forge's token
+
+    def forge(self, mode: str, robot: str, active: bool, rate_hz: float | None) -> None:
+        """Start (or end) hostile traffic as ``mode`` aimed at ``robot``, at ``rate_hz`` messages a second."""
+        net, signing, key = self.net, self.net.signing, f"{mode}/{robot}"
+        self._record(action="forge", target=robot, active=active, mode=mode, rate_hz=rate_hz)
+        if not active or signing is None:
+            self.forging.pop(key, None)
+            return
+        forger, token, step = signing.forger(mode, robot, self.seed), object(), 1.0 / (rate_hz or 1.0)
+        self.forging[key] = token
+
+        def send() -> None:
+            if self.forging.get(key) is not token:
+                return
+            term = max((r.core.society.term for r in net.robots.values() if r.alive), default=0)
+            m = forger.next(term, net.now)
+            signing.forged[m.kind] += 1
+            for to in [m.to] if m.to is not None else [rid for rid, r in net.robots.items() if r.alive]:
+                signing.expected[m.expect] += 1
+                net.deliver_bytes(robot if mode == "insider" else "mallory", to, m.data, 0.0005, hostile=m.kind)
+            net.at(net.now + step, send)
+        net.at(net.now, send)
 
     def view(self) -> OrgView:
         live = [rid for rid, r in self.net.robots.items() if r.alive]
@@ -151,6 +211,9 @@ class SimNemesis:
         if robot not in net.robots:
             raise ValueError(f"unknown robot {robot}")
         r = net.robots[robot]
+        if action.startswith("forge:"):
+            self.forge(action.split(":", 1)[1], robot, active, value)
+            return
         self._record(action=action, target=robot, active=active, value=value)
         if action in ("kill", "restart"):
             net.resume(robot)  # a frozen robot can be killed too
@@ -184,12 +247,16 @@ class SimNemesis:
         self.net.add_robot(robot, self.net.robots[robot].pose, profile=self.profiles[robot])
 
 
-def build(sc: Scenario, seed: int) -> tuple[HarnessSimNet, dict[str, CooperativeRobot], dict[str, tuple[float, float]]]:
-    """The scenario's society on a simulated network seeded by ``seed`` (robots at seeded spawn poses)."""
+def build(sc: Scenario, seed: int, secure: bool = False
+          ) -> tuple[HarnessSimNet, dict[str, CooperativeRobot], dict[str, tuple[float, float]]]:
+    """The scenario's society on a simulated network seeded by ``seed`` (robots at seeded spawn poses);
+    ``secure``: every delivery signed and verified (:class:`SimSigning`)."""
     rng = random.Random(seed)
     fd = sc.failure_detection
     net = HarnessSimNet(seed=seed, norms=sc.norms, voters=sc.voters, web=sc.web,
                         times=ElectionTimes(heartbeat_s=fd.heartbeat_s, suspect_s=fd.suspect_s))
+    if secure:
+        net.signing = SimSigning(sc.society, robot_ids(sc.robots), seed)
     x0, y0, x1, y1 = sc.world.spawn_area or (0.0, 0.0, sc.world.width, sc.world.height)
     profiles, poses = {}, {}
     for rid in robot_ids(sc.robots):
@@ -219,7 +286,16 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
     driver fires what is due at that very time (no due time is compared in floats).
     ``keep_history``: the run's whole history (events) under ``history`` too.
     """
-    net, profiles, poses = build(sc, seed)
+    net, profiles, poses = build(sc, seed, secure=any(f.action == "forge" for f in nemesis.fault))
+    try:
+        return _run(net, profiles, poses, sc, nemesis, seed, limits, wall_s, keep_history)
+    finally:
+        if net.signing is not None:
+            net.signing.close()
+
+
+def _run(net: HarnessSimNet, profiles: dict[str, CooperativeRobot], poses: dict[str, tuple[float, float]],
+         sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits, wall_s: float, keep_history: bool) -> dict:
     net.run_for(WARM_UP_S)
     rng = random.Random(seed + 1)
     ids = sorted(net.robots)
@@ -258,7 +334,16 @@ def run_sim(sc: Scenario, nemesis: Nemesis, seed: int, limits: Limits = Limits()
     return ({"history": events} if keep_history else {}) | {"seed": seed, "finished": finished(), "sim_s": round(net.now - t_start, 3), "guard": guard,
             "states": {t: net.task_state(t) for t in wanted}, "fired": nem.driver.log,
             "violations": check["violations"], "violation_details": check["violation_details"],
-            "faults": check["faults"], "ok": finished() and check["ok"]}
+            "faults": check["faults"], "ok": finished() and check["ok"] and _secure_ok(net)} \
+        | ({"security": net.signing.summary({rid: r.core.stats for rid, r in net.robots.items()})}
+           if net.signing is not None else {})
+
+
+def _secure_ok(net: HarnessSimNet) -> bool:
+    """A secured run fails when a forgery got past a verifier, or a robot's own message was refused (a replay
+    that reached a robot started since the original is its core's to judge, and only reported)."""
+    s = net.signing
+    return s is None or (not s.legit_refused and not any(k != "replay" for k in s.passed))
 
 
 def run_seeds(sc: Scenario, nemesis: Nemesis | Callable[[int], Nemesis], seeds: Iterable[int],
@@ -303,6 +388,10 @@ def run_seeds(sc: Scenario, nemesis: Nemesis | Callable[[int], Nemesis], seeds: 
            "faults": faults, "ok": not failing,
            "examples": [{"seed": r["seed"], "finished": r["finished"], "states": r["states"], "error": r.get("error"),
                          "violation_details": r["violation_details"][:3]} for r in runs if not r["ok"]][:5]}
+    secured = [r["security"] for r in runs if "security" in r]
+    if secured:  # a forge: every run's refusals (and what got through) summed by reason
+        out["security"] = {k: dict(sum((Counter(r[k]) for r in secured), Counter()))
+                           for k in ("refused", "forged", "passed", "legit_refused", "core_refused")}
     if keep_runs:
         out["runs_detail"] = runs
     return out

@@ -50,7 +50,7 @@ def test_a_file_without_faults_or_not_toml_or_missing_is_an_error(tmp_path: Path
         load(write(tmp_path, 'name = "x"\n'))
     with pytest.raises(NemesisError, match="not valid TOML"):
         load(write(tmp_path, "[[fault]\n"))
-    with pytest.raises(NemesisError, match="no such file.*built-in: hostile, pursuit"):
+    with pytest.raises(NemesisError, match="no such file.*built-in: forge, hostile, pursuit"):
         load(tmp_path / "nope.toml")
 
 
