@@ -85,6 +85,10 @@ def chaos(
         if walled:
             err.print(f"[yellow]{len(walled)} runs ended by the wall-clock guard[/]: seeds {sorted(walled)[:20]}",
                       highlight=False)
+        if "security" in summary:
+            sec = summary["security"]
+            print_hostile({"forged": sec["forged"], "forged_total": sum(sec["forged"].values())}, sec["refused"],
+                          passed=sec["passed"], legit=sec["legit_refused"], core=sec["core_refused"])
         for seed_, error in list(summary["errors"].items())[:5]:
             err.print(f"[red]seed {seed_}: the core raised[/] {error}", highlight=False)
         for seed_, sh in summary["shrunk"].items():
@@ -126,12 +130,31 @@ def chaos(
         print(json.dumps(report, indent=2))
     check = report["check"]
     print_report(check)
+    if "hostile" in report:
+        print_hostile(report["hostile"], report["messages"]["refused"])
     err.print(f"{report['tasks_done']}/{report['tasks_total']} tasks done in {report['duration_s']:.1f} s; "
               f"run dir {report['run_dir']}", highlight=False)
     if not report["ok"]:
         err.print(f"[red]failed:[/] {report['reason'] or 'invariant violations'}", highlight=False)
         raise typer.Exit(1)
     err.print("[green]every task done, no violation[/]")
+
+
+def print_hostile(hostile: dict, refused: dict, passed: dict | None = None, legit: dict | None = None,
+                  core: dict | None = None) -> None:
+    """A forge's traffic and the refusals by reason (the verifiers', and apart the cores' when given), on stderr."""
+    err.print(f"forged: {hostile['forged_total']} messages ("
+              + ", ".join(f"{k} {n}" for k, n in hostile["forged"].items()) + ")", highlight=False)
+    err.print("refused by reason: " + (", ".join(f"{k} {n}" for k, n in refused.items()) or "none"), highlight=False)
+    if core:
+        err.print("refused by the cores (live ones at the end): " + ", ".join(f"{k} {n}" for k, n in core.items()),
+                  highlight=False)
+    if passed:
+        err.print(f"[red]hostile messages a verifier let through:[/] {passed}", highlight=False)
+    if legit:
+        err.print(f"[red]robots' own messages refused:[/] {legit}", highlight=False)
+    for e in hostile.get("errors", [])[:5]:
+        err.print(f"[red]forge:[/] {e}", highlight=False)
 
 
 def print_distribution(summary: dict) -> None:

@@ -14,7 +14,11 @@ insider (signs with ``as_id``'s real key):
   the society's: ``impersonation`` (the signer is not the claimed leader);
 * ``claim``: a header naming the victim as signer, signed with ``as_id``'s key: ``bad_signature``;
 * ``replay``: a real envelope heard earlier, byte for byte: ``replay``;
-* ``malformed``: the envelope's magic and then junk: ``bad_envelope``.
+* ``malformed``: the envelope's magic and then junk: ``bad_envelope``;
+* ``own_ahead``: a leader claim under its own name, sealed by its robot's own signer (``own_seal``:
+  the compromised process itself speaks, so the signature is good and the core must judge it), with
+  a term far beyond the society's: the core's ``term_ahead``. Only where the caller can seal as the
+  live robot (the sim); skipped otherwise.
 
 outsider:
 
@@ -35,6 +39,7 @@ import itertools
 import random
 from collections import deque
 from dataclasses import dataclass
+from typing import Callable
 
 from nacl.signing import SigningKey
 
@@ -46,10 +51,12 @@ MODES = ("insider", "outsider")
 EXPECTED = {
     "insider": {"award": "impersonation", "cfp": "impersonation", "elected": "impersonation",
                 "stale_term": "impersonation", "claim": "bad_signature", "replay": "replay",
-                "malformed": "bad_envelope"},
+                "malformed": "bad_envelope", "own_ahead": "term_ahead"},
     "outsider": {"unsigned": "unsigned", "foreign": "bad_signature", "unknown": "unknown_sender",
                  "other_society": "other_society", "replay": "replay", "malformed": "bad_envelope"},
 }
+#: kinds a verifier passes by design (a good signature): the core refuses them (EXPECTED gives its reason)
+CORE_JUDGED = frozenset({"own_ahead"})
 CAPTURED = 64  #: real envelopes kept for replays (bounded memory)
 #: s, how old a captured envelope must be before it is replayed: every receiver has had it by then (a replay
 #: that overtook the original would make the original the one refused, which is not what is tested)
@@ -76,7 +83,8 @@ class Forger:
     """
 
     def __init__(self, society: str, mode: str, members: list[str], rng: random.Random,
-                 as_id: str | None = None, seed: bytes | None = None) -> None:
+                 as_id: str | None = None, seed: bytes | None = None,
+                 own_seal: Callable[[bytes], bytes] | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode {mode!r}: one of {', '.join(MODES)}")
         if mode == "insider" and (as_id is None or seed is None):
@@ -85,6 +93,7 @@ class Forger:
             raise ValueError("no members to forge against")
         self.society, self.mode, self.members, self.rng = society, mode, sorted(members), rng
         self.as_id = as_id
+        self._own_seal = own_seal if mode == "insider" else None
         # the insider's own key, under its own name for the header (a fresh incarnation is never used
         # on a valid own-name payload: see the module's docstring)
         self._insider = Signer(society, as_id, seed) if seed is not None and as_id is not None else None
@@ -93,7 +102,7 @@ class Forger:
         self._unknown = Signer(society, "mallory", own)
         self._other = Signer(f"{society}-other", self.members[0], own)
         self._captured: deque[tuple[float, bytes, str | None]] = deque(maxlen=CAPTURED)
-        self._kinds = itertools.cycle(EXPECTED[mode])
+        self._kinds = itertools.cycle([k for k in EXPECTED[mode] if k not in CORE_JUDGED or self._own_seal])
         self._n = itertools.count(1)
 
     def capture(self, envelope: bytes, to: str | None, now: float) -> None:
@@ -135,6 +144,11 @@ class Forger:
         if kind == "malformed":
             junk = bytes(self.rng.randrange(256) for _ in range(self.rng.randrange(0, 40)))
             return Forged(kind, expect, MAGIC + junk, self.rng.choice(self.members))
+        if kind == "own_ahead":
+            assert self._own_seal is not None and self.as_id is not None
+            claim = Elected(msg_id=f"{self.as_id}:forged{next(self._n)}", sender=self.as_id, term=term + FAR_AHEAD,
+                            score=1e9)
+            return Forged(kind, expect, self._own_seal(encode(claim)), None)
         victim = self._victim()
         to = self.rng.choice([m for m in self.members if m != victim] or self.members)
         payload = self._payload(kind, victim, to, term)

@@ -391,7 +391,7 @@ def run_seeds(sc: Scenario, nemesis: Nemesis | Callable[[int], Nemesis], seeds: 
     secured = [r["security"] for r in runs if "security" in r]
     if secured:  # a forge: every run's refusals (and what got through) summed by reason
         out["security"] = {k: dict(sum((Counter(r[k]) for r in secured), Counter()))
-                           for k in ("refused", "forged", "passed", "legit_refused", "core_refused")}
+                           for k in ("refused", "forged", "passed", "to_core", "legit_refused", "core_refused")}
     if keep_runs:
         out["runs_detail"] = runs
     return out

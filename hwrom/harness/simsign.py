@@ -29,7 +29,7 @@ from hwrom_net.roster import roster_body
 from hwrom_net.signing import Signer, Verifier
 from schemas import decode, encode
 
-from .hostile import Forger
+from .hostile import CORE_JUDGED, Forger
 
 TOOL = "cli"  #: the id the simulated client signs as (a tool: it speaks for clients, never for a member)
 
@@ -66,6 +66,7 @@ class SimSigning:
         #: a replay here reached a receiver whose windows never saw it (a robot started since), and its core judged it
         self.passed: Counter[str] = Counter()
         self._last: tuple[str, object, bytes] | None = None
+        self.to_core: Counter[str] = Counter()  #: hostile messages with a good signature, for the core to refuse
         self.legit_refused: Counter[str] = Counter()  #: robots' own messages refused, by reason (0 when all is well)
 
     def close(self) -> None:
@@ -96,7 +97,9 @@ class SimSigning:
                 self.legit_refused.update({k.removeprefix("refused."): v - before.get(k, 0)
                                            for k, v in self.refused.items() if v != before.get(k, 0)})
             return None
-        if hostile is not None:
+        if hostile in CORE_JUDGED:
+            self.to_core[hostile] += 1
+        elif hostile is not None:
             self.passed[hostile] += 1
         else:
             for f in self.forgers:
@@ -112,7 +115,8 @@ class SimSigning:
         rng = random.Random(f"forge/{seed}/{mode}/{robot}/{len(self.forgers)}")
         members = sorted(m for m in self.seeds if m != TOOL)
         f = Forger(self.society, mode, members, rng, as_id=robot if mode == "insider" else None,
-                   seed=self.seeds[robot] if mode == "insider" else None)
+                   seed=self.seeds[robot] if mode == "insider" else None,
+                   own_seal=lambda data: self.signers[robot].seal(data))  # its live life's signer
         self.forgers.append(f)
         return f
 
@@ -124,4 +128,4 @@ class SimSigning:
         refused = {k.removeprefix("refused."): v for k, v in sorted(self.refused.items()) if k.startswith("refused.")}
         return {"refused": refused, "refused_total": sum(refused.values()), "malformed": self.refused["malformed"],
                 "forged": dict(sorted(self.forged.items())), "expected": dict(sorted(self.expected.items())),
-                "passed": dict(sorted(self.passed.items())), "legit_refused": dict(sorted(self.legit_refused.items())), "core_refused": dict(sorted(core.items()))}
+                "passed": dict(sorted(self.passed.items())), "to_core": dict(sorted(self.to_core.items())), "legit_refused": dict(sorted(self.legit_refused.items())), "core_refused": dict(sorted(core.items()))}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hwrom.cli.scenario import load
-from hwrom.harness.hostile import EXPECTED, Forger
+from hwrom.harness.hostile import CORE_JUDGED, EXPECTED, FAR_AHEAD
 from hwrom.harness.nemesis import FaultSpec, Nemesis, NemesisError, load as load_nemesis
 from hwrom.harness.sim import run_sim
 from hwrom.harness.simsign import SimSigning
@@ -21,6 +21,7 @@ def test_every_forged_kind_draws_its_refusal_from_the_real_verifier(mode):
         signing.new_life("r3", 1)
         real = signing.seal("r3", Hello(msg_id="r3:1", sender="r3", profile=make_profile("r3", "soc")))
         assert signing.open("r2", real, 0.0) is not None  # a robot's own message passes (and is captured)
+        signing.new_life("r1", 1)
         forger = signing.forger(mode, "r1", seed=4)
         forger.capture(real, "r2", 0.0)
         seen = set()
@@ -28,9 +29,14 @@ def test_every_forged_kind_draws_its_refusal_from_the_real_verifier(mode):
             m = forger.next(term=3, now=1.0)
             seen.add(m.kind)
             before = dict(signing.refused)
-            assert signing.open("r2", m.data, 1.0, hostile=m.kind) is None, m.kind
+            opened = signing.open("r2", m.data, 1.0, hostile=m.kind)
             grew = {k for k, v in signing.refused.items() if v != before.get(k, 0)}
-            assert grew == {f"refused.{m.expect}"}, (m.kind, grew)
+            if m.kind in CORE_JUDGED:  # its own robot's good signature: the core must refuse the term
+                assert opened.kind == "elected" and opened.sender == "r1" and opened.term == 3 + FAR_AHEAD
+                assert grew == set()
+            else:
+                assert opened is None, m.kind
+                assert grew == {f"refused.{m.expect}"}, (m.kind, grew)
         assert seen == set(EXPECTED[mode])
         assert signing.passed == {} and signing.legit_refused == {}
     finally:
@@ -43,7 +49,9 @@ def test_the_forge_nemesis_in_the_sim_keeps_the_invariants_and_counts_refusals_b
     assert set(r["states"].values()) == {"done"}
     sec = r["security"]
     reasons = {reason for m in EXPECTED.values() for reason in m.values()}
-    assert set(sec["refused"]) == reasons, sec
+    by_core = {EXPECTED["insider"][k] for k in CORE_JUDGED}
+    assert set(sec["refused"]) == reasons - by_core, sec  # the verifiers' refusals
+    assert by_core <= set(sec["core_refused"]) and sec["to_core"], sec  # the cores' (a good signature)
     assert set(sec["forged"]) == {k for m in EXPECTED.values() for k in m}
     assert sec["passed"] == {}, sec  # no hostile message got past a verifier
     assert sec["legit_refused"] == {}, sec  # and no robot's own message was refused
