@@ -38,8 +38,8 @@ def supersedes(held: Held, team: str, term: int, parent: bool = False) -> bool:
     while we wait for a lost manager's successor (this is it, calling anew), or from a newer term of the
     team; never from the parent our hand-over goes to (``parent``: the caller is the manager we hand over to,
     or the society's elected leader for a task of the society's team): it takes the task out of its call once
-    our hand-over arrives (before, we let the task go, then took the hand-over's receipt as a new award, and
-    the call's winner led the same team in the same term)."""
+    our hand-over arrives (letting the task go would make the hand-over's receipt look like a new award, and
+    the call's winner would lead the same team in the same term)."""
     if held.team != team or (held.awaiting_parent and parent):
         return False
     return held.orphaned_at is not None or term > held.term

@@ -120,8 +120,8 @@ class Society(QuorumRole):
         self.leader_heard = 0.0  #: when the leader's last heartbeat arrived (driver's clock)
         self.candidates: dict[str, float] = {}  #: heard for ``self.term``
         #: the replicated state each candidate of ``self.term`` said it holds: the vote goes to the newest, then
-        #: by rank (only the up-to-date can gather a majority: before, voters with older state voted for the
-        #: best ranked of them, themselves included, the up-to-date never had a majority: no leader for ever)
+        #: by rank (only the up-to-date can gather a majority: voters with older state voting by rank alone,
+        #: themselves first, would leave it without one, and the society without a leader for ever)
         self.candidate_states: dict[str, tuple[int, ...]] = {}
         self.votes: set[str] = set()  #: received for ``self.term`` while a candidate
         self.voted: dict[int, str] = {}  #: term -> the candidate we voted for

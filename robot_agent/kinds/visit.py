@@ -28,9 +28,9 @@ class Visit(TaskKind):
 
     def reach(self, task: Task) -> float:
         """The task's arrival radius: the body drives to the point, and when another body stands beside it
-        (an idle robot parked there), getting no nearer within this counts as visited. Before, only the
-        controller's 0.15 m counted, the radius was unused, and two robots near one waypoint each kept the
-        other off it: each holder gave up in turn and parked there for the next."""
+        (an idle robot parked there), getting no nearer within this counts as visited: with arrival alone
+        (the controller's 0.15 m), two robots near one waypoint keep each other off it, and each holder
+        gives up in turn and parks there for the next."""
         return self.params(task).radius
 
     def places(self, task: Task) -> tuple[Place, ...]:
