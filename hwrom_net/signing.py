@@ -43,6 +43,10 @@ WINDOW = 64  #: counters this far below the highest seen are still accepted once
 ROSTER_CHECK_S = 1.0  #: how often a verifier looks whether the roster file changed (a revoke takes effect)
 #: classes whose payload's ``sender`` must be the signer itself; a tool signs for clients of any other id
 SELF_SENDERS = ("robot", "world", "router")
+#: every reason a verifier refuses for (counted ``refused.<reason>``; the core counts its own refusals, such
+#: as ``not_member``, under the same prefix)
+REASONS = frozenset({"unsigned", "bad_envelope", "other_society", "unknown_sender", "revoked", "bad_signature",
+                     "impersonation", "replay"})
 TOOL_SESSIONS = 16  #: sessions of one tool key (operators' CLIs, a run's client) that may sign at once
 
 

@@ -211,7 +211,8 @@ def _run_on(floor_eps: tuple[str, str], endpoints: tuple[str, str], n: int, roun
 
 def _refusals(event_lines: list[str]) -> dict[str, int]:
     """``refused.<reason>`` summed over every robot's final counters (its ``stopped`` event): what the
-    verifiers and the core refused; a fault-free secured run should refuse nothing."""
+    verifiers and the core refused. A fault-free secured run's verifiers refuse nothing; the core's own
+    refusals (``not_member``: a message from a robot whose hello has not arrived yet) come in plain runs too."""
     out: dict[str, int] = {}
     for line in event_lines:
         ev = json.loads(line)

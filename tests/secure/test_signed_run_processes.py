@@ -18,15 +18,12 @@ from hwrom.cli.run import RunOptions, robot_ids, run_scenario
 from hwrom.cli.scenario import load
 from hwrom.secure.keystore import Keystore
 from hwrom_net.secure import Identity, tls_pairs
-from hwrom_net.signing import SIG_LEN, Signer
+from hwrom_net.signing import REASONS, SIG_LEN, Signer
 from hwrom_net.transport import NetConfig, Transport
 
 pytestmark = pytest.mark.processes
 
 ATTACKS = ("replay", "impersonation", "revoked", "bad_signature", "unsigned")
-#: every reason the transport's verifier refuses for (hwrom_net.signing); the core counts its own beside them
-VERIFIER_REASONS = {"unsigned", "bad_envelope", "other_society", "unknown_sender", "revoked", "bad_signature",
-                    "impersonation", "replay"}
 
 
 def test_forged_replayed_and_revoked_awards_are_refused_and_the_run_completes(tmp_path: Path) -> None:
@@ -76,6 +73,6 @@ def test_forged_replayed_and_revoked_awards_are_refused_and_the_run_completes(tm
     assert sent["replay"] > 0, "no award was ever seen to attack"
     refused = report["messages"]["refused"]
     # the verifier refused for no other reason, and no more than was sent: no legitimate message was refused
-    assert set(refused) & VERIFIER_REASONS == set(ATTACKS), refused
+    assert set(refused) & REASONS == set(ATTACKS), refused  # (the core counts its own reasons beside the verifier's)
     for reason in ATTACKS:
         assert 1 <= refused[reason] <= sent[reason], (reason, refused, sent)
