@@ -277,11 +277,16 @@ class History:
         self._ts: list[float] = []
         self._frames: list[tuple[float, list[Body]]] = []
         self._checks: list[tuple[int, Org]] = [(0, Org())]  # (events folded, org after them)
+        #: the earliest ``ts`` of each :meth:`extend` so far, in arrival order: a live reader asks what
+        #: came since its last look (:meth:`earliest_since`), however old its events are
+        self.batches: list[float] = []
         self.extend(events)
 
     # --- building ---------------------------------------------------------------------------------
     def extend(self, events: list[dict]) -> None:
         """Add events (any order; an event older than the last one is placed by its ``ts``)."""
+        if events:
+            self.batches.append(min(float(e["ts"]) for e in events))
         for e in sorted(events, key=lambda x: float(x["ts"])):
             ts = float(e["ts"])
             if self.t0 is None:
@@ -337,6 +342,11 @@ class History:
 
     def frame_times(self) -> list[float]:
         return [f[0] for f in self._frames]
+
+    def earliest_since(self, batch: int) -> float | None:
+        """The time (s, run-relative) of the earliest event added after the first ``batch`` extends, or None."""
+        new = self.batches[batch:]
+        return min(new) - (self.t0 or 0.0) if new else None
 
     def timeline(self, since: float = -1.0) -> list[dict]:
         """Notable events after ``since`` (s): ``{t, name, robot, text}``, the ones :data:`TIMELINE` names."""

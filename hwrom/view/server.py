@@ -109,13 +109,20 @@ def make_app(source: Any, opts: ViewOptions, inject: Injector | None = None) -> 
 
     async def stream(request: Request) -> Response:
         async def events() -> AsyncIterator[bytes]:
-            last_t, sent = -1.0, set()
+            last_t, sent, seen = -1.0, set(), 0
             while True:
                 if await request.is_disconnected():
                     return
                 await asyncio.to_thread(source.poll)
-                with source.lock:  # a file read later may hold older events: look back, send each entry once
-                    new = [x for x in source.history.timeline(since=last_t - LATE_S) if _key(x) not in sent]
+                with source.lock:
+                    # a file read later may hold older events (a process that wrote late, or a whole file
+                    # that came at once): look back to the earliest event read since the last push, at least
+                    # LATE_S, and send each entry once
+                    h = source.history
+                    earliest = h.earliest_since(seen)
+                    seen = len(h.batches)
+                    since = last_t - LATE_S if earliest is None else min(last_t - LATE_S, earliest - 1e-6)
+                    new = [x for x in h.timeline(since=since) if _key(x) not in sent]
                 sent.update(_key(x) for x in new)
                 if new:
                     last_t = max(last_t, new[-1]["t"])

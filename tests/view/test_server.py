@@ -73,6 +73,9 @@ def test_a_fault_through_hwrom_faults_code_reports_its_one_line_error(serve, tmp
 
 
 def test_the_stream_pushes_a_growing_run_and_sends_each_timeline_entry_once(serve, tmp_path: Path) -> None:
+    """The rest of the run arrives a file at a time, the newest first (a process whose file came late holds
+    older events than the entries already pushed): every entry still reaches the page, once. Before, a push
+    looked back only 2 s, and a file that came 40 s behind lost its entries (a fresh clone's CI, by chance)."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "scenario.json").write_text((RUN / "scenario.json").read_text())
@@ -80,20 +83,24 @@ def test_the_stream_pushes_a_growing_run_and_sends_each_timeline_entry_once(serv
     ts = sorted(json.loads(x)["ts"] for lines in files.values() for x in lines)
     cut = ts[0] + 20.0  # the run as it stood 20 s in
 
-    def write(until: float) -> None:
-        for name, lines in files.items():
-            (run / name).write_text("".join(x for x in lines if json.loads(x)["ts"] <= until))
-    write(cut)
+    def write(name: str, until: float) -> None:
+        (run / name).write_text("".join(x for x in files[name] if json.loads(x)["ts"] <= until))
+    for name in files:
+        write(name, cut)
+    # the world last (its stop ends the stream), the others by their newest event, newest first
+    late = sorted((n for n in files if n != "world.events.jsonl"), key=lambda n: -json.loads(files[n][-1])["ts"])
+    late.append("world.events.jsonl")
     s = serve(run, ViewOptions(push_hz=20.0))
     pushes = []
     with urllib.request.urlopen(s.url + "api/stream", timeout=10) as r:
         for line in r:
             if line.startswith(b"data: "):
                 pushes.append(json.loads(line[6:]))
-                if len(pushes) == 3:
-                    write(ts[-1])  # the rest of the run arrives, up to the world's stop
+                if len(pushes) >= 3 and late:
+                    write(late.pop(0), ts[-1])  # one more file comes whole, between two pushes
             if pushes and not pushes[-1]["live"]:
                 break
+    assert not late
     assert pushes[0]["state"]["t"] == pytest.approx(20.0, abs=0.5) and pushes[-1]["state"]["t"] > 50
     entries = [(e["t"], e["text"]) for p in pushes for e in p["timeline"]]
     assert len(entries) == len(set(entries)) == len(load(RUN).timeline())
