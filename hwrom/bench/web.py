@@ -131,6 +131,8 @@ def run_web_bench(names: tuple[str, ...] = SCENARIOS, seeds: tuple[int, ...] = S
             "messages_per_subtask_on": med("on", "messages_per_subtask"),
             "robots_lent": sum(p["on"]["robots_lent"] for p in runs),
             "all_finished": all(p[s]["finished"] for p in runs for s in ("off", "on")),
+            # runs that never finished are in ``runs`` (makespan None) and out of the medians: counted here
+            "unfinished": {s: sum(not p[s]["finished"] for p in runs) for s in ("off", "on")},
         }
         r = rows[name]
         r["makespan_met"] = r["makespan_ratio"] is not None and r["makespan_ratio"] <= MAKESPAN_GOAL
